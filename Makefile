@@ -1,0 +1,37 @@
+# Two commands on a fresh machine: `make demo` and `make test`. Both set up .venv first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= reports/demo
+
+.PHONY: setup test demo lint bench experiments clean
+
+$(STAMP): pyproject.toml constraints.txt scripts/setup-system.sh
+	bash scripts/setup-system.sh
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade "pip>=24"
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+# pytest exits 5 when it collects nothing, which fails this target (never a silent pass).
+test: setup
+	$(BIN)/python -m pytest -q -p no:cacheprovider
+
+demo: setup
+	$(BIN)/mua-nbv demo --out $(OUT)
+
+lint: setup
+	$(BIN)/ruff check estimator mapping planner bridge sim tests
+	$(BIN)/mypy
+
+bench: setup
+	$(BIN)/mua-nbv bench all --out benchmarks/results
+
+experiments: setup
+	bash benchmarks/run_experiments.sh
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

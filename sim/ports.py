@@ -1,0 +1,77 @@
+"""The two small ports the episode loop talks to (design.md §2).
+
+The in-process experiment runner and the distributed demo run the same episode loop against two
+implementations of these ports: direct calls (``sim.local``) or Zenoh clients (``bridge.clients``).
+Same seed and config give the same viewpoints and completeness through either.
+
+An episode is identified by ``episode_id``; the Zenoh implementations use it as the target / robot id
+in key expressions, so every episode gets fresh estimator and planner state on the services.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from estimator.belief import Belief
+    from planner import PlanResult
+
+
+@dataclass(frozen=True, eq=False)
+class DepthFrame:
+    """One depth image: ``depth_m`` (H, W) float32 z-depth (0/NaN/inf = no return), ``K`` (3, 3),
+    ``T_world_cam`` (4, 4) optical-frame pose, source time ``t_s``, running ``seq``."""
+
+    t_s: float
+    depth_m: np.ndarray
+    K: np.ndarray
+    T_world_cam: np.ndarray
+    seq: int = 0
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """Ask for the viewpoint to execute at ``t_s + dt_s``.
+
+    ``t_s`` is the planning time t_k (time of the latest measurement), ``robot_pose`` the current base
+    pose (x_m, y_m, yaw_rad), ``limits`` (v_max_mps, omega_max_radps). ``rng_seed`` seeds every random
+    choice of this plan (Monte Carlo samples, the random policy) so a plan is reproducible wherever it
+    is computed. ``policy`` overrides the planner's configured policy when not None.
+    """
+
+    t_s: float
+    dt_s: float
+    robot_pose: tuple[float, float, float]
+    limits: tuple[float, float]
+    rng_seed: int
+    iteration: int = 0
+    policy: str | None = None
+
+
+class EstimatorPort(Protocol):
+    """Where measurements go and beliefs come from."""
+
+    def start_episode(self, episode_id: str) -> None:
+        """Forget all state; the next ``update`` is the first measurement of a new target."""
+
+    def update(self, t_s: float, xy: np.ndarray, sigma_m: float | None = None) -> Belief:
+        """Apply one position measurement (2,) at ``t_s``; return the current belief at ``t_s``."""
+
+    def belief_at(self, t_s: float) -> Belief:
+        """Belief at ``t_s`` >= the latest measurement time (predicted when later)."""
+
+
+class PlannerPort(Protocol):
+    """Where depth frames go and viewpoints come from."""
+
+    def start_episode(self, episode_id: str) -> None:
+        """Forget the map and any warm-start state."""
+
+    def integrate(self, frame: DepthFrame) -> None:
+        """Fuse a depth frame into the object-centric map, in the object frame estimated at ``frame.t_s``."""
+
+    def plan(self, request: PlanRequest) -> PlanResult:
+        """Choose the next viewpoint."""
