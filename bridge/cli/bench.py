@@ -1,0 +1,98 @@
+"""``mua-nbv bench``: run the benchmarks and print p50/p99 per stage with the machine they ran on.
+
+Speed targets are measured here, never asserted in tests. Each target is a module with
+``run(quick: bool) -> dict`` (see the bench modules of each package).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HELP = "measure latencies (estimator, mapping, planner, bridge, loop) and print p50/p99 per stage"
+DESCRIPTION = (
+    "Run one benchmark target or all of them; prints a table per target with the machine it ran on "
+    "and, with --out, writes one JSON file per target. Example: mua-nbv bench estimator"
+)
+
+TARGETS: dict[str, str] = {
+    "estimator": "estimator.bench",
+    "mapping": "mapping.bench",
+    "planner": "planner.bench",
+    "loop": "sim.bench_loop",
+    "bridge": "bridge.bench",
+    "bridge-system": "bridge.bench_system",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("target", choices=[*TARGETS, "all"], help="what to measure")
+    p.add_argument("--quick", action="store_true", help="a few iterations only (a smoke run, not a measurement)")
+    p.add_argument("--out", type=Path, default=None, help="folder for one JSON file per target")
+
+
+def machine_info() -> dict[str, Any]:
+    """What the numbers were measured on."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            names = [ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")]
+        if names:
+            cpu = names[0]
+    except OSError:
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {
+        "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+        "platform": platform.platform(), "loadavg_1m": round(load[0], 2),
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
+def format_result(result: dict[str, Any]) -> str:
+    lines = [f"== {result.get('name', '?')} =="]
+    rows = result.get("rows", [])
+    keys = ["stage", "p50_ms", "p99_ms", "n"]
+    extra = sorted({k for r in rows for k in r} - set(keys))
+    header = keys + extra
+    table = [[_fmt(r.get(k, "")) for k in header] for r in rows]
+    widths = [max(len(h), *(len(row[i]) for row in table)) if table else len(h) for i, h in enumerate(header)]
+    lines.append("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
+    lines.extend("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in table)
+    lines.extend(f"note: {n}" for n in result.get("notes", []))
+    return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def run(args: argparse.Namespace) -> int:
+    names = list(TARGETS) if args.target == "all" else [args.target]
+    info = machine_info()
+    print(f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}")
+    status = 0
+    for name in names:
+        try:
+            module = importlib.import_module(TARGETS[name])
+        except ModuleNotFoundError as exc:
+            print(f"{name}: benchmark not available ({exc})", file=sys.stderr)
+            status = 1
+            continue
+        result = module.run(quick=args.quick)
+        result["machine"] = info
+        result["command"] = f"mua-nbv bench {name}" + (" --quick" if args.quick else "")
+        print(format_result(result))
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return status
