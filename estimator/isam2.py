@@ -1,0 +1,29 @@
+"""``isam2`` backend (default): ``gtsam.IncrementalFixedLagSmoother`` over the WNOA factor graph.
+
+``findUnusedFactorSlots = True`` makes ISAM2 reuse the slots of marginalized factors; without it the
+factor graph grows by ~3 slots per step forever and the update time with it (pitfalls.md). The 4x4
+covariance with the position-velocity cross terms comes from ``getISAM2().jointMarginalCovariance``
+(``marginalCovariance`` only gives one key's 2x2).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from estimator.gtsam_graph import FixedLagCore, state_cov_from_joint
+
+
+class Isam2Core(FixedLagCore):
+    """Incremental fixed-lag smoother keeping ``window`` states."""
+
+    def _make_smoother(self, lag: float) -> Any:
+        g = self._gtsam
+        params = g.ISAM2Params()
+        params.findUnusedFactorSlots = True
+        return g.IncrementalFixedLagSmoother(lag, params)
+
+    def _covariance(self, x_key: int, v_key: int) -> np.ndarray:
+        joint = self._smoother.getISAM2().jointMarginalCovariance([x_key, v_key])
+        return state_cov_from_joint(joint, x_key, v_key)
