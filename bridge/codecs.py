@@ -1,0 +1,353 @@
+"""Versioned wire codecs of the v1 contract (design.md §6): pure ``encode_*`` / ``decode_*`` pairs.
+
+Every decoder validates strictly and raises only ``CodecError`` (with a ``reason`` slug); floats
+round-trip bit-exactly (JSON via repr floats, binary via little-endian float64). Size limits are keyword
+arguments with the module defaults below. Plan request/reply codecs live in ``bridge.plan_codecs`` and
+are re-exported here; ROS 2 CDR is in ``bridge.ros_msgs``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from bridge import ros_msgs
+from bridge.errors import CodecError
+from bridge.keys import check_id
+from bridge.plan_codecs import (
+    MAX_PLAN_REPLY_BYTES,
+    decode_error,
+    decode_plan_reply,
+    decode_plan_request,
+    encode_error,
+    encode_plan_error,
+    encode_plan_reply,
+    encode_plan_request,
+)
+from bridge.wire import (
+    MAX_ABS_COORD_M,
+    MAX_ABS_TIME_S,
+    MAX_JSON_BYTES,
+    WIRE_VERSION,
+    as_bytes,
+    as_float,
+    as_float_array,
+    as_int,
+    as_str,
+    check_keys,
+    check_kind,
+    check_version,
+    dump_json,
+    load_json_object,
+)
+from estimator.belief import Belief
+from sim.ports import DepthFrame
+
+__all__ = [
+    "MAX_DEPTH_BYTES",
+    "MAX_JSON_BYTES",
+    "MAX_PLAN_REPLY_BYTES",
+    "POSITION_CDR_ENCODING",
+    "POSITION_JSON_ENCODING",
+    "WIRE_VERSION",
+    "BeliefMsg",
+    "PositionMsg",
+    "decode_belief",
+    "decode_belief_single",
+    "decode_depth",
+    "decode_error",
+    "decode_plan_reply",
+    "decode_plan_request",
+    "decode_position",
+    "encode_belief",
+    "encode_belief_single",
+    "encode_depth",
+    "encode_error",
+    "encode_odometry_cdr",
+    "encode_plan_error",
+    "encode_plan_reply",
+    "encode_plan_request",
+    "encode_position",
+    "encode_position_cdr",
+]
+
+MAX_DEPTH_BYTES = 16 * 1024 * 1024
+POSITION_JSON_ENCODING = "application/json"
+POSITION_CDR_ENCODING = f"application/cdr;{ros_msgs.POINT_STAMPED}"
+#: zenoh encoding strings of the other messages (publishers set them; decoders do not depend on them)
+BELIEF_ENCODING = "application/json"
+ODOM_ENCODING = f"application/cdr;{ros_msgs.ODOMETRY}"
+DEPTH_ENCODING = "application/octet-stream;mua/depth/v1"
+
+
+# ---------------------------------------------------------------------------------------------- position
+@dataclass(frozen=True)
+class PositionMsg:
+    """A planar position measurement at source time ``t`` (s); ``sigma`` (m) overrides the default noise."""
+
+    t: float
+    x: float
+    y: float
+    sigma: float | None = None
+    seq: int | None = None
+    frame: str = "world"
+
+
+def _position_fields(msg: PositionMsg) -> PositionMsg:
+    """Validate a message (used by both encoders and the JSON decoder)."""
+    t = as_float(msg.t, "t", MAX_ABS_TIME_S)
+    x = as_float(msg.x, "x", MAX_ABS_COORD_M)
+    y = as_float(msg.y, "y", MAX_ABS_COORD_M)
+    sigma = None
+    if msg.sigma is not None:
+        sigma = as_float(msg.sigma, "sigma", MAX_ABS_COORD_M)
+        if sigma <= 0.0:
+            raise CodecError("bad_value", f"sigma must be positive, got {sigma!r}")
+    seq = None if msg.seq is None else as_int(msg.seq, "seq")
+    frame = as_str(msg.frame, "frame", 128)
+    if not frame:
+        raise CodecError("bad_value", "frame must not be empty")
+    return PositionMsg(t=t, x=x, y=y, sigma=sigma, seq=seq, frame=frame)
+
+
+def encode_position(msg: PositionMsg) -> bytes:
+    """JSON ``{"v", "t", "x", "y"}`` plus ``"sigma"``/``"seq"`` when set and ``"frame"``."""
+    m = _position_fields(msg)
+    obj: dict[str, Any] = {"v": WIRE_VERSION, "t": m.t, "x": m.x, "y": m.y}
+    if m.sigma is not None:
+        obj["sigma"] = m.sigma
+    if m.seq is not None:
+        obj["seq"] = m.seq
+    obj["frame"] = m.frame
+    return dump_json(obj)
+
+
+def encode_position_cdr(msg: PositionMsg) -> bytes:
+    """ROS 2 CDR ``geometry_msgs/msg/PointStamped`` (no sigma or seq; time quantized to 1 ns)."""
+    m = _position_fields(msg)
+    return ros_msgs.encode_point_stamped(m.t, m.x, m.y, m.frame)
+
+
+def decode_position(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BYTES) -> PositionMsg:
+    """A ``PositionMsg`` from JSON (``application/json``) or CDR (``application/cdr...``) by ``encoding``.
+
+    The version field ``v`` is optional in position JSON so that third-party sources can send the bare
+    ``{"t", "x", "y"}``; when present it must be 1.
+    """
+    enc = str(encoding)
+    if enc.startswith("application/cdr"):
+        data = as_bytes(payload, max_bytes)
+        t, x, y, z, frame = ros_msgs.decode_point_stamped(data)
+        if not math.isfinite(z):
+            raise CodecError("non_finite", "z is not finite")
+        return _position_fields(PositionMsg(t=t, x=x, y=y, frame=frame or "world"))
+    if enc.split(";")[0] not in ("application/json", "text/json"):
+        raise CodecError(
+            "bad_encoding", f"position encoding {enc!r:.60} is neither application/json nor application/cdr"
+        )
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "position", required=False)
+    check_keys(obj, {"t", "x", "y"}, {"v", "sigma", "seq", "frame"}, "position")
+    return _position_fields(
+        PositionMsg(
+            t=obj["t"],
+            x=obj["x"],
+            y=obj["y"],
+            sigma=obj.get("sigma"),
+            seq=obj.get("seq"),
+            frame=obj.get("frame", "world"),
+        )
+    )
+
+
+# ---------------------------------------------------------------------------------------------- belief
+@dataclass(frozen=True, eq=False)
+class BeliefMsg:
+    """Published by the estimator after each accepted measurement: current and one-step predictive belief."""
+
+    current: Belief
+    predicted: Belief
+    seq: int
+    backend: str
+    target_id: str
+
+
+_BELIEF_FIELDS = {"t", "mean", "cov", "q_c", "prev_heading_rad", "min_speed_mps", "backend"}
+
+
+def _belief_to_obj(b: Belief) -> dict[str, Any]:
+    return {
+        "t": float(b.t),
+        "mean": [float(v) for v in b.mean],
+        "cov": [[float(v) for v in row] for row in b.cov],
+        "q_c": float(b.q_c),
+        "prev_heading_rad": float(b.prev_heading_rad),
+        "min_speed_mps": float(b.min_speed_mps),
+        "backend": str(b.backend),
+    }
+
+
+def _belief_from_obj(obj: Any, what: str) -> Belief:
+    if not isinstance(obj, dict):
+        raise CodecError("bad_type", f"{what} must be an object")
+    check_keys(obj, _BELIEF_FIELDS, set(), what)
+    t = as_float(obj["t"], f"{what}.t", MAX_ABS_TIME_S)
+    mean = as_float_array(obj["mean"], (4,), f"{what}.mean", MAX_ABS_COORD_M)
+    cov = as_float_array(obj["cov"], (4, 4), f"{what}.cov")
+    # Symmetric to rounding (smoothers leave last-bit asymmetry), with a non-negative diagonal.
+    if np.any(np.diag(cov) < 0.0):
+        raise CodecError("bad_value", f"{what}.cov has a negative variance")
+    if np.max(np.abs(cov - cov.T)) > 1e-9 * max(1.0, float(np.max(np.abs(cov)))):
+        raise CodecError("bad_value", f"{what}.cov is not symmetric")
+    q_c = as_float(obj["q_c"], f"{what}.q_c", 1e6)
+    min_speed = as_float(obj["min_speed_mps"], f"{what}.min_speed_mps", 1e6)
+    if q_c < 0.0 or min_speed < 0.0:
+        raise CodecError("bad_value", f"{what}: q_c and min_speed_mps must be non-negative")
+    prev = as_float(obj["prev_heading_rad"], f"{what}.prev_heading_rad", 1e6)
+    backend = as_str(obj["backend"], f"{what}.backend", 64)
+    return Belief(
+        t=t, mean=mean, cov=cov, q_c=q_c, prev_heading_rad=prev, min_speed_mps=min_speed, backend=backend
+    )
+
+
+def encode_belief(msg: BeliefMsg) -> bytes:
+    """JSON ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}``."""
+    check_id(msg.target_id, "target_id", allow_wildcard=False)
+    return dump_json(
+        {
+            "v": WIRE_VERSION,
+            "kind": "belief_msg",
+            "target_id": msg.target_id,
+            "seq": as_int(msg.seq, "seq"),
+            "backend": str(msg.backend),
+            "current": _belief_to_obj(msg.current),
+            "predicted": _belief_to_obj(msg.predicted),
+        }
+    )
+
+
+def decode_belief(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> BeliefMsg:
+    """Inverse of ``encode_belief``; ``predicted.t`` must not precede ``current.t``."""
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "belief")
+    check_kind(obj, "belief_msg")
+    check_keys(obj, {"v", "kind", "target_id", "seq", "backend", "current", "predicted"}, set(), "belief")
+    current = _belief_from_obj(obj["current"], "current")
+    predicted = _belief_from_obj(obj["predicted"], "predicted")
+    if predicted.t < current.t:
+        raise CodecError("bad_value", "predicted belief precedes the current one")
+    target_id = check_id(as_str(obj["target_id"], "target_id", 128), "target_id", allow_wildcard=False)
+    return BeliefMsg(
+        current=current,
+        predicted=predicted,
+        seq=as_int(obj["seq"], "seq"),
+        backend=as_str(obj["backend"], "backend", 64),
+        target_id=target_id,
+    )
+
+
+def encode_belief_single(b: Belief) -> bytes:
+    """JSON of one belief (the ``belief/at`` reply): ``{"v", "kind": "belief", ...belief fields}``."""
+    return dump_json({"v": WIRE_VERSION, "kind": "belief", **_belief_to_obj(b)})
+
+
+def decode_belief_single(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> Belief:
+    """Inverse of ``encode_belief_single``."""
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "belief")
+    check_kind(obj, "belief")
+    body = {k: v for k, v in obj.items() if k not in ("v", "kind")}
+    return _belief_from_obj(body, "belief")
+
+
+def encode_odometry_cdr(b: Belief, frame_id: str = "world", child_frame_id: str = "object") -> bytes:
+    """ROS 2 CDR ``nav_msgs/msg/Odometry`` mirror of a belief (layout in ``bridge.ros_msgs``)."""
+    return ros_msgs.encode_odometry(b, frame_id, child_frame_id)
+
+
+# ---------------------------------------------------------------------------------------------- depth
+# Little-endian header: magic, version u16, reserved u16, height u32, width u32, seq i64, t f64,
+# K 9 x f64 (row-major), T_world_cam 16 x f64 (row-major); then height*width float32 depth (row-major).
+_DEPTH_MAGIC = b"MUAD"
+_DEPTH_HEADER = struct.Struct("<4sHHIIqd9d16d")
+MAX_DEPTH_SIDE = 8192
+
+
+def encode_depth(frame: DepthFrame) -> bytes:
+    """Compact binary depth frame (header + float32 depth); ``depth_m`` is stored as float32."""
+    depth = np.asarray(frame.depth_m)
+    if depth.ndim != 2 or not (0 < depth.shape[0] <= MAX_DEPTH_SIDE and 0 < depth.shape[1] <= MAX_DEPTH_SIDE):
+        raise CodecError(
+            "bad_shape", f"depth must be (H, W) with sides in 1..{MAX_DEPTH_SIDE}, got {depth.shape}"
+        )
+    K = np.asarray(frame.K, dtype=float)
+    T = np.asarray(frame.T_world_cam, dtype=float)
+    if K.shape != (3, 3) or T.shape != (4, 4):
+        raise CodecError("bad_shape", f"K must be (3, 3) and T_world_cam (4, 4), got {K.shape} and {T.shape}")
+    header = _DEPTH_HEADER.pack(
+        _DEPTH_MAGIC,
+        WIRE_VERSION,
+        0,
+        depth.shape[0],
+        depth.shape[1],
+        as_int(int(frame.seq), "seq"),
+        as_float(float(frame.t_s), "t_s", MAX_ABS_TIME_S),
+        *K.reshape(9).tolist(),
+        *T.reshape(16).tolist(),
+    )
+    return header + np.ascontiguousarray(depth, dtype="<f4").tobytes()
+
+
+def decode_depth(payload: Any, *, max_bytes: int = MAX_DEPTH_BYTES) -> DepthFrame:
+    """Inverse of ``encode_depth``: checks sizes, a finite pinhole ``K`` and a rigid ``T_world_cam``.
+
+    Depth pixels may be 0, NaN or inf (no return) but never negative.
+    """
+    data = as_bytes(payload, max_bytes)
+    if len(data) < _DEPTH_HEADER.size:
+        raise CodecError("bad_shape", f"depth payload of {len(data)} bytes is shorter than its header")
+    magic, version, _reserved, h, w, seq, t, *rest = _DEPTH_HEADER.unpack_from(data)
+    if magic != _DEPTH_MAGIC:
+        raise CodecError("bad_type", "not a depth frame (bad magic)")
+    if version != WIRE_VERSION:
+        raise CodecError(
+            "bad_version", f"depth frame has wire version {version}, this node speaks {WIRE_VERSION}"
+        )
+    if not (0 < h <= MAX_DEPTH_SIDE and 0 < w <= MAX_DEPTH_SIDE):
+        raise CodecError("bad_shape", f"depth image {h}x{w} outside 1..{MAX_DEPTH_SIDE}")
+    if len(data) != _DEPTH_HEADER.size + 4 * h * w:
+        raise CodecError(
+            "bad_shape",
+            f"depth payload is {len(data)} bytes, a {h}x{w} frame needs {_DEPTH_HEADER.size + 4 * h * w}",
+        )
+    if seq < 0:
+        raise CodecError("out_of_range", "seq must be non-negative")
+    t_s = as_float(t, "t_s", MAX_ABS_TIME_S)
+    K = np.array(rest[:9], dtype=float).reshape(3, 3)
+    T = np.array(rest[9:], dtype=float).reshape(4, 4)
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(T))):
+        raise CodecError("non_finite", "K or T_world_cam is not finite")
+    if not (
+        K[0, 0] > 0
+        and K[1, 1] > 0
+        and np.array_equal(K[2], [0.0, 0.0, 1.0])
+        and K[1, 0] == 0
+        and np.all(np.abs(K) < 1e9)
+    ):
+        raise CodecError("bad_value", "K is not a pinhole intrinsic matrix")
+    R = T[:3, :3]
+    if (
+        np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])) > 1e-6
+        or np.max(np.abs(R @ R.T - np.eye(3))) > 1e-6
+        or np.linalg.det(R) < 0
+        or np.max(np.abs(T[:3, 3])) > MAX_ABS_COORD_M
+    ):
+        raise CodecError("bad_value", "T_world_cam is not a rigid transform")
+    depth = np.frombuffer(data, dtype="<f4", offset=_DEPTH_HEADER.size).reshape(h, w).astype(np.float32)
+    if np.any(depth < 0.0):
+        raise CodecError("bad_value", "depth has negative values")
+    return DepthFrame(t_s=t_s, depth_m=depth, K=K, T_world_cam=T, seq=int(seq))

@@ -1,0 +1,229 @@
+"""Plan request / reply / error codecs (JSON, versioned, strict); re-exported by ``bridge.codecs``.
+
+A reply carries the chosen pose, the expected score, every candidate (base pose, 4x4 camera pose,
+feasibility, score), timing per stage and the degraded flag. Scores may be NaN ("not scored") or
+infinite; JSON has no such numbers, so those travel as the strings ``"nan"``, ``"inf"``, ``"-inf"``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from bridge.errors import CodecError, PlanRemoteError
+from bridge.keys import check_id
+from bridge.wire import (
+    MAX_ABS_COORD_M,
+    MAX_ABS_TIME_S,
+    MAX_JSON_BYTES,
+    WIRE_VERSION,
+    as_bool,
+    as_float,
+    as_float_array,
+    as_int,
+    as_str,
+    check_keys,
+    check_kind,
+    check_version,
+    dump_json,
+    float_or_special,
+    load_json_object,
+    parse_float_or_special,
+)
+from sim.ports import PlanRequest
+
+if TYPE_CHECKING:
+    from planner import Candidate, PlanResult
+
+MAX_PLAN_REPLY_BYTES = 4 * 1024 * 1024
+MAX_CANDIDATES = 4096
+_DEFAULT_POLICIES = ("mc", "mean", "nonpredictive", "tracking", "random")
+
+
+def _policy_names() -> tuple[str, ...]:
+    try:
+        from planner import Policy
+    except ImportError:  # planner not importable (yet): the design.md §5 list
+        return _DEFAULT_POLICIES
+    return tuple(p.value for p in Policy)
+
+
+# ---------------------------------------------------------------------------------------------- request
+def encode_plan_request(req: PlanRequest, episode_id: str) -> bytes:
+    """JSON ``{"v", "kind": "plan_request", "episode_id", "t_s", "dt_s", "robot_pose", "limits", ...}``."""
+    check_id(episode_id, "episode_id", allow_wildcard=False)
+    policy: Any = req.policy
+    policy = getattr(policy, "value", policy)  # a planner.Policy enum or its string
+    return dump_json(
+        {
+            "v": WIRE_VERSION,
+            "kind": "plan_request",
+            "episode_id": episode_id,
+            "t_s": float(req.t_s),
+            "dt_s": float(req.dt_s),
+            "robot_pose": [float(v) for v in req.robot_pose],
+            "limits": [float(v) for v in req.limits],
+            "rng_seed": int(req.rng_seed),
+            "iteration": int(req.iteration),
+            "policy": policy,
+        }
+    )
+
+
+def decode_plan_request(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> tuple[PlanRequest, str]:
+    """``(PlanRequest, episode_id)``; ``dt_s > 0``, limits ``>= 0``, seed in [0, 2^64), known policy/null."""
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "plan request")
+    check_kind(obj, "plan_request")
+    check_keys(
+        obj,
+        {"v", "kind", "episode_id", "t_s", "dt_s", "robot_pose", "limits", "rng_seed", "iteration", "policy"},
+        set(),
+        "plan request",
+    )
+    episode_id = check_id(as_str(obj["episode_id"], "episode_id", 128), "episode_id", allow_wildcard=False)
+    t_s = as_float(obj["t_s"], "t_s", MAX_ABS_TIME_S)
+    dt_s = as_float(obj["dt_s"], "dt_s", 1e6)
+    if dt_s <= 0.0:
+        raise CodecError("bad_value", f"dt_s must be positive, got {dt_s!r}")
+    pose = as_float_array(obj["robot_pose"], (3,), "robot_pose", MAX_ABS_COORD_M)
+    limits = as_float_array(obj["limits"], (2,), "limits", 1e6)
+    if np.any(limits < 0.0):
+        raise CodecError("bad_value", "limits must be non-negative")
+    policy = obj["policy"]
+    if policy is not None:
+        names = _policy_names()
+        if as_str(policy, "policy", 32) not in names:
+            raise CodecError("bad_value", f"policy {policy!r} is not one of {list(names)}")
+    req = PlanRequest(
+        t_s=t_s,
+        dt_s=dt_s,
+        robot_pose=(float(pose[0]), float(pose[1]), float(pose[2])),
+        limits=(float(limits[0]), float(limits[1])),
+        rng_seed=as_int(obj["rng_seed"], "rng_seed", 0, 2**64 - 1),
+        iteration=as_int(obj["iteration"], "iteration"),
+        policy=policy,
+    )
+    return req, episode_id
+
+
+# ---------------------------------------------------------------------------------------------- reply
+def _candidate_to_obj(c: Candidate) -> dict[str, Any]:
+    return {
+        "base_pose": [float(v) for v in c.base_pose],
+        "T_world_cam": [float(v) for v in np.asarray(c.T_world_cam, dtype=float).reshape(16)],
+        "feasible": bool(c.feasible),
+        "score": float_or_special(c.score),
+    }
+
+
+def _candidate_from_obj(obj: Any, what: str) -> Candidate:
+    from planner import Candidate
+
+    if not isinstance(obj, dict):
+        raise CodecError("bad_type", f"{what} must be an object")
+    check_keys(obj, {"base_pose", "T_world_cam", "feasible", "score"}, set(), what)
+    pose = as_float_array(obj["base_pose"], (3,), f"{what}.base_pose", MAX_ABS_COORD_M)
+    T = as_float_array(obj["T_world_cam"], (16,), f"{what}.T_world_cam", MAX_ABS_COORD_M).reshape(4, 4)
+    return Candidate(
+        base_pose=(float(pose[0]), float(pose[1]), float(pose[2])),
+        T_world_cam=T,
+        feasible=as_bool(obj["feasible"], f"{what}.feasible"),
+        score=parse_float_or_special(obj["score"], f"{what}.score"),
+    )
+
+
+def encode_plan_reply(result: PlanResult) -> bytes:
+    """JSON of a ``planner.PlanResult`` (every field; floats exact)."""
+    policy = result.policy.value if hasattr(result.policy, "value") else str(result.policy)
+    return dump_json(
+        {
+            "v": WIRE_VERSION,
+            "kind": "plan_reply",
+            "best": _candidate_to_obj(result.best),
+            "best_index": int(result.best_index),
+            "expected_score": float_or_special(result.expected_score),
+            "candidates": [_candidate_to_obj(c) for c in result.candidates],
+            "timing_ms": {str(k): float(v) for k, v in result.timing_ms.items()},
+            "degraded": bool(result.degraded),
+            "degraded_reason": str(result.degraded_reason),
+            "policy": policy,
+            "n_samples": int(result.n_samples),
+        }
+    )
+
+
+def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) -> PlanResult:
+    """A ``planner.PlanResult``; an error payload raises ``PlanRemoteError`` with the planner's reason."""
+    from planner import PlanResult
+
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "plan reply")
+    if obj.get("kind") == "error":
+        raise PlanRemoteError(_error_reason(obj))
+    check_kind(obj, "plan_reply")
+    check_keys(
+        obj,
+        {
+            "v",
+            "kind",
+            "best",
+            "best_index",
+            "expected_score",
+            "candidates",
+            "timing_ms",
+            "degraded",
+            "degraded_reason",
+            "policy",
+            "n_samples",
+        },
+        set(),
+        "plan reply",
+    )
+    cands = obj["candidates"]
+    if not isinstance(cands, list):
+        raise CodecError("bad_type", "candidates must be a list")
+    if len(cands) > MAX_CANDIDATES:
+        raise CodecError("too_large", f"more than {MAX_CANDIDATES} candidates")
+    candidates = tuple(_candidate_from_obj(c, f"candidates[{i}]") for i, c in enumerate(cands))
+    best_index = as_int(obj["best_index"], "best_index", -1, len(candidates) - 1)
+    timing = obj["timing_ms"]
+    if not isinstance(timing, dict) or len(timing) > 64:
+        raise CodecError("bad_type", "timing_ms must be an object of at most 64 stages")
+    timing_ms = {as_str(k, "timing stage", 64): as_float(v, f"timing_ms.{k}") for k, v in timing.items()}
+    return PlanResult(
+        best=_candidate_from_obj(obj["best"], "best"),
+        best_index=best_index,
+        expected_score=parse_float_or_special(obj["expected_score"], "expected_score"),
+        candidates=candidates,
+        timing_ms=timing_ms,
+        degraded=as_bool(obj["degraded"], "degraded"),
+        degraded_reason=as_str(obj["degraded_reason"], "degraded_reason", 1024),
+        policy=as_str(obj["policy"], "policy", 32),
+        n_samples=as_int(obj["n_samples"], "n_samples"),
+    )
+
+
+# ---------------------------------------------------------------------------------------------- errors
+def encode_error(reason: str) -> bytes:
+    """``{"v", "kind": "error", "reason"}``: a reply instead of a result (also a ``reply_err`` payload)."""
+    return dump_json({"v": WIRE_VERSION, "kind": "error", "reason": str(reason)[:1024]})
+
+
+def encode_plan_error(reason: str) -> bytes:
+    """The planner's error reply; ``decode_plan_reply`` turns it into ``PlanRemoteError(reason)``."""
+    return encode_error(reason)
+
+
+def _error_reason(obj: dict[str, Any]) -> str:
+    check_keys(obj, {"v", "kind", "reason"}, set(), "error reply")
+    return as_str(obj["reason"], "reason", 1024)
+
+
+def decode_error(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> str:
+    """The reason of an error payload (``CodecError`` if the payload is not one)."""
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "error reply")
+    check_kind(obj, "error")
+    return _error_reason(obj)
