@@ -1,0 +1,107 @@
+"""Ground-truth object point cloud: depth views every 15° at the candidate stand-off, merged in the object
+frame.
+
+Paper Sec. "Experimental Goals and Metrics": the ground truth merges depth observations from
+robot-accessible viewpoints uniformly spaced around the object. Here: ``n_views`` (24) robot poses on a
+circle of radius ``r_off_m`` (1.7 m) around the object at the identity pose, each facing the object's
+origin, rendered noise-free with the episode's camera. The result is cached on disk (``.npz``) keyed by
+the normalised mesh, the camera and the view geometry, so every run and every worker process reuses it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from mapping.camera import Camera
+from mapping.geometry import transform_points
+from sim.meshes import TargetMesh
+from sim.render import T_world_cam_of
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CACHE_DIR = Path("~/.cache/mua-nbv")
+_CACHE_VERSION = 1
+
+
+def backproject_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
+    """Camera-frame points (n, 3) of the valid (> 0, finite) pixels of ``depth_m`` (H, W)."""
+    v, u = np.nonzero(np.isfinite(depth_m) & (depth_m > 0.0))
+    z = depth_m[v, u].astype(np.float64)
+    return np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], axis=1)
+
+
+def gt_view_poses(n_views: int, r_off_m: float) -> list[tuple[float, float, float]]:
+    """Robot base poses (x, y, yaw) every 360/n_views degrees on a circle, each facing the origin."""
+    poses = []
+    for i in range(n_views):
+        a = 2.0 * math.pi * i / n_views
+        poses.append((r_off_m * math.cos(a), r_off_m * math.sin(a), math.atan2(-math.sin(a), -math.cos(a))))
+    return poses
+
+
+def cache_key(target: TargetMesh, camera: Camera, n_views: int, r_off_m: float) -> str:
+    """Stable key of one ground truth (mesh content, camera, view geometry, format version)."""
+    spec = {
+        "v": _CACHE_VERSION,
+        "mesh": target.digest,
+        "camera": dataclasses.asdict(camera),
+        "n_views": n_views,
+        "r_off_m": round(r_off_m, 9),
+    }
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def render_ground_truth(
+    target: TargetMesh, camera: Camera, n_views: int = 24, r_off_m: float = 1.7
+) -> np.ndarray:
+    """Merged object-frame points (n, 3) float32 from ``n_views`` noise-free depth views around the object."""
+    from sim.world import World
+
+    clouds = []
+    with World(target, camera) as world:
+        world.set_object_pose(0.0, 0.0, 0.0)  # object frame = world frame
+        for pose in gt_view_poses(n_views, r_off_m):
+            T_world_cam = T_world_cam_of(pose, camera)
+            depth = world.render_depth(T_world_cam)
+            clouds.append(transform_points(T_world_cam, backproject_depth(depth, camera)))
+    return np.concatenate(clouds, axis=0).astype(np.float32)
+
+
+def load_ground_truth(
+    target: TargetMesh,
+    camera: Camera,
+    *,
+    n_views: int = 24,
+    r_off_m: float = 1.7,
+    cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
+) -> tuple[np.ndarray, bool]:
+    """Ground-truth points (n, 3) in the object frame and whether they came from the cache.
+
+    ``cache_dir=None`` disables the cache. Writes are atomic (temp file + rename) because several
+    worker processes may fill the same cache at once.
+    """
+    if cache_dir is None:
+        return render_ground_truth(target, camera, n_views, r_off_m), False
+    directory = Path(cache_dir).expanduser()
+    path = directory / f"gt-{cache_key(target, camera, n_views, r_off_m)}.npz"
+    if path.is_file():
+        try:
+            with np.load(path) as data:
+                return data["points"], True
+        except (OSError, KeyError, ValueError) as exc:
+            log.warning("ground-truth cache %s unreadable (%s); re-rendering", path, exc)
+    points = render_ground_truth(target, camera, n_views, r_off_m)
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, points=points, target=np.array(target.name))
+    os.replace(tmp, path)
+    log.info("ground truth for %s: %d points cached at %s", target.name, len(points), path)
+    return points, False

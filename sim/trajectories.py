@@ -1,0 +1,226 @@
+"""Object trajectories on the ground plane: state (x, y, vx, vy, yaw) at any time t (s).
+
+The object moves at a constant nominal speed ``step_m / dt_s`` (≈ 0.5 m per planning step by default)
+with its yaw tangent to the path. Geometric paths (``line``, ``circle``, ``figure8``, ``wiggle``,
+``s_curve``) are parametrised by arc length, so the distance travelled per step is exactly ``step_m``;
+they pass through the origin at t = 0 and extend naturally to negative times (bootstrap measurements).
+``cv_random`` is a seeded sample of the white-noise-on-acceleration prior with spectral density ``q_c``
+(the motion model the estimator assumes), with a weak pull back to the nominal speed and into a disc
+arena so that long episodes stay plausible.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+
+from estimator.motion import process_noise
+from sim.errors import SimConfigError
+
+TrajectoryKind = Literal["cv_random", "circle", "figure8", "line", "wiggle", "s_curve"]
+TRAJECTORY_KINDS: tuple[str, ...] = ("cv_random", "circle", "figure8", "line", "wiggle", "s_curve")
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Which path and its shape. Lengths in m, times in s; ``q_c`` only drives ``cv_random``."""
+
+    kind: TrajectoryKind = "cv_random"
+    step_m: float = 0.5
+    dt_s: float = 1.0
+    q_c: float = 0.01
+    radius_m: float = 2.5
+    amplitude_m: float = 0.6
+    wavelength_m: float = 4.5
+    arena_radius_m: float = 6.0
+    speed_gain: float = 0.5
+    cv_dt_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.kind not in TRAJECTORY_KINDS:
+            raise SimConfigError(
+                f"trajectory.kind: expected one of {list(TRAJECTORY_KINDS)}, got {self.kind!r}"
+            )
+        for name in (
+            "step_m",
+            "dt_s",
+            "radius_m",
+            "amplitude_m",
+            "wavelength_m",
+            "arena_radius_m",
+            "cv_dt_s",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise SimConfigError(f"trajectory.{name}: must be a positive number, got {value!r}")
+        if not (math.isfinite(self.q_c) and self.q_c >= 0.0) or not (self.speed_gain >= 0.0):
+            raise SimConfigError("trajectory.q_c and trajectory.speed_gain must be >= 0")
+
+    @property
+    def speed_mps(self) -> float:
+        return self.step_m / self.dt_s
+
+
+class Trajectory(Protocol):
+    """A planar object motion."""
+
+    kind: str
+
+    def state(self, t_s: float) -> np.ndarray:
+        """(x_m, y_m, vx_mps, vy_mps, yaw_rad) at ``t_s``, shape (5,)."""
+        ...
+
+
+class ArcLengthPath:
+    """A smooth parametric curve ``c(u)`` travelled at constant speed (numeric arc-length inversion)."""
+
+    def __init__(
+        self,
+        kind: str,
+        curve: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+        speed_mps: float,
+        t_range_s: tuple[float, float],
+        du: float = 1e-3,
+    ) -> None:
+        self.kind = kind
+        self.speed_mps = speed_mps
+        self._curve = curve
+        s_lo, s_hi = speed_mps * t_range_s[0], speed_mps * t_range_s[1]
+        # Grow the parameter table until it covers the arc-length range needed (|c'| is bounded below).
+        span = max(abs(s_lo), abs(s_hi), 1.0)
+        while True:
+            u = np.arange(-span, span + du, du)
+            _, d = curve(u)
+            ds = np.hypot(d[:, 0], d[:, 1])
+            s = np.concatenate([[0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * du)])
+            s -= np.interp(0.0, u, s)
+            if s[0] <= s_lo and s[-1] >= s_hi:
+                break
+            span *= 2.0
+        self._u, self._s = u, s
+
+    def state(self, t_s: float) -> np.ndarray:
+        u = np.interp(self.speed_mps * float(t_s), self._s, self._u)
+        p, d = self._curve(np.array([u]))
+        tangent = d[0] / np.hypot(d[0, 0], d[0, 1])
+        v = self.speed_mps * tangent
+        return np.array([p[0, 0], p[0, 1], v[0], v[1], math.atan2(tangent[1], tangent[0])])
+
+
+def _line(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.stack([u, np.zeros_like(u)], 1), np.stack([np.ones_like(u), np.zeros_like(u)], 1)
+
+
+def _circle(r: float) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    def c(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = u / r
+        return (np.stack([r * np.sin(a), r * (1.0 - np.cos(a))], 1), np.stack([np.cos(a), np.sin(a)], 1))
+
+    return c
+
+
+def _figure8(a: float) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    # Lemniscate of Gerono, parameter scaled so u is roughly arc length: c'(u) never vanishes.
+    def c(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w = u / a
+        return (
+            np.stack([a * np.sin(w), 0.5 * a * np.sin(2 * w)], 1),
+            np.stack([np.cos(w), np.cos(2 * w)], 1),
+        )
+
+    return c
+
+
+def _sine(amplitude: float, wavelength: float) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    k = 2.0 * math.pi / wavelength
+
+    def c(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (
+            np.stack([u, amplitude * np.sin(k * u)], 1),
+            np.stack([np.ones_like(u), amplitude * k * np.cos(k * u)], 1),
+        )
+
+    return c
+
+
+class CvRandomPath:
+    """A seeded WNOA sample path (exact discretisation on a fine grid), Hermite-interpolated in time."""
+
+    kind = "cv_random"
+
+    def __init__(
+        self, cfg: TrajectoryConfig, rng: np.random.Generator, t_range_s: tuple[float, float]
+    ) -> None:
+        h = cfg.cv_dt_s
+        n = math.ceil((t_range_s[1] - t_range_s[0]) / h) + 2
+        self._t0, self._h = float(t_range_s[0]), h
+        heading = float(rng.uniform(-math.pi, math.pi))
+        v0 = cfg.speed_mps
+        # Start where a straight path would put the object so that t = 0 is near the arena centre.
+        x = np.array([v0 * math.cos(heading), v0 * math.sin(heading)] * 2) * np.array(
+            [self._t0, self._t0, 1, 1]
+        )
+        w, vecs = np.linalg.eigh(process_noise(h, cfg.q_c))
+        root = vecs * np.sqrt(np.clip(w, 0.0, None))
+        states = np.empty((n, 4))
+        states[0] = x
+        for i in range(1, n):
+            p, v = x[:2], x[2:]
+            speed = float(np.hypot(*v))
+            # Deterministic drift (why: a pure random walk in velocity drifts far from the nominal
+            # ≈0.5 m/step and out of any arena within a few episodes' lengths).
+            acc = np.zeros(2)
+            if speed > 1e-9:
+                acc -= cfg.speed_gain * (speed - v0) * v / speed
+            r = float(np.hypot(*p))
+            if r > cfg.arena_radius_m:
+                acc -= cfg.speed_gain * (r - cfg.arena_radius_m) * p / r
+            x = np.concatenate([p + v * h + 0.5 * acc * h * h, v + acc * h]) + root @ rng.standard_normal(4)
+            states[i] = x
+        # Shift so that the state at t = 0 sits at the origin (like the geometric paths).
+        i0 = -self._t0 / h
+        lo = math.floor(i0)
+        frac = i0 - lo
+        states[:, :2] -= (1 - frac) * states[lo, :2] + frac * states[min(lo + 1, n - 1), :2]
+        self._states = states
+        self._prev_yaw = heading
+
+    def state(self, t_s: float) -> np.ndarray:
+        f = (float(t_s) - self._t0) / self._h
+        i = int(np.clip(math.floor(f), 0, len(self._states) - 2))
+        s = float(np.clip(f - i, 0.0, 1.0))
+        a, b = self._states[i], self._states[i + 1]
+        h = self._h
+        # Cubic Hermite in position with the velocities as tangents; velocity linear (WNOA-consistent).
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        p = h00 * a[:2] + h10 * h * a[2:] + h01 * b[:2] + h11 * h * b[2:]
+        v = (1 - s) * a[2:] + s * b[2:]
+        yaw = math.atan2(v[1], v[0]) if np.hypot(*v) > 1e-6 else self._prev_yaw
+        return np.array([p[0], p[1], v[0], v[1], yaw])
+
+
+def make_trajectory(
+    cfg: TrajectoryConfig,
+    rng: np.random.Generator | None = None,
+    t_range_s: tuple[float, float] = (-10.0, 60.0),
+) -> Trajectory:
+    """Build the configured trajectory, valid for times in ``t_range_s`` (cv_random needs ``rng``)."""
+    if not t_range_s[0] < 0.0 < t_range_s[1]:
+        raise SimConfigError(f"trajectory time range must contain 0, got {t_range_s}")
+    v = cfg.speed_mps
+    if cfg.kind == "cv_random":
+        if rng is None:
+            raise SimConfigError("trajectory.kind = cv_random needs an explicit np.random.Generator")
+        return CvRandomPath(cfg, rng, t_range_s)
+    curves = {
+        "line": _line,
+        "circle": _circle(cfg.radius_m),
+        "figure8": _figure8(cfg.radius_m),
+        "wiggle": _sine(0.5 * cfg.amplitude_m, cfg.wavelength_m / 3.0),
+        "s_curve": _sine(cfg.amplitude_m, cfg.wavelength_m),
+    }
+    return ArcLengthPath(cfg.kind, curves[cfg.kind], v, t_range_s)
