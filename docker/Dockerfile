@@ -1,0 +1,28 @@
+# One image for every mua-nbv service; the command picks the service:
+#   docker run --rm --network host mua-nbv estimator --listen tcp/0.0.0.0:7447
+#   docker run --rm --network host mua-nbv planner   --listen tcp/0.0.0.0:7448 --connect tcp/HOST_A:7447
+# Build from the repository root:  docker build -f docker/Dockerfile -t mua-nbv .
+FROM python:3.11-slim-bookworm
+
+# open3d-cpu needs these four at import time (pitfalls.md); iproute2 only for the netns tests.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 \
+ && rm -rf /var/lib/apt/lists/*
+
+ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+WORKDIR /opt/mua-nbv
+COPY pyproject.toml constraints.txt README.md ./
+COPY estimator ./estimator
+COPY mapping ./mapping
+COPY planner ./planner
+COPY bridge ./bridge
+COPY sim ./sim
+RUN pip install -c constraints.txt . \
+ && useradd --create-home --uid 1000 mua
+USER mua
+WORKDIR /home/mua
+
+# Zenoh default port; each service is given its own with --listen.
+EXPOSE 7447/tcp
+ENTRYPOINT ["mua-nbv"]
+CMD ["--help"]
