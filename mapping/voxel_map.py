@@ -1,0 +1,288 @@
+"""Object-centric bounded voxel map: unknown / free / occupied labels, depth fusion, frontier.
+
+The grid is a box in the object frame: x and y symmetric about the object origin (``half_extent_xy``,
+rounded up to whole voxels, so the box may reach up to one voxel further), z from ``z_min`` upwards to
+at least ``z_max``. ``origin`` is its minimum corner; voxel (i, j, k) spans
+``origin + [i, i+1) * resolution`` etc. and its centre is ``origin + (i + 0.5) * resolution``.
+
+Evidence rule (clamped log-odds, as OctoMap): every voxel keeps a log-odds value and an "observed"
+flag. A frame adds ``log_odds_hit`` to voxels containing a returned point and ``log_odds_miss`` to
+voxels it sees through (``mapping.fusion.frame_evidence``), at most one step per voxel per frame (hits
+win), clamped to ``[log_odds_min, log_odds_max]``. Label: UNKNOWN if never observed, else OCCUPIED if
+log-odds > 0, else FREE. With the defaults (+0.85 / -0.4) a voxel hit once survives two frames that
+see through it, so one noisy frame cannot erase a surface; a voxel hit by many frames needs many more.
+Because each frame moves each voxel one step in one direction, fusing a frame into a fresh map twice
+gives the same labels as fusing it once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import IntEnum
+
+import numpy as np
+
+from mapping.errors import InvalidInputError
+from mapping.frontier import FRONTIER_RULES, FrontierRule, frontier_mask
+from mapping.fusion import check_depth, check_intrinsics, frame_evidence
+from mapping.geometry import check_rigid
+
+#: A grid larger than this is almost certainly a unit mistake (e.g. resolution in mm).
+MAX_VOXELS = 50_000_000
+
+
+class Label(IntEnum):
+    """Voxel labels stored in ``VoxelMap.labels``."""
+
+    UNKNOWN = 0
+    FREE = 1
+    OCCUPIED = 2
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """Grid geometry (m), frontier rule, sensor range (m) and the log-odds evidence parameters."""
+
+    resolution: float = 0.03
+    half_extent_xy: float = 0.8
+    z_min: float = 0.02
+    z_max: float = 1.3
+    frontier_rule: FrontierRule = "boundary"
+    max_range_m: float = 2.5
+    log_odds_hit: float = 0.85
+    log_odds_miss: float = -0.4
+    log_odds_min: float = -2.0
+    log_odds_max: float = 3.5
+    #: A voxel is seen through only if its centre is this many voxels in front of the surface.
+    surface_margin_vox: float = 0.5
+
+    def __post_init__(self) -> None:
+        finite = (self.resolution, self.half_extent_xy, self.z_min, self.z_max, self.max_range_m)
+        if not all(math.isfinite(v) for v in finite):
+            raise InvalidInputError("map geometry and max_range_m must be finite")
+        if self.resolution <= 0.0:
+            raise InvalidInputError(f"resolution must be positive, got {self.resolution}")
+        if self.half_extent_xy <= 0.0 or self.z_max <= self.z_min:
+            raise InvalidInputError("need half_extent_xy > 0 and z_max > z_min")
+        if self.frontier_rule not in FRONTIER_RULES:
+            raise InvalidInputError(
+                f"unknown frontier rule {self.frontier_rule!r} (known: {', '.join(FRONTIER_RULES)})"
+            )
+        if self.max_range_m <= 0.0:
+            raise InvalidInputError(f"max_range_m must be positive, got {self.max_range_m}")
+        if not (self.log_odds_min < 0.0 < self.log_odds_max):
+            raise InvalidInputError("need log_odds_min < 0 < log_odds_max")
+        if not (0.0 < self.log_odds_hit <= self.log_odds_max and self.log_odds_min <= self.log_odds_miss < 0):
+            raise InvalidInputError(
+                "need 0 < log_odds_hit <= log_odds_max and log_odds_min <= log_odds_miss < 0"
+            )
+        if not (math.isfinite(self.surface_margin_vox) and self.surface_margin_vox >= 0.0):
+            raise InvalidInputError("surface_margin_vox must be finite and >= 0")
+        if math.prod(self.shape) > MAX_VOXELS:
+            raise InvalidInputError(f"grid {self.shape} exceeds {MAX_VOXELS} voxels (check the units)")
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Voxels per axis (nx, ny, nz); a tiny tolerance keeps exact multiples from rounding up."""
+        nxy = max(1, math.ceil(2.0 * self.half_extent_xy / self.resolution - 1e-9))
+        nz = max(1, math.ceil((self.z_max - self.z_min) / self.resolution - 1e-9))
+        return (nxy, nxy, nz)
+
+
+@dataclass(frozen=True)
+class IntegrateStats:
+    """What one ``VoxelMap.integrate`` call changed."""
+
+    newly_occupied: int
+    newly_free: int
+    points_used: int
+    points_total: int
+    voxels_hit: int
+    voxels_seen_through: int
+
+
+class VoxelMap:
+    """Bounded object-centric voxel grid fused from depth frames (see the module docstring)."""
+
+    def __init__(
+        self,
+        resolution: float = 0.03,
+        half_extent_xy: float = 0.8,
+        z_min: float = 0.02,
+        z_max: float = 1.3,
+        *,
+        frontier_rule: FrontierRule = "boundary",
+        max_range_m: float = 2.5,
+        log_odds_hit: float = 0.85,
+        log_odds_miss: float = -0.4,
+        log_odds_min: float = -2.0,
+        log_odds_max: float = 3.5,
+        surface_margin_vox: float = 0.5,
+    ) -> None:
+        cfg = MapConfig(
+            resolution=resolution,
+            half_extent_xy=half_extent_xy,
+            z_min=z_min,
+            z_max=z_max,
+            frontier_rule=frontier_rule,
+            max_range_m=max_range_m,
+            log_odds_hit=log_odds_hit,
+            log_odds_miss=log_odds_miss,
+            log_odds_min=log_odds_min,
+            log_odds_max=log_odds_max,
+            surface_margin_vox=surface_margin_vox,
+        )
+        self._setup(cfg)
+
+    @classmethod
+    def from_config(cls, cfg: MapConfig) -> VoxelMap:
+        """A fresh map with the settings of ``cfg``."""
+        if not isinstance(cfg, MapConfig):
+            raise InvalidInputError(f"expected a MapConfig, got {type(cfg).__name__}")
+        m = cls.__new__(cls)
+        m._setup(cfg)
+        return m
+
+    def _setup(self, cfg: MapConfig) -> None:
+        self.config = cfg
+        self.resolution = float(cfg.resolution)
+        self.shape: tuple[int, int, int] = cfg.shape
+        nx, ny, _ = self.shape
+        self.origin = np.array([-nx * self.resolution / 2.0, -ny * self.resolution / 2.0, cfg.z_min])
+        self.origin.flags.writeable = False
+        axes = [self.origin[a] + (np.arange(n) + 0.5) * self.resolution for a, n in enumerate(self.shape)]
+        grid = np.meshgrid(*axes, indexing="ij")
+        # Flat C-order centres, reused by every frame's projection test.
+        self._centers_flat = np.column_stack([g.ravel() for g in grid])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: all voxels back to UNKNOWN."""
+        n = math.prod(self.shape)
+        self._log_odds = np.zeros(n, dtype=np.float32)
+        self._observed = np.zeros(n, dtype=bool)
+        self._labels = np.zeros(n, dtype=np.uint8)
+        self.n_frames = 0
+
+    def copy(self) -> VoxelMap:
+        """An independent copy (same config and evidence)."""
+        return self._copy_with(self.config)
+
+    def with_frontier_rule(self, rule: FrontierRule) -> VoxelMap:
+        """A copy of this map (same evidence) whose ``frontier()`` uses ``rule``."""
+        return self._copy_with(replace(self.config, frontier_rule=rule))
+
+    def _copy_with(self, cfg: MapConfig) -> VoxelMap:
+        m = VoxelMap.from_config(cfg)
+        m._log_odds = self._log_odds.copy()
+        m._observed = self._observed.copy()
+        m._labels = self._labels.copy()
+        m.n_frames = self.n_frames
+        return m
+
+    # ------------------------------------------------------------------ fusion
+    def integrate(self, depth: np.ndarray, K: np.ndarray, T_obj_cam: np.ndarray) -> IntegrateStats:
+        """Fuse one depth frame (H, W) z-depth in m, intrinsics K (3, 3), optical pose T_obj_cam (4, 4).
+
+        Bad input raises ``InvalidInputError`` before anything changes.
+        """
+        depth = check_depth(depth)
+        K = check_intrinsics(K)
+        T_obj_cam = check_rigid(T_obj_cam, "T_obj_cam")
+        cfg = self.config
+        ev = frame_evidence(
+            depth,
+            K,
+            T_obj_cam,
+            self._centers_flat,
+            self.origin,
+            self.resolution,
+            self.shape,
+            cfg.max_range_m,
+            cfg.surface_margin_vox * self.resolution,
+        )
+        touched = np.concatenate((ev.hit, ev.miss))
+        before = self._labels[touched]
+        lo = self._log_odds
+        lo[ev.hit] = np.minimum(lo[ev.hit] + np.float32(cfg.log_odds_hit), np.float32(cfg.log_odds_max))
+        lo[ev.miss] = np.maximum(lo[ev.miss] + np.float32(cfg.log_odds_miss), np.float32(cfg.log_odds_min))
+        self._observed[touched] = True
+        after = np.where(lo[touched] > 0.0, np.uint8(Label.OCCUPIED), np.uint8(Label.FREE))
+        self._labels[touched] = after
+        self.n_frames += 1
+        changed = before != after
+        return IntegrateStats(
+            newly_occupied=int(np.count_nonzero(changed & (after == Label.OCCUPIED))),
+            newly_free=int(np.count_nonzero(changed & (after == Label.FREE))),
+            points_used=ev.points_used,
+            points_total=ev.points_total,
+            voxels_hit=len(ev.hit),
+            voxels_seen_through=len(ev.miss),
+        )
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def labels(self) -> np.ndarray:
+        """Read-only (nx, ny, nz) uint8 grid of ``Label`` values."""
+        view = self._labels.reshape(self.shape).view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def log_odds(self) -> np.ndarray:
+        """Read-only (nx, ny, nz) float32 evidence grid (0 where never observed)."""
+        view = self._log_odds.reshape(self.shape).view()
+        view.flags.writeable = False
+        return view
+
+    def index_to_center(self, indices: np.ndarray) -> np.ndarray:
+        """Voxel centres (M, 3) in the object frame of integer indices (M, 3)."""
+        return self.origin + (np.asarray(indices, dtype=float) + 0.5) * self.resolution
+
+    def centers(self, label: Label | int) -> np.ndarray:
+        """Centres (M, 3) in the object frame of the voxels labelled ``label``, C order of (i, j, k)."""
+        if int(label) not in {int(v) for v in Label}:
+            raise InvalidInputError(f"unknown label {label!r}")
+        return self._centers_flat[self._labels == int(label)].copy()
+
+    def frontier_mask(self) -> np.ndarray:
+        """Boolean (nx, ny, nz) frontier mask under the configured rule."""
+        return frontier_mask(self.labels, self.config.frontier_rule)
+
+    def frontier(self) -> np.ndarray:
+        """Frontier voxel centres (M, 3) in the object frame, C order of (i, j, k)."""
+        return self._centers_flat[self.frontier_mask().ravel()].copy()
+
+    def point_to_index(self, points: np.ndarray) -> np.ndarray:
+        """Integer voxel indices (M, 3) of object-frame points (M, 3); NOT clipped to the grid.
+
+        Use ``in_bounds`` before indexing ``labels`` (a negative index would silently wrap around).
+        """
+        p = np.asarray(points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+            raise InvalidInputError(f"points must be a finite (M, 3) array, got shape {p.shape}")
+        return np.floor((p - self.origin) / self.resolution).astype(np.int64)
+
+    def in_bounds(self, indices: np.ndarray) -> np.ndarray:
+        """(M,) bool: which integer indices (M, 3) lie inside the grid."""
+        idx = np.asarray(indices)
+        return np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
+
+    def label_at(self, points: np.ndarray) -> np.ndarray:
+        """(M,) uint8 labels of object-frame points (M, 3); UNKNOWN outside the grid."""
+        idx = self.point_to_index(points)
+        ok = self.in_bounds(idx)
+        out = np.zeros(len(idx), dtype=np.uint8)
+        out[ok] = self.labels[tuple(idx[ok].T)]
+        return out
+
+    def count(self, label: Label | int) -> int:
+        """Number of voxels labelled ``label``."""
+        return int(np.count_nonzero(self._labels == int(label)))
+
+    def __repr__(self) -> str:
+        return (
+            f"VoxelMap(shape={self.shape}, resolution={self.resolution}, frames={self.n_frames}, "
+            f"occupied={self.count(Label.OCCUPIED)}, free={self.count(Label.FREE)})"
+        )
