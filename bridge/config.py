@@ -76,28 +76,30 @@ class ZenohSettings:
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """The Zenoh flags every command shares (defaults None so that only given flags override)."""
+    """The Zenoh flags every command shares (an omitted flag leaves no attribute: given flags override)."""
     g = parser.add_argument_group("zenoh")
     g.add_argument(
         "--listen",
         action="append",
         metavar="EP",
-        default=None,
+        default=argparse.SUPPRESS,
         help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
     )
     g.add_argument(
         "--connect",
         action="append",
         metavar="EP",
-        default=None,
+        default=argparse.SUPPRESS,
         help="endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
     )
-    g.add_argument("--mode", choices=MODES, default=None, help="zenoh session mode (default: peer)")
-    g.add_argument("--prefix", default=None, help="key-expression prefix (default: mua)")
+    g.add_argument(
+        "--mode", choices=MODES, default=argparse.SUPPRESS, help="zenoh session mode (default: peer)"
+    )
+    g.add_argument("--prefix", default=argparse.SUPPRESS, help="key-expression prefix (default: mua)")
     g.add_argument(
         "--zenoh-config",
         metavar="FILE.toml",
-        default=None,
+        default=argparse.SUPPRESS,
         help="TOML file with a [zenoh] table of ZenohSettings fields; flags override it",
     )
 
