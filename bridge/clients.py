@@ -1,0 +1,353 @@
+"""Zenoh implementations of the episode ports (``sim.ports.EstimatorPort`` / ``PlannerPort``).
+
+The episode loop cannot tell them from the in-process ports: same calls, same results (bit-exact
+floats on the wire). What only a network has is handled here:
+
+- a publisher waits until the service's subscriber is matched before its first sample, so nothing
+  sent while the service is still starting is lost;
+- ``update`` waits for the belief with exactly the measurement's ``t`` on the belief stream (timeout,
+  clear error). While the estimator is lost (liveliness) it answers from the last belief predicted to
+  ``t`` and logs it; when an estimator (re)appears, every measurement of the episode is sent again in
+  order, so a restarted estimator rebuilds the track;
+- ``plan`` queries with a timeout and retries, and raises ``PlanTimeoutError`` after the last one. When
+  a planner (re)appears, the episode's frames are sent again so a restarted planner rebuilds its map.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from bridge.errors import BridgeError, CodecError
+from bridge.keys import Keys
+
+if TYPE_CHECKING:
+    import numpy as np
+    import zenoh
+
+    from estimator.belief import Belief
+    from planner import PlanResult
+    from sim.ports import DepthFrame, PlanRequest
+
+log = logging.getLogger(__name__)
+
+
+class BridgeTimeoutError(BridgeError, TimeoutError):
+    """A service did not answer in time."""
+
+
+class EstimatorTimeoutError(BridgeTimeoutError):
+    """No belief came back for a measurement."""
+
+
+class PlanTimeoutError(BridgeTimeoutError):
+    """The plan query had no answer after every retry."""
+
+
+class Presence:
+    """Liveliness of one kind of node (``alive/{node}/*``): alive now, and a generation counter that
+    increases whenever a node appears, so callers can tell a restarted service from the same one."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, node: str) -> None:
+        import zenoh
+
+        self.node = node
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._alive: set[str] = set()
+        self.generation = 0
+        self._put_kind = zenoh.SampleKind.PUT
+        self._sub = session.liveliness().declare_subscriber(keys.alive(node, "*"), self._on_sample, history=True)
+        # The history arrives asynchronously; asking once synchronously makes ``alive`` and
+        # ``generation`` settled when the constructor returns (a key already seen does not count twice).
+        for reply in session.liveliness().get(keys.alive(node, "*"), timeout=1.0):
+            if reply.ok is not None:
+                self._on_sample(reply.ok)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Callback: only record and notify.
+        with self._cond:
+            key = str(sample.key_expr)
+            if sample.kind == self._put_kind:
+                if key not in self._alive:
+                    self.generation += 1
+                self._alive.add(key)
+            else:
+                self._alive.discard(key)
+            self._cond.notify_all()
+
+    @property
+    def alive(self) -> bool:
+        with self._lock:
+            return bool(self._alive)
+
+    def wait_alive(self, timeout_s: float) -> bool:
+        """True once at least one node of this kind is alive (False after ``timeout_s``)."""
+        with self._cond:
+            return self._cond.wait_for(lambda: bool(self._alive), timeout=timeout_s)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def _wait_matched(publisher: zenoh.Publisher, timeout_s: float) -> bool:
+    """Wait until a subscriber matches ``publisher`` (True) or ``timeout_s`` passes (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if publisher.matching_status.matching:
+            return True
+        time.sleep(0.01)
+    return publisher.matching_status.matching
+
+
+@dataclass
+class _Episode:
+    target_id: str
+    publisher: Any
+    subscriber: Any
+    beliefs: queue.Queue[Any] = field(default_factory=queue.Queue)
+    measurements: list[bytes] = field(default_factory=list)
+    generation: int = 0
+    last: Belief | None = None
+    seq: int = 0
+
+
+class ZenohEstimatorPort:
+    """``EstimatorPort`` over Zenoh: measurements out on ``position``, beliefs back on ``belief``."""
+
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, target_id: str = "target0", *, timeout_s: float = 5.0,
+        match_timeout_s: float = 10.0, sigma_m: float | None = None,
+    ) -> None:
+        self.session = session
+        self.keys = keys
+        self.timeout_s = timeout_s
+        self.match_timeout_s = match_timeout_s
+        self.sigma_m = sigma_m
+        self.presence = Presence(session, keys, "estimator")
+        self.fallbacks = 0  # beliefs answered locally while the estimator was lost
+        self._ep: _Episode | None = None
+        self.start_episode(target_id)
+
+    def start_episode(self, episode_id: str) -> None:
+        self._close_episode()
+        from bridge.codecs import POSITION_JSON_ENCODING
+
+        pub = self.session.declare_publisher(self.keys.position(episode_id), encoding=POSITION_JSON_ENCODING)
+        ep = _Episode(target_id=episode_id, publisher=pub, subscriber=None, generation=self.presence.generation)
+        ep.subscriber = self.session.declare_subscriber(self.keys.belief(episode_id), ep.beliefs.put)
+        self._ep = ep
+
+    def update(self, t_s: float, xy: np.ndarray, sigma_m: float | None = None) -> Belief:
+        from bridge.codecs import PositionMsg, encode_position
+
+        ep = self._episode()
+        sigma = self.sigma_m if sigma_m is None else sigma_m
+        msg = PositionMsg(t=float(t_s), x=float(xy[0]), y=float(xy[1]), sigma=None if sigma is None else float(sigma),
+                          seq=ep.seq, frame="world")
+        ep.seq += 1
+        payload = encode_position(msg)
+        ep.measurements.append(payload)
+        if not self.presence.alive:
+            return self._fallback(ep, t_s, "estimator lost")
+        if ep.generation != self.presence.generation:
+            # A (re)started estimator: resend the whole episode so it rebuilds the track.
+            log.warning("estimator (re)appeared: resending %d measurements of %s", len(ep.measurements), ep.target_id)
+            ep.generation = self.presence.generation
+            to_send = list(ep.measurements)
+        else:
+            to_send = [payload]
+        if not _wait_matched(ep.publisher, self.match_timeout_s):
+            raise EstimatorTimeoutError(
+                f"no estimator subscribes to {self.keys.position(ep.target_id)} after {self.match_timeout_s:.1f} s")
+        for p in to_send:
+            ep.publisher.put(p)
+        belief = self._wait_belief(ep, float(t_s))
+        if belief is None:
+            if not self.presence.alive:
+                return self._fallback(ep, t_s, "estimator lost while waiting")
+            raise EstimatorTimeoutError(
+                f"no belief for target {ep.target_id} at t={t_s!r} within {self.timeout_s:.1f} s "
+                f"(estimator alive but silent)")
+        ep.last = belief
+        return belief
+
+    def belief_at(self, t_s: float) -> Belief:
+        from bridge.codecs import decode_belief_single
+
+        ep = self._episode()
+        reason = "no reply"
+        if self.presence.alive:
+            selector = f"{self.keys.belief_at(ep.target_id)}?t={float(t_s)!r}"
+            for reply in self.session.get(selector, timeout=self.timeout_s):
+                if reply.ok is not None:
+                    return decode_belief_single(reply.ok.payload.to_bytes())
+                if reply.err is not None:
+                    reason = reply.err.payload.to_bytes().decode("utf-8", "replace")[:200]
+        else:
+            reason = "estimator lost"
+        if ep.last is not None and not self.presence.alive:
+            return self._fallback(ep, t_s, reason)
+        raise EstimatorTimeoutError(f"belief of {ep.target_id} at t={t_s!r} unavailable: {reason}")
+
+    def close(self) -> None:
+        self._close_episode()
+        self.presence.close()
+
+    # -- internals -----------------------------------------------------------------------------------
+    def _episode(self) -> _Episode:
+        if self._ep is None:
+            raise BridgeError("estimator port is closed")
+        return self._ep
+
+    def _wait_belief(self, ep: _Episode, t_s: float) -> Belief | None:
+        from bridge.codecs import decode_belief
+
+        deadline = time.monotonic() + self.timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                sample = ep.beliefs.get(timeout=min(left, 0.1))
+            except queue.Empty:
+                if not self.presence.alive:
+                    return None
+                continue
+            try:
+                msg = decode_belief(sample.payload.to_bytes())
+            except CodecError as exc:
+                log.warning("estimator port: ignored a bad belief payload: %s", exc)
+                continue
+            if msg.target_id == ep.target_id and msg.current.t == t_s:
+                return msg.current
+        return None
+
+    def _fallback(self, ep: _Episode, t_s: float, reason: str) -> Belief:
+        if ep.last is None:
+            raise EstimatorTimeoutError(f"no belief of {ep.target_id} at t={t_s!r}: {reason}, and none before")
+        self.fallbacks += 1
+        log.warning("estimator port: %s; using the last belief (t=%r) predicted to t=%r", reason, ep.last.t, t_s)
+        return ep.last.predict(float(t_s)) if t_s >= ep.last.t else ep.last
+
+    def _close_episode(self) -> None:
+        if self._ep is not None:
+            self._ep.subscriber.undeclare()
+            self._ep.publisher.undeclare()
+            self._ep = None
+
+
+@dataclass
+class PlanAttempt:
+    """One plan query as the client saw it (for reports and fault tests)."""
+
+    iteration: int
+    attempts: int
+    degraded: bool
+    reason: str
+    latency_s: float
+
+
+class ZenohPlannerPort:
+    """``PlannerPort`` over Zenoh: frames out on ``depth``, plans from the ``plan`` queryable."""
+
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, robot_id: str = "robot0", *, timeout_s: float = 10.0,
+        retries: int = 3, retry_backoff_s: float = 0.5, match_timeout_s: float = 10.0,
+    ) -> None:
+        if retries < 0 or timeout_s <= 0:
+            raise BridgeError(f"planner port needs retries >= 0 and timeout_s > 0, got {retries}, {timeout_s}")
+        self.session = session
+        self.keys = keys
+        self.timeout_s = timeout_s
+        self.retries = retries
+        self.retry_backoff_s = retry_backoff_s
+        self.match_timeout_s = match_timeout_s
+        self.presence = Presence(session, keys, "planner")
+        self.log: list[PlanAttempt] = []
+        self.robot_id = robot_id
+        self._publisher: Any = None
+        self._frames: list[bytes] = []
+        self._generation = 0
+        self.start_episode(robot_id)
+
+    def start_episode(self, episode_id: str) -> None:
+        if self._publisher is not None:
+            self._publisher.undeclare()
+        self.robot_id = episode_id
+        from bridge.codecs import DEPTH_ENCODING
+
+        self._publisher = self.session.declare_publisher(self.keys.depth(episode_id), encoding=DEPTH_ENCODING)
+        self._frames = []
+        self._generation = self.presence.generation
+
+    def integrate(self, frame: DepthFrame) -> None:
+        from bridge.codecs import encode_depth
+
+        payload = encode_depth(frame)
+        self._frames.append(payload)
+        if not _wait_matched(self._publisher, self.match_timeout_s):
+            # Kept in the history: it is sent again when a planner appears.
+            log.warning("planner port: no planner subscribes to %s; frame t=%r kept for resending",
+                        self.keys.depth(self.robot_id), frame.t_s)
+            return
+        self._publisher.put(payload)
+
+    def plan(self, request: PlanRequest) -> PlanResult:
+        from bridge.codecs import decode_plan_reply, encode_plan_request
+
+        payload = encode_plan_request(request, self.robot_id)
+        t0 = time.monotonic()
+        last_reason = ""
+        for attempt in range(1, self.retries + 2):
+            if self._generation != self.presence.generation and self.presence.alive:
+                self._resend_frames()
+            replied, result_payload, err_payload = self._query(payload)
+            if result_payload is not None:
+                result = decode_plan_reply(result_payload)
+                self.log.append(PlanAttempt(request.iteration, attempt, bool(getattr(result, "degraded", False)),
+                                            str(getattr(result, "degraded_reason", "")), time.monotonic() - t0))
+                return result
+            if err_payload is not None:
+                decode_plan_reply(err_payload)  # raises PlanRemoteError with the planner's reason
+                raise BridgeError("planner error reply could not be decoded as an error")
+            last_reason = "no planner answered" if not replied else "empty reply"
+            log.warning("plan query %s (iteration %d) timed out after %.1f s: %s (attempt %d of %d)",
+                        self.keys.plan(self.robot_id), request.iteration, self.timeout_s, last_reason, attempt,
+                        self.retries + 1)
+            if attempt <= self.retries:
+                # A planner that is being restarted needs a moment; waiting for its token avoids
+                # spending a whole timeout on a query nobody can receive.
+                self.presence.wait_alive(self.retry_backoff_s)
+        raise PlanTimeoutError(
+            f"plan query {self.keys.plan(self.robot_id)} (iteration {request.iteration}) unanswered after "
+            f"{self.retries + 1} attempts of {self.timeout_s:.1f} s: {last_reason}")
+
+    def close(self) -> None:
+        if self._publisher is not None:
+            self._publisher.undeclare()
+            self._publisher = None
+        self.presence.close()
+
+    def _query(self, payload: bytes) -> tuple[bool, bytes | None, bytes | None]:
+        if not self.presence.alive:
+            self.presence.wait_alive(min(self.timeout_s, 2.0))
+        replied = False
+        # The attachment says how many frames were sent, so the planner fuses all of them first.
+        for reply in self.session.get(self.keys.plan(self.robot_id), payload=payload,
+                                      attachment=f"frames={len(self._frames)}".encode(), timeout=self.timeout_s):
+            replied = True
+            if reply.ok is not None:
+                return True, reply.ok.payload.to_bytes(), None
+            if reply.err is not None:
+                return True, None, reply.err.payload.to_bytes()
+        return replied, None, None
+
+    def _resend_frames(self) -> None:
+        self._generation = self.presence.generation
+        if not self._frames or not _wait_matched(self._publisher, self.match_timeout_s):
+            return
+        log.warning("planner (re)appeared: resending %d frames of %s", len(self._frames), self.robot_id)
+        for p in self._frames:
+            self._publisher.put(p)
