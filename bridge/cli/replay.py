@@ -1,0 +1,102 @@
+"""``mua-nbv replay FILE.csv``: publish recorded positions over Zenoh like a drone would."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+HELP = "replay a CSV of positions (t, x, y[, sigma]) as a drone-like source over Zenoh"
+DESCRIPTION = (
+    "Publish the rows of FILE.csv (columns t, x, y and optionally sigma; an optional header line names "
+    "them; '#' starts a comment) on <prefix>/v1/target/<id>/position, as JSON or ROS 2 CDR PointStamped. "
+    "Malformed lines are skipped and reported at the end. "
+    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7447"
+)
+
+
+def parse_rate(text: str) -> float | None:
+    """``realtime`` -> 1.0, ``fast`` -> None (no pacing), a number -> that speed-up factor."""
+    if text == "realtime":
+        return 1.0
+    if text == "fast":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"rate must be realtime, fast or a positive number, got {text!r}"
+        ) from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"rate must be a positive number, got {text!r}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from bridge.config import add_zenoh_arguments
+
+    p.add_argument("file", metavar="FILE.csv", help="rows t, x, y[, sigma] (s, m, m, m)")
+    p.add_argument("--target-id", default="replay", help="target id in the position key")
+    p.add_argument(
+        "--rate",
+        type=parse_rate,
+        default=1.0,
+        metavar="realtime|fast|X",
+        help="pace of the source (realtime), no pacing (fast), or X times the source pace",
+    )
+    p.add_argument("--cdr", action="store_true", help="publish ROS 2 CDR PointStamped instead of JSON")
+    p.add_argument("--frame", default="world", help="frame id put in every measurement")
+    p.add_argument(
+        "--wait-subscriber",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S seconds for a subscriber before publishing",
+    )
+    add_zenoh_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    import signal
+    import sys
+    import threading
+
+    from bridge.config import open_session, settings_from_args
+    from bridge.errors import BridgeError, CodecError
+    from bridge.keys import check_id
+    from bridge.replay import read_rows, replay
+    from sim.config import ConfigFileError
+
+    try:
+        settings = settings_from_args(args)
+        check_id(args.target_id, "target id", allow_wildcard=False)
+        rows, skipped = read_rows(args.file)
+    except (BridgeError, CodecError, ConfigFileError) as exc:
+        print(f"mua-nbv replay: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with open_session(settings) as session:
+        stats = replay(
+            session,
+            settings.keys,
+            args.target_id,
+            rows,
+            rate=args.rate,
+            cdr=args.cdr,
+            frame=args.frame,
+            wait_subscriber_s=args.wait_subscriber,
+            stop=stop,
+        )
+    stats.skipped = skipped
+    print(
+        f"replay {args.file}: published {stats.published} of {len(rows)} rows to "
+        f"{settings.keys.position(args.target_id)} in {stats.wall_s:.2f} s; skipped {len(skipped)} malformed "
+        f"line(s){' (stopped early)' if stats.stopped_early else ''}",
+        file=sys.stderr,
+    )
+    for s in skipped[:20]:
+        print(f"  line {s.line}: {s.reason}", file=sys.stderr)
+    if len(skipped) > 20:
+        print(f"  ... and {len(skipped) - 20} more", file=sys.stderr)
+    return 0 if stats.published or not rows else 1

@@ -1,0 +1,195 @@
+"""A drone-like position source: replay rows ``t, x, y[, sigma]`` of a CSV file over Zenoh.
+
+``read_rows`` parses strictly but never gives up on a file: a malformed line (wrong field count, not a
+number, NaN/inf, sigma <= 0, time going backwards) is skipped with its line number and reason, and the
+caller reports them at the end. An optional header line names the columns (``t,x,y[,sigma]`` in any
+order); ``#`` starts a comment. ``replay`` publishes the rows as JSON (or ROS 2 CDR PointStamped) at the
+source's pace (``rate=1``), a multiple of it, or as fast as possible (``rate=None``); it blocks on
+congestion rather than dropping, so a fast replay still delivers every row.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import threading
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bridge import codecs
+from bridge.errors import BridgeError
+from bridge.keys import Keys
+
+log = logging.getLogger(__name__)
+
+_COLUMNS = ("t", "x", "y", "sigma")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One measurement of the file (line number kept for messages)."""
+
+    line: int
+    t: float
+    x: float
+    y: float
+    sigma: float | None = None
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A line that was not replayed, and why."""
+
+    line: int
+    reason: str
+
+
+@dataclass
+class ReplayStats:
+    """What a replay did: rows published, lines skipped (with reasons), wall time."""
+
+    published: int = 0
+    skipped: list[Skipped] = field(default_factory=list)
+    wall_s: float = 0.0
+    stopped_early: bool = False
+
+
+def _float(text: str, name: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{name}={text.strip()[:30]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name}={text.strip()[:30]!r} is not finite")
+    return value
+
+
+def parse_lines(lines: Iterable[str]) -> tuple[list[Row], list[Skipped]]:
+    """Rows and skipped lines of CSV text (see the module docstring for the format)."""
+    rows: list[Row] = []
+    skipped: list[Skipped] = []
+    columns: tuple[str, ...] | None = None
+    last_t = -math.inf
+    for lineno, raw in enumerate(lines, start=1):
+        text = raw.split("#", 1)[0].strip()
+        if not text:
+            continue
+        fields = [f.strip() for f in next(csv.reader([text]))]
+        if columns is None and not rows and not skipped and fields and _is_header(fields):
+            names = tuple(f.lower() for f in fields)
+            if (
+                not {"t", "x", "y"} <= set(names)
+                or not set(names) <= set(_COLUMNS)
+                or len(set(names)) != len(names)
+            ):
+                raise BridgeError(
+                    f"line {lineno}: header {fields} must name t, x, y and optionally sigma, once each"
+                )
+            columns = names
+            continue
+        cols = columns or _COLUMNS[: len(fields)]
+        try:
+            if (
+                (columns is None
+                and len(fields) not in (3, 4))
+                or (columns is not None
+                and len(fields) != len(columns))
+            ):
+                expected = len(columns) if columns else "3 or 4"
+                raise ValueError(f"expected {expected} fields, got {len(fields)}")
+            values = {name: _float(f, name) for name, f in zip(cols, fields, strict=True)}
+            sigma = values.get("sigma")
+            if sigma is not None and sigma <= 0.0:
+                raise ValueError(f"sigma={sigma!r} must be positive")
+            if values["t"] < last_t:
+                raise ValueError(f"t={values['t']!r} goes back in time (previous row t={last_t!r})")
+        except ValueError as exc:
+            skipped.append(Skipped(lineno, str(exc)))
+            continue
+        last_t = values["t"]
+        rows.append(Row(lineno, values["t"], values["x"], values["y"], sigma))
+    return rows, skipped
+
+
+def _is_header(fields: list[str]) -> bool:
+    try:
+        float(fields[0])
+    except ValueError:
+        return fields[0].lower() in _COLUMNS
+    return False
+
+
+def read_rows(path: str | Path) -> tuple[list[Row], list[Skipped]]:
+    """``parse_lines`` of a file; an unreadable file is a ``BridgeError``."""
+    p = Path(path)
+    try:
+        with p.open(encoding="utf-8", errors="replace", newline="") as fh:
+            return parse_lines(fh)
+    except OSError as exc:
+        raise BridgeError(f"{p}: cannot read ({exc.strerror})") from None
+
+
+def wait_matched(publisher: Any, timeout_s: float, stop: threading.Event | None = None) -> bool:
+    """Wait until some subscriber matches ``publisher`` (samples put before that are lost)."""
+    deadline = time.monotonic() + timeout_s
+    while not publisher.matching_status:
+        if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def replay(
+    session: Any,
+    keys: Keys,
+    target_id: str,
+    rows: list[Row],
+    *,
+    rate: float | None = 1.0,
+    cdr: bool = False,
+    frame: str = "world",
+    wait_subscriber_s: float = 5.0,
+    stop: threading.Event | None = None,
+) -> ReplayStats:
+    """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor."""
+    import zenoh
+
+    if rate is not None and not (math.isfinite(rate) and rate > 0.0):
+        raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
+    encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
+    encode = codecs.encode_position_cdr if cdr else codecs.encode_position
+    pub = session.declare_publisher(
+        keys.position(target_id), encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    stats = ReplayStats()
+    try:
+        if wait_subscriber_s > 0 and not wait_matched(pub, wait_subscriber_s, stop):
+            log.warning(
+                "replay: no subscriber on %s after %.1f s; publishing anyway",
+                keys.position(target_id),
+                wait_subscriber_s,
+            )
+        t_wall0 = time.monotonic()
+        t_src0 = rows[0].t if rows else 0.0
+        for seq, row in enumerate(rows):
+            if stop is not None and stop.is_set():
+                stats.stopped_early = True
+                break
+            if rate is not None:
+                due = t_wall0 + (row.t - t_src0) / rate
+                while (wait := due - time.monotonic()) > 0:
+                    if stop is not None and stop.is_set():
+                        break
+                    time.sleep(min(wait, 0.1))
+            pub.put(
+                encode(codecs.PositionMsg(t=row.t, x=row.x, y=row.y, sigma=row.sigma, seq=seq, frame=frame))
+            )
+            stats.published += 1
+        stats.wall_s = time.monotonic() - t_wall0
+    finally:
+        pub.undeclare()
+    return stats
