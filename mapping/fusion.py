@@ -48,19 +48,21 @@ def valid_depth_mask(depth: np.ndarray, max_range_m: float = np.inf) -> np.ndarr
         return np.isfinite(depth) & (depth > 0.0) & (depth <= max_range_m)
 
 
+def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float) -> np.ndarray:
+    v, u = np.nonzero(valid_depth_mask(depth, max_range_m))
+    z = depth[v, u]
+    y = (v - K[1, 2]) / K[1, 1]
+    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.column_stack((x * z, y * z, z))
+
+
 def backproject(depth: np.ndarray, K: np.ndarray, max_range_m: float = np.inf) -> np.ndarray:
     """Returned pixels of ``depth`` (H, W) as optical-frame points (M, 3), row-major pixel order.
 
     x = (u - cx) z / fx, y = (v - cy) z / fy (skew honoured through K^-1); pixels without a return or
     beyond ``max_range_m`` are dropped.
     """
-    depth = check_depth(depth)
-    K = check_intrinsics(K)
-    v, u = np.nonzero(valid_depth_mask(depth, max_range_m))
-    z = depth[v, u]
-    y = (v - K[1, 2]) / K[1, 1]
-    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return np.column_stack((x * z, y * z, z))
+    return _backproject_checked(check_depth(depth), check_intrinsics(K), max_range_m)
 
 
 def depth_to_points(
@@ -92,52 +94,68 @@ class FrameEvidence:
     points_total: int
 
 
+def _grid_field(coeffs: np.ndarray, axes: list[np.ndarray]) -> np.ndarray:
+    """Flat (N,) float32 values of the affine function coeffs[:3] . c + coeffs[3] at every grid centre.
+
+    The grid is regular, so an affine function of the centre is a separable sum over the three axes:
+    two broadcast additions instead of a (N, 3) matrix product.
+    """
+    a = (coeffs[0] * axes[0]).astype(np.float32)[:, None, None]
+    b = (coeffs[1] * axes[1]).astype(np.float32)[None, :, None]
+    c = (coeffs[2] * axes[2] + coeffs[3]).astype(np.float32)[None, None, :]
+    return (a + b + c).ravel()
+
+
 def frame_evidence(
     depth: np.ndarray,
     K: np.ndarray,
     T_obj_cam: np.ndarray,
-    centers_obj: np.ndarray,
     origin: np.ndarray,
     resolution: float,
     shape: tuple[int, int, int],
     max_range_m: float,
     surface_margin_m: float,
 ) -> FrameEvidence:
-    """Which voxels of a grid one depth frame hits and which it sees through.
+    """Which voxels of a grid one (already checked) depth frame hits and which it sees through.
 
     Hits: voxels containing a back-projected return (in range, inside the grid). Misses: voxels whose
-    centre (``centers_obj`` (N, 3), flat C order) projects into the image in front of the surface by more
-    than ``surface_margin_m``; a no-return pixel counts as a surface at ``max_range_m``. The depth used
-    for that test is the minimum over the 3x3 pixel neighbourhood, so a centre rounded onto the wrong
-    side of a silhouette edge or a depth discontinuity is not carved. A voxel hit in this frame is never
-    also a miss (hits win), which makes one frame's update to every voxel a single signed step.
+    centre projects into the image in front of the surface by more than ``surface_margin_m``; a no-return
+    pixel counts as a surface at ``max_range_m``. The depth used for that test is the minimum over the
+    3x3 pixel neighbourhood, so a centre rounded onto the wrong side of a silhouette edge or a depth
+    discontinuity is not carved. A voxel hit in this frame is never also a miss (hits win), which makes
+    one frame's update to every voxel a single signed step. Indices are flat, C order of (i, j, k).
     """
-    T_cam_obj = invert_T(T_obj_cam)
+    n_voxels = int(np.prod(shape))
     valid = valid_depth_mask(depth, max_range_m)
 
     # Hits: back-project returns into the object frame and bin them.
-    points_obj = depth_to_points(depth, K, T_obj_cam, max_range_m)
+    points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
     idx = np.floor((points_obj - origin) / resolution).astype(np.int64)
     inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1)
-    hit = np.unique(np.ravel_multi_index(tuple(idx[inside].T), shape))
+    hit_mask = np.zeros(n_voxels, dtype=bool)
+    hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
 
     # Misses: project every voxel centre; compare with the (eroded) surface depth at its pixel.
     surface = np.where(valid, depth, max_range_m)
     with np.errstate(invalid="ignore"):
         surface = np.where(np.isfinite(depth) & (depth > max_range_m), max_range_m, surface)
-    surface = _min_filter3(surface)
     h, w = depth.shape
-    pc = centers_obj @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
-    z = pc[:, 2]
-    front = np.nonzero(z > 1e-6)[0]
-    zf = z[front]
-    vf = K[1, 1] * pc[front, 1] / zf + K[1, 2]
-    uf = (K[0, 0] * pc[front, 0] + K[0, 1] * pc[front, 1]) / zf + K[0, 2]
-    ui = np.floor(uf + 0.5)
-    vi = np.floor(vf + 0.5)
-    in_img = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    cand = front[in_img]
-    d = surface[vi[in_img].astype(np.int64), ui[in_img].astype(np.int64)]
-    miss = cand[z[cand] < d - surface_margin_m]
-    miss = np.setdiff1d(miss, hit, assume_unique=True)
-    return FrameEvidence(hit=hit, miss=miss, points_used=int(np.count_nonzero(inside)), points_total=len(idx))
+    surface_flat = _min_filter3(surface).astype(np.float32).ravel()
+    P = K @ invert_T(T_obj_cam)[:3, :]  # (3, 4): [u z, v z, z] of an object-frame point
+    axes = [origin[a] + (np.arange(n) + 0.5) * resolution for a, n in enumerate(shape)]
+    z = _grid_field(P[2], axes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = _grid_field(P[0], axes) / z
+        v = _grid_field(P[1], axes) / z
+        # Pixel = round(u*), round(v*): in the image iff -0.5 <= u* < W - 0.5 (same for v*).
+        in_img = (z > 1e-6) & (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
+    cand = np.flatnonzero(in_img)
+    pix = (v[cand] + 0.5).astype(np.int64) * w + (u[cand] + 0.5).astype(np.int64)
+    miss = cand[z[cand] < surface_flat[pix] - np.float32(surface_margin_m)]
+    miss = miss[~hit_mask[miss]]
+    return FrameEvidence(
+        hit=np.flatnonzero(hit_mask),
+        miss=miss,
+        points_used=int(np.count_nonzero(inside)),
+        points_total=len(idx),
+    )

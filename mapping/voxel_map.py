@@ -153,7 +153,7 @@ class VoxelMap:
         self.origin.flags.writeable = False
         axes = [self.origin[a] + (np.arange(n) + 0.5) * self.resolution for a, n in enumerate(self.shape)]
         grid = np.meshgrid(*axes, indexing="ij")
-        # Flat C-order centres, reused by every frame's projection test.
+        # Flat C-order centres, for centers() and frontier().
         self._centers_flat = np.column_stack([g.ravel() for g in grid])
         self.reset()
 
@@ -195,7 +195,6 @@ class VoxelMap:
             depth,
             K,
             T_obj_cam,
-            self._centers_flat,
             self.origin,
             self.resolution,
             self.shape,

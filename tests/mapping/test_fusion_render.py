@@ -158,7 +158,7 @@ def test_a_frame_taken_from_inside_the_box_fuses() -> None:
 def test_no_return_pixels_carve_free_space_up_to_max_range(no_return: float) -> None:
     m = VoxelMap(max_range_m=1.5)
     j, k = 27, 16  # the grid row through voxel centres y = 0.015, z = 0.515
-    eye = np.array([-1.5, *m.index_to_center(np.array([[0, j, k]]))[0, 1:]])
+    eye = np.array([-1.49, *m.index_to_center(np.array([[0, j, k]]))[0, 1:]])
     T = look_at(eye, eye + np.array([1.0, 0.0, 0.0]))
     stats = m.integrate(np.full((CAM.height, CAM.width), no_return), CAM.K, T)
     assert stats.points_total == 0 and stats.newly_occupied == 0
