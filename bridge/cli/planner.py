@@ -24,24 +24,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(parser)
 
 
+def load_system_tables(path: str | None):  # type: ignore[no-untyped-def]
+    """``(SystemConfig, raw tables)`` of a shared TOML file: the tables the simulator knows are read
+    strictly (so planner and simulator agree on map, planner and camera); others are returned as is."""
+    import dataclasses
+
+    from sim.config import load_toml
+    from sim.settings import SystemConfig, system_config_from_mapping
+
+    data = load_toml(path) if path else {}
+    known = {f.name for f in dataclasses.fields(SystemConfig)}
+    return system_config_from_mapping({k: v for k, v in data.items() if k in known}), data
+
+
 def load_planner_configs(path: str | None, target_id: str | None = None, policy: str | None = None):  # type: ignore[no-untyped-def]
     """``(MapConfig, PlannerConfig, PlannerNodeConfig)`` from the optional TOML file and flags."""
     import dataclasses
 
     from bridge.planner_node import PlannerNodeConfig
-    from mapping import MapConfig
-    from planner import PlannerConfig
-    from sim.config import from_mapping, load_toml
+    from sim.config import from_mapping
 
-    data = load_toml(path) if path else {}
-    map_cfg = from_mapping(MapConfig, data.get("map", {}), "map")
-    planner_cfg = from_mapping(PlannerConfig, data.get("planner", {}), "planner")
+    system, data = load_system_tables(path)
+    planner_cfg = system.planner
     node_cfg = from_mapping(PlannerNodeConfig, data.get("planner_node", {}), "planner_node")
     if target_id is not None:
         node_cfg = dataclasses.replace(node_cfg, target_id=target_id)
     if policy is not None:
         planner_cfg = dataclasses.replace(planner_cfg, policy=policy)
-    return map_cfg, planner_cfg, node_cfg
+    return system.map, planner_cfg, node_cfg
 
 
 def run(args: argparse.Namespace) -> int:

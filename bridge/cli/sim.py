@@ -1,0 +1,74 @@
+"""``mua-nbv sim``: the pybullet simulator running one episode through the Zenoh services."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "run one simulated episode against the estimator and planner services over Zenoh"
+DESCRIPTION = (
+    "Waits for an estimator and a planner (liveliness), then runs the same episode loop as "
+    "`mua-nbv experiment` with the Zenoh ports: measurements to the estimator, depth frames and plan "
+    "queries to the planner. Writes the report folder (results.json, plots, PLY) and network.json. "
+    "A --config TOML file is read for the [sim], [episode], [trajectory], [measurement], [camera], "
+    "[estimator], [map] and [planner] tables (others are ignored)."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from bridge.config import add_zenoh_arguments
+
+    parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
+    parser.add_argument("--seed", type=int, default=0, help="episode seed")
+    parser.add_argument("--out", default=None, help="report folder (none: no report written)")
+    parser.add_argument("--episode-id", default=None, help="episode id (default: fresh per run)")
+    parser.add_argument("--plan-timeout-s", type=float, default=10.0, help="timeout of one plan query")
+    parser.add_argument("--plan-retries", type=int, default=3, help="plan query retries after a timeout")
+    parser.add_argument("--estimator-timeout-s", type=float, default=5.0,
+                        help="how long to wait for the belief of a measurement")
+    parser.add_argument("--wait-services-s", type=float, default=30.0,
+                        help="how long to wait for the estimator and planner to appear")
+    parser.add_argument("--step-period-s", type=float, default=0.0,
+                        help="minimum wall time between planning steps (0: as fast as possible)")
+    add_zenoh_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    import signal
+    import sys
+    from pathlib import Path
+
+    from bridge.cli.planner import load_system_tables
+    from bridge.config import settings_from_args
+    from bridge.errors import BridgeError
+    from bridge.sim_node import SimNodeOptions, run_sim
+
+    settings = settings_from_args(args)
+    config, _ = load_system_tables(args.config)
+    options = SimNodeOptions(
+        seed=args.seed, episode_id=args.episode_id, estimator_timeout_s=args.estimator_timeout_s,
+        plan_timeout_s=args.plan_timeout_s, plan_retries=args.plan_retries,
+        wait_services_s=args.wait_services_s, step_period_s=args.step_period_s,
+    )
+
+    def progress(info: object) -> None:
+        print(f"[sim] {info}", flush=True)
+
+    print(f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
+          flush=True)
+
+    def _on_sigterm(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt  # unwind: sessions close, nothing half-written is reported as done
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        _result, net = run_sim(settings, config, options, Path(args.out) if args.out else None, progress)
+    except BridgeError as exc:
+        print(f"[sim] failed: {exc}", file=sys.stderr, flush=True)
+        return 1
+    degraded = sum(1 for p in net["plans"] if p["degraded"])
+    retried = sum(1 for p in net["plans"] if p["attempts"] > 1)
+    print(f"[sim] episode {net['episode_id']} done: {len(net['plans'])} plans "
+          f"({degraded} degraded, {retried} retried)", flush=True)
+    if args.out:
+        print(f"[sim] report written to {args.out}", flush=True)
+    return 0
