@@ -1,8 +1,8 @@
 """Object trajectories on the ground plane: state (x, y, vx, vy, yaw) at any time t (s).
 
-The object moves at a constant nominal speed ``step_m / dt_s`` (≈ 0.5 m per planning step by default)
+The object moves at a constant nominal speed ``speed_mps`` (0.5 m/s: 0.5 m per 1 s planning step)
 with its yaw tangent to the path. Geometric paths (``line``, ``circle``, ``figure8``, ``wiggle``,
-``s_curve``) are parametrised by arc length, so the distance travelled per step is exactly ``step_m``;
+``s_curve``) are parametrised by arc length, so the distance travelled per step is exactly ``speed_mps * dt``;
 they pass through the origin at t = 0 and extend naturally to negative times (bootstrap measurements).
 ``cv_random`` is a seeded sample of the white-noise-on-acceleration prior with spectral density ``q_c``
 (the motion model the estimator assumes), with a weak pull back to the nominal speed and into a disc
@@ -30,8 +30,7 @@ class TrajectoryConfig:
     """Which path and its shape. Lengths in m, times in s; ``q_c`` only drives ``cv_random``."""
 
     kind: TrajectoryKind = "cv_random"
-    step_m: float = 0.5
-    dt_s: float = 1.0
+    speed_mps: float = 0.5
     q_c: float = 0.01
     radius_m: float = 2.5
     amplitude_m: float = 0.6
@@ -46,8 +45,7 @@ class TrajectoryConfig:
                 f"trajectory.kind: expected one of {list(TRAJECTORY_KINDS)}, got {self.kind!r}"
             )
         for name in (
-            "step_m",
-            "dt_s",
+            "speed_mps",
             "radius_m",
             "amplitude_m",
             "wavelength_m",
@@ -59,10 +57,6 @@ class TrajectoryConfig:
                 raise SimConfigError(f"trajectory.{name}: must be a positive number, got {value!r}")
         if not (math.isfinite(self.q_c) and self.q_c >= 0.0) or not (self.speed_gain >= 0.0):
             raise SimConfigError("trajectory.q_c and trajectory.speed_gain must be >= 0")
-
-    @property
-    def speed_mps(self) -> float:
-        return self.step_m / self.dt_s
 
 
 class Trajectory(Protocol):

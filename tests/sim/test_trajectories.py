@@ -20,7 +20,7 @@ GEOMETRIC = ["circle", "figure8", "line", "wiggle", "s_curve"]
 @settings(max_examples=10, deadline=None)
 @given(step=st.floats(0.2, 1.0), t0=st.floats(-3.0, 8.0))
 def test_geometric_paths_move_one_step_per_dt_tangent_to_the_path(kind: str, step: float, t0: float) -> None:
-    traj = make_trajectory(TrajectoryConfig(kind=kind, step_m=step, dt_s=1.0))  # type: ignore[arg-type]
+    traj = make_trajectory(TrajectoryConfig(kind=kind, speed_mps=step))  # type: ignore[arg-type]
     # Arc length over one step = step_m: integrate the speed-scaled chord over fine sub-steps.
     ts = np.linspace(t0, t0 + 1.0, 201)
     xy = np.array([traj.state(t)[:2] for t in ts])
@@ -72,8 +72,8 @@ def test_cv_random_stays_near_its_arena() -> None:
 
 
 def test_bad_trajectory_config_raises() -> None:
-    with pytest.raises(SimConfigError, match="step_m"):
-        TrajectoryConfig(step_m=0.0)
+    with pytest.raises(SimConfigError, match="speed_mps"):
+        TrajectoryConfig(speed_mps=0.0)
     with pytest.raises(SimConfigError, match="kind"):
         TrajectoryConfig(kind="spiral")  # type: ignore[arg-type]
     with pytest.raises(SimConfigError, match="Generator"):

@@ -1,0 +1,313 @@
+"""THE closed-loop episode (one implementation for in-process runs and the Zenoh demo).
+
+Time line (Δt = ``episode.dt_s``, t_k = k·Δt)::
+
+    bootstrap  measurements at -B·Δt .. -Δt (the smoother starts with a velocity estimate)
+    t_0        measurement z_0, initial depth view from the start pose, fused          -> iteration 0
+    k = 1..K   plan at t_{k-1} for execution at t_k (PlanRequest(t_s=t_{k-1}, dt_s=Δt, ...))
+               robot executes the chosen viewpoint (teleport: candidates are reachable by construction)
+               object moves to t_k; measurement z_k -> estimator; depth rendered -> planner.integrate
+               completeness measured in the TRUE and in the ESTIMATED object frame          -> iteration k
+
+Every random stream derives from ``seed`` through ``np.random.SeedSequence([seed, stream, ...])``:
+trajectory, measurements, depth noise and one plan seed per iteration. The trajectory and the
+measurements do not depend on the method, so all methods see the same object motion and the same
+measurement realisations for one seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mapping.geometry import invert_T, planar_T, transform_points
+from sim.ground_truth import backproject_depth, load_ground_truth
+from sim.measurements import MeasurementSource
+from sim.meshes import TargetMesh, load_target
+from sim.metrics import RevealedVoxels, voxel_centers
+from sim.ports import DepthFrame, EstimatorPort, PlannerPort, PlanRequest
+from sim.settings import SystemConfig
+from sim.trajectories import make_trajectory
+from sim.world import World
+
+log = logging.getLogger(__name__)
+
+_STREAM_TRAJECTORY, _STREAM_MEASUREMENT, _STREAM_DEPTH, _STREAM_PLAN = 0, 1, 2, 3
+
+Progress = Callable[[int, int], None]
+
+
+def _rng(seed: int, stream: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, stream]))
+
+
+def plan_seed(seed: int, iteration: int) -> int:
+    """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
+    state = np.random.SeedSequence([seed, _STREAM_PLAN, iteration]).generate_state(1, np.uint64)[0]
+    return int(state >> np.uint64(1))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _finite_or_none(x: Any) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+@dataclass
+class Scene:
+    """A world and its ground truth, reusable across episodes with the same target and camera."""
+
+    target: TargetMesh
+    world: World
+    gt_points: np.ndarray
+    gt_cache_hit: bool
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def make_scene(cfg: SystemConfig) -> Scene:
+    """Load the target, build the pybullet world, load (or render and cache) the ground truth."""
+    target = load_target(cfg.sim.target, cfg.sim.object_size_m, cfg.sim.up_axis)
+    world = World(target, cfg.camera)
+    gt, hit = load_ground_truth(
+        target,
+        cfg.camera,
+        n_views=cfg.sim.gt_views,
+        r_off_m=cfg.sim.gt_r_off_m,
+        cache_dir=cfg.sim.cache_dir or None,
+    )
+    return Scene(target=target, world=world, gt_points=gt, gt_cache_hit=hit)
+
+
+@dataclass
+class EpisodeResult:
+    """Per-iteration records (k = 0 is the initial view) and the revealed voxels (true object frame)."""
+
+    seed: int
+    episode_id: str
+    iterations: list[dict[str, Any]]
+    revealed_centers: np.ndarray
+    revealed_iteration: np.ndarray
+    labels: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def completeness(self) -> list[float]:
+        """Comp(k) in percent, true object frame, k = 0..K."""
+        return [it["completeness"] for it in self.iterations]
+
+    @property
+    def completeness_estimated(self) -> list[float]:
+        """Comp(k) with the points placed in the estimated object frame, k = 0..K."""
+        return [it["completeness_estimated"] for it in self.iterations]
+
+    @property
+    def final_completeness(self) -> float:
+        return self.completeness[-1]
+
+    @property
+    def mean_completeness(self) -> float:
+        """Mean of Comp(k) over the planning iterations k = 1..K (area under the curve / K)."""
+        return float(np.mean(self.completeness[1:]))
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-ready record: labels, seed, curves, summary and the per-iteration details."""
+        comp, est = self.completeness, self.completeness_estimated
+        return {
+            **self.labels,
+            "seed": self.seed,
+            "episode_id": self.episode_id,
+            "completeness": comp,
+            "completeness_estimated": est,
+            "final_completeness": comp[-1],
+            "final_completeness_estimated": est[-1],
+            "mean_completeness": float(np.mean(comp[1:])),
+            "mean_completeness_estimated": float(np.mean(est[1:])),
+            "plan_ms": [it["timing_ms"].get("plan") for it in self.iterations[1:]],
+            "iterations": self.iterations,
+        }
+
+
+def run_episode(
+    cfg: SystemConfig,
+    estimator: EstimatorPort,
+    planner: PlannerPort,
+    *,
+    seed: int,
+    episode_id: str | None = None,
+    progress: Progress | None = None,
+    scene: Scene | None = None,
+) -> EpisodeResult:
+    """Run one closed-loop episode against the two ports; see the module docstring for the time line.
+
+    ``scene`` reuses a prepared world and ground truth (it must match ``cfg.sim`` and ``cfg.camera``);
+    without it one is built and closed here. ``progress(k, K)`` is called after every iteration.
+    """
+    from planner.planner import object_pose
+
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    own_scene = scene is None
+    sc = make_scene(cfg) if scene is None else scene
+    try:
+        return _run(cfg, estimator, planner, sc, seed, episode_id or f"ep-{seed}", progress, object_pose)
+    finally:
+        if own_scene:
+            sc.close()
+
+
+def _run(
+    cfg: SystemConfig,
+    estimator: EstimatorPort,
+    planner: PlannerPort,
+    scene: Scene,
+    seed: int,
+    episode_id: str,
+    progress: Progress | None,
+    object_pose: Callable[..., np.ndarray],
+) -> EpisodeResult:
+    ep, cam, world = cfg.episode, cfg.camera, scene.world
+    dt, K = ep.dt_s, ep.iterations
+    res = cfg.map.resolution
+    gt = voxel_centers(scene.gt_points, res)  # same voxels as the raw cloud, far fewer points
+    traj = make_trajectory(
+        cfg.trajectory,
+        _rng(seed, _STREAM_TRAJECTORY),
+        (-(ep.bootstrap_measurements + 2) * dt, (K + 2) * dt),
+    )
+    meas = MeasurementSource(traj, cfg.measurement, _rng(seed, _STREAM_MEASUREMENT))
+    depth_rng = _rng(seed, _STREAM_DEPTH)
+    limits = cfg.limits
+    revealed, revealed_est = RevealedVoxels(res), RevealedVoxels(res)
+    records: list[dict[str, Any]] = []
+
+    estimator.start_episode(episode_id)
+    planner.start_episode(episode_id)
+
+    def measure(t_s: float) -> tuple[Any, float]:
+        t0 = time.perf_counter()
+        m = meas.measure(t_s)
+        if m is not None:
+            estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None)
+        belief = estimator.belief_at(t_s)
+        return (m, belief), 1e3 * (time.perf_counter() - t0)
+
+    for j in range(ep.bootstrap_measurements, 0, -1):
+        m = meas.measure(-j * dt)
+        if m is not None:
+            estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None)
+
+    x0, y0, _, _, yaw0 = traj.state(0.0)
+    a = yaw0 + math.radians(ep.start_azimuth_deg)
+    d = cfg.start_distance_m
+    robot = (x0 + d * math.cos(a), y0 + d * math.sin(a), _wrap(a + math.pi))
+
+    plan_info: dict[str, Any] = {}
+    for k in range(K + 1):
+        t_k = k * dt
+        timing: dict[str, float] = {}
+        if k > 0:
+            request = PlanRequest(
+                t_s=(k - 1) * dt,
+                dt_s=dt,
+                robot_pose=robot,
+                limits=limits,
+                rng_seed=plan_seed(seed, k),
+                iteration=k,
+            )
+            t0 = time.perf_counter()
+            result = planner.plan(request)
+            timing["plan"] = 1e3 * (time.perf_counter() - t0)
+            prev = robot
+            bx, by, byaw = (float(v) for v in result.best.base_pose)
+            robot = (bx, by, byaw)
+            reach = math.hypot(bx - prev[0], by - prev[1])
+            plan_info = {
+                "chosen_pose": list(robot),
+                "chosen_index": int(result.best_index),
+                "expected_score": _finite_or_none(result.expected_score),
+                "degraded": bool(result.degraded),
+                "degraded_reason": result.degraded_reason or None,
+                "policy": str(getattr(result.policy, "value", result.policy)),
+                "n_samples": int(result.n_samples),
+                "n_feasible": int(sum(bool(c.feasible) for c in result.candidates)),
+                "reachable": bool(
+                    reach <= limits[0] * dt + 1e-9 and abs(_wrap(byaw - prev[2])) <= limits[1] * dt + 1e-9
+                ),
+                "planner_timing_ms": {str(n): float(v) for n, v in dict(result.timing_ms).items()},
+            }
+        world.set_robot_pose(*robot)
+        x, y, vx, vy, yaw = (float(v) for v in traj.state(t_k))
+        world.set_object_pose(x, y, yaw)
+        (m, belief), timing["estimate"] = measure(t_k)
+
+        t0 = time.perf_counter()
+        T_world_cam = world.T_world_cam()
+        depth = world.render_depth(
+            T_world_cam,
+            noise_sigma_m=cfg.sim.depth_noise_sigma_m,
+            rng=depth_rng if cfg.sim.depth_noise_sigma_m > 0 else None,
+        )
+        timing["render"] = 1e3 * (time.perf_counter() - t0)
+
+        t0 = time.perf_counter()
+        planner.integrate(DepthFrame(t_s=t_k, depth_m=depth, K=cam.K, T_world_cam=T_world_cam, seq=k))
+        timing["fuse"] = 1e3 * (time.perf_counter() - t0)
+
+        t0 = time.perf_counter()
+        points_cam = backproject_depth(depth, cam)
+        T_obj_true = planar_T(x, y, yaw)
+        # The frame the planner fuses this depth in (PlanningSession.fusion_pose).
+        threshold = cfg.planner.min_speed_mps
+        fusion_belief = belief if threshold is None else dataclasses.replace(belief, min_speed_mps=threshold)
+        T_obj_est = np.asarray(object_pose(fusion_belief), dtype=float)
+        revealed.add(transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam), k)
+        revealed_est.add(transform_points(invert_T(T_obj_est) @ T_world_cam, points_cam), k)
+        comp, comp_est = revealed.completeness(gt), revealed_est.completeness(gt)
+        timing["metric"] = 1e3 * (time.perf_counter() - t0)
+
+        records.append(
+            {
+                "iteration": k,
+                "t_s": t_k,
+                "completeness": comp,
+                "completeness_estimated": comp_est,
+                "robot_pose": list(robot),
+                "object_state": [x, y, vx, vy, yaw],
+                "measurement": None if m is None else [m.t_s, float(m.xy[0]), float(m.xy[1])],
+                "belief_mean": [float(v) for v in belief.mean],
+                "belief_cov": [[float(v) for v in row] for row in belief.cov],
+                "estimated_object_pose": [
+                    float(T_obj_est[0, 3]),
+                    float(T_obj_est[1, 3]),
+                    math.atan2(T_obj_est[1, 0], T_obj_est[0, 0]),
+                ],
+                "n_depth_points": len(points_cam),
+                **(plan_info if k > 0 else {}),
+                "timing_ms": timing,
+            }
+        )
+        log.debug("episode %s k=%d comp=%.1f est=%.1f", episode_id, k, comp, comp_est)
+        if progress is not None:
+            progress(k, K)
+
+    return EpisodeResult(
+        seed=seed,
+        episode_id=episode_id,
+        iterations=records,
+        revealed_centers=revealed.centers().astype(np.float32),
+        revealed_iteration=revealed.iterations(),
+    )

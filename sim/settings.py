@@ -1,0 +1,183 @@
+"""Typed settings of the simulator and the episode, and the whole-system config assembled from the cores'.
+
+``SystemConfig`` nests one frozen dataclass per part; TOML tables of the same names override only what
+differs (``load_system_config``)::
+
+    [sim]          target, size, depth noise, ground truth, cache     (SimConfig)
+    [episode]      iterations, Δt, bootstrap, robot limits, start     (EpisodeConfig)
+    [trajectory]   path kind and shape                                 (sim.trajectories.TrajectoryConfig)
+    [measurement]  position noise, dropouts, delay                     (sim.measurements.MeasurementConfig)
+    [camera]       intrinsics, range, mount                            (mapping.Camera)
+    [estimator]    smoother backend, q_c, meas_sigma, window ...       (estimator.SmootherConfig)
+    [map]          voxel grid                                          (mapping.MapConfig)
+    [planner]      policy, samples, candidates, score ...              (planner.PlannerConfig)
+
+The camera is one: ``[camera]`` is the simulator's and the planner's (``planner.camera`` follows it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from estimator import SmootherConfig
+from mapping.camera import Camera
+from mapping.voxel_map import MapConfig
+from planner.config import PlannerConfig
+from sim.config import ConfigFileError, from_mapping, load_toml, replace_from_mapping, to_dict
+from sim.errors import SimConfigError
+from sim.measurements import MeasurementConfig
+from sim.trajectories import TrajectoryConfig
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated world. ``target``: pybullet_data name (bunny, duck, teddy, random_urdfs/NNN) or a
+    .obj/.urdf path; ``up_axis`` overrides how a user mesh is stored ("y" or "z")."""
+
+    target: str = "bunny"
+    object_size_m: float = 0.9
+    up_axis: str | None = None
+    depth_noise_sigma_m: float = 0.0
+    gt_views: int = 24
+    gt_r_off_m: float = 1.7
+    cache_dir: str = "~/.cache/mua-nbv"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.object_size_m) and self.object_size_m > 0):
+            raise SimConfigError(f"sim.object_size_m: must be > 0, got {self.object_size_m!r}")
+        if not (math.isfinite(self.depth_noise_sigma_m) and self.depth_noise_sigma_m >= 0):
+            raise SimConfigError(f"sim.depth_noise_sigma_m: must be >= 0, got {self.depth_noise_sigma_m!r}")
+        if self.gt_views < 1 or not (self.gt_r_off_m > 0):
+            raise SimConfigError("sim.gt_views must be >= 1 and sim.gt_r_off_m > 0")
+        if self.up_axis not in (None, "y", "z"):
+            raise SimConfigError(f"sim.up_axis: expected 'y' or 'z', got {self.up_axis!r}")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """One closed-loop episode (paper Sec. Experiments).
+
+    Robot limits follow the paper's speed factor: the reach per planning step is
+    ``v_max·Δt = reach_factor × (object displacement per step = trajectory.speed_mps·Δt)``; the default
+    2.0 gives 1 m per step against the object's 0.5 m. ``omega_max·Δt = omega_max_deg_per_step`` (90°).
+    The robot starts at ``start_distance_m`` (None: the planner's r_off) from the object's start, at
+    ``start_azimuth_deg`` from the object's heading (90° = on its left), facing it.
+    """
+
+    iterations: int = 10
+    dt_s: float = 1.0
+    bootstrap_measurements: int = 3
+    reach_factor: float = 2.0
+    omega_max_deg_per_step: float = 90.0
+    start_distance_m: float | None = None
+    start_azimuth_deg: float = 90.0
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1:
+            raise SimConfigError(f"episode.iterations: must be >= 1, got {self.iterations!r}")
+        if self.bootstrap_measurements < 0:
+            raise SimConfigError(
+                f"episode.bootstrap_measurements: must be >= 0, got {self.bootstrap_measurements}"
+            )
+        for name in ("dt_s", "reach_factor", "omega_max_deg_per_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise SimConfigError(f"episode.{name}: must be > 0, got {value!r}")
+        if self.start_distance_m is not None and not self.start_distance_m > 0:
+            raise SimConfigError(f"episode.start_distance_m: must be > 0, got {self.start_distance_m!r}")
+
+
+@dataclass(frozen=True)
+class SystemConfig:
+    """Everything one episode needs; see the module docstring for the TOML tables."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+    camera: Camera = field(default_factory=Camera)
+    estimator: SmootherConfig = field(default_factory=SmootherConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+    def __post_init__(self) -> None:
+        # One camera: a planner table without its own camera follows [camera]; two different ones is an error.
+        if self.planner.camera != self.camera:
+            if self.planner.camera != Camera():
+                raise SimConfigError("planner.camera differs from camera: set the camera once, in [camera]")
+            object.__setattr__(self, "planner", dataclasses.replace(self.planner, camera=self.camera))
+
+    @property
+    def limits(self) -> tuple[float, float]:
+        """Robot limits (v_max_mps, omega_max_radps) from the speed factor (see ``EpisodeConfig``)."""
+        ep = self.episode
+        return ep.reach_factor * self.trajectory.speed_mps, math.radians(ep.omega_max_deg_per_step) / ep.dt_s
+
+    @property
+    def start_distance_m(self) -> float:
+        return self.episode.start_distance_m or self.planner.r_off_m
+
+
+def _as_config_error(exc: Exception) -> ConfigFileError:
+    return exc if isinstance(exc, ConfigFileError) else ConfigFileError(str(exc))
+
+
+def system_config_from_mapping(data: Mapping[str, Any], base: SystemConfig | None = None) -> SystemConfig:
+    """``base`` (default: defaults) with the tables of ``data`` overridden; one-line errors name the key."""
+    try:
+        if base is None:
+            return from_mapping(SystemConfig, data)
+        return replace_from_mapping(base, data)
+    except ConfigFileError:
+        raise
+    except (ValueError, TypeError) as exc:  # a core's own validation error (estimator/mapping/planner/sim)
+        raise _as_config_error(exc) from None
+
+
+def load_system_config(path: str | Path | None, base: SystemConfig | None = None) -> SystemConfig:
+    """The config of a TOML file (None: defaults) over ``base``."""
+    if path is None:
+        return base or SystemConfig()
+    return system_config_from_mapping(load_toml(path), base)
+
+
+def system_config_to_dict(cfg: SystemConfig) -> dict[str, Any]:
+    """Plain nested data (JSON/TOML friendly) of a config; ``planner.camera`` is left out (= ``camera``)."""
+    data: dict[str, Any] = to_dict(cfg)
+    data["planner"].pop("camera", None)
+    return data
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value) if not isinstance(value, float) or math.isfinite(value) else '"nan"'
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise SimConfigError(f"cannot write {value!r} to TOML")
+
+
+def to_toml(data: Mapping[str, Any], prefix: str = "") -> str:
+    """A small TOML writer for nested tables of scalars and lists (None values are omitted: they are
+    the defaults 'unset' in every config here)."""
+    lines: list[str] = []
+    scalars = {k: v for k, v in data.items() if not isinstance(v, Mapping) and v is not None}
+    tables = {k: v for k, v in data.items() if isinstance(v, Mapping)}
+    if prefix and scalars:
+        lines.append(f"[{prefix}]")
+    lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+    for k, v in tables.items():
+        if lines:
+            lines.append("")
+        lines.append(to_toml(v, f"{prefix}.{k}" if prefix else k).rstrip("\n"))
+    return "\n".join(lines) + "\n"
