@@ -2,3 +2,23 @@
 
 Pure core: may import ``mapping`` and ``estimator.belief``; never zenoh, pybullet, bridge or sim.
 """
+
+from planner.config import PlannerConfig, Policy
+from planner.errors import ConfigError, InvalidInputError, PlannerError
+from planner.planner import Candidate, Planner, PlanResult, object_pose
+from planner.proxy import VoxelSets
+from planner.session import PlanningSession
+
+__all__ = [
+    "Candidate",
+    "ConfigError",
+    "InvalidInputError",
+    "PlanResult",
+    "Planner",
+    "PlannerConfig",
+    "PlannerError",
+    "PlanningSession",
+    "Policy",
+    "VoxelSets",
+    "object_pose",
+]

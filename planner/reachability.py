@@ -1,0 +1,67 @@
+"""Reachability under unicycle limits (paper Eq. reachability) and the documented fallback move.
+
+A candidate is feasible when ``|p - p_robot| <= v_max*dt`` and the WRAPPED yaw change
+``|wrap(yaw - yaw_robot)| <= omega_max*dt`` (the paper writes the plain difference; wrapping is what a
+robot can actually turn, and makes yaw = pi and yaw = -pi the same heading).
+
+Fallback when no candidate is feasible: from the current pose, move straight toward the target
+candidate by at most ``v_max*dt`` and turn toward the target's yaw by at most ``omega_max*dt``. The
+result is always reachable; the planner flags it ``degraded``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Slack on the limits so a candidate exactly on the boundary is not lost to rounding (m, rad).
+BOUNDARY_SLACK = 1e-9
+
+
+def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Angles wrapped into [-pi, pi)."""
+    return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def feasible_mask(
+    xy: np.ndarray,
+    yaw_rad: np.ndarray,
+    robot_pose: tuple[float, float, float],
+    v_max_mps: float,
+    omega_max_radps: float,
+    dt_s: float,
+) -> np.ndarray:
+    """Boolean mask (n,) of candidates (xy (n, 2), yaw (n,)) reachable from ``robot_pose`` in ``dt_s``."""
+    rx, ry, ryaw = robot_pose
+    dist = np.hypot(xy[:, 0] - rx, xy[:, 1] - ry)
+    turn = np.abs(wrap_angle(yaw_rad - ryaw))
+    return (dist <= v_max_mps * dt_s + BOUNDARY_SLACK) & (turn <= omega_max_radps * dt_s + BOUNDARY_SLACK)
+
+
+def travel_cost(xy: np.ndarray, yaw_rad: np.ndarray, robot_pose: tuple[float, float, float]) -> np.ndarray:
+    """Robot travel to each candidate (n,): distance (m), then turn (rad) as a lexicographic tie-break.
+
+    Returned as distance + 1e-6 * |turn| so equal distances are ordered by the smaller turn.
+    """
+    rx, ry, ryaw = robot_pose
+    dist = np.hypot(xy[:, 0] - rx, xy[:, 1] - ry)
+    return dist + 1e-6 * np.abs(wrap_angle(yaw_rad - ryaw))
+
+
+def fallback_pose(
+    robot_pose: tuple[float, float, float],
+    target_xy: np.ndarray,
+    target_yaw_rad: float,
+    v_max_mps: float,
+    omega_max_radps: float,
+    dt_s: float,
+) -> tuple[float, float, float]:
+    """The reachable pose closest to the target along the straight line, yaw turned as far as allowed."""
+    rx, ry, ryaw = robot_pose
+    d = np.asarray(target_xy, dtype=float) - np.array([rx, ry])
+    dist = float(np.hypot(d[0], d[1]))
+    step = min(dist, v_max_mps * dt_s)
+    x, y = (rx, ry) if dist == 0.0 else (rx + step * d[0] / dist, ry + step * d[1] / dist)
+    turn = float(wrap_angle(target_yaw_rad - ryaw))
+    max_turn = omega_max_radps * dt_s
+    yaw = float(wrap_angle(ryaw + float(np.clip(turn, -max_turn, max_turn))))
+    return float(x), float(y), yaw

@@ -1,0 +1,87 @@
+"""PB-NBV score of camera poses relative to the object (paper Eqs. projection, depth order, det score)
+and its Monte Carlo expectation over object-pose samples (paper Eq. mc score).
+
+S(T_obj_cam) = sum_u w_F,u |Omega_F,u| - sum_v w_O,v |Omega_O,v|, with w = alpha^(rank - 1) and the rank
+taken over ALL ellipsoids (frontier and occupied together) sorted by the depth of their centres along
+the optical axis, nearest first. Ellipsoids wholly behind the camera are ranked last (they have no
+image, so they must not push visible ones down the ranking). Equal depths keep the input order
+(frontier before occupied), so the ranking is deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mapping.camera import Camera
+from mapping.geometry import invert_T
+from planner.ellipsoids import Ellipsoids
+from planner.projection import project
+from planner.raster import raster_areas
+
+
+def _stack(frontier: Ellipsoids, occupied: Ellipsoids) -> tuple[Ellipsoids, np.ndarray]:
+    ell = Ellipsoids(
+        np.concatenate([frontier.centers, occupied.centers]),
+        np.concatenate([frontier.shape, occupied.shape]),
+        np.concatenate([frontier.dual, occupied.dual]),
+    )
+    sign = np.concatenate([np.ones(frontier.count), -np.ones(occupied.count)])
+    return ell, sign
+
+
+def depth_rank_weights(depth_m: np.ndarray, behind: np.ndarray, alpha: float) -> np.ndarray:
+    """alpha^(rank - 1) (V, E) from centre depths (V, E); wholly-behind ellipsoids ranked last."""
+    key = np.where(behind, np.inf, depth_m)
+    order = np.argsort(key, axis=1, kind="stable")
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.arange(key.shape[1])[None, :].repeat(key.shape[0], axis=0), axis=1)
+    return np.power(alpha, rank.astype(float))
+
+
+def view_scores(
+    T_cam_obj: np.ndarray,
+    frontier: Ellipsoids,
+    occupied: Ellipsoids,
+    cam: Camera,
+    alpha: float,
+    *,
+    exact_clipping: bool = True,
+    method: str = "fast",
+) -> np.ndarray:
+    """Deterministic PB-NBV score (V,) of each view T_cam_obj (V, 4, 4) (object -> optical frame).
+
+    ``method="raster"`` counts pixels with the ray-casting reference instead of the closed form.
+    """
+    ell, sign = _stack(frontier, occupied)
+    if ell.count == 0:
+        return np.zeros(T_cam_obj.shape[0])
+    proj = project(T_cam_obj, ell, cam, exact_clipping)
+    area = proj.area if method == "fast" else raster_areas(T_cam_obj, ell, cam)
+    w = depth_rank_weights(proj.depth_m, proj.behind, alpha)
+    return (w * area) @ sign
+
+
+def relative_poses(T_world_cam: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:
+    """T_cam_obj (C, N, 4, 4) = inv(inv(T_world_obj[n]) @ T_world_cam[c]) for C cameras and N samples."""
+    T_cam_world = invert_T(T_world_cam)
+    return np.matmul(T_cam_world[:, None], T_world_obj[None, :])
+
+
+def expected_scores(
+    T_world_cam: np.ndarray,
+    T_world_obj: np.ndarray,
+    frontier: Ellipsoids,
+    occupied: Ellipsoids,
+    cam: Camera,
+    alpha: float,
+    *,
+    exact_clipping: bool = True,
+    method: str = "fast",
+) -> np.ndarray:
+    """Per-sample scores (C, N) of C camera poses against the SAME N object-pose samples (common random
+    numbers: every candidate sees identical samples, so their differences carry no sampling noise)."""
+    C, N = T_world_cam.shape[0], T_world_obj.shape[0]
+    T = relative_poses(T_world_cam, T_world_obj).reshape(C * N, 4, 4)
+    return view_scores(
+        T, frontier, occupied, cam, alpha, exact_clipping=exact_clipping, method=method
+    ).reshape(C, N)

@@ -1,0 +1,76 @@
+"""A planning session: the object-centric voxel map plus the planner, as one stateful unit.
+
+Both the in-process simulator port and the Zenoh planner node hold one ``PlanningSession`` per episode,
+so the same frames, beliefs and requests in the same order give bit-identical plans on either side.
+Depth is fused in the object frame ESTIMATED from the belief at the frame's time (the true object pose
+is never available to the planner): T_obj_cam = inv(object_pose(belief)) @ T_world_cam.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from estimator.belief import Belief
+from mapping.geometry import check_rigid, invert_T
+from planner.config import PlannerConfig, Policy
+from planner.errors import InvalidInputError
+from planner.planner import Planner, PlanResult, object_pose
+
+if TYPE_CHECKING:
+    from mapping import MapConfig, VoxelMap
+
+
+class PlanningSession:
+    """Voxel map (``mapping.VoxelMap.from_config(map_config)``) + ``Planner(planner_config)``."""
+
+    def __init__(self, map_config: MapConfig, planner_config: PlannerConfig | None = None) -> None:
+        from mapping import VoxelMap
+
+        self.map_config = map_config
+        self.planner = Planner(planner_config)
+        self.voxel_map: VoxelMap = VoxelMap.from_config(map_config)
+
+    @property
+    def config(self) -> PlannerConfig:
+        return self.planner.config
+
+    def reset(self) -> None:
+        """Empty the map and forget the planner's warm-start state (a new episode)."""
+        self.voxel_map.reset()
+        self.planner.reset()
+
+    def fusion_pose(self, belief: Belief) -> np.ndarray:
+        """``T_world_obj`` (4, 4) used to fuse a frame taken at the time of ``belief``."""
+        if not isinstance(belief, Belief):
+            raise InvalidInputError(f"expected an estimator Belief, got {type(belief).__name__}")
+        threshold = self.config.min_speed_mps
+        return object_pose(belief if threshold is None else replace(belief, min_speed_mps=threshold))
+
+    def integrate(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, belief: Belief) -> Any:
+        """Fuse one depth image (H, W) with intrinsics K (3, 3) taken from ``T_world_cam`` (4, 4);
+        returns the map's integration statistics."""
+        try:
+            T_world_cam = check_rigid(T_world_cam, "T_world_cam")
+        except ValueError as exc:
+            raise InvalidInputError(str(exc)) from None
+        T_obj_cam = invert_T(self.fusion_pose(belief)) @ T_world_cam
+        return self.voxel_map.integrate(depth, K, T_obj_cam)
+
+    def plan(
+        self,
+        current: Belief,
+        predicted: Belief,
+        robot_pose: tuple[float, float, float],
+        limits: tuple[float, float],
+        dt: float,
+        *,
+        rng_seed: int | None = None,
+        policy: Policy | str | None = None,
+    ) -> PlanResult:
+        """``Planner.plan`` on this session's map."""
+        return self.planner.plan(
+            self.voxel_map, current, predicted, robot_pose, limits, dt, rng_seed=rng_seed, policy=policy
+        )
