@@ -1,8 +1,8 @@
 """``batch`` backend: ``gtsam.BatchFixedLagSmoother`` (Levenberg-Marquardt over the whole window).
 
 Re-solves the window every update: slower than ``isam2`` but with no incremental state to go stale,
-and a robust loss is iterated to convergence. The Python wrapper has no ``marginalCovariance``, so
-the 4x4 covariance comes from ``gtsam.Marginals`` over the smoother's factors at its estimate.
+and a robust loss is iterated to convergence. The Python wrapper has no ``marginalCovariance``; the
+4x4 covariance comes from a QR of the window's linearized factors (see ``_covariance``).
 """
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
-from estimator.gtsam_graph import FixedLagCore, state_cov_from_joint
+from estimator.gtsam_graph import FixedLagCore
 
 
 class BatchCore(FixedLagCore):
@@ -19,9 +20,42 @@ class BatchCore(FixedLagCore):
 
     def _make_smoother(self, lag: float) -> Any:
         g = self._gtsam
-        return g.BatchFixedLagSmoother(lag, g.LevenbergMarquardtParams())
+        params = g.LevenbergMarquardtParams()
+        # QR, not Cholesky: Cholesky squares the condition number, which at short Δt / small sigma costs
+        # ~1e-9 in the velocity; QR keeps the batch solution at ~1e-14 of the Kalman filter.
+        params.setLinearSolverType("MULTIFRONTAL_QR")
+        if self._robust is None:
+            # Without a robust loss the problem is linear: one Gauss-Newton step from any point is the
+            # exact solution. The default damping (1e-5) would bias that step by ~1e-9 and extra
+            # iterations only re-solve the optimum; a tiny (not zero: LM multiplies it on a rejected
+            # step) damping and a single iteration are exact and fast.
+            params.setlambdaInitial(1e-14)
+            params.setMaxIterations(1)
+        return g.BatchFixedLagSmoother(lag, params)
 
     def _covariance(self, x_key: int, v_key: int) -> np.ndarray:
+        # gtsam.Marginals (Cholesky only in Python) fails as "indeterminate" for Δt below ~10 ms, where
+        # the WNOA information is ~1/Δt³. Instead: eliminate the window with QR, latest state last. The
+        # last two conditionals p(X | V) p(V) form the upper-triangular square-root information R_ll of
+        # the latest state, and cov = R_ll⁻¹ R_ll⁻ᵀ without squaring the condition number. (GTSAM's
+        # Eigen QR, not numpy's: a threaded BLAS on a 60x40 matrix stalls when the cores are busy.)
         g = self._gtsam
-        marginals = g.Marginals(self._smoother.getFactors(), self._smoother.calculateEstimate())
-        return state_cov_from_joint(marginals.jointMarginalCovariance([x_key, v_key]), x_key, v_key)
+        estimate = self._smoother.calculateEstimate()
+        ordering = g.Ordering()
+        for key in estimate.keys():
+            if key not in (x_key, v_key):
+                ordering.push_back(key)
+        ordering.push_back(x_key)
+        ordering.push_back(v_key)
+        linear = self._smoother.getFactors().linearize(estimate)
+        bayes_net = linear.eliminateSequential(ordering, g.EliminateQR)
+        p_x_given_v, p_v = bayes_net.at(bayes_net.size() - 2), bayes_net.at(bayes_net.size() - 1)
+        R_ll = np.zeros((4, 4))
+        R_ll[:2, :2] = p_x_given_v.R()
+        S = np.asarray(p_x_given_v.S())
+        if S.size:  # empty for the first state: its X and V are not linked by any factor yet
+            R_ll[:2, 2:] = S
+        R_ll[2:, 2:] = p_v.R()
+        R_inv = solve_triangular(R_ll, np.eye(4))
+        cov = R_inv @ R_inv.T
+        return 0.5 * (cov + cov.T)

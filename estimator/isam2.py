@@ -3,7 +3,7 @@
 ``findUnusedFactorSlots = True`` makes ISAM2 reuse the slots of marginalized factors; without it the
 factor graph grows by ~3 slots per step forever and the update time with it (pitfalls.md). The 4x4
 covariance with the position-velocity cross terms comes from ``getISAM2().jointMarginalCovariance``
-(``marginalCovariance`` only gives one key's 2x2).
+(``marginalCovariance`` only gives one key's 2x2). Factorization is QR (see ``_make_smoother``).
 """
 
 from __future__ import annotations
@@ -22,6 +22,10 @@ class Isam2Core(FixedLagCore):
         g = self._gtsam
         params = g.ISAM2Params()
         params.findUnusedFactorSlots = True
+        # QR instead of the default Cholesky: Cholesky squares the condition number, and at short Δt with
+        # a small sigma the velocity then drifts ~1e-9 from the exact answer; QR stays at ~1e-13 for ~10%
+        # more time per update.
+        params.setFactorization("QR")
         return g.IncrementalFixedLagSmoother(lag, params)
 
     def _covariance(self, x_key: int, v_key: int) -> np.ndarray:
