@@ -71,7 +71,7 @@ def test_open3d_pinhole_rays_agree_after_the_half_pixel_shift() -> None:
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
     rays = scene.create_rays_pinhole(
-        o3d.core.Tensor(K_shift), o3d.core.Tensor(invert_T(T)), cam.width, cam.height
+        o3d.core.Tensor.from_numpy(K_shift), o3d.core.Tensor.from_numpy(invert_T(T)), cam.width, cam.height
     ).numpy()
     t_hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy()
     z_depth = t_hit * (rays[..., 3:] @ T[:3, 2])
