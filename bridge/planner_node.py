@@ -91,7 +91,7 @@ class BeliefCache:
 class PendingFrame:
     frame: DepthFrame
     t_rx: float
-    asked: bool = False
+    next_query: float = 0.0
 
 
 @dataclass
@@ -140,8 +140,8 @@ class PlannerNodeConfig:
 
     target_id: str | None = None        # None: the target id equals the robot id (the episode id)
     belief_query_timeout_s: float = 1.0
-    stream_grace_s: float = 0.2         # wait this long for a frame's belief on the stream before asking
-    frame_wait_s: float = 3.0           # then fuse with the last belief predicted to the frame time
+    belief_retry_s: float = 0.5         # a frame with no belief at all asks again this often ...
+    frame_wait_s: float = 5.0           # ... and is dropped after this long
     plan_frames_wait_s: float = 3.0     # how long a plan waits for announced frames
     max_robots: int = 4                 # sessions kept (least recently used dropped first)
     max_pending_frames: int = 64
@@ -243,7 +243,7 @@ class PlannerNode:
                 self._on_plan(ev)
             elif ev.kind == "alive":
                 self._on_alive(ev)
-        except Exception as exc:  # noqa: BLE001 - one bad input must never stop the service
+        except Exception as exc:  # one bad input must never stop the service
             self.counters.incr(f"{ev.kind}.internal_error")
             log.exception("planner: unexpected error handling a %s input: %s", ev.kind, exc)
             if ev.kind == "plan":
@@ -348,35 +348,41 @@ class PlannerNode:
         self._pending_plans = still
 
     def _advance_frames(self, robot_id: str, robot: RobotState, now: float) -> None:
-        """Fuse waiting frames in order; a frame whose belief is not available yet blocks later ones."""
+        """Fuse waiting frames in order; a frame whose belief is not available yet blocks later ones.
+
+        The belief at the frame's time: the stream's (exact ``t``), else the estimator's answer to
+        ``belief/at?t=`` (what an in-process planner gets), else the last known belief predicted to
+        that time (counted as ``depth.fused_predicted``). With no belief at all the frame waits,
+        asking again every ``belief_retry_s``, and is dropped after ``frame_wait_s``.
+        """
         target_id = self._target_of(robot_id)
         while robot.pending:
             pf = robot.pending[0]
-            belief = self._beliefs.exact(target_id, pf.frame.t_s)
+            t = pf.frame.t_s
+            belief = self._beliefs.exact(target_id, t)
             predicted = False
-            if belief is None and self.estimator_alive and now - pf.t_rx >= self.cfg.stream_grace_s \
-                    and not pf.asked:
-                pf.asked = True
-                belief, _err = self._query_belief(target_id, pf.frame.t_s)
-            if belief is None and (not self.estimator_alive or now - pf.t_rx >= self.cfg.frame_wait_s):
-                belief = self._beliefs.predicted_to(target_id, pf.frame.t_s)
-                predicted = True
-                if belief is None:
-                    robot.pending.pop(0)
-                    robot.frames_handled += 1
-                    self.counters.incr("depth.dropped_no_belief")
-                    log.warning("planner: robot %s frame t=%r dropped: no belief of target %s at or before it",
-                                robot_id, pf.frame.t_s, target_id)
-                    continue
+            if belief is None and self.estimator_alive and now >= pf.next_query:
+                pf.next_query = now + self.cfg.belief_retry_s
+                belief, _err = self._query_belief(target_id, t)
             if belief is None:
-                return
+                belief = self._beliefs.predicted_to(target_id, t)
+                predicted = belief is not None
+            if belief is None:
+                if now - pf.t_rx < self.cfg.frame_wait_s:
+                    return
+                robot.pending.pop(0)
+                robot.frames_handled += 1
+                self.counters.incr("depth.dropped_no_belief")
+                log.warning("planner: robot %s frame t=%r dropped: no belief of target %s after %.1f s",
+                            robot_id, t, target_id, self.cfg.frame_wait_s)
+                continue
             robot.pending.pop(0)
             robot.frames_handled += 1
             try:
                 robot.session.integrate(pf.frame.depth_m, pf.frame.K, pf.frame.T_world_cam, belief)
-            except Exception as exc:  # noqa: BLE001 - a frame the map rejects must not stop the service
+            except Exception as exc:  # a frame the map rejects must not stop the service
                 self.counters.incr("depth.fuse_failed")
-                log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, pf.frame.t_s, exc)
+                log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, t, exc)
                 continue
             robot.frames_fused += 1
             self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
@@ -406,7 +412,7 @@ class PlannerNode:
         try:
             result = robot.session.plan(
                 current, predicted, req.robot_pose, req.limits, req.dt_s, rng_seed=req.rng_seed, policy=req.policy)
-        except Exception as exc:  # noqa: BLE001 - a request the planner rejects gets an error reply
+        except Exception as exc:  # a request the planner rejects gets an error reply
             self.counters.incr("plan.failed")
             log.warning("planner: robot %s plan failed: %s: %s", p.robot_id, type(exc).__name__, exc)
             self._reply_error(p.query, f"plan failed: {type(exc).__name__}: {exc}")
@@ -470,5 +476,5 @@ class PlannerNode:
         try:
             with query as q:
                 q.reply_err(encode_plan_error(reason))
-        except Exception as exc:  # noqa: BLE001 - the querier may be gone; nothing else to do
+        except Exception as exc:  # the querier may be gone; nothing else to do
             log.debug("planner: could not send an error reply: %s", exc)

@@ -66,7 +66,7 @@ class ServiceProcess:
             raise RuntimeError(f"{self.name} is already running (pid {self.pid})")
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._close_log()
-        self._log_file = open(self.log_path, "ab")  # noqa: SIM115 - owned until stop()
+        self._log_file = open(self.log_path, "ab")  # owned until stop()
         env = dict(os.environ if self.env is None else self.env)
         # Unbuffered so the log shows progress lines as they happen (tests read them).
         env.setdefault("PYTHONUNBUFFERED", "1")

@@ -85,7 +85,7 @@ def wait_for_services(session: Any, settings: ZenohSettings, timeout_s: float) -
 
 def run_sim(
     settings: ZenohSettings, config: SystemConfig, options: SimNodeOptions, out_dir: Path | None = None,
-    progress: Callable[[Any], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """One episode through Zenoh; writes the report to ``out_dir`` when given.
 

@@ -50,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
         wait_services_s=args.wait_services_s, step_period_s=args.step_period_s,
     )
 
-    def progress(info: object) -> None:
-        print(f"[sim] {info}", flush=True)
+    def progress(k: int, total: int) -> None:
+        print(f"[sim] iteration {k}/{total} done", flush=True)
 
     print(f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
           flush=True)
