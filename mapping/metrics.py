@@ -38,19 +38,39 @@ def _check_resolution(resolution: float) -> float:
     return r
 
 
+_BITS = 21  # per axis: packed keys span up to 2^21 voxels (63 km at 3 cm) per axis
+
+
+def _floor_keys(points: np.ndarray, resolution: float, name: str) -> np.ndarray:
+    return np.floor(_check_points(points, name) / _check_resolution(resolution)).astype(np.int64)
+
+
+def _pack(keys: np.ndarray, lo: np.ndarray) -> np.ndarray:
+    """One int64 code (N,) per key row (N, 3), ordered like the rows lexicographically."""
+    k = keys - lo
+    return (k[:, 0] << (2 * _BITS)) | (k[:, 1] << _BITS) | k[:, 2]
+
+
+def _packable(*key_sets: np.ndarray) -> tuple[bool, np.ndarray]:
+    rows = [k for k in key_sets if len(k)]
+    if not rows:
+        return True, np.zeros(3, dtype=np.int64)
+    lo = np.min([k.min(axis=0) for k in rows], axis=0)
+    hi = np.max([k.max(axis=0) for k in rows], axis=0)
+    return bool(np.all(hi - lo < (1 << _BITS))), lo
+
+
 def voxelize(points: np.ndarray, resolution: float) -> np.ndarray:
     """Unique integer voxel keys (M, 3), sorted lexicographically, of points (N, 3): ``floor(p / res)``."""
-    p = _check_points(points, "points")
-    r = _check_resolution(resolution)
-    keys = np.floor(p / r).astype(np.int64)
+    keys = _floor_keys(points, resolution, "points")
     if len(keys) == 0:
         return keys.reshape(0, 3)
-    return np.unique(keys, axis=0)
-
-
-def _key_set_codes(keys: np.ndarray) -> np.ndarray:
-    """Rows (M, 3) of int64 keys as one structured-free 1-D code per row, for set operations."""
-    return np.ascontiguousarray(keys).view(np.dtype((np.void, keys.dtype.itemsize * 3))).ravel()
+    ok, lo = _packable(keys)
+    if not ok:  # clouds kilometres across: slower row-wise unique
+        return np.unique(keys, axis=0)
+    codes = np.unique(_pack(keys, lo))
+    mask = (1 << _BITS) - 1
+    return np.column_stack((codes >> (2 * _BITS), (codes >> _BITS) & mask, codes & mask)) + lo
 
 
 def completeness(points_obj: np.ndarray, gt_points_obj: np.ndarray, resolution: float) -> float:
@@ -58,11 +78,21 @@ def completeness(points_obj: np.ndarray, gt_points_obj: np.ndarray, resolution: 
 
     An empty reconstruction scores 0; an empty ground truth raises ``InvalidInputError``.
     """
-    gt = voxelize(gt_points_obj, resolution)
-    rec = voxelize(points_obj, resolution)
+    gt = _floor_keys(gt_points_obj, resolution, "gt_points_obj")
+    rec = _floor_keys(points_obj, resolution, "points_obj")
     if len(gt) == 0:
         raise InvalidInputError("ground-truth cloud is empty: completeness is undefined")
     if len(rec) == 0:
         return 0.0
-    common = np.intersect1d(_key_set_codes(rec), _key_set_codes(gt), assume_unique=True)
-    return 100.0 * len(common) / len(gt)
+    ok, lo = _packable(gt, rec)
+    if ok:
+        gt_codes, rec_codes = np.unique(_pack(gt, lo)), np.unique(_pack(rec, lo))
+    else:
+        gt_codes, rec_codes = _row_codes(np.unique(gt, axis=0)), _row_codes(np.unique(rec, axis=0))
+    common = np.intersect1d(rec_codes, gt_codes, assume_unique=True)
+    return 100.0 * len(common) / len(gt_codes)
+
+
+def _row_codes(keys: np.ndarray) -> np.ndarray:
+    """Rows (M, 3) of int64 keys as one opaque 1-D code per row, for set operations."""
+    return np.ascontiguousarray(keys).view(np.dtype((np.void, keys.dtype.itemsize * 3))).ravel()

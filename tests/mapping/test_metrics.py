@@ -117,3 +117,17 @@ def test_bad_point_arrays_raise() -> None:
         voxelize(np.zeros((4, 2)), RES)
     with pytest.raises(InvalidInputError, match="non-finite"):
         completeness(np.array([[np.nan, 0.0, 0.0]]), sphere_points(10), RES)
+
+
+def test_clouds_kilometres_apart_use_the_row_wise_path_with_the_same_answer() -> None:
+    gt = sphere_points(5000)
+    far = np.array([[1.0e5, 0.0, 0.0]])
+    near_rec = gt[gt[:, 2] > 0.5]
+    expected = completeness(near_rec, gt, RES)
+    assert completeness(np.vstack((near_rec, far)), np.vstack((gt, far)), RES) == pytest.approx(
+        100.0 * (len(voxelize(near_rec, RES)) + 1) / (len(voxelize(gt, RES)) + 1)
+    )
+    assert 0.0 < expected < 100.0
+    keys = voxelize(np.vstack((gt, far)), RES)
+    assert len(keys) == len(voxelize(gt, RES)) + 1 and tuple(keys[-1]) == (int(1.0e5 / RES), 0, 0)
+    assert np.all(np.diff(voxelize(gt, RES)[:, 0]) >= 0)
