@@ -1,0 +1,257 @@
+"""The estimator node over real Zenoh sessions on loopback (explicit endpoints, scouting off).
+
+Beliefs on the wire must equal a direct smoother's to the last bit, malformed traffic is counted and
+leaves the smoother untouched, targets are independent, and belief/at answers or refuses clearly.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+from typing import Any
+
+import numpy as np
+import pytest
+from bridge_helpers import BeliefStream, position_publisher, put_position, query
+from bridge_strategies import same_bits
+from conftest import RunningNode, start_node
+
+from bridge import codecs
+from bridge.codecs import PositionMsg
+from bridge.keys import Keys
+from estimator import Smoother, SmootherConfig, make_smoother
+from estimator.belief import Belief
+
+KEYS = Keys()
+
+
+def assert_same(a: Belief, b: Belief) -> None:
+    assert same_bits(a.t, b.t) and same_bits(a.mean, b.mean) and same_bits(a.cov, b.cov)
+    assert same_bits(a.prev_heading_rad, b.prev_heading_rad) and a.backend == b.backend and a.q_c == b.q_c
+
+
+def track(n: int, seed: int = 0) -> list[PositionMsg]:
+    """An object moving ~0.5 m/s with noisy positions at irregular times (some with a sigma override)."""
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.3, 1.5, n))
+    out = []
+    for i, ti in enumerate(t):
+        sigma = 0.2 if i % 4 == 3 else None
+        out.append(
+            PositionMsg(
+                t=float(ti), x=float(0.5 * ti + rng.normal(0, 0.1)), y=float(0.1 * ti), sigma=sigma, seq=i
+            )
+        )
+    return out
+
+
+def apply(direct: Smoother, msg: PositionMsg, dt: float = 1.0) -> tuple[Belief, Belief]:
+    cur = direct.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma)
+    return cur, direct.predict(cur.t + dt)
+
+
+def test_beliefs_and_odometry_equal_a_direct_smoother_to_the_last_bit(
+    estimator: RunningNode, client: Any
+) -> None:
+    beliefs, odoms = BeliefStream(client, KEYS), BeliefStream(client, KEYS, "odom")
+    pub = position_publisher(client, KEYS, "ep1")
+    direct = make_smoother(SmootherConfig())
+    for i, msg in enumerate(track(15)):
+        put_position(pub, msg)
+        got = beliefs.next()
+        cur, pred = apply(direct, msg)
+        assert got.target_id == "ep1" and got.seq == i + 1 and got.backend == "isam2"
+        assert_same(got.current, cur)
+        assert_same(got.predicted, pred)
+        assert got.predicted.t == cur.t + 1.0
+        key, odom = odoms.next_raw()
+        assert key == KEYS.odom("ep1") and odom == codecs.encode_odometry_cdr(cur)
+
+
+def test_cdr_positions_feed_the_same_smoother(estimator: RunningNode, client: Any) -> None:
+    beliefs = BeliefStream(client, KEYS)
+    pub = position_publisher(client, KEYS, "ros")
+    direct = make_smoother(SmootherConfig())
+    for msg in track(6, seed=1):
+        put_position(pub, msg, cdr=True)
+        wire = codecs.decode_position(codecs.encode_position_cdr(msg), codecs.POSITION_CDR_ENCODING)
+        cur, pred = apply(direct, wire)  # the estimator sees the nanosecond-quantized time, default sigma
+        got = beliefs.next()
+        assert_same(got.current, cur)
+        assert_same(got.predicted, pred)
+
+
+def test_belief_at_predicts_and_refuses_clearly(estimator: RunningNode, client: Any) -> None:
+    beliefs = BeliefStream(client, KEYS)
+    pub = position_publisher(client, KEYS, "q")
+    direct = make_smoother(SmootherConfig())
+    for msg in track(5, seed=2):
+        put_position(pub, msg)
+        apply(direct, msg)
+        beliefs.next()
+    latest = direct.latest
+    assert latest is not None
+    for t in (latest.t, latest.t + 0.5, latest.t + 7.25):
+        [(ok, payload)] = query(client, f"{KEYS.belief_at('q')}?t={t!r}")
+        assert ok
+        assert_same(codecs.decode_belief_single(payload), direct.predict(t))
+    [(ok, payload)] = query(client, KEYS.belief_at("q"))  # no t: the latest belief
+    assert ok and same_bits(codecs.decode_belief_single(payload).mean, latest.mean)
+    cases = {
+        f"{KEYS.belief_at('q')}?t={latest.t - 0.1!r}": "time_order",
+        f"{KEYS.belief_at('nobody')}?t=1.0": "unknown_target",
+        f"{KEYS.belief_at('q')}?t=soon": "bad_parameter",
+        f"{KEYS.belief_at('q')}?t=nan": "bad_parameter",
+        f"{KEYS.belief_at('*')}?t=1.0": "bad_key",
+    }
+    for selector, reason in cases.items():
+        [(ok, payload)] = query(client, selector)
+        assert not ok
+        assert codecs.decode_error(payload).startswith(reason + ":")
+    assert estimator.node.counters.rejected_by_reason("queries_") == {
+        "time_order": 1,
+        "unknown_target": 1,
+        "bad_parameter": 2,
+        "bad_key": 1,
+    }
+    # Queries never change the smoother: the next update is still what a query-free smoother gives.
+    nxt = PositionMsg(t=latest.t + 1.0, x=3.0, y=0.5)
+    put_position(pub, nxt)
+    assert_same(beliefs.next().current, apply(direct, nxt)[0])
+
+
+def test_malformed_traffic_is_counted_and_valid_traffic_still_processed(
+    estimator: RunningNode, client: Any
+) -> None:
+    beliefs = BeliefStream(client, KEYS)
+    pub = position_publisher(client, KEYS, "fz")
+    rng = np.random.default_rng(3)
+    garbage: list[tuple[bytes, str, str]] = [
+        (b'{"t": NaN, "x": 1, "y": 2}', codecs.POSITION_JSON_ENCODING, "non_finite"),
+        (b'{"t": 1, "x": 1}', codecs.POSITION_JSON_ENCODING, "missing_field"),
+        (b'{"v": 9, "t": 1, "x": 1, "y": 2}', codecs.POSITION_JSON_ENCODING, "bad_version"),
+        (b'{"t": 1, "x": 1, "y": 2, "frame": "map"}', codecs.POSITION_JSON_ENCODING, "wrong_frame"),
+        (b"\x00\x01\x00\x00garbage", codecs.POSITION_CDR_ENCODING, "bad_cdr"),
+        (b'{"t": 1, "x": 1, "y": 2}', "text/plain", "bad_encoding"),
+        (bytes(rng.integers(0, 256, 64, dtype=np.uint8)), codecs.POSITION_JSON_ENCODING, "bad_encoding"),
+    ]
+    direct = make_smoother(SmootherConfig())
+    valid = track(8, seed=4)
+    for i, msg in enumerate(valid):
+        payload, encoding, _ = garbage[i % len(garbage)]
+        pub.put(payload, encoding=encoding)
+        put_position(pub, msg)
+        got = beliefs.next()
+        cur, pred = apply(direct, msg)
+        assert_same(got.current, cur)
+        assert_same(got.predicted, pred)
+        assert got.seq == i + 1  # seq counts accepted measurements only
+    counts = estimator.node.counters
+    assert counts["received"] == 16 and counts["accepted"] == 8 and counts["rejected"] == 8
+    rejected = counts.rejected_by_reason()
+    assert rejected["non_finite"] == 2 and rejected["missing_field"] == 1 and rejected["wrong_frame"] == 1
+    assert sum(rejected.values()) == 8
+
+
+def test_garbage_on_a_new_target_creates_no_smoother(estimator: RunningNode, client: Any) -> None:
+    pub = position_publisher(client, KEYS, "ghost")
+    beliefs = BeliefStream(client, KEYS)
+    pub.put(b"{}", encoding=codecs.POSITION_JSON_ENCODING)
+    good = position_publisher(client, KEYS, "real")
+    put_position(good, PositionMsg(t=1.0, x=0.0, y=0.0))
+    assert beliefs.next().target_id == "real"
+    status = json.loads(estimator.node.status_json())
+    assert status["targets"] == ["real"] and status["counters"]["targets_created"] == 1
+
+
+def test_two_targets_are_independent(estimator: RunningNode, client: Any) -> None:
+    beliefs = BeliefStream(client, KEYS)
+    pubs = {"a": position_publisher(client, KEYS, "a"), "b": position_publisher(client, KEYS, "b")}
+    direct = {"a": make_smoother(SmootherConfig()), "b": make_smoother(SmootherConfig())}
+    tracks = {
+        "a": track(6, seed=5),
+        "b": [PositionMsg(t=m.t + 100.0, x=-m.x, y=5.0 - m.y) for m in track(6, seed=6)],
+    }
+    for i in range(6):
+        for tid in ("a", "b"):
+            put_position(pubs[tid], tracks[tid][i])
+            got = beliefs.next()
+            assert got.target_id == tid and got.seq == i + 1
+            assert_same(got.current, apply(direct[tid], tracks[tid][i])[0])
+
+
+def test_time_going_backwards_is_rejected_and_counted(estimator: RunningNode, client: Any) -> None:
+    beliefs = BeliefStream(client, KEYS)
+    pub = position_publisher(client, KEYS, "tb")
+    direct = make_smoother(SmootherConfig())
+    for t in (0.0, 1.0, 2.0):
+        msg = PositionMsg(t=t, x=0.5 * t, y=0.0)
+        put_position(pub, msg)
+        assert_same(beliefs.next().current, apply(direct, msg)[0])
+    put_position(pub, PositionMsg(t=1.5, x=9.0, y=9.0))
+    beliefs.assert_empty()
+    assert estimator.node.counters.rejected_by_reason() == {"time_order": 1}
+    # Same time again = a second measurement of the latest state (two sources): accepted.
+    for msg in (PositionMsg(t=2.0, x=1.02, y=0.01), PositionMsg(t=3.0, x=1.5, y=0.0)):
+        put_position(pub, msg)
+        assert_same(beliefs.next().current, apply(direct, msg)[0])
+
+
+def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
+    from bridge.config import ZenohSettings, open_session
+
+    running = start_node(endpoint, status_period_s=0.1)
+    try:
+        with open_session(ZenohSettings(connect=(endpoint,))) as session:
+            statuses: queue.Queue[bytes] = queue.Queue()
+            session.declare_subscriber(
+                KEYS.status("estimator", "test"), lambda s: statuses.put(s.payload.to_bytes())
+            )
+            snap = json.loads(statuses.get(timeout=5))
+            assert snap["node"] == "estimator" and snap["node_id"] == "test" and snap["backend"] == "isam2"
+            alive = [
+                str(r.ok.key_expr) for r in session.liveliness().get(KEYS.alive("estimator", "*"), timeout=5)
+            ]
+            assert alive == [KEYS.alive("estimator", "test")]
+            events: queue.Queue[Any] = queue.Queue()
+            session.liveliness().declare_subscriber(
+                KEYS.alive("estimator", "*"), lambda s: events.put(s.kind)
+            )
+            running.stop()
+            import zenoh
+
+            assert events.get(timeout=5) == zenoh.SampleKind.DELETE  # the token goes with the node
+    finally:
+        if running.thread.is_alive():
+            running.stop()
+
+
+def test_node_settings_are_validated() -> None:
+    from bridge.config import ZenohSettings
+    from bridge.estimator_node import EstimatorNode
+
+    with pytest.raises(ValueError):
+        EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", predict_dt_s=float("nan"))
+    with pytest.raises(ValueError):
+        EstimatorNode(ZenohSettings(), SmootherConfig(), "bad/id")
+
+
+def test_kalman_backend_through_the_node(endpoint: str) -> None:
+    from bridge.config import ZenohSettings, open_session
+
+    cfg = SmootherConfig(backend="kalman", q_c=0.005, meas_sigma=0.15)
+    running = start_node(endpoint, cfg, predict_dt_s=2.0)
+    try:
+        with open_session(ZenohSettings(connect=(endpoint,))) as session:
+            beliefs = BeliefStream(session, KEYS)
+            pub = position_publisher(session, KEYS, "k")
+            direct = make_smoother(cfg)
+            for msg in track(5, seed=8):
+                put_position(pub, msg)
+                got = beliefs.next()
+                cur, pred = apply(direct, msg, dt=2.0)
+                assert got.backend == "kalman" and got.predicted.t == cur.t + 2.0
+                assert_same(got.current, cur)
+                assert_same(got.predicted, pred)
+    finally:
+        running.stop()
