@@ -29,12 +29,13 @@ def check_intrinsics(K: np.ndarray) -> np.ndarray:
 
 
 def check_depth(depth: np.ndarray) -> np.ndarray:
-    """Return ``depth`` as float (H, W) or raise on a wrong shape or a negative finite value."""
+    """Return ``depth`` as float (H, W) or raise on a wrong shape or dtype or a negative finite value."""
     depth = np.asarray(depth)
     if depth.ndim != 2 or depth.shape[0] == 0 or depth.shape[1] == 0:
         raise InvalidInputError(f"depth must be a non-empty HxW array, got shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating) and not np.issubdtype(depth.dtype, np.integer):
-        raise InvalidInputError(f"depth must be numeric, got dtype {depth.dtype}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        # Integer images are usually millimetres (ROS 16UC1): refuse rather than read them as metres.
+        raise InvalidInputError(f"depth must be a float array in metres, got dtype {depth.dtype}")
     depth = depth.astype(float, copy=False)
     with np.errstate(invalid="ignore"):
         if np.any(np.isfinite(depth) & (depth < 0.0)):

@@ -185,9 +185,13 @@ class VoxelMap:
     def integrate(self, depth: np.ndarray, K: np.ndarray, T_obj_cam: np.ndarray) -> IntegrateStats:
         """Fuse one depth frame (H, W) z-depth in m, intrinsics K (3, 3), optical pose T_obj_cam (4, 4).
 
-        Bad input raises ``InvalidInputError`` before anything changes.
+        Depth is a float array (fused as float32); 0, NaN and inf mean no return (free space up to
+        ``max_range_m``), and returns beyond ``max_range_m`` only carve. Bad input raises
+        ``InvalidInputError`` before anything changes.
         """
-        depth = check_depth(depth)
+        # float32, as on the wire (bridge codec): an in-process caller with float64 depth and a remote
+        # one with the decoded float32 frame fuse bit-identical maps.
+        depth = check_depth(depth).astype(np.float32)
         K = check_intrinsics(K)
         T_obj_cam = check_rigid(T_obj_cam, "T_obj_cam")
         cfg = self.config
@@ -223,7 +227,7 @@ class VoxelMap:
     # ------------------------------------------------------------------ queries
     @property
     def labels(self) -> np.ndarray:
-        """Read-only (nx, ny, nz) uint8 grid of ``Label`` values."""
+        """Read-only (nx, ny, nz) uint8 grid of ``Label`` values (a live view: ``.copy()`` to keep it)."""
         view = self._labels.reshape(self.shape).view()
         view.flags.writeable = False
         return view

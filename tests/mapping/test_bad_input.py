@@ -47,7 +47,7 @@ def non_rigid(kind: str, T: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize(
     "case",
-    ["depth_1d", "depth_3d", "depth_empty", "depth_negative", "depth_str"]
+    ["depth_1d", "depth_3d", "depth_empty", "depth_negative", "depth_str", "depth_mm_uint16"]
     + [f"K_{k}" for k in ("lower", "fx", "fy", "nan", "scale", "shape")]
     + [f"T_{k}" for k in ("scaled", "mirror", "last_row", "shape")],
 )
@@ -68,6 +68,8 @@ def test_integrate_rejects_bad_input_and_leaves_the_map_unchanged(
     elif case == "depth_negative":
         depth = depth.copy()
         depth[10, 10] = -1.0
+    elif case == "depth_mm_uint16":
+        depth = np.where(np.isfinite(depth), depth * 1000.0, 0.0).astype(np.uint16)
     elif case == "depth_str":
         depth = np.full(depth.shape, "1.0")
     elif case == "K_shape":
@@ -141,12 +143,13 @@ def test_point_to_index_and_label_at_round_trip() -> None:
     assert np.all(m.label_at(outside) == 0)
 
 
-def test_float32_and_uint16_style_depth_fuse_like_float64(frame: tuple[np.ndarray, np.ndarray]) -> None:
+def test_float32_and_millimetre_rounded_depth_fuse_like_float64(frame: tuple[np.ndarray, np.ndarray]) -> None:
     depth, T = frame
     m64, m32 = VoxelMap(), VoxelMap()
     m64.integrate(depth, CAM.K, T)
     m32.integrate(depth.astype(np.float32), CAM.K, T)
-    assert np.count_nonzero(m64.labels != m32.labels) <= 5  # float32 rounding at carving boundaries only
+    assert np.array_equal(m64.labels, m32.labels)  # depth is fused as float32 either way
+    assert np.array_equal(m64.log_odds, m32.log_odds)
     millimetres = np.where(np.isfinite(depth), np.round(depth * 1000.0), 0).astype(np.uint16)
     m_int = VoxelMap()
     stats = m_int.integrate(millimetres / 1000.0, CAM.K, T)
