@@ -10,9 +10,26 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from estimator.gtsam_graph import FixedLagCore
+
+
+def _inv_upper_2x2(U: np.ndarray) -> np.ndarray:
+    a, b, c = U[0, 0], U[0, 1], U[1, 1]
+    return np.array([[1.0 / a, -b / (a * c)], [0.0, 1.0 / c]])
+
+
+def _inv_upper_4x4(R: np.ndarray) -> np.ndarray:
+    """Inverse of an upper-triangular (4, 4) matrix by 2x2 blocks.
+
+    In closed form rather than LAPACK: scipy's threaded triangular solve stalls for milliseconds (p99.9
+    8 ms for a 4x4) when other processes keep the cores busy.
+    """
+    A_inv, C_inv = _inv_upper_2x2(R[:2, :2]), _inv_upper_2x2(R[2:, 2:])
+    out = np.zeros((4, 4))
+    out[:2, :2], out[2:, 2:] = A_inv, C_inv
+    out[:2, 2:] = -A_inv @ R[:2, 2:] @ C_inv
+    return out
 
 
 class BatchCore(FixedLagCore):
@@ -56,6 +73,6 @@ class BatchCore(FixedLagCore):
         if S.size:  # empty for the first state: its X and V are not linked by any factor yet
             R_ll[:2, 2:] = S
         R_ll[2:, 2:] = p_v.R()
-        R_inv = solve_triangular(R_ll, np.eye(4))
+        R_inv = _inv_upper_4x4(R_ll)
         cov = R_inv @ R_inv.T
         return 0.5 * (cov + cov.T)

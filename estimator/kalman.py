@@ -48,7 +48,9 @@ class KalmanCore:
         """Measurement update with ``H = [I 0]``, ``R = sigma^2 I`` (Joseph-free form, then symmetrized)."""
         P = self._cov
         S = P[:2, :2] + sigma_m**2 * np.eye(2)
-        K = np.linalg.solve(S, P[:2, :]).T  # (4, 2) = P H^T S^-1, S symmetric
+        # 2x2 inverse in closed form: LAPACK's threaded solve stalls for ms when the cores are busy
+        S_inv = np.array([[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0])
+        K = P[:, :2] @ S_inv  # (4, 2) = P H^T S^-1
         self._mean = self._mean + K @ (xy - self._mean[:2])
         cov = P - K @ S @ K.T
         self._cov = 0.5 * (cov + cov.T)

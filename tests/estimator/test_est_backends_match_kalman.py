@@ -33,7 +33,9 @@ def test_backend_equals_kalman_on_random_sequences(
     backend: str, t0: float, steps: list[tuple[float, float, float, float | None]], window: int,
     q_c: float, meas_sigma: float, init_pos_var: float, init_vel_var: float,
 ) -> None:
-    kw = dict(q_c=q_c, meas_sigma=meas_sigma, window=window, init_pos_var=init_pos_var, init_vel_var=init_vel_var)
+    kw = dict(
+        q_c=q_c, meas_sigma=meas_sigma, window=window, init_pos_var=init_pos_var, init_vel_var=init_vel_var,
+    )
     sm = make_smoother(config(backend, **kw))
     ref = make_smoother(config("kalman", **kw))
     t = t0
