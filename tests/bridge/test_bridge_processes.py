@@ -182,3 +182,13 @@ def test_replay_cli_fast_cdr(endpoint: str, tmp_path: Path) -> None:
             assert [g.current.t for g in got] == [float(k) for k in range(10)]
     finally:
         running.stop()
+
+
+def test_bench_quick_returns_rows_for_every_stage() -> None:
+    from bridge.bench import STAGES, run
+
+    result = run(quick=True)
+    assert result["name"] == "bridge" and len(result["rows"]) == len(STAGES)
+    for row in result["rows"]:
+        assert row["n"] == 20 and 0 < row["p50_ms"] <= row["p99_ms"] <= row["max_ms"]
+    assert any("shared memory off" in note for note in result["notes"])
