@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Literal, Protocol, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from estimator.batch import BatchCore
 from estimator.belief import DEFAULT_MIN_SPEED_MPS, Belief
@@ -182,7 +183,7 @@ class Smoother:
         """Number of accepted measurements."""
         return self._n_updates
 
-    def update(self, t_s: float, xy: np.ndarray, sigma: float | None = None) -> Belief:
+    def update(self, t_s: float, xy: ArrayLike, sigma: float | None = None) -> Belief:
         """Apply the position measurement ``xy`` (2,) at ``t_s``; return the current belief at ``t_s``.
 
         ``sigma`` (m) overrides ``meas_sigma`` for this measurement. ``t_s`` equal to the latest time is a

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -178,7 +179,7 @@ def test_heading_continuity_flows_through_the_returned_beliefs(backend: str) -> 
     beliefs = [sm.update(float(k), np.array([0.0, 0.5 * k])) for k in range(10)]  # moving along +y
     beliefs += [sm.update(float(k), np.array([0.0, 4.5])) for k in range(10, 40)]  # stopped
     assert beliefs[0].prev_heading_rad == 0.0
-    for prev, cur in zip(beliefs, beliefs[1:], strict=False):
+    for prev, cur in itertools.pairwise(beliefs):
         assert cur.prev_heading_rad == prev.heading_rad
     assert beliefs[9].heading_rad == pytest.approx(math.pi / 2, abs=1e-3)
     assert np.hypot(*beliefs[-1].velocity) < 0.1
@@ -190,7 +191,10 @@ def test_heading_continuity_flows_through_the_returned_beliefs(backend: str) -> 
 
 
 def test_importing_the_package_does_not_load_gtsam() -> None:
-    code = "import sys, estimator, estimator.smoother, estimator.isam2, estimator.batch; print('gtsam' in sys.modules)"
+    code = (
+        "import sys, estimator, estimator.smoother, estimator.isam2, estimator.batch, estimator.bench\n"
+        "print('gtsam' in sys.modules)"
+    )
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
