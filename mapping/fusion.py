@@ -111,15 +111,18 @@ def frame_evidence(
     depth: np.ndarray,
     K: np.ndarray,
     T_obj_cam: np.ndarray,
-    origin: np.ndarray,
+    origin_key: np.ndarray,
     resolution: float,
     shape: tuple[int, int, int],
+    z_min_m: float,
     max_range_m: float,
     surface_margin_m: float,
 ) -> FrameEvidence:
     """Which voxels of a grid one (already checked) depth frame hits and which it sees through.
 
-    Hits: voxels containing a back-projected return (in range, inside the grid). Misses: voxels whose
+    The grid has ``shape`` voxels from lattice key ``origin_key`` (3,): voxel (i, j, k) holds the points
+    with ``floor(p / resolution) = origin_key + (i, j, k)``. Hits: voxels containing a back-projected
+    return (in range, inside the grid, not below ``z_min_m``). Misses: voxels whose
     centre projects into the image in front of the surface by more than ``surface_margin_m``; a no-return
     pixel counts as a surface at ``max_range_m``. The depth used for that test is the minimum over the
     3x3 pixel neighbourhood, so a centre rounded onto the wrong side of a silhouette edge or a depth
@@ -131,8 +134,8 @@ def frame_evidence(
 
     # Hits: back-project returns into the object frame and bin them.
     points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
-    idx = np.floor((points_obj - origin) / resolution).astype(np.int64)
-    inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1)
+    idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
+    inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
     hit_mask = np.zeros(n_voxels, dtype=bool)
     hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
 
@@ -143,7 +146,7 @@ def frame_evidence(
     h, w = depth.shape
     surface_flat = _min_filter3(surface).astype(np.float32).ravel()
     P = K @ invert_T(T_obj_cam)[:3, :]  # (3, 4): [u z, v z, z] of an object-frame point
-    axes = [origin[a] + (np.arange(n) + 0.5) * resolution for a, n in enumerate(shape)]
+    axes = [(k + np.arange(n) + 0.5) * resolution for k, n in zip(origin_key, shape, strict=True)]
     z = _grid_field(P[2], axes)
     with np.errstate(divide="ignore", invalid="ignore"):
         u = _grid_field(P[0], axes) / z

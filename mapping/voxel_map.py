@@ -1,9 +1,12 @@
 """Object-centric bounded voxel map: unknown / free / occupied labels, depth fusion, frontier.
 
-The grid is a box in the object frame: x and y symmetric about the object origin (``half_extent_xy``,
-rounded up to whole voxels, so the box may reach up to one voxel further), z from ``z_min`` upwards to
-at least ``z_max``. ``origin`` is its minimum corner; voxel (i, j, k) spans
+The grid is a box in the object frame, aligned with the completeness lattice of ``mapping.metrics``
+(voxel boundaries at integer multiples of ``resolution``, voxel key ``floor(p / resolution)``), so a
+map voxel is exactly a completeness voxel. x and y span ``[-half_extent_xy, half_extent_xy]`` rounded
+outwards to whole voxels; z spans ``[z_min, z_max]`` rounded outwards likewise, but returns below
+``z_min`` (the ground) never count as hits. ``origin`` is the minimum corner; voxel (i, j, k) spans
 ``origin + [i, i+1) * resolution`` etc. and its centre is ``origin + (i + 0.5) * resolution``.
+Defaults: 54 x 54 x 44 voxels, origin (-0.81, -0.81, 0.0).
 
 Evidence rule (clamped log-odds, as OctoMap): every voxel keeps a log-odds value and an "observed"
 flag. A frame adds ``log_odds_hit`` to voxels containing a returned point and ``log_odds_miss`` to
@@ -83,11 +86,23 @@ class MapConfig:
             raise InvalidInputError(f"grid {self.shape} exceeds {MAX_VOXELS} voxels (check the units)")
 
     @property
+    def origin_key(self) -> tuple[int, int, int]:
+        """Lattice key ``floor(origin / resolution)`` of the grid's minimum corner."""
+        return self._lattice()[0]
+
+    @property
     def shape(self) -> tuple[int, int, int]:
-        """Voxels per axis (nx, ny, nz); a tiny tolerance keeps exact multiples from rounding up."""
-        nxy = max(1, math.ceil(2.0 * self.half_extent_xy / self.resolution - 1e-9))
-        nz = max(1, math.ceil((self.z_max - self.z_min) / self.resolution - 1e-9))
-        return (nxy, nxy, nz)
+        """Voxels per axis (nx, ny, nz)."""
+        return self._lattice()[1]
+
+    def _lattice(self) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+        # Round outwards to whole voxels; the tolerance keeps exact multiples from growing a layer.
+        r = self.resolution
+        lo_xy = math.floor(-self.half_extent_xy / r + 1e-9)
+        n_xy = max(1, math.ceil(self.half_extent_xy / r - 1e-9) - lo_xy)
+        lo_z = math.floor(self.z_min / r + 1e-9)
+        n_z = max(1, math.ceil(self.z_max / r - 1e-9) - lo_z)
+        return (lo_xy, lo_xy, lo_z), (n_xy, n_xy, n_z)
 
 
 @dataclass(frozen=True)
@@ -148,10 +163,13 @@ class VoxelMap:
         self.config = cfg
         self.resolution = float(cfg.resolution)
         self.shape: tuple[int, int, int] = cfg.shape
-        nx, ny, _ = self.shape
-        self.origin = np.array([-nx * self.resolution / 2.0, -ny * self.resolution / 2.0, cfg.z_min])
+        self._origin_key = np.array(cfg.origin_key, dtype=np.int64)
+        self.origin = self._origin_key * self.resolution
         self.origin.flags.writeable = False
-        axes = [self.origin[a] + (np.arange(n) + 0.5) * self.resolution for a, n in enumerate(self.shape)]
+        axes = [
+            (k + np.arange(n) + 0.5) * self.resolution
+            for k, n in zip(cfg.origin_key, self.shape, strict=True)
+        ]
         grid = np.meshgrid(*axes, indexing="ij")
         # Flat C-order centres, for centers() and frontier().
         self._centers_flat = np.column_stack([g.ravel() for g in grid])
@@ -199,9 +217,10 @@ class VoxelMap:
             depth,
             K,
             T_obj_cam,
-            self.origin,
+            self._origin_key,
             self.resolution,
             self.shape,
+            cfg.z_min,
             cfg.max_range_m,
             cfg.surface_margin_vox * self.resolution,
         )
@@ -241,7 +260,7 @@ class VoxelMap:
 
     def index_to_center(self, indices: np.ndarray) -> np.ndarray:
         """Voxel centres (M, 3) in the object frame of integer indices (M, 3)."""
-        return self.origin + (np.asarray(indices, dtype=float) + 0.5) * self.resolution
+        return (self._origin_key + np.asarray(indices, dtype=float) + 0.5) * self.resolution
 
     def centers(self, label: Label | int) -> np.ndarray:
         """Centres (M, 3) in the object frame of the voxels labelled ``label``, C order of (i, j, k)."""
@@ -265,7 +284,7 @@ class VoxelMap:
         p = np.asarray(points, dtype=float)
         if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
             raise InvalidInputError(f"points must be a finite (M, 3) array, got shape {p.shape}")
-        return np.floor((p - self.origin) / self.resolution).astype(np.int64)
+        return np.floor(p / self.resolution).astype(np.int64) - self._origin_key
 
     def in_bounds(self, indices: np.ndarray) -> np.ndarray:
         """(M,) bool: which integer indices (M, 3) lie inside the grid."""

@@ -114,8 +114,9 @@ def test_from_config_and_defaults() -> None:
     m = VoxelMap.from_config(MapConfig(resolution=0.05, frontier_rule="free_occupied"))
     assert m.resolution == 0.05 and m.config.frontier_rule == "free_occupied"
     d = VoxelMap()
-    assert d.shape == (54, 54, 43) and d.labels.shape == d.shape and d.labels.dtype == np.uint8
-    np.testing.assert_allclose(d.origin, [-0.81, -0.81, 0.02])
+    assert d.shape == (54, 54, 44) and d.labels.shape == d.shape and d.labels.dtype == np.uint8
+    np.testing.assert_allclose(d.origin, [-0.81, -0.81, 0.0])
+    assert MapConfig(half_extent_xy=0.75, z_min=0.06, z_max=0.3).shape == (50, 50, 8)
     assert not d.labels.flags.writeable
     with pytest.raises(InvalidInputError):
         VoxelMap.from_config({"resolution": 0.03})  # type: ignore[arg-type]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mapping_render import box_mesh, look_at, render_depth, ring_pose, sphere_mesh
 
-from mapping import Camera, Label, VoxelMap, completeness, depth_to_points
+from mapping import Camera, Label, VoxelMap, completeness, depth_to_points, voxelize
 
 CAM = Camera()
 BOX_SIZE = np.array([0.4, 0.3, 0.5])
@@ -208,3 +208,39 @@ def test_sphere_reconstruction_matches_its_surface() -> None:
     lost = m.index_to_center(gt_idx[~hit])
     assert np.all(np.linalg.norm(lost - center, axis=1) - radius > RES / 2)
     assert completeness(occ, occ, RES) == 100.0
+
+
+def test_map_voxels_are_completeness_voxels(box_views: Views, box_map_history: History) -> None:
+    """The grid sits on the floor(p / res) lattice: re-binning occupied centres gives the map's own
+    voxels, so completeness of the centres is exactly the share of ground-truth voxels occupied."""
+    m, _ = box_map_history
+    occ = m.centers(Label.OCCUPIED)
+    keys = np.unique(m.point_to_index(occ) + np.array(m.config.origin_key), axis=0)
+    np.testing.assert_array_equal(voxelize(occ, RES), keys)
+    gt = np.vstack([depth_to_points(d, CAM.K, T) for d, T in box_views])
+    gt_idx = np.unique(m.point_to_index(gt), axis=0)
+    share = np.count_nonzero(m.labels[tuple(gt_idx.T)] == Label.OCCUPIED) / len(gt_idx)
+    assert completeness(occ, gt, RES) == pytest.approx(100.0 * share)
+    assert share > 0.97
+
+
+def test_ground_returns_below_z_min_are_not_occupied() -> None:
+    obj = box_mesh((0.3, 0.3, 0.4), (0.0, 0.0, 0.22))
+    ground = box_mesh((4.0, 4.0, 0.01), (0.0, 0.0, -0.005))  # top face at z = 0
+    T = look_at(np.array([1.2, 0.3, 0.8]), np.array([0.0, 0.0, 0.1]))  # looking down onto the ground
+    depth = render_depth([obj, ground], T)
+    m = VoxelMap()
+    stats = m.integrate(depth, CAM.K, T)
+    z = depth_to_points(depth, CAM.K, T, max_range_m=2.5)[:, 2]
+    assert np.count_nonzero(z < 0.001) > 10_000 and np.all((z < 0.001) | (z >= 0.02))
+    assert stats.points_total == len(z) and stats.points_used == np.count_nonzero(z >= 0.02)
+    occ = m.centers(Label.OCCUPIED)
+    assert len(occ) > 100
+    assert np.all(
+        np.abs(box_signed_distance_of(occ, np.array([0.3, 0.3, 0.4]), np.array([0.0, 0.0, 0.22]))) <= RES
+    )
+
+
+def box_signed_distance_of(p: np.ndarray, size: np.ndarray, center: np.ndarray) -> np.ndarray:
+    q = np.abs(p - center) - size / 2.0
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
