@@ -94,6 +94,15 @@ class Presence:
         self._sub.undeclare()
 
 
+def _error_text(payload: bytes) -> str:
+    from bridge.codecs import decode_error
+
+    try:
+        return decode_error(payload)[:200]
+    except CodecError:
+        return payload.decode("utf-8", "replace")[:200]
+
+
 def _wait_matched(publisher: zenoh.Publisher, timeout_s: float) -> bool:
     """Wait until a subscriber matches ``publisher`` (True) or ``timeout_s`` passes (False)."""
     deadline = time.monotonic() + timeout_s
@@ -187,7 +196,7 @@ class ZenohEstimatorPort:
                 if reply.ok is not None:
                     return decode_belief_single(reply.ok.payload.to_bytes())
                 if reply.err is not None:
-                    reason = reply.err.payload.to_bytes().decode("utf-8", "replace")[:200]
+                    reason = _error_text(reply.err.payload.to_bytes())
         else:
             reason = "estimator lost"
         if ep.last is not None and not self.presence.alive:
@@ -286,9 +295,10 @@ class ZenohPlannerPort:
         from bridge.codecs import encode_depth
 
         payload = encode_depth(frame)
-        self._frames.append(payload)
-        if not _wait_matched(self._publisher, self.match_timeout_s):
-            # Kept in the history: it is sent again when a planner appears.
+        self._frames.append(payload)  # kept: a restarted planner gets the episode's frames again
+        if self._sync_frames():
+            return
+        if not self.presence.alive or not _wait_matched(self._publisher, self.match_timeout_s):
             log.warning("planner port: no planner subscribes to %s; frame t=%r kept for resending",
                         self.keys.depth(self.robot_id), frame.t_s)
             return
@@ -301,8 +311,7 @@ class ZenohPlannerPort:
         t0 = time.monotonic()
         last_reason = ""
         for attempt in range(1, self.retries + 2):
-            if self._generation != self.presence.generation and self.presence.alive:
-                self._resend_frames()
+            self._sync_frames()
             replied, result_payload, err_payload = self._query(payload)
             if result_payload is not None:
                 result = decode_plan_reply(result_payload)
@@ -344,10 +353,17 @@ class ZenohPlannerPort:
                 return True, None, reply.err.payload.to_bytes()
         return replied, None, None
 
-    def _resend_frames(self) -> None:
+    def _sync_frames(self) -> bool:
+        """If a planner (re)appeared since the frames were sent, send every frame of the episode to it.
+
+        True when the history was sent (the newest frame included)."""
+        if self._generation == self.presence.generation or not self.presence.alive:
+            return False
+        if not _wait_matched(self._publisher, self.match_timeout_s):
+            return False
         self._generation = self.presence.generation
-        if not self._frames or not _wait_matched(self._publisher, self.match_timeout_s):
-            return
-        log.warning("planner (re)appeared: resending %d frames of %s", len(self._frames), self.robot_id)
+        if self._frames:
+            log.warning("planner (re)appeared: sending the %d frames of %s again", len(self._frames), self.robot_id)
         for p in self._frames:
             self._publisher.put(p)
+        return True

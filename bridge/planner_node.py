@@ -123,6 +123,16 @@ def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:
     return int(value)
 
 
+def _error_text(payload: bytes) -> str:
+    """The reason of an error reply (``bridge.codecs.decode_error``), or its raw text."""
+    from bridge.codecs import decode_error
+
+    try:
+        return decode_error(payload)[:200]
+    except CodecError:
+        return payload.decode("utf-8", "replace")[:200]
+
+
 def mark_degraded(result: PlanResult, reason: str) -> PlanResult:
     """The same result flagged ``degraded`` with ``reason`` (fields as the planner defines them)."""
     import dataclasses
@@ -179,6 +189,7 @@ class PlannerNode:
         self._estimators: set[str] = set()
         self._pending_plans: list[PendingPlan] = []
         self._session: zenoh.Session | None = None
+        self._status_due = False
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def run(self, stop_event: threading.Event) -> None:
@@ -207,7 +218,8 @@ class PlannerNode:
                         self._dispatch(ev)
                     self._service_pending()
                     now = time.monotonic()
-                    if now >= next_status:
+                    if now >= next_status or self._status_due:
+                        self._status_due = False
                         status_pub.put(self.status_json(), encoding="application/json")
                         next_status = now + self.cfg.status_period_s
             finally:
@@ -301,12 +313,15 @@ class PlannerNode:
             self._estimators.discard(key)
         else:
             self._estimators.add(key)
+        if was_alive != self.estimator_alive:
+            self._status_due = True  # peers see the change now, not at the next period
         if was_alive and not self.estimator_alive:
             self.counters.incr("estimator_lost")
             log.warning("planner: estimator lost (%s); plans are degraded until it is back", key)
         elif not was_alive and self.estimator_alive:
             self.counters.incr("estimator_up")
-            log.warning("planner: estimator available (%s)", key)
+            level = logging.WARNING if self.counters["estimator_lost"] else logging.INFO
+            log.log(level, "planner: estimator available (%s)", key)
 
     def _on_plan(self, ev: _Event) -> None:
         from bridge.codecs import decode_plan_request
@@ -361,20 +376,24 @@ class PlannerNode:
             t = pf.frame.t_s
             belief = self._beliefs.exact(target_id, t)
             predicted = False
+            too_old = False
             if belief is None and self.estimator_alive and now >= pf.next_query:
                 pf.next_query = now + self.cfg.belief_retry_s
-                belief, _err = self._query_belief(target_id, t)
+                belief, err = self._query_belief(target_id, t)
+                # The estimator has moved past this time (e.g. frames sent again to a restarted planner):
+                # waiting cannot bring a belief for it.
+                too_old = "time_order" in err
             if belief is None:
                 belief = self._beliefs.predicted_to(target_id, t)
                 predicted = belief is not None
             if belief is None:
-                if now - pf.t_rx < self.cfg.frame_wait_s:
+                if now - pf.t_rx < self.cfg.frame_wait_s and not too_old:
                     return
                 robot.pending.pop(0)
                 robot.frames_handled += 1
                 self.counters.incr("depth.dropped_no_belief")
-                log.warning("planner: robot %s frame t=%r dropped: no belief of target %s after %.1f s",
-                            robot_id, t, target_id, self.cfg.frame_wait_s)
+                log.warning("planner: robot %s frame t=%r dropped: no belief of target %s at that time",
+                            robot_id, t, target_id)
                 continue
             robot.pending.pop(0)
             robot.frames_handled += 1
@@ -462,7 +481,7 @@ class PlannerNode:
                     self.counters.incr("belief.queries_ok")
                     return belief, ""
                 if reply.err is not None:
-                    reason = "estimator error: " + reply.err.payload.to_bytes().decode("utf-8", "replace")[:200]
+                    reason = "estimator error: " + _error_text(reply.err.payload.to_bytes())
         except (CodecError, BridgeError) as exc:
             reason = f"bad belief reply: {exc}"
         self.counters.incr("belief.queries_failed")

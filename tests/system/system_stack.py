@@ -1,0 +1,51 @@
+"""Helpers shared by the system tests: reading reports, the in-process reference, leftover processes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from sim.report import strip_timing
+
+
+def read_run(out_dir: Path) -> dict[str, Any]:
+    """The single run of a report folder, without wall-clock fields and the (random) episode id."""
+    doc = json.loads((Path(out_dir) / "results.json").read_text())
+    assert len(doc["runs"]) == 1
+    run = strip_timing(doc["runs"][0])
+    run.pop("episode_id")
+    return run
+
+
+def in_process_run(config_path: Path | None, seed: int) -> dict[str, Any]:
+    """The same episode through the in-process ports (``sim.local``), as a comparable record."""
+    from sim.episode import run_episode
+    from sim.local import local_ports
+    from sim.settings import load_system_config
+
+    cfg = load_system_config(config_path)
+    est, plan = local_ports(cfg.estimator, cfg.map, cfg.planner)
+    run = strip_timing(run_episode(cfg, est, plan, seed=seed).to_record())
+    run.pop("episode_id")
+    return run
+
+
+def network_log(out_dir: Path) -> dict[str, Any]:
+    return json.loads((Path(out_dir) / "network.json").read_text())
+
+
+def pids_with_arg(needle: str) -> list[int]:
+    """Pids of live processes whose command line contains ``needle`` (leftover check)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (proc / "stat").read_text().split(") ", 1)[1][:1]
+        except (FileNotFoundError, ProcessLookupError, PermissionError, IndexError):
+            continue
+        if needle in cmdline and state != "Z":
+            pids.append(int(proc.name))
+    return pids
