@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from hypothesis import strategies as st
@@ -113,4 +114,33 @@ def plan_requests(draw: st.DrawFn) -> PlanRequest:
         rng_seed=draw(st.integers(0, 2**64 - 1)),
         iteration=draw(st.integers(0, 10**6)),
         policy=draw(st.none() | POLICIES),
+    )
+
+
+@st.composite
+def plan_results(draw: st.DrawFn) -> Any:
+    from planner import Candidate, PlanResult
+
+    score = st.floats(allow_nan=True, allow_infinity=True)
+
+    def candidate() -> Candidate:
+        return Candidate(
+            base_pose=(draw(COORDS), draw(COORDS), draw(st.floats(-4.0, 4.0))),
+            T_world_cam=draw(rigid_transforms()),
+            feasible=draw(st.booleans()),
+            score=draw(score),
+        )
+
+    cands = tuple(candidate() for _ in range(draw(st.integers(1, 6))))
+    stages = ["candidates", "clustering", "ellipsoids", "scoring", "total"]
+    return PlanResult(
+        best=candidate(),
+        best_index=draw(st.integers(-1, len(cands) - 1)),
+        expected_score=draw(score),
+        candidates=cands,
+        timing_ms={s: draw(st.floats(0.0, 1e4)) for s in stages},
+        degraded=draw(st.booleans()),
+        degraded_reason=draw(st.text(max_size=40)),
+        policy=draw(POLICIES),
+        n_samples=draw(st.integers(1, 1000)),
     )

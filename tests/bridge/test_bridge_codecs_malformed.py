@@ -56,7 +56,7 @@ def _belief(rng: np.random.Generator, t: float) -> Belief:
 def _valid_payloads() -> dict[str, list[bytes]]:
     rng = np.random.default_rng(7)
     out: dict[str, list[bytes]] = {
-        k: [] for k in ("position", "cdr", "belief", "belief_at", "depth", "plan_request")
+        k: [] for k in ("position", "cdr", "belief", "belief_at", "depth", "plan_request", "plan_reply")
     }
     for i in range(8):
         t = float(rng.uniform(0, 100))
@@ -92,7 +92,33 @@ def _valid_payloads() -> dict[str, list[bytes]]:
             policy=None if i % 2 else "mc",
         )
         out["plan_request"].append(codecs.encode_plan_request(req, f"ep{i}"))
+        out["plan_reply"].append(codecs.encode_plan_reply(_plan_result(rng, i)))
     return out
+
+
+def _plan_result(rng: np.random.Generator, i: int) -> Any:
+    from planner import Candidate, PlanResult
+
+    cands = tuple(
+        Candidate(
+            base_pose=(float(rng.normal()), float(rng.normal()), float(rng.uniform(-3, 3))),
+            T_world_cam=np.eye(4),
+            feasible=bool(k % 2),
+            score=float("nan") if k % 3 == 0 else float(k),
+        )
+        for k in range(1 + i % 3)
+    )
+    return PlanResult(
+        best=cands[-1],
+        best_index=len(cands) - 1,
+        expected_score=float(i),
+        candidates=cands,
+        timing_ms={"total": 1.5, "scoring": 0.5},
+        degraded=bool(i % 2),
+        degraded_reason="",
+        policy="mc",
+        n_samples=40,
+    )
 
 
 VALID = _valid_payloads()
@@ -180,7 +206,8 @@ def mutated_json(draw: st.DrawFn, key: str) -> tuple[bytes, bool]:
     if kind == "delete":
         if isinstance(parent, list):
             del parent[last]
-            return _dump(obj), True  # every list in the contract has a fixed length
+            # Fixed-length lists, or the candidates whose last one best_index points to here.
+            return _dump(obj), True
         del parent[last]
         return _dump(obj), False  # optional fields may go
     if kind == "nan":
@@ -291,6 +318,12 @@ def test_depth_key(base: bytes, kind: str, field: str, noise: bytes, at: int) ->
         b[at % len(b)] ^= noise[0] | 1
         payload, must_fail = bytes(b), False
     _check(codecs.decode_depth, payload, must_fail)
+
+
+@FUZZ
+@given(mutated_json("plan_reply"))
+def test_plan_reply_payload(case: tuple[bytes, bool]) -> None:
+    _check(codecs.decode_plan_reply, *case)
 
 
 def test_plan_reply_payload_rejects_garbage_before_needing_the_planner() -> None:

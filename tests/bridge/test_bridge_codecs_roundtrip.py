@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from bridge_strategies import (
     beliefs,
     depth_frames,
     plan_requests,
+    plan_results,
     positions,
     same_bits,
 )
@@ -168,3 +170,39 @@ def test_odometry_heading_variance_in_closed_form() -> None:
     slow = Belief(t=5.0, mean=np.zeros(4), cov=cov, prev_heading_rad=0.7)
     slow_cov = decode_odometry(codecs.encode_odometry_cdr(slow)).pose.covariance.reshape(6, 6)
     assert slow_cov[5, 5] == UNIFORM_ANGLE_VAR and slow_cov[0, 5] == 0.0
+
+
+def same_score(a: float, b: float) -> bool:
+    """Bit-exact, except that every NaN ("not scored") is the same NaN: its payload bits carry nothing."""
+    return (math.isnan(a) and math.isnan(b)) or same_bits(a, b)
+
+
+@SETTINGS
+@given(plan_results())
+def test_plan_reply_round_trip_is_bit_exact(result: Any) -> None:
+    out = codecs.decode_plan_reply(codecs.encode_plan_reply(result))
+    assert (out.best_index, out.degraded, out.degraded_reason, out.policy, out.n_samples) == (
+        result.best_index,
+        result.degraded,
+        result.degraded_reason,
+        result.policy,
+        result.n_samples,
+    )
+    assert same_score(out.expected_score, result.expected_score) and out.timing_ms == result.timing_ms
+    assert len(out.candidates) == len(result.candidates)
+    for a, b in zip((out.best, *out.candidates), (result.best, *result.candidates), strict=True):
+        assert same_bits(a.base_pose, b.base_pose) and same_bits(a.T_world_cam, b.T_world_cam)
+        assert a.feasible == b.feasible and same_score(a.score, b.score)
+
+
+def test_plan_reply_of_a_real_planner_result_round_trips() -> None:
+    from mapping import VoxelMap
+    from planner import Planner, PlannerConfig
+
+    belief = Belief(t=0.0, mean=np.array([0.0, 0.0, 0.5, 0.0]), cov=np.eye(4) * 1e-3, q_c=0.01)
+    result = Planner(PlannerConfig(n_samples=4)).plan(
+        VoxelMap(), belief, belief.predict(1.0), (-1.7, 0.0, 0.0), (2.0, 1.0), 1.0, rng_seed=0
+    )
+    out = codecs.decode_plan_reply(codecs.encode_plan_reply(result))
+    assert out.best_index == result.best_index and same_bits(out.best.T_world_cam, result.best.T_world_cam)
+    assert all(same_score(a.score, b.score) for a, b in zip(out.candidates, result.candidates, strict=True))
