@@ -195,9 +195,9 @@ class EstimatorNode:
         )
 
     # ------------------------------------------------------------------ measurements
-    def _reject(self, reason: str, message: str) -> None:
+    def _reject(self, key: str, reason: str, message: str) -> None:
         self.counters.reject(reason)
-        log.warning("estimator: rejected position: %s: %s", reason, message)
+        log.warning("estimator: rejected position on %s (%s): %s", key, reason, message)
 
     def _handle_position(self, item: _Position) -> None:
         self.counters.incr("received")
@@ -205,11 +205,11 @@ class EstimatorNode:
             target_id = self.keys.parse_target(item.key)
             msg = codecs.decode_position(item.payload, item.encoding)
         except CodecError as exc:
-            self._reject(exc.reason, f"{item.key}: {exc}")
+            self._reject(item.key, exc.reason, str(exc).removeprefix(f"{exc.reason}: "))
             return
         if msg.frame != self.frame:
             self._reject(
-                "wrong_frame", f"{item.key}: frame {msg.frame!r}, this estimator works in {self.frame!r}"
+                item.key, "wrong_frame", f"frame {msg.frame!r}, this estimator works in {self.frame!r}"
             )
             return
         target = self._targets.get(target_id)
@@ -219,7 +219,7 @@ class EstimatorNode:
             current = smoother.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma)
             predicted = smoother.predict(current.t + self.predict_dt_s)
         except EstimatorError as exc:
-            self._reject(estimator_reason(exc), f"{item.key}: {exc}")
+            self._reject(item.key, estimator_reason(exc), str(exc))
             return
         except RuntimeError as exc:
             # A numerical failure inside GTSAM may leave that smoother inconsistent: forget the target.

@@ -24,6 +24,7 @@ from bridge.codecs import PositionMsg
 from bridge.errors import CodecError, PlanRemoteError
 from bridge.ros_msgs import UNIFORM_ANGLE_VAR, UNMODELLED_VAR, decode_odometry, seconds_from_stamp
 from estimator.belief import Belief
+from sim.ports import PlanRequest
 
 SETTINGS = settings(max_examples=150, deadline=None)
 
@@ -114,7 +115,7 @@ def test_depth_frame_of_the_default_camera_fits_well_under_the_limit() -> None:
 
 @SETTINGS
 @given(plan_requests(), IDS)
-def test_plan_request_round_trip(req: codecs.PlanRequest, episode_id: str) -> None:
+def test_plan_request_round_trip(req: PlanRequest, episode_id: str) -> None:
     out, ep = codecs.decode_plan_request(codecs.encode_plan_request(req, episode_id))
     assert out == req and ep == episode_id
     assert same_bits(

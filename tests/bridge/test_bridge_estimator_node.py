@@ -210,7 +210,9 @@ def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
             snap = json.loads(statuses.get(timeout=5))
             assert snap["node"] == "estimator" and snap["node_id"] == "test" and snap["backend"] == "isam2"
             alive = [
-                str(r.ok.key_expr) for r in session.liveliness().get(KEYS.alive("estimator", "*"), timeout=5)
+                str(r.ok.key_expr)
+                for r in session.liveliness().get(KEYS.alive("estimator", "*"), timeout=5)
+                if r.ok
             ]
             assert alive == [KEYS.alive("estimator", "test")]
             events: queue.Queue[Any] = queue.Queue()
@@ -255,3 +257,25 @@ def test_kalman_backend_through_the_node(endpoint: str) -> None:
                 assert_same(got.predicted, pred)
     finally:
         running.stop()
+
+
+def test_a_flood_of_random_garbage_is_counted_and_changes_nothing(
+    estimator: RunningNode, client: Any
+) -> None:
+    beliefs = BeliefStream(client, KEYS)
+    pub = position_publisher(client, KEYS, "flood")
+    direct = make_smoother(SmootherConfig())
+    first = PositionMsg(t=0.0, x=0.0, y=0.0)
+    put_position(pub, first)
+    assert_same(beliefs.next().current, apply(direct, first)[0])
+    rng = np.random.default_rng(11)
+    encodings = [codecs.POSITION_JSON_ENCODING, codecs.POSITION_CDR_ENCODING]
+    for i in range(1000):
+        pub.put(
+            bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8)), encoding=encodings[i % 2]
+        )
+    nxt = PositionMsg(t=1.0, x=0.5, y=0.0)
+    put_position(pub, nxt)
+    assert_same(beliefs.next(timeout=20).current, apply(direct, nxt)[0])
+    counts = estimator.node.counters
+    assert counts["received"] == 1002 and counts["accepted"] == 2 and counts["rejected"] == 1000
