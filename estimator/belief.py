@@ -27,7 +27,9 @@ def heading_from_velocity(
     vx_a = np.asarray(vx, dtype=float)
     vy_a = np.asarray(vy, dtype=float)
     speed = np.hypot(vx_a, vy_a)
-    return np.where(speed >= min_speed_mps, np.arctan2(vy_a, vx_a), fallback_rad)
+    # speed > 0 too: with min_speed_mps = 0 a zero velocity still has no direction (atan2(0, 0) = 0).
+    defined = (speed >= min_speed_mps) & (speed > 0.0)
+    return np.where(defined, np.arctan2(vy_a, vx_a), fallback_rad)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,24 +77,36 @@ class Belief:
 
     @property
     def heading_rad(self) -> float:
-        """Nominal heading: direction of the mean velocity, else ``prev_heading_rad`` (paper Eq. nominal heading)."""
-        return float(heading_from_velocity(self.mean[2], self.mean[3], self.prev_heading_rad, self.min_speed_mps))
+        """Nominal heading: mean-velocity direction, else ``prev_heading_rad`` (paper Eq. nominal heading)."""
+        return float(
+            heading_from_velocity(self.mean[2], self.mean[3], self.prev_heading_rad, self.min_speed_mps)
+        )
 
     def predict(self, t_s: float) -> Belief:
-        """Closed-form prediction to ``t_s >= t`` under the WNOA prior; keeps the nominal heading as fallback."""
+        """Closed-form prediction to ``t_s >= t`` under the WNOA prior; keeps the nominal heading."""
         if not math.isfinite(t_s) or t_s < self.t:
             raise TimeOrderError(f"cannot predict backwards: belief at t={self.t!r}, asked for t={t_s!r}")
         mean, cov = propagate(self.mean, self.cov, t_s - self.t, self.q_c)
         return Belief(
-            t=t_s, mean=mean, cov=cov, q_c=self.q_c, prev_heading_rad=self.heading_rad,
-            min_speed_mps=self.min_speed_mps, backend=self.backend,
+            t=t_s,
+            mean=mean,
+            cov=cov,
+            q_c=self.q_c,
+            prev_heading_rad=self.heading_rad,
+            min_speed_mps=self.min_speed_mps,
+            backend=self.backend,
         )
 
     def with_prev_heading(self, prev_heading_rad: float) -> Belief:
         """The same belief with another fallback heading (used to carry heading continuity across steps)."""
         return Belief(
-            t=self.t, mean=self.mean, cov=self.cov, q_c=self.q_c, prev_heading_rad=float(prev_heading_rad),
-            min_speed_mps=self.min_speed_mps, backend=self.backend,
+            t=self.t,
+            mean=self.mean,
+            cov=self.cov,
+            q_c=self.q_c,
+            prev_heading_rad=float(prev_heading_rad),
+            min_speed_mps=self.min_speed_mps,
+            backend=self.backend,
         )
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -109,5 +123,5 @@ class Belief:
         return self.mean[None, :] + z @ root.T
 
     def sample_headings(self, samples: np.ndarray) -> np.ndarray:
-        """Heading of each sampled state (n,), the nominal heading below the speed threshold (paper Sec. sampling)."""
+        """Heading of each sampled state (n,); the nominal heading below the speed threshold."""
         return heading_from_velocity(samples[:, 2], samples[:, 3], self.heading_rad, self.min_speed_mps)

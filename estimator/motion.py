@@ -34,7 +34,7 @@ def process_noise(dt_s: float, q_c: float) -> np.ndarray:
 
 
 def propagate(mean: np.ndarray, cov: np.ndarray, dt_s: float, q_c: float) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form prediction ``(Phi mu, Phi Sigma Phi^T + Q)`` over ``dt_s`` (paper Eqs. mean/cov prediction)."""
+    """Closed-form prediction ``(Phi mu, Phi Sigma Phi^T + Q)`` over ``dt_s`` (paper Eqs. 4-5)."""
     phi = transition(dt_s)
     new_cov = phi @ cov @ phi.T + process_noise(dt_s, q_c)
     return phi @ mean, 0.5 * (new_cov + new_cov.T)

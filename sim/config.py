@@ -80,7 +80,8 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         try:
             return tp(value)
         except ValueError:
-            raise ConfigFileError(f"{where}: expected one of {[m.value for m in tp]}, got {value!r}") from None
+            members = [m.value for m in tp]  # type: ignore[attr-defined]
+            raise ConfigFileError(f"{where}: expected one of {members}, got {value!r}") from None
     return value
 
 
@@ -115,7 +116,8 @@ def replace_from_mapping(obj: T, data: Mapping[str, Any], where: str = "") -> T:
             merged[key] = replace_from_mapping(old, value, dotted)
         else:
             merged[key] = value
-    built = from_mapping(type(obj), {k: v for k, v in merged.items() if not dataclasses.is_dataclass(v)}, where)
+    flat = {k: v for k, v in merged.items() if not dataclasses.is_dataclass(v)}
+    built = from_mapping(type(obj), flat, where)
     nested = {k: v for k, v in merged.items() if dataclasses.is_dataclass(v)}
     keep = {k: v for k, v in current.items() if k not in merged}
     return dataclasses.replace(built, **keep, **nested)  # type: ignore[type-var]
