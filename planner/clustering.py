@@ -24,6 +24,9 @@ LOG_CLAMP = 200.0
 _LOG_2PI = float(np.log(2.0 * np.pi))
 _LLOYD_ITERS = 10
 
+#: Mixture parameters (weights (k,), means (k, 3), covariances (k, 3, 3)).
+Params = tuple[np.ndarray, np.ndarray, np.ndarray]
+
 
 @dataclass(frozen=True, eq=False)
 class Mixture:
@@ -46,31 +49,55 @@ def _n_params(k: int, d: int = 3) -> int:
     return k * d + k * d * (d + 1) // 2 + (k - 1)
 
 
-def _log_gauss(X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
-    """log N(x | mu_k, Sigma_k) for X (n, 3) -> (n, k)."""
-    L = np.linalg.cholesky(covs)
-    Linv = np.linalg.inv(L)
-    y = np.matmul(X[None, :, :], np.swapaxes(Linv, 1, 2)) - np.einsum("kij,kj->ki", Linv, means)[:, None, :]
-    maha = np.einsum("kni,kni->kn", y, y)
-    log_det = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
-    return (-0.5 * (3 * _LOG_2PI + maha) - log_det[:, None]).T
+def _features(X: np.ndarray) -> np.ndarray:
+    """Quadratic features (n, 10) [xx, yy, zz, xy, xz, yz, x, y, z, 1]: with them every E-step is ONE
+    matrix product (n, 10) @ (10, k) and every M-step one (k, n) @ (n, 10), instead of (k, n, 3)
+    temporaries (~10x faster on the voxel sets here)."""
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    return np.stack([x * x, y * y, z * z, x * y, x * z, y * z, x, y, z, np.ones_like(x)], axis=1)
+
+
+def _log_weighted(F: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """log(w_k N(x | mu_k, Sigma_k)) (n, k) from the features F (n, 10) of the points."""
+    P = np.linalg.inv(covs)
+    Pm = np.einsum("kij,kj->ki", P, means)
+    coef = np.stack(
+        [
+            P[:, 0, 0],
+            P[:, 1, 1],
+            P[:, 2, 2],
+            2 * P[:, 0, 1],
+            2 * P[:, 0, 2],
+            2 * P[:, 1, 2],
+            -2 * Pm[:, 0],
+            -2 * Pm[:, 1],
+            -2 * Pm[:, 2],
+            (Pm * means).sum(axis=1),
+        ],
+    )  # (10, k): the Mahalanobis distance as a linear function of the features
+    log_det = np.linalg.slogdet(covs)[1]
+    const = np.log(w) - 0.5 * (3 * _LOG_2PI + log_det)
+    return const[None, :] - 0.5 * np.maximum(F @ coef, 0.0)
 
 
 def _e_step(
-    X: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray
+    F: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weighted log-densities (n, k) and per-point log-likelihood (n,)."""
-    lp = _log_gauss(X, means, covs) + np.log(w)[None, :]
+    lp = _log_weighted(F, w, means, covs)
     top = lp.max(axis=1)
     lse = top + np.log(np.exp(np.maximum(lp - top[:, None], -LOG_CLAMP)).sum(axis=1))
     return lp, lse
 
 
-def _m_step(X: np.ndarray, resp: np.ndarray, reg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    nk = resp.sum(axis=0) + 10.0 * np.finfo(float).eps
-    means = (resp.T @ X) / nk[:, None]
-    diff = X[None, :, :] - means[:, None, :]
-    covs = np.einsum("nk,kni,knj->kij", resp, diff, diff) / nk[:, None, None]
+def _m_step(F: np.ndarray, resp: np.ndarray, reg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    sums = resp.T @ F  # (k, 10): second moments, first moments, counts
+    nk = sums[:, 9] + 10.0 * np.finfo(float).eps
+    means = sums[:, 6:9] / nk[:, None]
+    m2 = sums[:, :6] / nk[:, None]
+    covs = np.empty((resp.shape[1], 3, 3))
+    for col, (a, b) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+        covs[:, a, b] = covs[:, b, a] = m2[:, col] - means[:, a] * means[:, b]
     covs += reg * np.eye(3)[None]
     return nk / nk.sum(), means, covs
 
@@ -94,8 +121,9 @@ def _lloyd(X: np.ndarray, centers: np.ndarray, iters: int) -> np.ndarray:
     """A few k-means iterations; returns hard labels (n,). Empty clusters take the farthest point."""
     centers = centers.copy()
     labels = np.zeros(X.shape[0], dtype=int)
+    sq = (X * X).sum(axis=1)
     for _ in range(iters):
-        d2 = ((X[:, None, :] - centers[None, :, :]) ** 2).sum(axis=2)
+        d2 = np.maximum(sq[:, None] - 2.0 * X @ centers.T + (centers * centers).sum(axis=1)[None, :], 0.0)
         labels = d2.argmin(axis=1)
         counts = np.bincount(labels, minlength=centers.shape[0])
         for j in np.flatnonzero(counts == 0):
@@ -117,35 +145,46 @@ def fit_gmm(
     reg_covar: float,
     *,
     seed: int = 0,
-    init_means: np.ndarray | None = None,
+    init: Params | None = None,
     max_iter: int = 100,
     tol: float = 1e-3,
 ) -> Mixture:
     """EM for a k-component full-covariance mixture of points X (n, 3), n >= k.
 
-    Initialised from k-means++ (seeded by ``(seed, k)``) or from ``init_means`` (k, 3), then a few
-    Lloyd iterations give hard responsibilities for the first M-step. Converged when the mean
-    log-likelihood changes by less than ``tol``.
+    Cold: k-means++ (seeded by ``(seed, k)``) and a few Lloyd iterations give hard responsibilities
+    for the first M-step. Warm: ``init`` = (weights (k,), means (k, 3), covs (k, 3, 3)) starts EM
+    directly. Converged when the mean log-likelihood changes by less than ``tol``.
     """
     n = X.shape[0]
-    if init_means is None:
-        init_means = _kmeanspp(X, k, np.random.default_rng([seed, k]))
-    labels = _lloyd(X, np.asarray(init_means, dtype=float), _LLOYD_ITERS)
-    resp = np.zeros((n, k))
-    resp[np.arange(n), labels] = 1.0
-    w, means, covs = _m_step(X, resp, reg_covar)
+    offset = X.mean(axis=0)  # centred features keep the moment sums well conditioned
+    Xc = X - offset
+    F = _features(Xc)
+    if init is None:
+        labels = _lloyd(Xc, _kmeanspp(Xc, k, np.random.default_rng([seed, k])), _LLOYD_ITERS)
+        resp = np.zeros((n, k))
+        resp[np.arange(n), labels] = 1.0
+        w, means, covs = _m_step(F, resp, reg_covar)
+    else:
+        w, means, covs = init[0], init[1] - offset, init[2]
     prev = -np.inf
     for _ in range(max_iter):
-        lp, lse = _e_step(X, w, means, covs)
+        lp, lse = _e_step(F, w, means, covs)
         resp = np.exp(np.maximum(lp - lse[:, None], -LOG_CLAMP))
-        w, means, covs = _m_step(X, resp, reg_covar)
+        w, means, covs = _m_step(F, resp, reg_covar)
         ll = float(lse.mean())
         if abs(ll - prev) < tol:
             break
         prev = ll
-    lp, lse = _e_step(X, w, means, covs)
+    lp, lse = _e_step(F, w, means, covs)
     total = float(lse.sum())
-    return Mixture(w, means, covs, lp.argmax(axis=1), total, -2.0 * total + _n_params(k) * np.log(n))
+    bic = -2.0 * total + _n_params(k) * np.log(n)
+    return Mixture(w, means + offset, covs, lp.argmax(axis=1), total, bic)
+
+
+def assign(m: Mixture, X: np.ndarray) -> np.ndarray:
+    """Most responsible component (n,) of each point X (n, 3) under mixture ``m``."""
+    offset = X.mean(axis=0)
+    return _log_weighted(_features(X - offset), m.weights, m.means - offset, m.covs).argmax(axis=1)
 
 
 def _choose(fits: dict[int, Mixture], tie_tol: float) -> int:
@@ -153,17 +192,35 @@ def _choose(fits: dict[int, Mixture], tie_tol: float) -> int:
     return min(k for k, m in fits.items() if m.bic <= best + tie_tol)
 
 
-def _split(m: Mixture) -> np.ndarray:
-    """Means (k+1, 3): the heaviest component split in two along its principal axis."""
+def _split(m: Mixture) -> Params:
+    """Parameters with k+1 components: the heaviest split in two along its principal axis (the halves
+    of a uniform spread: means +-0.87 sigma, variance along the axis / 4)."""
     j = int(m.weights.argmax())
     lam, vec = np.linalg.eigh(m.covs[j])
-    step = np.sqrt(lam[-1]) * vec[:, -1]
-    return np.vstack([np.delete(m.means, j, axis=0), m.means[j] - step, m.means[j] + step])
+    step = 0.87 * np.sqrt(lam[-1]) * vec[:, -1]
+    cov = m.covs[j] - 0.75 * lam[-1] * np.outer(vec[:, -1], vec[:, -1])
+    keep = np.arange(m.k) != j
+    w = np.concatenate([m.weights[keep], [m.weights[j] / 2, m.weights[j] / 2]])
+    means = np.vstack([m.means[keep], m.means[j] - step, m.means[j] + step])
+    return w, means, np.concatenate([m.covs[keep], cov[None], cov[None]])
 
 
-def _merge(m: Mixture) -> np.ndarray:
-    """Means (k-1, 3): the lightest component dropped (its points go to their nearest neighbours)."""
-    return np.delete(m.means, int(m.weights.argmin()), axis=0)
+def _merge(m: Mixture) -> Params:
+    """Parameters with k-1 components: the lightest merged into its nearest neighbour (moment matched)."""
+    j = int(m.weights.argmin())
+    d2 = ((m.means - m.means[j]) ** 2).sum(axis=1)
+    d2[j] = np.inf
+    i = int(d2.argmin())
+    wi, wj = m.weights[i], m.weights[j]
+    w = wi + wj
+    mu = (wi * m.means[i] + wj * m.means[j]) / w
+    second = wi * (m.covs[i] + np.outer(m.means[i], m.means[i])) + wj * (
+        m.covs[j] + np.outer(m.means[j], m.means[j])
+    )
+    weights, means, covs = m.weights.copy(), m.means.copy(), m.covs.copy()
+    weights[i], means[i], covs[i] = w, mu, second / w - np.outer(mu, mu)
+    keep = np.arange(m.k) != j
+    return weights[keep], means[keep], covs[keep]
 
 
 def select_gmm(
@@ -184,12 +241,12 @@ def select_gmm(
     lo = min(k_min, hi)
     fits: dict[int, Mixture] = {}
 
-    def fit(k: int, init: np.ndarray | None = None) -> None:
+    def fit(k: int, init: Params | None = None) -> None:
         if k not in fits and lo <= k <= hi:
-            fits[k] = fit_gmm(X, k, reg_covar, seed=seed, init_means=init, max_iter=max_iter, tol=tol)
+            fits[k] = fit_gmm(X, k, reg_covar, seed=seed, init=init, max_iter=max_iter, tol=tol)
 
     if warm is not None and lo <= warm.k <= hi:
-        fit(warm.k, warm.means)
+        fit(warm.k, (warm.weights, warm.means, warm.covs))
         if warm.k > 1:
             fit(warm.k - 1, _merge(warm))
         fit(warm.k + 1, _split(warm))

@@ -70,7 +70,7 @@ class PlannerConfig:
     em_max_iter: int = 100
     em_tol: float = 1e-3
     mvee_tol: float = 1e-2
-    max_cluster_points: int = 4000
+    max_cluster_points: int = 1500
 
     def __post_init__(self) -> None:
         try:

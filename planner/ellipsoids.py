@@ -64,23 +64,43 @@ def thicken(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return out
 
 
+_PAIRS4 = [(a, b) for a in range(_D + 1) for b in range(a, _D + 1)]  # the 10 entries of a sym. 4x4
+
+
+def _sym4(flat: np.ndarray) -> np.ndarray:
+    """Symmetric (C, 4, 4) from the 10 upper-triangle entries (C, 10) in ``_PAIRS4`` order."""
+    out = np.empty((flat.shape[0], _D + 1, _D + 1))
+    for col, (a, b) in enumerate(_PAIRS4):
+        out[:, a, b] = out[:, b, a] = flat[:, col]
+    return out
+
+
 def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
-    """Khachiyan MVEE of each point set (n_c, 3) (full-dimensional). Returns centres (C, 3), A (C, 3, 3)."""
+    """Khachiyan MVEE of each point set (n_c, 3) (full-dimensional). Returns centres (C, 3), A (C, 3, 3).
+
+    With lifted points q = [x, 1] and their 10 quadratic features F(q) (products q_a q_b), both the
+    moment matrix X = sum_p u_p q_p q_p^T and the distances M_p = q_p^T X^-1 q_p are batched
+    matrix-vector products over (C, P, 10); padded points have F = 0 and weight 0.
+    """
     C = len(sets)
     P = max(s.shape[0] for s in sets)
-    Q = np.zeros((C, P, _D + 1))
-    mask = np.zeros((C, P), dtype=bool)
+    F = np.zeros((C, P, len(_PAIRS4)))
+    counts = np.array([s.shape[0] for s in sets])
     for c, s in enumerate(sets):
-        Q[c, : s.shape[0], :_D] = s
-        Q[c, : s.shape[0], _D] = 1.0
-        mask[c, : s.shape[0]] = True
-    counts = mask.sum(axis=1)
-    u = mask / counts[:, None]
+        q = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1)
+        for col, (a, b) in enumerate(_PAIRS4):
+            F[c, : s.shape[0], col] = q[:, a] * q[:, b]
+    twice = np.array([1.0 if a == b else 2.0 for a, b in _PAIRS4])
+    u = np.zeros((C, P))
+    for c, n in enumerate(counts):
+        u[c, :n] = 1.0 / n
     rows = np.arange(C)
     for _ in range(_MAX_ITER):
-        X = np.matmul(np.swapaxes(Q * u[:, :, None], 1, 2), Q)
-        M = (np.matmul(Q, np.linalg.inv(X)) * Q).sum(axis=2)
-        j = np.where(mask, M, -np.inf).argmax(axis=1)
+        X = _sym4(np.matmul(u[:, None, :], F)[:, 0, :])
+        Xinv = np.linalg.inv(X)
+        coef = np.stack([Xinv[:, a, b] for a, b in _PAIRS4], axis=1) * twice
+        M = np.matmul(F, coef[:, :, None])[:, :, 0]
+        j = M.argmax(axis=1)  # padded points have M = 0 < d + 1 <= max over real points
         k = np.where(u > 0.0, M, np.inf).argmin(axis=1)
         Mj, Mk, uk = M[rows, j], M[rows, k], u[rows, k]
         active = Mj > (1.0 + tol) * (_D + 1)
@@ -101,16 +121,16 @@ def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, n
         u[rows, j] += grow
         u[rows, k] -= shrink
         np.maximum(u, 0.0, out=u)
-    pts = Q[:, :, :_D]
-    centers = np.einsum("cp,cpi->ci", u, pts)
-    second = np.einsum("cp,cpi,cpj->cij", u, pts, pts) - np.einsum("ci,cj->cij", centers, centers)
+    moments = _sym4(np.matmul(u[:, None, :], F)[:, 0, :])  # [[E xx^T, E x], [E x^T, 1]]
+    centers = moments[:, :_D, _D]
+    second = moments[:, :_D, :_D] - np.einsum("ci,cj->cij", centers, centers)
     A = np.linalg.inv(second) / _D
     # exact containment: scale A down by the largest Mahalanobis radius over each set's points
-    diff = pts - centers[:, None, :]
-    r2 = np.einsum("cpi,cij,cpj->cp", diff, A, diff)
-    r2[~mask] = 0.0
-    A = A / np.maximum(r2.max(axis=1), 1.0)[:, None, None]
-    return centers, A
+    scale = np.ones(C)
+    for c, s in enumerate(sets):
+        diff = s - centers[c]
+        scale[c] = max(1.0, float(np.einsum("pi,ij,pj->p", diff, A[c], diff).max()))
+    return centers, A / scale[:, None, None]
 
 
 def _hull_vertices(points: np.ndarray) -> np.ndarray:

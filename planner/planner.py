@@ -29,6 +29,7 @@ from planner.policies import SCORED, select_best, select_random, select_tracking
 from planner.proxy import EllipsoidProxy, ProxyResult, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_scores
+from planner.threads import single_threaded_blas
 
 
 @dataclass(frozen=True)
@@ -148,6 +149,20 @@ class Planner:
         policy: Policy | str | None = None,
     ) -> PlanResult:
         """``plan`` on voxel centre sets instead of a map (the same computation)."""
+        with single_threaded_blas():
+            return self._plan(sets, current, predicted, robot_pose, limits, dt, rng_seed, policy)
+
+    def _plan(
+        self,
+        sets: VoxelSets,
+        current: Belief,
+        predicted: Belief,
+        robot_pose: tuple[float, float, float],
+        limits: tuple[float, float],
+        dt: float,
+        rng_seed: int | None,
+        policy: Policy | str | None,
+    ) -> PlanResult:
         cfg = self.config
         t_start = time.perf_counter()
         pol = Policy.parse(policy if policy is not None else cfg.policy)

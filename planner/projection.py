@@ -28,6 +28,8 @@ from planner.raster import silhouette_mask
 
 #: An ellipsoid closer than this to the camera plane (m) is treated as straddling it.
 NEAR_PLANE_M = 1e-3
+#: Pairs per processing block (see ``project``).
+BLOCK_PAIRS = 16384
 _PAIRS = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 
 
@@ -56,80 +58,104 @@ def camera_frame_moments(
     return c, S
 
 
-def clipped_ellipse_area(x0: np.ndarray, E: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
-    """Exact area (n,) of ellipses (centre x0 (n, 2), shape E (n, 2, 2)) inside the axis-aligned box
-    (u_lo, u_hi, v_lo, v_hi)."""
+def clipped_ellipse_area(
+    u0: np.ndarray,
+    v0: np.ndarray,
+    exx: np.ndarray,
+    exy: np.ndarray,
+    eyy: np.ndarray,
+    box: tuple[float, float, float, float],
+) -> np.ndarray:
+    """Exact area (n,) of ellipses (centres u0, v0 (n,); shape entries exx, exy, eyy (n,)) inside the
+    axis-aligned box (u_lo, u_hi, v_lo, v_hi).
+
+    In unit-disc coordinates the area of disc ∩ polygon is sum over edges A->B of the signed area of
+    disc ∩ triangle(0, A, B) = sector(A, P1) + triangle(0, P1, P2) + sector(P2, B), where P1 P2 is the
+    part of the edge inside the disc. The sectors of all edges add up to pi * (winding number of the
+    polygon around the centre) minus the angles of the chords, so only ONE arctan2 per edge is needed:
+    area_disc = pi * [centre in box] + 1/2 sum (cross(P1, P2) - angle(P1, P2)).
+    Component arrays (n, 4) throughout: numpy reductions over tiny trailing axes are slow.
+    """
     u_lo, u_hi, v_lo, v_hi = box
-    L = np.linalg.cholesky(E)
-    corners = np.array([[u_lo, v_lo], [u_hi, v_lo], [u_hi, v_hi], [u_lo, v_hi]])
-    # unit-disc coordinates of the corners: solve L u = p - x0 (2x2 lower-triangular, by hand)
-    rel = corners[None, :, :] - x0[:, None, :]
-    u1 = rel[:, :, 0] / L[:, 0, 0][:, None]
-    u2 = (rel[:, :, 1] - L[:, 1, 0][:, None] * u1) / L[:, 1, 1][:, None]
-    P = np.stack([u1, u2], axis=-1)  # (n, 4, 2)
-    A = P
-    B = np.roll(P, -1, axis=1)
-    D = B - A
-    a = (D * D).sum(-1)
-    a = np.where(a > 0.0, a, 1.0)
-    b = 2.0 * (A * D).sum(-1)
-    c = (A * A).sum(-1) - 1.0
+    l00 = np.sqrt(exx)  # Cholesky E = L L^T by hand
+    l10 = exy / l00
+    l11 = np.sqrt(np.maximum(eyy - l10 * l10, 1e-300))
+    cu, cv = np.array([u_lo, u_hi, u_hi, u_lo]), np.array([v_lo, v_lo, v_hi, v_hi])
+    du, dv = np.roll(cu, -1) - cu, np.roll(cv, -1) - cv
+    ax = (cu[None, :] - u0[:, None]) / l00[:, None]  # edge starts in unit-disc coordinates (n, 4)
+    ay = (cv[None, :] - v0[:, None] - l10[:, None] * ax) / l11[:, None]
+    dx = du[None, :] / l00[:, None]  # edge vectors (the map is linear)
+    dy = (dv[None, :] - l10[:, None] * dx) / l11[:, None]
+    a = dx * dx + dy * dy
+    b = 2.0 * (ax * dx + ay * dy)
+    c = ax * ax + ay * ay - 1.0
     disc = b * b - 4.0 * a * c
     sq = np.sqrt(np.maximum(disc, 0.0))
-    s1 = np.where(disc > 0.0, np.clip((-b - sq) / (2.0 * a), 0.0, 1.0), 0.0)
-    s2 = np.where(disc > 0.0, np.clip((-b + sq) / (2.0 * a), 0.0, 1.0), 0.0)
-    P1 = A + s1[..., None] * D
-    P2 = A + s2[..., None] * D
+    s1 = np.clip((-b - sq) / (2.0 * a), 0.0, 1.0)
+    s2 = np.clip((-b + sq) / (2.0 * a), 0.0, 1.0)
+    s2 = np.where(disc > 0.0, s2, s1)  # no crossing: empty chord
+    p1x, p1y = ax + s1 * dx, ay + s1 * dy
+    p2x, p2y = ax + s2 * dx, ay + s2 * dy
+    cross = p1x * p2y - p1y * p2x
+    chord = (cross - np.arctan2(cross, p1x * p2x + p1y * p2y)).sum(axis=1)
+    wind = (u0 > u_lo) & (u0 < u_hi) & (v0 > v_lo) & (v0 < v_hi)
+    return np.abs(np.pi * wind + 0.5 * chord) * l00 * l11
 
-    def cross(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        return p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
 
-    def sector(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        return 0.5 * np.arctan2(cross(p, q), (p * q).sum(-1))
-
-    signed = (sector(A, P1) + 0.5 * cross(P1, P2) + sector(P2, B)).sum(axis=1)
-    return np.abs(signed) * L[:, 0, 0] * L[:, 1, 1]
+def _project_block(
+    T_cam_obj: np.ndarray, ell: Ellipsoids, cam: Camera, exact_clipping: bool
+) -> tuple[np.ndarray, ...]:
+    c, S = camera_frame_moments(T_cam_obj, ell)
+    px, py, pz = c
+    sxx, sxy, syy, sxz, syz, szz = (S[p] for p in _PAIRS)
+    half_z = np.sqrt(np.maximum(szz, 0.0))
+    behind = pz + half_z <= 0.0
+    front = pz - half_z > NEAR_PLANE_M
+    m22 = np.where(front, pz * pz - szz, 1.0)
+    # E * m22^2 expanded so that no large terms cancel (see the module docstring for E)
+    nxx = pz * pz * sxx - 2.0 * px * pz * sxz + px * px * szz - (sxx * szz - sxz * sxz)
+    nyy = pz * pz * syy - 2.0 * py * pz * syz + py * py * szz - (syy * szz - syz * syz)
+    nxy = pz * pz * sxy - pz * (px * syz + py * sxz) + px * py * szz - (sxy * szz - sxz * syz)
+    inv2 = 1.0 / (m22 * m22)
+    exx = (cam.fx * cam.fx) * nxx * inv2
+    exy = (cam.fx * cam.fy) * nxy * inv2
+    eyy = (cam.fy * cam.fy) * nyy * inv2
+    u0 = cam.fx * (px * pz - sxz) / m22 + cam.cx
+    v0 = cam.fy * (py * pz - syz) / m22 + cam.cy
+    u_lo, u_hi, v_lo, v_hi = -0.5, cam.width - 0.5, -0.5, cam.height - 0.5
+    hx = np.sqrt(np.maximum(exx, 0.0))
+    hy = np.sqrt(np.maximum(eyy, 0.0))
+    inside = front & (u0 - hx >= u_lo) & (u0 + hx <= u_hi) & (v0 - hy >= v_lo) & (v0 + hy <= v_hi)
+    meets = (u0 + hx > u_lo) & (u0 - hx < u_hi) & (v0 + hy > v_lo) & (v0 - hy < v_hi)
+    clipped = front & meets & ~inside
+    full = np.pi * np.sqrt(np.maximum(exx * eyy - exy * exy, 0.0))
+    area = np.where(inside | (clipped if not exact_clipping else False), full, 0.0)
+    if exact_clipping:
+        idx = np.flatnonzero(clipped)
+        if idx.size:
+            area.flat[idx] = clipped_ellipse_area(
+                u0.flat[idx],
+                v0.flat[idx],
+                exx.flat[idx],
+                exy.flat[idx],
+                eyy.flat[idx],
+                (u_lo, u_hi, v_lo, v_hi),
+            )
+    return area, pz, behind, clipped, ~behind & ~front
 
 
 def project(T_cam_obj: np.ndarray, ell: Ellipsoids, cam: Camera, exact_clipping: bool = True) -> Projection:
     """Projected areas of ``ell`` (object frame) in views T_cam_obj (V, 4, 4); every array (V, E).
 
     ``exact_clipping=False`` counts the full ellipse area whenever its bounding box meets the image
-    (the cheaper, border-blind variant; for comparisons only).
+    (the cheaper, border-blind variant; for comparisons only). Views are processed in blocks of about
+    ``BLOCK_PAIRS`` pairs so the ~30 temporaries per pair stay in cache (2x faster than one pass).
     """
-    V, n_e = T_cam_obj.shape[0], ell.count
-    c, S = camera_frame_moments(T_cam_obj, ell)
-    px, py, pz = c
-    half_z = np.sqrt(np.maximum(S[2, 2], 0.0))
-    behind = pz + half_z <= 0.0
-    front = pz - half_z > NEAR_PLANE_M
-    straddling = ~behind & ~front
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m22 = np.where(front, pz * pz - S[2, 2], 1.0)
-        x0 = (px * pz - S[0, 2]) / m22
-        y0 = (py * pz - S[1, 2]) / m22
-        exx = cam.fx * cam.fx * ((S[0, 0] - px * px) / m22 + x0 * x0)
-        exy = cam.fx * cam.fy * ((S[0, 1] - px * py) / m22 + x0 * y0)
-        eyy = cam.fy * cam.fy * ((S[1, 1] - py * py) / m22 + y0 * y0)
-    u0 = cam.fx * x0 + cam.cx
-    v0 = cam.fy * y0 + cam.cy
-    box = (-0.5, cam.width - 0.5, -0.5, cam.height - 0.5)
-    hx = np.sqrt(np.maximum(exx, 0.0))
-    hy = np.sqrt(np.maximum(eyy, 0.0))
-    inside = front & (u0 - hx >= box[0]) & (u0 + hx <= box[1]) & (v0 - hy >= box[2]) & (v0 + hy <= box[3])
-    disjoint = (u0 + hx <= box[0]) | (u0 - hx >= box[1]) | (v0 + hy <= box[2]) | (v0 - hy >= box[3])
-    clipped = front & ~inside & ~disjoint
-    area = np.zeros((V, n_e))
-    full = np.pi * np.sqrt(np.maximum(exx * eyy - exy * exy, 0.0))
-    area[inside] = full[inside]
-    if exact_clipping and clipped.any():
-        idx = np.nonzero(clipped)
-        x0c = np.stack([u0[idx], v0[idx]], axis=1)
-        Ec = np.stack([np.stack([exx[idx], exy[idx]], -1), np.stack([exy[idx], eyy[idx]], -1)], axis=-2)
-        area[idx] = clipped_ellipse_area(x0c, Ec, box)
-    elif clipped.any():
-        area[clipped] = full[clipped]
+    V = T_cam_obj.shape[0]
+    step = max(1, BLOCK_PAIRS // max(ell.count, 1))
+    parts = [_project_block(T_cam_obj[i : i + step], ell, cam, exact_clipping) for i in range(0, V, step)]
+    area, depth, behind, clipped, straddling = (np.concatenate([p[k] for p in parts]) for k in range(5))
     for v, e in zip(*np.nonzero(straddling), strict=True):
         R, t = T_cam_obj[v, :3, :3], T_cam_obj[v, :3, 3]
         area[v, e] = silhouette_mask(R @ ell.centers[e] + t, R @ ell.shape[e] @ R.T, cam).sum()
-    return Projection(area, pz, behind, clipped, straddling)
+    return Projection(area, depth, behind, clipped, straddling)

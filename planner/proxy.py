@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.clustering import Mixture, select_gmm
+from planner.clustering import Mixture, assign, select_gmm
 from planner.config import PlannerConfig
 from planner.ellipsoids import Ellipsoids, cluster_ellipsoids
 from planner.errors import InvalidInputError
@@ -55,14 +55,26 @@ class VoxelSets:
 
 @dataclass(frozen=True, eq=False)
 class ProxyResult:
-    """Ellipsoids of both sets, the chosen mixture sizes and the stage timings (ms)."""
+    """Ellipsoids of both sets, the mixtures (None for an empty set; fitted to a sub-sample above
+    ``max_cluster_points``), the cluster label of every voxel (None for an empty set) and the stage
+    timings (ms)."""
 
     frontier: Ellipsoids
     occupied: Ellipsoids
-    k_frontier: int
-    k_occupied: int
+    mixture_frontier: Mixture | None
+    mixture_occupied: Mixture | None
+    labels_frontier: np.ndarray | None
+    labels_occupied: np.ndarray | None
     clustering_ms: float
     ellipsoids_ms: float
+
+    @property
+    def k_frontier(self) -> int:
+        return self.mixture_frontier.k if self.mixture_frontier is not None else 0
+
+    @property
+    def k_occupied(self) -> int:
+        return self.mixture_occupied.k if self.mixture_occupied is not None else 0
 
 
 class EllipsoidProxy:
@@ -107,11 +119,23 @@ class EllipsoidProxy:
         cfg = self._cfg
         reg = cfg.reg_covar_m2 if cfg.reg_covar_m2 is not None else sets.resolution_m**2 / 12.0
         t0 = time.perf_counter()
-        XF, XO = self._subsample(sets.frontier), self._subsample(sets.occupied)
-        mf = self._cluster("frontier", XF, cfg.k_min_frontier, cfg.k_max_frontier, reg)
-        mo = self._cluster("occupied", XO, cfg.k_min_occupied, cfg.k_max_occupied, reg)
+        XF, XO = sets.frontier, sets.occupied
+        mf = self._cluster("frontier", self._subsample(XF), cfg.k_min_frontier, cfg.k_max_frontier, reg)
+        mo = self._cluster("occupied", self._subsample(XO), cfg.k_min_occupied, cfg.k_max_occupied, reg)
+        # every voxel (not only the sub-sample) goes to its most responsible cluster, so the
+        # ellipsoids enclose the whole set
+        lf = assign(mf, XF) if mf is not None else None
+        lo = assign(mo, XO) if mo is not None else None
         t1 = time.perf_counter()
-        ef = cluster_ellipsoids(XF, mf.labels, sets.resolution_m, cfg.mvee_tol) if mf else Ellipsoids.empty()
-        eo = cluster_ellipsoids(XO, mo.labels, sets.resolution_m, cfg.mvee_tol) if mo else Ellipsoids.empty()
+        ef = (
+            cluster_ellipsoids(XF, lf, sets.resolution_m, cfg.mvee_tol)
+            if lf is not None
+            else Ellipsoids.empty()
+        )
+        eo = (
+            cluster_ellipsoids(XO, lo, sets.resolution_m, cfg.mvee_tol)
+            if lo is not None
+            else Ellipsoids.empty()
+        )
         t2 = time.perf_counter()
-        return ProxyResult(ef, eo, mf.k if mf else 0, mo.k if mo else 0, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+        return ProxyResult(ef, eo, mf, mo, lf, lo, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
