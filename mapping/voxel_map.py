@@ -15,7 +15,8 @@ win), clamped to ``[log_odds_min, log_odds_max]``. Label: UNKNOWN if never obser
 log-odds > 0, else FREE. With the defaults (+0.85 / -0.4) a voxel hit once survives two frames that
 see through it, so one noisy frame cannot erase a surface; a voxel hit by many frames needs many more.
 Because each frame moves each voxel one step in one direction, fusing a frame into a fresh map twice
-gives the same labels as fusing it once.
+gives the same labels as fusing it once; on a map built from other views, re-fusing a frame can flip
+only voxels whose accumulated evidence disagrees with that frame (that is what evidence is for).
 """
 
 from __future__ import annotations
