@@ -16,7 +16,7 @@ import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from bridge.errors import CodecError, SettingsError
+from bridge.errors import CodecError, SessionError, SettingsError
 from bridge.keys import Keys
 
 if TYPE_CHECKING:
@@ -165,9 +165,20 @@ def to_zenoh_config(s: ZenohSettings) -> zenoh.Config:
 
 
 def open_session(s: ZenohSettings) -> zenoh.Session:
-    """Open a session; use it as ``with open_session(s) as session:``."""
+    """Open a session; use it as ``with open_session(s) as session:``.
+
+    Raises ``SessionError`` (one line) when zenoh refuses, e.g. a listen endpoint already in use.
+    """
     import zenoh
 
     if not s.listen and not s.connect and not s.multicast_scouting:
         log.warning("zenoh session with no --listen/--connect endpoint and scouting off reaches nobody")
-    return zenoh.open(to_zenoh_config(s))
+    try:
+        return zenoh.open(to_zenoh_config(s))
+    except zenoh.ZError as exc:
+        # zenoh appends the Rust source location after " at /"; keep the human part on one line.
+        reason = str(exc).split(" at /", 1)[0].replace("\n", " ").strip()
+        raise SessionError(
+            f"cannot open a zenoh {s.mode} session (listen={list(s.listen)}, "
+            f"connect={list(s.connect)}): {reason}"
+        ) from None

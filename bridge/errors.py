@@ -35,5 +35,9 @@ class PlanRemoteError(RemoteError):
     """The planner service replied to a plan query with an error payload."""
 
 
+class SessionError(BridgeError):
+    """A zenoh session that cannot be opened (endpoint in use, no router reachable in client mode)."""
+
+
 class SettingsError(BridgeError, ValueError):
     """Bad Zenoh settings (unknown mode, malformed endpoint, bad number)."""

@@ -110,5 +110,9 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
-    node.run(stop)
+    try:
+        node.run(stop)
+    except BridgeError as exc:
+        print(f"mua-nbv estimator: {exc}", file=sys.stderr)
+        return 1
     return 0

@@ -76,7 +76,12 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with open_session(settings) as session:
+    try:
+        session = open_session(settings)
+    except BridgeError as exc:
+        print(f"mua-nbv replay: {exc}", file=sys.stderr)
+        return 1
+    with session:
         stats = replay(
             session,
             settings.keys,

@@ -192,3 +192,17 @@ def test_bench_quick_returns_rows_for_every_stage() -> None:
     for row in result["rows"]:
         assert row["n"] == 20 and 0 < row["p50_ms"] <= row["p99_ms"] <= row["max_ms"]
     assert any("shared memory off" in note for note in result["notes"])
+
+
+def test_estimator_cli_reports_a_busy_endpoint_in_one_line(endpoint: str) -> None:
+    with open_session(ZenohSettings(listen=(endpoint,))):
+        out = subprocess.run(
+            [sys.executable, "-m", "bridge", "estimator", "--listen", endpoint],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert out.returncode == 1
+    assert "cannot open a zenoh peer session" in out.stderr and "Address already in use" in out.stderr
+    assert "Traceback" not in out.stderr
