@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from bridge.errors import BridgeError, CodecError
+from bridge.errors import BridgeError, CodecError, PlanRemoteError
 from bridge.keys import Keys
 
 if TYPE_CHECKING:
@@ -305,33 +305,38 @@ class ZenohPlannerPort:
         self._publisher.put(payload)
 
     def plan(self, request: PlanRequest) -> PlanResult:
-        from bridge.codecs import decode_plan_reply, encode_plan_request
+        from bridge.codecs import decode_error, decode_plan_reply, encode_plan_request
 
         payload = encode_plan_request(request, self.robot_id)
         t0 = time.monotonic()
-        last_reason = ""
+        reason = ""
         for attempt in range(1, self.retries + 2):
-            self._sync_frames()
-            replied, result_payload, err_payload = self._query(payload)
+            result_payload, err_payload = self._query(payload)
             if result_payload is not None:
                 result = decode_plan_reply(result_payload)
-                self.log.append(PlanAttempt(request.iteration, attempt, bool(getattr(result, "degraded", False)),
-                                            str(getattr(result, "degraded_reason", "")), time.monotonic() - t0))
+                self.log.append(PlanAttempt(request.iteration, attempt, bool(result.degraded),
+                                            str(result.degraded_reason), time.monotonic() - t0))
                 return result
             if err_payload is not None:
-                decode_plan_reply(err_payload)  # raises PlanRemoteError with the planner's reason
-                raise BridgeError("planner error reply could not be decoded as an error")
-            last_reason = "no planner answered" if not replied else "empty reply"
-            log.warning("plan query %s (iteration %d) timed out after %.1f s: %s (attempt %d of %d)",
-                        self.keys.plan(self.robot_id), request.iteration, self.timeout_s, last_reason, attempt,
+                try:
+                    remote_reason = decode_error(err_payload)
+                except CodecError:
+                    # Not the planner's error payload: zenoh's own (e.g. "Timeout"); worth a retry.
+                    reason = "query error: " + err_payload.decode("utf-8", "replace")[:120]
+                else:
+                    raise PlanRemoteError(remote_reason)  # the planner refused this request: no retry
+            else:
+                reason = "no planner answered"
+            log.warning("plan query %s (iteration %d) failed within %.1f s: %s (attempt %d of %d)",
+                        self.keys.plan(self.robot_id), request.iteration, self.timeout_s, reason, attempt,
                         self.retries + 1)
             if attempt <= self.retries:
-                # A planner that is being restarted needs a moment; waiting for its token avoids
-                # spending a whole timeout on a query nobody can receive.
+                # A planner being restarted needs a moment; waiting for its token avoids spending a
+                # whole timeout on a query nobody can receive.
                 self.presence.wait_alive(self.retry_backoff_s)
         raise PlanTimeoutError(
             f"plan query {self.keys.plan(self.robot_id)} (iteration {request.iteration}) unanswered after "
-            f"{self.retries + 1} attempts of {self.timeout_s:.1f} s: {last_reason}")
+            f"{self.retries + 1} attempts of {self.timeout_s:.1f} s: {reason}")
 
     def close(self) -> None:
         if self._publisher is not None:
@@ -339,19 +344,20 @@ class ZenohPlannerPort:
             self._publisher = None
         self.presence.close()
 
-    def _query(self, payload: bytes) -> tuple[bool, bytes | None, bytes | None]:
+    def _query(self, payload: bytes) -> tuple[bytes | None, bytes | None]:
+        """``(reply payload, None)``, ``(None, error payload)`` or ``(None, None)`` when nobody answered."""
         if not self.presence.alive:
             self.presence.wait_alive(min(self.timeout_s, 2.0))
-        replied = False
+        self._sync_frames()  # a restarted planner gets the frames before the query that counts them
         # The attachment says how many frames were sent, so the planner fuses all of them first.
-        for reply in self.session.get(self.keys.plan(self.robot_id), payload=payload,
-                                      attachment=f"frames={len(self._frames)}".encode(), timeout=self.timeout_s):
-            replied = True
+        attachment = f"frames={len(self._frames)}".encode()
+        for reply in self.session.get(self.keys.plan(self.robot_id), payload=payload, attachment=attachment,
+                                      timeout=self.timeout_s):
             if reply.ok is not None:
-                return True, reply.ok.payload.to_bytes(), None
+                return reply.ok.payload.to_bytes(), None
             if reply.err is not None:
-                return True, None, reply.err.payload.to_bytes()
-        return replied, None, None
+                return None, reply.err.payload.to_bytes()
+        return None, None
 
     def _sync_frames(self) -> bool:
         """If a planner (re)appeared since the frames were sent, send every frame of the episode to it.

@@ -21,8 +21,6 @@ import pytest
 from bridge.config import ZenohSettings, open_session
 from bridge.procs import ServiceProcess, bridge_command, free_tcp_port, tcp_endpoint
 
-HERE = Path(__file__).resolve().parent
-FAST_CONFIG = HERE / "fast.toml"
 
 
 @dataclass

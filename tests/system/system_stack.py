@@ -8,6 +8,10 @@ from typing import Any
 
 from sim.report import strip_timing
 
+HERE = Path(__file__).resolve().parent
+FAST_CONFIG = HERE / "fast.toml"
+FAULTS_CONFIG = HERE / "faults.toml"
+
 
 def read_run(out_dir: Path) -> dict[str, Any]:
     """The single run of a report folder, without wall-clock fields and the (random) episode id."""

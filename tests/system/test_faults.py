@@ -1,0 +1,107 @@
+"""Faults with real processes: kill -9 the estimator or the planner mid-episode and restart it.
+
+Estimator lost: the planner notices within 2 s (liveliness), answers degraded plans from the last
+belief meanwhile, returns to normal once the estimator is back, and the episode completes.
+Planner lost: the simulator's plan query gets no answer, is retried and logged clearly; after the
+restart the episode goes on and completes.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from bridge.procs import wait_for_log
+from system_stack import FAST_CONFIG, FAULTS_CONFIG, network_log, read_run
+
+pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
+
+ITERATIONS = 8  # faults.toml
+
+
+def _start_stack(services, endpoints, out: Path, *sim_extra: str):  # type: ignore[no-untyped-def]
+    e_ep, p_ep = endpoints["estimator"], endpoints["planner"]
+    cfg = str(FAULTS_CONFIG)
+    est_args = ("estimator", "--listen", e_ep, "--node-id", "e0", "--config", cfg)
+    plan_args = ("planner", "--listen", p_ep, "--connect", e_ep, "--node-id", "p0", "--config", cfg)
+    est = services.start("estimator", *est_args)
+    plan = services.start("planner", *plan_args)
+    # Paced like a robot executing one viewpoint per 1.5 s, so the restart happens mid-episode.
+    sim = services.start(
+        "sim", "sim", "--connect", e_ep, "--connect", p_ep, "--config", cfg, "--seed", "3",
+        "--out", str(out), "--step-period-s", "1.5", *sim_extra)
+    return est, plan, sim, est_args, plan_args
+
+
+def test_estimator_killed_and_restarted_mid_episode(services, endpoints, probe_factory, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    est, plan, sim, est_args, _ = _start_stack(services, endpoints, out)
+    probe = probe_factory([endpoints["estimator"], endpoints["planner"]])
+    assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 60), sim.log_text(3000)
+
+    est.kill9()
+    t_kill = time.monotonic()
+    lost = probe.status("planner", "p0", timeout_s=5.0, until=lambda s: not s["estimator_alive"])
+    assert time.monotonic() - t_kill < 2.0, "the planner took more than 2 s to notice the lost estimator"
+    assert lost["counters"]["estimator_lost"] == 1
+    degraded = probe.status("planner", "p0", timeout_s=10.0,
+                            until=lambda s: s["counters"].get("plan.degraded", 0) >= 1)
+    assert not degraded["estimator_alive"]
+
+    services.procs.remove(est)
+    services.start("estimator", *est_args)  # same endpoint: planner and simulator redial it
+    back = probe.status("planner", "p0", timeout_s=10.0, until=lambda s: s["estimator_alive"])
+    assert back["counters"]["estimator_up"] == 2
+
+    assert sim.wait(90) == 0, sim.log_text(4000)
+    net = network_log(out)
+    flags = [p["degraded"] for p in net["plans"]]
+    assert len(flags) == ITERATIONS and any(flags), flags
+    assert not flags[-1], f"the planner did not return to normal after the restart: {net['plans']}"
+    assert any("estimator lost" in p["reason"] for p in net["plans"])
+    assert net["estimator_fallbacks"] >= 1  # the simulator's own belief answers while it was gone
+    run = read_run(out)
+    assert len(run["completeness"]) == ITERATIONS + 1 and run["completeness"][-1] > run["completeness"][0]
+    assert [it["degraded"] for it in run["iterations"][1:]] == flags
+    assert plan.running(), "the planner must survive the estimator's crash"
+
+
+def test_planner_killed_and_restarted_mid_episode(services, endpoints, probe_factory, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    est, plan, sim, _, plan_args = _start_stack(
+        services, endpoints, out, "--plan-timeout-s", "3", "--plan-retries", "6")
+    probe = probe_factory([endpoints["estimator"], endpoints["planner"]])
+    assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 60), sim.log_text(3000)
+
+    plan.kill9()
+    assert wait_for_log(sim, "(attempt 1 of 7)", 20), sim.log_text(3000)  # the query failed, clearly logged
+    assert sim.running()  # ... and is being retried, not given up
+    services.procs.remove(plan)
+    services.start("planner", *plan_args)
+    assert probe.wait_alive("planner", 20)
+
+    assert sim.wait(90) == 0, sim.log_text(4000)
+    log = sim.log_text()
+    assert "no planner answered" in log
+    net = network_log(out)
+    attempts = [p["attempts"] for p in net["plans"]]
+    assert len(attempts) == ITERATIONS and max(attempts) >= 2, attempts
+    assert not any(p["degraded"] for p in net["plans"])
+    run = read_run(out)
+    assert len(run["completeness"]) == ITERATIONS + 1
+    assert est.running()
+    status = probe.status("planner", "p0", until=lambda s: s["counters"].get("plan.answered", 0) >= 1)
+    assert status["counters"]["plan.answered"] == ITERATIONS - 2  # the restarted planner answered the rest
+
+
+def test_plan_query_without_any_planner_fails_clearly(services, endpoints, tmp_path: Path) -> None:
+    """No planner ever: the simulator gives up after its retries with a one-line reason and exit code 1."""
+    e_ep = endpoints["estimator"]
+    services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
+    sim = services.start("sim", "sim", "--connect", e_ep, "--connect", endpoints["planner"], "--config",
+                         str(FAST_CONFIG), "--wait-services-s", "2", "--out", str(tmp_path / "out"))
+    assert sim.wait(60) == 1, sim.log_text(3000)
+    assert "no planner alive" in sim.log_text()
+    assert not (tmp_path / "out" / "results.json").exists()
