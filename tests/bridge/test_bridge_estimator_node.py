@@ -279,3 +279,31 @@ def test_a_flood_of_random_garbage_is_counted_and_changes_nothing(
     assert_same(beliefs.next(timeout=20).current, apply(direct, nxt)[0])
     counts = estimator.node.counters
     assert counts["received"] == 1002 and counts["accepted"] == 2 and counts["rejected"] == 1000
+
+
+def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: str) -> None:
+    """The connect retry settings redial a restarted peer (the wait below is only a finiteness bound)."""
+    from bridge.config import ZenohSettings, open_session
+
+    first = start_node(endpoint)
+    with open_session(ZenohSettings(connect=(endpoint,))) as session:
+        beliefs = BeliefStream(session, KEYS)
+        pub = position_publisher(session, KEYS, "rs")
+        put_position(pub, PositionMsg(t=0.0, x=0.0, y=0.0))
+        assert beliefs.next().seq == 1
+        first.stop()
+        second = start_node(endpoint)
+        try:
+            # Like a real source, keep publishing: samples sent before the redial completes are lost.
+            got = None
+            for k in range(100):
+                put_position(pub, PositionMsg(t=1.0 + 0.1 * k, x=0.5, y=0.0))
+                try:
+                    got = beliefs.next(timeout=0.2)
+                    break
+                except queue.Empty:
+                    continue
+            assert got is not None, "the restarted estimator was never reached"
+            assert got.seq == 1 and got.current.t >= 1.0  # a fresh node: the track restarts
+        finally:
+            second.stop()
