@@ -71,7 +71,7 @@ class _Target:
 @dataclass(frozen=True)
 class _Position:
     key: str
-    payload: bytes
+    payload: bytes | None  # None: larger than the limit, not copied
     encoding: str
 
 
@@ -106,8 +106,10 @@ class EstimatorNode:
 
     # ------------------------------------------------------------------ callbacks: hand over only
     def _on_position(self, sample: Any) -> None:
-        item = _Position(str(sample.key_expr), bytes(sample.payload.to_bytes()), str(sample.encoding))
-        self._enqueue(item)
+        # An oversized payload is not copied here: an empty stand-in is rejected as too large in the loop.
+        oversized = len(sample.payload) > codecs.MAX_JSON_BYTES
+        payload = None if oversized else sample.payload.to_bytes()
+        self._enqueue(_Position(str(sample.key_expr), payload, str(sample.encoding)))
 
     def _on_query(self, query: Any) -> None:
         self._enqueue(query)
@@ -203,6 +205,8 @@ class EstimatorNode:
         self.counters.incr("received")
         try:
             target_id = self.keys.parse_target(item.key)
+            if item.payload is None:
+                raise CodecError("too_large", f"payload exceeds the limit of {codecs.MAX_JSON_BYTES} bytes")
             msg = codecs.decode_position(item.payload, item.encoding)
         except CodecError as exc:
             self._reject(item.key, exc.reason, str(exc).removeprefix(f"{exc.reason}: "))

@@ -134,9 +134,10 @@ def test_malformed_traffic_is_counted_and_valid_traffic_still_processed(
         (b"\x00\x01\x00\x00garbage", codecs.POSITION_CDR_ENCODING, "bad_cdr"),
         (b'{"t": 1, "x": 1, "y": 2}', "text/plain", "bad_encoding"),
         (bytes(rng.integers(0, 256, 64, dtype=np.uint8)), codecs.POSITION_JSON_ENCODING, "bad_encoding"),
+        (b" " * (codecs.MAX_JSON_BYTES + 1), codecs.POSITION_JSON_ENCODING, "too_large"),
     ]
     direct = make_smoother(SmootherConfig())
-    valid = track(8, seed=4)
+    valid = track(9, seed=4)
     for i, msg in enumerate(valid):
         payload, encoding, _ = garbage[i % len(garbage)]
         pub.put(payload, encoding=encoding)
@@ -147,10 +148,10 @@ def test_malformed_traffic_is_counted_and_valid_traffic_still_processed(
         assert_same(got.predicted, pred)
         assert got.seq == i + 1  # seq counts accepted measurements only
     counts = estimator.node.counters
-    assert counts["received"] == 16 and counts["accepted"] == 8 and counts["rejected"] == 8
+    assert counts["received"] == 18 and counts["accepted"] == 9 and counts["rejected"] == 9
     rejected = counts.rejected_by_reason()
     assert rejected["non_finite"] == 2 and rejected["missing_field"] == 1 and rejected["wrong_frame"] == 1
-    assert sum(rejected.values()) == 8
+    assert rejected["too_large"] == 1 and sum(rejected.values()) == 9
 
 
 def test_garbage_on_a_new_target_creates_no_smoother(estimator: RunningNode, client: Any) -> None:
