@@ -4,6 +4,20 @@ Every decoder validates strictly and raises only ``CodecError`` (with a ``reason
 round-trip bit-exactly (JSON via repr floats, binary via little-endian float64). Size limits are keyword
 arguments with the module defaults below. Plan request/reply codecs live in ``bridge.plan_codecs`` and
 are re-exported here; ROS 2 CDR is in ``bridge.ros_msgs``.
+
+Payloads (every JSON object carries ``"v": 1``; unknown fields are rejected):
+
+- position, ``application/json``: ``{"t", "x", "y"}`` + optional ``"sigma"`` (m, > 0), ``"seq"`` (int >= 0),
+  ``"frame"`` (default ``"world"``); ``"v"`` may be omitted by third-party sources.
+  ``application/cdr;geometry_msgs/msg/PointStamped``: ROS 2 CDR (stamp -> t, point.x/y, header.frame_id).
+- belief: ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}``, each
+  belief ``{"t", "mean": [4], "cov": [[4] x 4], "q_c", "prev_heading_rad", "min_speed_mps", "backend"}``.
+- belief/at reply: ``{"v", "kind": "belief", <belief fields>}``; refusals are ``reply_err`` payloads
+  ``{"v", "kind": "error", "reason": "<slug>: <message>"}``.
+- odom: ROS 2 CDR ``nav_msgs/msg/Odometry`` (see ``bridge.ros_msgs`` for the covariance layout).
+- depth: binary, little-endian: ``b"MUAD"``, u16 version, u16 0, u32 height, u32 width, i64 seq, f64 t,
+  9 x f64 K, 16 x f64 T_world_cam (row-major), then height x width float32 depth (row-major).
+- plan request / reply / error: JSON, see ``bridge.plan_codecs``.
 """
 
 from __future__ import annotations
