@@ -73,5 +73,5 @@ def check_rigid(T: np.ndarray, name: str = "T", tol: float = 1e-6) -> np.ndarray
         or not np.allclose(R @ R.T, np.eye(3), atol=tol)
         or np.linalg.det(R) < 0.0
     ):
-        raise InvalidInputError(f"{name} is not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
+        raise InvalidInputError(f"{name} is not rigid (rotation not orthonormal or last row not 0 0 0 1)")
     return T
