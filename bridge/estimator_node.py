@@ -103,10 +103,11 @@ class EstimatorNode:
         self.ready = threading.Event()
         self._inbox: queue.Queue[_Position | Any] = queue.Queue(maxsize=self.queue_size)
         self._targets: OrderedDict[str, _Target] = OrderedDict()
+        self._target_ids: tuple[str, ...] = ()  # immutable snapshot for readers on other threads
 
     # ------------------------------------------------------------------ callbacks: hand over only
     def _on_position(self, sample: Any) -> None:
-        # An oversized payload is not copied here: an empty stand-in is rejected as too large in the loop.
+        # An oversized payload is not copied here: the loop rejects the None stand-in as too large.
         oversized = len(sample.payload) > codecs.MAX_JSON_BYTES
         payload = None if oversized else sample.payload.to_bytes()
         self._enqueue(_Position(str(sample.key_expr), payload, str(sample.encoding)))
@@ -156,6 +157,10 @@ class EstimatorNode:
                     self._handle(item)
             finally:
                 self.ready.clear()
+                # Stop the inflow first, then finalize what is still queued (queriers get no reply).
+                token.undeclare()
+                sub.undeclare()
+                qbl.undeclare()
                 for q in self._drain():
                     if not isinstance(q, _Position):
                         q.drop()
@@ -163,9 +168,7 @@ class EstimatorNode:
                     t.publisher_belief.undeclare()
                     t.publisher_odom.undeclare()
                 self._targets.clear()
-                token.undeclare()
-                qbl.undeclare()
-                sub.undeclare()
+                self._target_ids = ()
                 status_pub.undeclare()
                 log.info("estimator %s stopped: %s", self.node_id, self.counters.as_dict())
 
@@ -192,7 +195,7 @@ class EstimatorNode:
         """The status payload: counters plus the targets currently tracked."""
         return self.counters.to_json(
             backend=self.smoother_config.backend,
-            targets=sorted(self._targets),
+            targets=sorted(self._target_ids),
             wire_version=codecs.WIRE_VERSION,
         )
 
@@ -266,11 +269,13 @@ class EstimatorNode:
             publisher_odom=self._session.declare_publisher(self.keys.odom(target_id)),
         )
         self._targets[target_id] = target
+        self._target_ids = tuple(self._targets)
         self.counters.incr("targets_created")
         return target
 
     def _forget(self, target_id: str) -> None:
         target = self._targets.pop(target_id, None)
+        self._target_ids = tuple(self._targets)
         if target is not None:
             target.publisher_belief.undeclare()
             target.publisher_odom.undeclare()
