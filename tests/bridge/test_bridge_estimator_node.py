@@ -308,3 +308,22 @@ def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: s
             assert got.seq == 1 and got.current.t >= 1.0  # a fresh node: the track restarts
         finally:
             second.stop()
+
+
+def test_least_recently_updated_target_is_forgotten_beyond_max_targets(endpoint: str) -> None:
+    from bridge.config import ZenohSettings, open_session
+
+    running = start_node(endpoint, max_targets=2)
+    try:
+        with open_session(ZenohSettings(connect=(endpoint,))) as session:
+            beliefs = BeliefStream(session, KEYS)
+            for i, tid in enumerate(("e1", "e2", "e1", "e3")):  # e2 is the least recently updated at e3
+                pub = position_publisher(session, KEYS, tid)
+                put_position(pub, PositionMsg(t=float(i), x=0.0, y=0.0))
+                beliefs.next()
+            status = json.loads(running.node.status_json())
+            assert status["targets"] == ["e1", "e3"] and status["counters"]["targets_evicted"] == 1
+            [(ok, payload)] = query(session, f"{KEYS.belief_at('e2')}?t=10")
+            assert not ok and codecs.decode_error(payload).startswith("unknown_target:")
+    finally:
+        running.stop()
