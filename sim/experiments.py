@@ -1,0 +1,270 @@
+"""The paper's experiments as presets, and a runner that spreads episodes over processes.
+
+An experiment is a grid: settings (the independent variable, as config overrides) × methods (planner
+overrides) × seeds. Config layers, later wins: defaults → the preset's ``base`` → a user TOML file →
+command-line flags → the setting's overrides → the method's overrides. All methods of one seed share
+the trajectory and the measurement realisations (``sim.episode``).
+
+Runs go to a ``multiprocessing`` pool started with ``spawn`` (pybullet and Zenoh do not survive fork);
+each worker builds its own world and reads the ground truth from the disk cache that the parent fills
+first. Results come back in run order whatever the worker count, so the output is reproducible.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim.errors import SimConfigError
+from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict
+
+log = logging.getLogger(__name__)
+
+METHOD_NAMES = ("mc", "mcN (e.g. mc10)", "mean", "nonpredictive", "tracking", "random")
+_POLICIES = ("mean", "nonpredictive", "tracking", "random")
+
+
+def method_overrides(name: str) -> dict[str, Any]:
+    """Planner overrides of a method name: mc, mc10/mc20/mc40 (N samples), mean, nonpredictive, tracking,
+    random."""
+    if name in _POLICIES:
+        return {"policy": name}
+    match = re.fullmatch(r"mc(\d*)", name)
+    if match:
+        return {"policy": "mc", **({"n_samples": int(match.group(1))} if match.group(1) else {})}
+    raise SimConfigError(f"unknown method {name!r} (known: {', '.join(METHOD_NAMES)})")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One value of an experiment's independent variable: a label and nested config overrides."""
+
+    label: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A preset: what varies (settings), which methods, how many seeds, and the common base."""
+
+    name: str
+    description: str
+    methods: tuple[str, ...]
+    settings: tuple[Setting, ...]
+    seeds: int = 10
+    base: Mapping[str, Any] = field(default_factory=dict)
+    #: paper figures to print next to ours: {setting label: {method: (mean, std)}} (final completeness)
+    paper: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "methods": list(self.methods),
+            "settings": [{"label": s.label, "overrides": dict(s.overrides)} for s in self.settings],
+            "seeds": self.seeds,
+            "base": dict(self.base),
+            "paper": {k: {m: list(v) for m, v in d.items()} for k, d in self.paper.items()},
+        }
+
+
+def _qc(q: float) -> dict[str, Any]:
+    return {"trajectory": {"q_c": q}, "estimator": {"q_c": q}}
+
+
+def _sigma(s: float) -> dict[str, Any]:
+    return {"measurement": {"sigma_m": s}, "estimator": {"meas_sigma": s}}
+
+
+_BASE = {
+    "trajectory": {"kind": "cv_random", "q_c": 0.010},
+    "estimator": {"q_c": 0.010, "meas_sigma": 0.10},
+    "measurement": {"sigma_m": 0.10},
+    "episode": {"iterations": 10},
+}
+
+PRESETS: dict[str, ExperimentConfig] = {
+    p.name: p
+    for p in (
+        ExperimentConfig(
+            "paper-process-noise",
+            "Fig. sim progress: three methods as the object's process noise grows",
+            ("mc40", "nonpredictive", "tracking"),
+            tuple(Setting(f"q_c={q:.3f}", _qc(q)) for q in (0.005, 0.010, 0.015)),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "paper-speed",
+            "Fig. speed: robot reach per step as a multiple of the object's step",
+            ("mc40",),
+            tuple(Setting(f"reach={r:g}x", {"episode": {"reach_factor": r}}) for r in (1, 1.5, 2, 3)),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "paper-mc-ablation",
+            "Fig. MC ablation: random, predicted mean, MC with N samples",
+            ("random", "mean", "mc10", "mc20", "mc40"),
+            (Setting("q_c=0.010"),),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "paper-candidate-geometry",
+            "Table ring vs ellipse: candidate geometry × scoring method",
+            ("random", "mean", "mc40"),
+            tuple(Setting(s, {"planner": {"candidate_shape": s}}) for s in ("ring", "ellipse")),
+            10,
+            _BASE,
+            paper={
+                "ring": {"random": (61.1, 8.2), "mean": (65.9, 9.1), "mc40": (69.4, 10.7)},
+                "ellipse": {"random": (64.8, 6.4), "mean": (67.1, 9.5), "mc40": (70.8, 8.7)},
+            },
+        ),
+        ExperimentConfig(
+            "paper-measurement-noise",
+            "Fig. real-world analogue: S-curve, three methods, growing sigma",
+            ("mc40", "nonpredictive", "tracking"),
+            tuple(Setting(f"sigma={s:.2f}", _sigma(s)) for s in (0.10, 0.15, 0.20)),
+            4,
+            {**_BASE, "trajectory": {"kind": "s_curve"}},
+        ),
+        ExperimentConfig(
+            "smoke",
+            "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
+            ("mc10", "tracking"),
+            (Setting("default"),),
+            2,
+            {**_BASE, "episode": {"iterations": 3}},
+        ),
+    )
+}
+
+
+def _merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+    return out
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One episode of an experiment (picklable: the config travels as plain data)."""
+
+    index: int
+    setting: str
+    method: str
+    seed: int
+    config: dict[str, Any]
+
+
+def base_config(exp: ExperimentConfig, user: Mapping[str, Any] | None = None) -> SystemConfig:
+    """Defaults → preset base → ``user`` overrides (config file + flags, already merged)."""
+    return system_config_from_mapping(_merge(exp.base, user or {}))
+
+
+def plan_runs(
+    exp: ExperimentConfig,
+    base: SystemConfig,
+    *,
+    seeds: int | None = None,
+    methods: Sequence[str] | None = None,
+) -> list[RunSpec]:
+    """Every (setting, method, seed) of ``exp`` over ``base``, each config validated up front."""
+    n_seeds = exp.seeds if seeds is None else seeds
+    if n_seeds < 1:
+        raise SimConfigError(f"seeds: must be >= 1, got {n_seeds}")
+    chosen = tuple(methods) if methods else exp.methods
+    base_data = system_config_to_dict(base)
+    runs: list[RunSpec] = []
+    for setting in exp.settings:
+        for method in chosen:
+            data = _merge(_merge(base_data, setting.overrides), {"planner": method_overrides(method)})
+            system_config_from_mapping(data)  # fail before any process is started
+            for seed in range(n_seeds):
+                runs.append(RunSpec(len(runs), setting.label, method, seed, data))
+    return runs
+
+
+def run_one(spec: RunSpec) -> Any:
+    """Run one episode in this process (the pool's work function); returns its ``EpisodeResult``."""
+    from sim.episode import make_scene, run_episode
+    from sim.local import local_ports
+
+    cfg = system_config_from_mapping(spec.config)
+    estimator, planner = local_ports(cfg.estimator, cfg.map, cfg.planner)
+    scene = make_scene(cfg)
+    try:
+        result = run_episode(
+            cfg, estimator, planner, seed=spec.seed, episode_id=f"run-{spec.index}", scene=scene
+        )
+    finally:
+        scene.close()
+    result.labels = {"run": spec.index, "setting": spec.setting, "method": spec.method, "config": spec.config}
+    return result
+
+
+@contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Children inherit one-thread BLAS: two workers on two cores must not oversubscribe them."""
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {n: os.environ.get(n) for n in names}
+    for n in names:
+        os.environ.setdefault(n, "1")
+    try:
+        yield
+    finally:
+        for n, v in saved.items():
+            if v is None:
+                os.environ.pop(n, None)
+            else:
+                os.environ[n] = v
+
+
+def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:
+    """Render and cache each distinct ground truth once, before the workers need it."""
+    from sim.episode import make_scene
+
+    seen = set()
+    for spec in runs:
+        cfg = system_config_from_mapping(spec.config)
+        key = (cfg.sim, cfg.camera)
+        if key not in seen:
+            seen.add(key)
+            make_scene(cfg).close()
+
+
+def run_experiment(runs: Sequence[RunSpec], *, workers: int = 2, progress: bool = True) -> list[Any]:
+    """Run ``runs`` over ``workers`` spawned processes (1: in this process); results in run order."""
+    from tqdm import tqdm
+
+    if workers < 1:
+        raise SimConfigError(f"workers: must be >= 1, got {workers}")
+    prepare_ground_truth(runs)
+    position = {spec.index: i for i, spec in enumerate(runs)}
+    results: list[Any] = [None] * len(runs)
+    bar = tqdm(total=len(runs), unit="run", disable=not progress, dynamic_ncols=True)
+    try:
+        if workers == 1 or len(runs) == 1:
+            for spec in runs:
+                results[position[spec.index]] = run_one(spec)
+                bar.update(1)
+        else:
+            with _single_threaded_children(), mp.get_context("spawn").Pool(min(workers, len(runs))) as pool:
+                for result in pool.imap_unordered(run_one, runs, chunksize=1):
+                    results[position[result.labels["run"]]] = result
+                    bar.set_postfix_str(
+                        f"{result.labels['method']} {result.labels['setting']}", refresh=False
+                    )
+                    bar.update(1)
+    finally:
+        bar.close()
+    return results

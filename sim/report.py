@@ -1,0 +1,193 @@
+"""Experiment reports: results.json, completeness plots, a markdown table, PLY reconstructions, config.
+
+``write_report(out_dir, results, config)`` is shared by ``mua-nbv experiment`` and the distributed demo.
+``results`` are ``EpisodeResult`` objects (PLY files need their revealed voxels) or plain records
+(``EpisodeResult.to_record()``; then no PLY is written).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict, to_toml
+
+log = logging.getLogger(__name__)
+
+TIMING_KEYS = ("timing_ms", "planner_timing_ms", "plan_ms")
+
+
+def strip_timing(record: Any) -> Any:
+    """A record without its wall-clock fields (the only part of a run that is not reproducible)."""
+    if isinstance(record, Mapping):
+        return {k: strip_timing(v) for k, v in record.items() if k not in TIMING_KEYS}
+    if isinstance(record, list):
+        return [strip_timing(v) for v in record]
+    return record
+
+
+def _record(result: Any) -> dict[str, Any]:
+    return dict(result) if isinstance(result, Mapping) else result.to_record()  # type: ignore[no-any-return]
+
+
+def _groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((str(r.get("setting", "default")), str(r.get("method", "run"))), []).append(r)
+    return groups
+
+
+def _ms(values: Sequence[float]) -> str:
+    a = np.asarray(values, dtype=float)
+    return f"{a.mean():.1f} ± {a.std():.1f}" if len(a) else "–"
+
+
+def summary_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (setting, method): mean and std of the final and mean-over-iterations completeness."""
+    rows = []
+    for (setting, method), rs in _groups(records).items():
+        plan = [v for r in rs for v in r.get("plan_ms", []) if v is not None]
+        rows.append(
+            {
+                "setting": setting,
+                "method": method,
+                "n": len(rs),
+                "final": [r["final_completeness"] for r in rs],
+                "mean": [r["mean_completeness"] for r in rs],
+                "final_est": [r["final_completeness_estimated"] for r in rs],
+                "mean_est": [r["mean_completeness_estimated"] for r in rs],
+                "plan_p50_ms": float(np.median(plan)) if plan else math.nan,
+            }
+        )
+    return rows
+
+
+def markdown_table(
+    records: Sequence[Mapping[str, Any]], paper: Mapping[str, Mapping[str, Any]] | None = None
+) -> str:
+    """The paper-style table: completeness (%) mean ± std over seeds, true and estimated object frame."""
+    lines = [
+        "| setting | method | runs | final Comp (%) | mean Comp over iterations (%)"
+        " | final Comp, est. frame (%) | mean Comp, est. frame (%) | plan p50 (ms) | paper final (%) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in summary_rows(records):
+        ref = (paper or {}).get(row["setting"], {}).get(row["method"])
+        ref_s = f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "–"
+        lines.append(
+            f"| {row['setting']} | {row['method']} | {row['n']} | {_ms(row['final'])} | {_ms(row['mean'])} | "
+            f"{_ms(row['final_est'])} | {_ms(row['mean_est'])} | {row['plan_p50_ms']:.0f} | {ref_s} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    """Completeness vs iteration, mean ± std band per method; one column per setting, rows true/estimated."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    groups = _groups(records)
+    settings = list(dict.fromkeys(s for s, _ in groups))
+    methods = list(dict.fromkeys(m for _, m in groups))
+    fig, axes = plt.subplots(
+        2, len(settings), figsize=(4.2 * len(settings), 6.5), squeeze=False, sharey="row"
+    )
+    colors = plt.get_cmap("tab10")
+    for col, setting in enumerate(settings):
+        for row, (key, title) in enumerate(
+            (("completeness", "true frame"), ("completeness_estimated", "estimated frame"))
+        ):
+            ax = axes[row][col]
+            for i, method in enumerate(methods):
+                rs = groups.get((setting, method))
+                if not rs:
+                    continue
+                curves = np.array([r[key] for r in rs], dtype=float)
+                k = np.arange(curves.shape[1])
+                mu, sd = curves.mean(axis=0), curves.std(axis=0)
+                ax.plot(k, mu, color=colors(i), label=f"{method} (n={len(rs)})")
+                ax.fill_between(k, mu - sd, mu + sd, color=colors(i), alpha=0.2)
+            ax.set_title(f"{setting} — {title}", fontsize=9)
+            ax.set_xlabel("planning iteration")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel("completeness (%)")
+    axes[0][0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _representative(results: Sequence[Any]) -> Any:
+    """The run whose final completeness is the median of its group (lower median, ties by run order)."""
+    order = sorted(range(len(results)), key=lambda i: (results[i].final_completeness, i))
+    return results[order[(len(order) - 1) // 2]]
+
+
+def write_plys(results: Sequence[Any], out_dir: Path) -> list[Path]:
+    """One PLY per (setting, method): the representative run's revealed voxels (true object frame),
+    coloured by the iteration that revealed them."""
+    from mapping import colors_by_iteration, write_points_ply
+
+    by_group: dict[tuple[str, str], list[Any]] = {}
+    for res in results:
+        if hasattr(res, "revealed_centers"):
+            key = (str(res.labels.get("setting", "default")), str(res.labels.get("method", "run")))
+            by_group.setdefault(key, []).append(res)
+    paths = []
+    for (setting, method), rs in by_group.items():
+        rep = _representative(rs)
+        n_it = len(rep.iterations)
+        safe = "".join(c if c.isalnum() or c in "-_.=" else "_" for c in f"{setting}_{method}")
+        path = out_dir / f"reconstruction_{safe}_seed{rep.seed}.ply"
+        colors = colors_by_iteration(rep.revealed_iteration.astype(np.int64), n_it)
+        paths.append(write_points_ply(path, rep.revealed_centers.astype(float), colors))
+    return paths
+
+
+def write_report(
+    out_dir: str | Path,
+    results: Sequence[Any],
+    config: SystemConfig | Mapping[str, Any],
+    *,
+    experiment: Mapping[str, Any] | None = None,
+) -> dict[str, Path | list[Path]]:
+    """Write results.json, completeness.png, table.md, PLYs and config.toml into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    records = [_record(r) for r in results]
+    cfg_data = system_config_to_dict(config) if isinstance(config, SystemConfig) else dict(config)
+    doc = {
+        "schema_version": SCHEMA_VERSION,
+        "experiment": dict(experiment or {}),
+        "config": cfg_data,
+        "runs": records,
+    }
+    results_path, config_path, table_path = out / "results.json", out / "config.toml", out / "table.md"
+    results_path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    config_path.write_text(to_toml(cfg_data))
+    paper = (experiment or {}).get("paper")
+    title = (experiment or {}).get("name", "episodes")
+    table = markdown_table(records, paper)
+    table_path.write_text(f"# {title}\n\n{(experiment or {}).get('description', '')}\n\n{table}")
+    files: dict[str, Path | list[Path]] = {
+        "results": results_path,
+        "config": config_path,
+        "table": table_path,
+    }
+    if records:
+        files["plot"] = plot_completeness(records, out / "completeness.png")
+    files["ply"] = write_plys(results, out)
+    log.info("report written to %s", out)
+    return files
