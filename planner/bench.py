@@ -33,11 +33,23 @@ NAME = "planner"
 BUNNY_SIZE_M = 0.9
 
 
-def _bunny_scene() -> Any:
-    import open3d as o3d  # heavy; only the benchmark needs it
+def _open3d() -> Any:
+    """open3d, imported lazily (heavy; only the benchmark and tests need it) and untyped on purpose."""
+    return importlib.import_module("open3d")
 
-    locations = importlib.util.find_spec("pybullet_data").submodule_search_locations  # type: ignore[union-attr]
-    mesh = o3d.io.read_triangle_mesh(str(Path(next(iter(locations))) / "bunny.obj"))  # z-up mesh
+
+def bunny_path() -> Path:
+    """``bunny.obj`` of the pybullet_data package, located without importing pybullet."""
+    spec = importlib.util.find_spec("pybullet_data")
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError("pybullet_data is not installed")
+    return Path(next(iter(spec.submodule_search_locations))) / "bunny.obj"
+
+
+def _bunny_scene() -> Any:
+    """open3d RaycastingScene of the bunny scaled to 0.9 m, standing on the ground at the object origin."""
+    o3d = _open3d()
+    mesh = o3d.io.read_triangle_mesh(str(bunny_path()))  # z-up mesh
     v = np.asarray(mesh.vertices)
     lo, hi = v.min(axis=0), v.max(axis=0)
     scale = BUNNY_SIZE_M / float((hi - lo).max())
@@ -50,7 +62,7 @@ def _bunny_scene() -> Any:
 
 def render_depth(scene: Any, cam: Camera, T_world_cam: np.ndarray) -> np.ndarray:
     """z-depth image (H, W) float32 of the open3d scene from an optical-frame pose; 0 = no return."""
-    import open3d as o3d
+    o3d = _open3d()
 
     rays = scene.create_rays_pinhole(
         o3d.core.Tensor(cam.K), o3d.core.Tensor(invert_T(T_world_cam)), cam.width, cam.height
@@ -131,7 +143,7 @@ def _run(quick: bool) -> dict[str, Any]:
     mvee = _time(fit_mvee, reps)
 
     # scoring 72 candidates x 40 samples (all candidates feasible)
-    current = Belief(0.0, [0.0, 0.0, 0.5, 0.0], np.diag([0.01, 0.01, 0.004, 0.004]), q_c=0.01)
+    current = Belief(0.0, np.array([0.0, 0.0, 0.5, 0.0]), np.diag([0.01, 0.01, 0.004, 0.004]), q_c=0.01)
     predicted = current.predict(1.0)
     planner = Planner(cfg)
     wide = ((5.0, 0.0, np.pi), (100.0, 100.0), 1.0)

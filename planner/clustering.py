@@ -241,35 +241,39 @@ def select_gmm(
     lo = min(k_min, hi)
     fits: dict[int, Mixture] = {}
 
-    def fit(k: int, init: Params | None = None) -> None:
-        if k not in fits and lo <= k <= hi:
-            fits[k] = fit_gmm(X, k, reg_covar, seed=seed, init=init, max_iter=max_iter, tol=tol)
+    def fit(k: int, init: Params | None = None) -> None:  # keeps the better fit of each k
+        if lo <= k <= hi and (init is not None or k not in fits):
+            m = fit_gmm(X, k, reg_covar, seed=seed, init=init, max_iter=max_iter, tol=tol)
+            if k not in fits or m.bic < fits[k].bic:
+                fits[k] = m
 
     if warm is not None and lo <= warm.k <= hi:
         fit(warm.k, (warm.weights, warm.means, warm.covs))
-        if warm.k > 1:
-            fit(warm.k - 1, _merge(warm))
-        fit(warm.k + 1, _split(warm))
-        while True:  # keep merging / splitting while the chosen k sits at the edge of what was tried
+    else:
+        for k in sorted({round(v) for v in np.geomspace(lo, hi, num=min(5, hi - lo + 1))}):
+            fit(k)
+        while True:  # bisection around the current choice until both neighbours are known
             k = _choose(fits, tie_tol)
-            if k == min(fits) and k - 1 >= lo and k - 1 not in fits:
-                fit(k - 1, _merge(fits[k]))
-            elif k == max(fits) and k + 1 <= hi and k + 1 not in fits:
-                fit(k + 1, _split(fits[k]))
-            else:
-                return fits[k]
-    for k in sorted({round(v) for v in np.geomspace(lo, hi, num=min(5, hi - lo + 1))}):
-        fit(k)
-    while True:  # bisection around the current choice until both neighbours are known
+            below = [j for j in fits if j < k]
+            above = [j for j in fits if j > k]
+            todo = []
+            if below and k - max(below) > 1:
+                todo.append((max(below) + k) // 2)
+            if above and min(above) - k > 1:
+                todo.append((k + min(above)) // 2)
+            if not todo:
+                break
+            for j in todo:
+                fit(j)
+    # Local refinement: merge / split one component of the chosen mixture and rerun EM from there.
+    # This escapes the local optima of a single k-means initialisation (two blobs under one
+    # component, one blob under two) and is the whole search when warm-started.
+    tried: set[int] = set()
+    while True:
         k = _choose(fits, tie_tol)
-        below = [j for j in fits if j < k]
-        above = [j for j in fits if j > k]
-        todo = []
-        if below and k - max(below) > 1:
-            todo.append((max(below) + k) // 2)
-        if above and min(above) - k > 1:
-            todo.append((k + min(above)) // 2)
-        if not todo:
+        if k in tried:
             return fits[k]
-        for j in todo:
-            fit(j)
+        tried.add(k)
+        if k > 1:
+            fit(k - 1, _merge(fits[k]))
+        fit(k + 1, _split(fits[k]))

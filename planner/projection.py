@@ -69,11 +69,10 @@ def clipped_ellipse_area(
     """Exact area (n,) of ellipses (centres u0, v0 (n,); shape entries exx, exy, eyy (n,)) inside the
     axis-aligned box (u_lo, u_hi, v_lo, v_hi).
 
-    In unit-disc coordinates the area of disc ∩ polygon is sum over edges A->B of the signed area of
-    disc ∩ triangle(0, A, B) = sector(A, P1) + triangle(0, P1, P2) + sector(P2, B), where P1 P2 is the
-    part of the edge inside the disc. The sectors of all edges add up to pi * (winding number of the
-    polygon around the centre) minus the angles of the chords, so only ONE arctan2 per edge is needed:
-    area_disc = pi * [centre in box] + 1/2 sum (cross(P1, P2) - angle(P1, P2)).
+    In unit-disc coordinates the area of disc ∩ polygon is the sum over edges A->B of the signed area
+    of disc ∩ triangle(0, A, B) = sector(A, P1) + triangle(0, P1, P2) + sector(P2, B), where P1 P2 is
+    the part of the edge inside the disc (empty: P1 = P2). The sectors span only parts OUTSIDE the
+    disc, which never contain the centre, so a centre exactly on the border or a corner is exact too.
     Component arrays (n, 4) throughout: numpy reductions over tiny trailing axes are slow.
     """
     u_lo, u_hi, v_lo, v_hi = box
@@ -96,10 +95,13 @@ def clipped_ellipse_area(
     s2 = np.where(disc > 0.0, s2, s1)  # no crossing: empty chord
     p1x, p1y = ax + s1 * dx, ay + s1 * dy
     p2x, p2y = ax + s2 * dx, ay + s2 * dy
-    cross = p1x * p2y - p1y * p2x
-    chord = (cross - np.arctan2(cross, p1x * p2x + p1y * p2y)).sum(axis=1)
-    wind = (u0 > u_lo) & (u0 < u_hi) & (v0 > v_lo) & (v0 < v_hi)
-    return np.abs(np.pi * wind + 0.5 * chord) * l00 * l11
+    bx, by = ax + dx, ay + dy
+    signed = (
+        np.arctan2(ax * p1y - ay * p1x, ax * p1x + ay * p1y)
+        + (p1x * p2y - p1y * p2x)
+        + np.arctan2(p2x * by - p2y * bx, p2x * bx + p2y * by)
+    ).sum(axis=1)
+    return 0.5 * np.abs(signed) * l00 * l11
 
 
 def _project_block(
