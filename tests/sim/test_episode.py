@@ -5,10 +5,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
+from planner.config import Policy
 from sim.config import ConfigFileError
 from sim.episode import make_scene, plan_seed, run_episode
 from sim.experiments import PRESETS, base_config, method_overrides, plan_runs
@@ -17,8 +20,8 @@ from sim.report import strip_timing, write_report
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict, to_toml
 
 
-def _cfg(tmp_path, **tables) -> SystemConfig:  # type: ignore[no-untyped-def]
-    data = {
+def _cfg(tmp_path: Path, **tables: dict[str, Any]) -> SystemConfig:
+    data: dict[str, dict[str, Any]] = {
         "sim": {"cache_dir": str(tmp_path / "cache")},
         "episode": {"iterations": 3},
         "planner": {"n_samples": 10},
@@ -63,8 +66,8 @@ def test_same_seed_and_config_give_identical_results(cache, tmp_path) -> None:  
 
 def test_methods_share_the_object_motion_and_measurements_seeds_do_not(cache) -> None:  # type: ignore[no-untyped-def]
     cfg = _cfg(cache, episode={"iterations": 2})
-    track = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, policy="tracking"))
-    rand = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, policy="random"))
+    track = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, policy=Policy.TRACKING))
+    rand = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, policy=Policy.RANDOM))
     a, b, c = _run(track, 3).iterations, _run(rand, 3).iterations, _run(track, 4).iterations
     for key in ("object_state", "measurement"):
         assert [it[key] for it in a] == [it[key] for it in b]
@@ -107,11 +110,11 @@ def test_dropouts_and_delays_are_survived_and_recorded(cache) -> None:  # type: 
 
 
 def test_config_errors_name_the_key_and_effective_config_round_trips(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    with pytest.raises(ConfigFileError, match="episode.iterations"):
+    with pytest.raises(ConfigFileError, match=r"episode\.iterations"):
         system_config_from_mapping({"episode": {"iterations": 0}})
-    with pytest.raises(ConfigFileError, match="episode.nope: unknown key"):
+    with pytest.raises(ConfigFileError, match=r"episode\.nope: unknown key"):
         system_config_from_mapping({"episode": {"nope": 1}})
-    with pytest.raises(ConfigFileError, match="planner.camera differs"):
+    with pytest.raises(ConfigFileError, match=r"planner\.camera differs"):
         system_config_from_mapping({"camera": {"fx": 300.0}, "planner": {"camera": {"fx": 250.0}}})
     cfg = system_config_from_mapping({"camera": {"fx": 300.0}, "trajectory": {"kind": "figure8"}})
     assert cfg.planner.camera.fx == 300.0
