@@ -48,42 +48,30 @@ _MAX_TARGETS = 8
 
 
 class BeliefCache:
-    """Beliefs per target by exact time: from the stream, and from ``belief/at`` answers."""
+    """The belief stream per target, by exact time (the estimator's answer to each measurement)."""
 
     def __init__(self) -> None:
         self._stream: OrderedDict[str, OrderedDict[float, Belief]] = OrderedDict()
-        self._queried: OrderedDict[str, OrderedDict[float, Belief]] = OrderedDict()
-
-    @staticmethod
-    def _put(store: OrderedDict[str, OrderedDict[float, Belief]], target_id: str, t: float, b: Belief) -> None:
-        per = store.setdefault(target_id, OrderedDict())
-        store.move_to_end(target_id)
-        per[t] = b
-        while len(per) > _BELIEFS_PER_TARGET:
-            per.popitem(last=False)
-        while len(store) > _MAX_TARGETS:
-            store.popitem(last=False)
 
     def add(self, target_id: str, b: Belief) -> None:
-        self._put(self._stream, target_id, b.t, b)
-
-    def add_queried(self, target_id: str, t_s: float, b: Belief) -> None:
-        self._put(self._queried, target_id, t_s, b)
+        per = self._stream.setdefault(target_id, OrderedDict())
+        self._stream.move_to_end(target_id)
+        per[b.t] = b
+        while len(per) > _BELIEFS_PER_TARGET:
+            per.popitem(last=False)
+        while len(self._stream) > _MAX_TARGETS:
+            self._stream.popitem(last=False)
 
     def exact(self, target_id: str, t_s: float) -> Belief | None:
-        """The stream belief with exactly this ``t`` (the estimator's answer to that measurement)."""
+        """The stream belief with exactly this ``t``."""
         return self._stream.get(target_id, {}).get(t_s)
 
-    def queried(self, target_id: str, t_s: float) -> Belief | None:
-        return self._queried.get(target_id, {}).get(t_s)
-
     def predicted_to(self, target_id: str, t_s: float) -> Belief | None:
-        """The latest known belief at or before ``t_s`` propagated to ``t_s`` (the degraded fallback)."""
+        """The latest stream belief at or before ``t_s`` propagated to ``t_s`` (the degraded fallback)."""
         best: Belief | None = None
-        for store in (self._stream, self._queried):
-            for b in store.get(target_id, {}).values():
-                if b.t <= t_s and (best is None or b.t > best.t):
-                    best = b
+        for b in self._stream.get(target_id, {}).values():
+            if b.t <= t_s and (best is None or b.t > best.t):
+                best = b
         return None if best is None else best.predict(t_s)
 
 
@@ -232,7 +220,7 @@ class PlannerNode:
                 for s in subs:
                     s.undeclare()
                 self._session = None
-        log.info("planner %s stopped", self.node_id)
+        log.info("planner %s stopped: %s", self.node_id, self.counters.as_dict())
 
     def status_json(self) -> bytes:
         """Status payload: counters, estimator liveliness, robots with their frame counts."""
@@ -375,6 +363,8 @@ class PlannerNode:
             pf = robot.pending[0]
             t = pf.frame.t_s
             belief = self._beliefs.exact(target_id, t)
+            if belief is not None:
+                self.counters.incr("depth.belief_from_stream")
             predicted = False
             too_old = False
             if belief is None and self.estimator_alive and now >= pf.next_query:
@@ -464,12 +454,11 @@ class PlannerNode:
         return robot
 
     def _query_belief(self, target_id: str, t_s: float) -> tuple[Belief | None, str]:
-        """Ask the estimator for the belief at ``t_s``; ``(belief, "")`` or ``(None, reason)``."""
+        """Ask the estimator for the belief at ``t_s``; ``(belief, "")`` or ``(None, reason)``.
+
+        Never cached: the belief at a time changes when a measurement at or before it arrives."""
         from bridge.codecs import decode_belief_single
 
-        cached = self._beliefs.queried(target_id, t_s)
-        if cached is not None:
-            return cached, ""
         assert self._session is not None
         selector = f"{self.keys.belief_at(target_id)}?t={t_s!r}"
         reason = "no reply"
@@ -477,7 +466,6 @@ class PlannerNode:
             for reply in self._session.get(selector, timeout=self.cfg.belief_query_timeout_s):
                 if reply.ok is not None:
                     belief = decode_belief_single(reply.ok.payload.to_bytes())
-                    self._beliefs.add_queried(target_id, t_s, belief)
                     self.counters.incr("belief.queries_ok")
                     return belief, ""
                 if reply.err is not None:
