@@ -65,14 +65,14 @@ def thicken(points: np.ndarray, voxel_m: float) -> np.ndarray:
 
 
 _PAIRS4 = [(a, b) for a in range(_D + 1) for b in range(a, _D + 1)]  # the 10 entries of a sym. 4x4
-
-
-def _sym4(flat: np.ndarray) -> np.ndarray:
-    """Symmetric (C, 4, 4) from the 10 upper-triangle entries (C, 10) in ``_PAIRS4`` order."""
-    out = np.empty((flat.shape[0], _D + 1, _D + 1))
-    for col, (a, b) in enumerate(_PAIRS4):
-        out[:, a, b] = out[:, b, a] = flat[:, col]
-    return out
+_SYM4 = np.array([[_PAIRS4.index((min(a, b), max(a, b))) for b in range(_D + 1)] for a in range(_D + 1)])
+_FLAT4 = np.array([a * (_D + 1) + b for a, b in _PAIRS4])
+_TWICE = np.array([1.0 if a == b else 2.0 for a, b in _PAIRS4])
+#: Directions whose extreme points start Khachiyan (a Kumar-Yildirim-like core set): fewer iterations
+#: than starting from uniform weights over all points.
+_CORE_DIRS = np.array(
+    [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [1, 1, -1], [1, -1, 1], [1, -1, -1]], float
+)
 
 
 def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
@@ -80,29 +80,30 @@ def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, n
 
     With lifted points q = [x, 1] and their 10 quadratic features F(q) (products q_a q_b), both the
     moment matrix X = sum_p u_p q_p q_p^T and the distances M_p = q_p^T X^-1 q_p are batched
-    matrix-vector products over (C, P, 10); padded points have F = 0 and weight 0.
+    matrix-vector products over (C, P, 10); padded points have F = 0 and weight 0. Converged clusters
+    leave the batch.
     """
     C = len(sets)
     P = max(s.shape[0] for s in sets)
     F = np.zeros((C, P, len(_PAIRS4)))
-    counts = np.array([s.shape[0] for s in sets])
-    for c, s in enumerate(sets):
-        q = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1)
-        for col, (a, b) in enumerate(_PAIRS4):
-            F[c, : s.shape[0], col] = q[:, a] * q[:, b]
-    twice = np.array([1.0 if a == b else 2.0 for a, b in _PAIRS4])
     u = np.zeros((C, P))
-    for c, n in enumerate(counts):
-        u[c, :n] = 1.0 / n
-    rows = np.arange(C)
+    for c, s in enumerate(sets):
+        local = s - s.mean(axis=0)  # Khachiyan is affine invariant; centring helps the conditioning
+        q = np.concatenate([local, np.ones((s.shape[0], 1))], axis=1)
+        F[c, : s.shape[0]] = q[:, [a for a, _ in _PAIRS4]] * q[:, [b for _, b in _PAIRS4]]
+        proj = local @ _CORE_DIRS.T
+        core = np.unique(np.concatenate([proj.argmin(axis=0), proj.argmax(axis=0)]))
+        u[c, core] = 1.0 / core.size
+    live = np.arange(C)
     for _ in range(_MAX_ITER):
-        X = _sym4(np.matmul(u[:, None, :], F)[:, 0, :])
-        Xinv = np.linalg.inv(X)
-        coef = np.stack([Xinv[:, a, b] for a, b in _PAIRS4], axis=1) * twice
-        M = np.matmul(F, coef[:, :, None])[:, :, 0]
+        Fl, ul = F[live], u[live]
+        rows = np.arange(live.size)
+        X = np.matmul(ul[:, None, :], Fl)[:, 0, :][:, _SYM4]
+        coef = np.linalg.inv(X).reshape(-1, (_D + 1) ** 2)[:, _FLAT4] * _TWICE
+        M = np.matmul(Fl, coef[:, :, None])[:, :, 0]
         j = M.argmax(axis=1)  # padded points have M = 0 < d + 1 <= max over real points
-        k = np.where(u > 0.0, M, np.inf).argmin(axis=1)
-        Mj, Mk, uk = M[rows, j], M[rows, k], u[rows, k]
+        k = np.where(ul > 0.0, M, np.inf).argmin(axis=1)
+        Mj, Mk, uk = M[rows, j], M[rows, k], ul[rows, k]
         active = Mj > (1.0 + tol) * (_D + 1)
         if not active.any():
             break
@@ -117,20 +118,45 @@ def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, n
             ),
             0.0,
         )
-        u *= (1.0 - grow + shrink)[:, None]
-        u[rows, j] += grow
-        u[rows, k] -= shrink
-        np.maximum(u, 0.0, out=u)
-    moments = _sym4(np.matmul(u[:, None, :], F)[:, 0, :])  # [[E xx^T, E x], [E x^T, 1]]
+        ul *= (1.0 - grow + shrink)[:, None]
+        ul[rows, j] += grow
+        ul[rows, k] -= shrink
+        np.maximum(ul, 0.0, out=ul)
+        u[live] = ul
+        live = live[active]
+    moments = np.matmul(u[:, None, :], F)[:, 0, :][:, _SYM4]  # [[E xx^T, E x], [E x^T, 1]] (centred)
+    means = np.stack([s.mean(axis=0) for s in sets])
     centers = moments[:, :_D, _D]
     second = moments[:, :_D, :_D] - np.einsum("ci,cj->cij", centers, centers)
     A = np.linalg.inv(second) / _D
+    centers = centers + means
     # exact containment: scale A down by the largest Mahalanobis radius over each set's points
     scale = np.ones(C)
     for c, s in enumerate(sets):
         diff = s - centers[c]
         scale[c] = max(1.0, float(np.einsum("pi,ij,pj->p", diff, A[c], diff).max()))
     return centers, A / scale[:, None, None]
+
+
+def interior_voxels(points: np.ndarray, labels: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Mask (n,) of voxel centres that are the midpoint of two other centres of the same cluster
+    along x, y or z. Such points lie inside their cluster's convex hull, so dropping them changes no
+    enclosing ellipsoid; it halves the points and makes the hulls cheap (pure integer hashing)."""
+    rel = (points - points.min(axis=0)) / voxel_m  # grid indices whatever the grid's offset
+    ijk = np.round(rel).astype(np.int64) + 1
+    on_grid = np.all(np.abs(rel + 1 - ijk) < 1e-6, axis=1)  # off-grid points are never dropped
+    dims = ijk.max(axis=0) + 2
+    key = ((labels.astype(np.int64) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    table = np.sort(key)
+
+    def present(k: np.ndarray) -> np.ndarray:
+        i = np.minimum(np.searchsorted(table, k), table.size - 1)
+        return table[i] == k
+
+    inner = np.zeros(points.shape[0], dtype=bool)
+    for stride in (dims[1] * dims[2], dims[2], 1):
+        inner |= present(key - stride) & present(key + stride)
+    return inner & on_grid
 
 
 def _hull_vertices(points: np.ndarray) -> np.ndarray:
@@ -157,7 +183,9 @@ def cluster_ellipsoids(
     """One enclosing ellipsoid per non-empty cluster of points (n, 3) with integer ``labels`` (n,)."""
     if points.shape[0] == 0:
         return Ellipsoids.empty()
-    sets = [_hull_vertices(thicken(points[labels == j], voxel_m)) for j in np.unique(labels)]
+    keep = ~interior_voxels(points, labels, voxel_m)
+    kept_points, kept_labels = points[keep], labels[keep]
+    sets = [_hull_vertices(thicken(kept_points[kept_labels == j], voxel_m)) for j in np.unique(labels)]
     centers, A = mvee_batch(sets, tol)
     A = floor_axes(A, 0.5 * voxel_m)
     return Ellipsoids(centers, A, np.linalg.inv(A))

@@ -104,6 +104,42 @@ def clipped_ellipse_area(
     return 0.5 * np.abs(signed) * l00 * l11
 
 
+def _cap(h: np.ndarray) -> np.ndarray:
+    """Area of the part of the unit disc beyond a line at signed distance h from its centre (0 for h >= 1)."""
+    hc = np.clip(h, -1.0, 1.0)
+    return np.arccos(hc) - hc * np.sqrt(1.0 - hc * hc)
+
+
+def clipped_area(
+    u0: np.ndarray,
+    v0: np.ndarray,
+    exx: np.ndarray,
+    exy: np.ndarray,
+    eyy: np.ndarray,
+    box: tuple[float, float, float, float],
+) -> np.ndarray:
+    """Exact area (n,) of ellipses inside the box, with a closed form for the common cases.
+
+    When no two ADJACENT border lines cut the ellipse (one border, or the two opposite ones), the parts
+    beyond the borders are disjoint caps: area = sqrt(det E) (pi - sum_i cap(h_i)), with h_i the
+    distance of the centre to border line i in units of the ellipse's extent across it (the ellipse's
+    support width sqrt(E_uu) or sqrt(E_vv)). The rest (a corner involved) goes through the general
+    disc-polygon formula of ``clipped_ellipse_area``.
+    """
+    u_lo, u_hi, v_lo, v_hi = box
+    hx, hy = np.sqrt(exx), np.sqrt(eyy)
+    h = (np.stack([u0 - u_lo, u_hi - u0]) / hx, np.stack([v0 - v_lo, v_hi - v0]) / hy)
+    cut_u, cut_v = (h[0] < 1.0).any(axis=0), (h[1] < 1.0).any(axis=0)
+    root_det = np.sqrt(np.maximum(exx * eyy - exy * exy, 0.0))
+    area = root_det * (np.pi - _cap(h[0]).sum(axis=0) - _cap(h[1]).sum(axis=0))
+    corner = np.flatnonzero(cut_u & cut_v)
+    if corner.size:
+        area[corner] = clipped_ellipse_area(
+            u0[corner], v0[corner], exx[corner], exy[corner], eyy[corner], box
+        )
+    return area
+
+
 def _project_block(
     T_cam_obj: np.ndarray, ell: Ellipsoids, cam: Camera, exact_clipping: bool
 ) -> tuple[np.ndarray, ...]:
@@ -135,7 +171,7 @@ def _project_block(
     if exact_clipping:
         idx = np.flatnonzero(clipped)
         if idx.size:
-            area.flat[idx] = clipped_ellipse_area(
+            area.flat[idx] = clipped_area(
                 u0.flat[idx],
                 v0.flat[idx],
                 exx.flat[idx],

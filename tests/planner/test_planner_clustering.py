@@ -114,3 +114,22 @@ def test_no_points_give_no_ellipsoids() -> None:
     ell = cluster_ellipsoids(np.zeros((0, 3)), np.zeros(0, dtype=int), RES)
     assert ell.count == 0
     assert Ellipsoids.empty().count == 0
+
+
+def test_dropping_interior_voxels_keeps_every_hull_vertex() -> None:
+    from scipy.spatial import ConvexHull
+
+    from planner.ellipsoids import interior_voxels
+
+    rng = np.random.default_rng(0)
+    X = _blobs(rng, 3, n_each=400) + RES / 2  # map voxel centres sit at half-voxel offsets
+    X = np.vstack([X, X[:5] + 0.004])  # and a few off-grid points, which must never be dropped
+    labels = fit_gmm(X, 3, REG).labels
+    inner = interior_voxels(X, labels, RES)
+    assert 0.2 < inner.mean() < 0.9  # a real reduction, but not everything
+    for j in range(3):
+        pts = X[labels == j]
+        hull = {tuple(p) for p in pts[ConvexHull(pts).vertices]}
+        kept = {tuple(p) for p in X[(labels == j) & ~inner]}
+        assert hull <= kept
+    assert not inner[-5:].any()

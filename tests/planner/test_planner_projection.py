@@ -11,7 +11,7 @@ from planner_helpers import CAM, random_ellipsoids, random_view
 
 from mapping.geometry import planar_T
 from planner.ellipsoids import Ellipsoids
-from planner.projection import clipped_ellipse_area, project
+from planner.projection import clipped_area, clipped_ellipse_area, project
 from planner.raster import raster_areas
 from planner.score import view_scores
 
@@ -174,3 +174,23 @@ def test_scores_are_invariant_to_moving_object_and_camera_together() -> None:
     a = view_scores(T_cam_obj[None], frontier, occupied, CAM, 0.5)[0]
     b = view_scores(T_rel[None], frontier, occupied, CAM, 0.5)[0]
     assert a == pytest.approx(b, rel=1e-9, abs=1e-9)
+
+
+@given(
+    u=st.floats(-300, 600),
+    v=st.floats(-300, 500),
+    a=st.floats(2, 400),
+    b=st.floats(2, 400),
+    ang=st.floats(0, np.pi),
+)
+@settings(max_examples=80, deadline=None)
+def test_closed_form_cap_clipping_equals_the_general_polygon_formula(
+    u: float, v: float, a: float, b: float, ang: float
+) -> None:
+    c, s = np.cos(ang), np.sin(ang)
+    E = np.array([[c, -s], [s, c]]) @ np.diag([a * a, b * b]) @ np.array([[c, s], [-s, c]])
+    args = (np.array([u]), np.array([v]), E[0, 0:1], E[0, 1:2], E[1, 1:2], BOX)
+    hx, hy = np.sqrt(E[0, 0]), np.sqrt(E[1, 1])
+    meets = (u + hx > BOX[0]) and (u - hx < BOX[1]) and (v + hy > BOX[2]) and (v - hy < BOX[3])
+    if meets:  # clipped_area is only used for ellipses whose bounding box meets the image
+        assert clipped_area(*args)[0] == pytest.approx(clipped_ellipse_area(*args)[0], rel=1e-9, abs=1e-6)
