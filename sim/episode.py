@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from mapping.geometry import invert_T, planar_T, transform_points
+from sim.errors import SimConfigError
 from sim.ground_truth import backproject_depth, load_ground_truth
 from sim.measurements import MeasurementSource
 from sim.meshes import TargetMesh, load_target
@@ -158,8 +159,8 @@ def run_episode(
     """
     from planner.planner import object_pose
 
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SimConfigError(f"seed must be an integer >= 0, got {seed!r}")
     own_scene = scene is None
     sc = make_scene(cfg) if scene is None else scene
     try:

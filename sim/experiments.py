@@ -8,6 +8,8 @@ the trajectory and the measurement realisations (``sim.episode``).
 Runs go to a ``multiprocessing`` pool started with ``spawn`` (pybullet and Zenoh do not survive fork);
 each worker builds its own world and reads the ground truth from the disk cache that the parent fills
 first. Results come back in run order whatever the worker count, so the output is reproducible.
+As with any ``spawn`` pool, a script that calls ``run_experiment`` must guard its entry point with
+``if __name__ == "__main__":`` (the ``mua-nbv`` command does).
 """
 
 from __future__ import annotations

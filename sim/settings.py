@@ -39,7 +39,8 @@ SCHEMA_VERSION = 1
 @dataclass(frozen=True)
 class SimConfig:
     """The simulated world. ``target``: pybullet_data name (bunny, duck, teddy, random_urdfs/NNN) or a
-    .obj/.urdf path; ``up_axis`` overrides how a user mesh is stored ("y" or "z")."""
+    .obj/.urdf path; ``up_axis`` overrides how a user mesh is stored ("y" or "z"). The ground truth is
+    cached under ``cache_dir`` ("" disables the cache)."""
 
     target: str = "bunny"
     object_size_m: float = 0.9
