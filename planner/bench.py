@@ -26,7 +26,7 @@ from planner.planner import Planner
 from planner.projection import project
 from planner.proxy import EllipsoidProxy, VoxelSets
 from planner.raster import raster_areas
-from planner.score import _stack, relative_poses
+from planner.score import _stack, expected_scores, relative_poses
 from planner.threads import single_threaded_blas
 
 NAME = "planner"
@@ -153,8 +153,10 @@ def _run(quick: bool) -> dict[str, Any]:
     from mapping.geometry import planar_T_batch
 
     T_wo = planar_T_batch(states[:, :2], predicted.sample_headings(states))
-    score_fn = planner._expected
-    scoring = _time(lambda: score_fn(T_wc, T_wo, fitted), reps)
+    scoring = _time(
+        lambda: expected_scores(T_wc, T_wo, fitted.frontier, fitted.occupied, cam, cfg.alpha).mean(axis=1),
+        reps,
+    )
     rows = [
         _stats(cold, "clustering_cold"),
         _stats(warm_clust, "clustering_warm"),

@@ -94,6 +94,27 @@ def _check_step(
     return (pose[0], pose[1], pose[2]), v_max, w_max, dt_s
 
 
+def _check_belief(belief: Any, name: str) -> Belief:
+    if not isinstance(belief, Belief):
+        raise InvalidInputError(f"{name} must be an estimator Belief, got {type(belief).__name__}")
+    return belief
+
+
+def _check_seed(rng_seed: Any) -> None:
+    if rng_seed is not None and (
+        isinstance(rng_seed, bool) or not isinstance(rng_seed, int | np.integer) or rng_seed < 0
+    ):
+        raise InvalidInputError(f"rng_seed must be None or an integer >= 0, got {rng_seed!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class _Samples:
+    """Object-pose samples the candidates are scored against: T_world_obj (N, 4, 4); ``drawn`` = N asked."""
+
+    T_world_obj: np.ndarray
+    drawn: int
+
+
 class Planner:
     """Next-best-view planner. Keeps only warm-start state for clustering (``reset()`` clears it)."""
 
@@ -104,13 +125,6 @@ class Planner:
     def reset(self) -> None:
         """Forget the warm-start state (a new episode)."""
         self._proxy.reset()
-
-    def _basis(self, belief: Belief) -> Belief:
-        if not isinstance(belief, Belief):
-            raise InvalidInputError(f"expected an estimator Belief, got {type(belief).__name__}")
-        if self.config.min_speed_mps is None:
-            return belief
-        return replace(belief, min_speed_mps=self.config.min_speed_mps)
 
     def plan(
         self,
@@ -124,7 +138,13 @@ class Planner:
         rng_seed: int | None = None,
         policy: Policy | str | None = None,
     ) -> PlanResult:
-        """Choose the viewpoint to execute at the time of ``predicted`` (see the module docstring)."""
+        """Choose the viewpoint to execute at the time of ``predicted`` (see the module docstring).
+
+        ``robot_pose`` (x_m, y_m, yaw_rad), ``limits`` (v_max_mps, omega_max_radps), ``dt`` (s);
+        ``rng_seed`` seeds the Monte Carlo samples and the random policy (None: ``config.seed``);
+        ``policy`` overrides ``config.policy``. Bad input raises ``InvalidInputError`` / ``ConfigError``
+        (both ``PlannerError``) and leaves the planner unchanged.
+        """
         return self.plan_sets(
             VoxelSets.from_map(voxel_map),
             current,
@@ -149,29 +169,36 @@ class Planner:
         policy: Policy | str | None = None,
     ) -> PlanResult:
         """``plan`` on voxel centre sets instead of a map (the same computation)."""
+        cfg = self.config
+        pol = Policy.parse(policy if policy is not None else cfg.policy)
+        pose, v_max, w_max, dt_s = _check_step(robot_pose, limits, dt)
+        _check_belief(current, "current")
+        _check_belief(predicted, "predicted")
+        _check_seed(rng_seed)
+        if not isinstance(sets, VoxelSets):
+            raise InvalidInputError(f"expected VoxelSets, got {type(sets).__name__}")
+        basis = self._with_threshold(current if pol is Policy.NONPREDICTIVE else predicted)
+        rng = np.random.default_rng(cfg.seed if rng_seed is None else int(rng_seed))
         with single_threaded_blas():
-            return self._plan(sets, current, predicted, robot_pose, limits, dt, rng_seed, policy)
+            return self._plan(sets, basis, pol, pose, (v_max, w_max), dt_s, rng)
+
+    def _with_threshold(self, belief: Belief) -> Belief:
+        threshold = self.config.min_speed_mps
+        return belief if threshold is None else replace(belief, min_speed_mps=threshold)
 
     def _plan(
         self,
         sets: VoxelSets,
-        current: Belief,
-        predicted: Belief,
-        robot_pose: tuple[float, float, float],
+        basis: Belief,
+        pol: Policy,
+        pose: tuple[float, float, float],
         limits: tuple[float, float],
-        dt: float,
-        rng_seed: int | None,
-        policy: Policy | str | None,
+        dt_s: float,
+        rng: np.random.Generator,
     ) -> PlanResult:
         cfg = self.config
-        t_start = time.perf_counter()
-        pol = Policy.parse(policy if policy is not None else cfg.policy)
-        pose, v_max, w_max, dt_s = _check_step(robot_pose, limits, dt)
-        basis = self._basis(current if pol is Policy.NONPREDICTIVE else predicted)
-        self._basis(current if pol is not Policy.NONPREDICTIVE else predicted)  # validate both
-        rng = np.random.default_rng(cfg.seed if rng_seed is None else rng_seed)
-
-        # 1-2. candidates and reachability
+        t0 = time.perf_counter()
+        # 1-2. candidates around the basis belief, and which of them the robot can reach
         xy, yaw = candidate_poses(
             basis.position,
             basis.heading_rad,
@@ -182,29 +209,24 @@ class Planner:
             cfg.candidate_shape,
         )
         T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
-        feasible = feasible_mask(xy, yaw, pose, v_max, w_max, dt_s)
+        T_world_cam.setflags(write=False)
+        feasible = feasible_mask(xy, yaw, pose, *limits, dt_s)
         travel = travel_cost(xy, yaw, pose)
-        t_cand = time.perf_counter()
+        # with nothing reachable every candidate is considered, to choose where to head (fallback)
+        allowed = feasible if feasible.any() else np.ones_like(feasible)
+        t1 = time.perf_counter()
 
-        # 3. evaluation
+        # 3. the map proxy and the expected score of every allowed candidate (scoring policies only)
         scores = np.full(cfg.n_candidates, np.nan)
         proxy: ProxyResult | None = None
-        T_world_obj = np.zeros((0, 4, 4))
-        n_samples = 0
+        samples = _Samples(np.zeros((0, 4, 4)), 0)
         if pol in SCORED:
             proxy = self._proxy.fit(sets)
-            states = basis.mean[None, :] if pol is Policy.MEAN else basis.sample(rng, cfg.n_samples)
-            n_samples = states.shape[0]
-            if np.all(states == states[0]):  # a zero covariance: every sample is the mean, score it once
-                states = states[:1]
-            T_world_obj = planar_T_batch(states[:, :2], basis.sample_headings(states))
-            scored = feasible if feasible.any() else np.ones_like(feasible)
-            scores[scored] = self._expected(T_world_cam[scored], T_world_obj, proxy)
-        t_score = time.perf_counter()
+            samples = self._samples(basis, pol, rng)
+            scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
+        t2 = time.perf_counter()
 
-        # 4. selection
-        degraded, reason = False, ""
-        allowed = feasible if feasible.any() else np.ones_like(feasible)
+        # 4. selection, then the fallback move when nothing was reachable
         if pol in SCORED:
             index = select_best(scores, allowed, travel)
         elif pol is Policy.TRACKING:
@@ -220,42 +242,46 @@ class Planner:
             )
             for i in range(cfg.n_candidates)
         )
-        best = candidates[index]
+        best, degraded, reason = candidates[index], False, ""
         if not feasible.any():
+            best = self._fallback(pose, candidates[index], limits, dt_s, samples, proxy)
             degraded = True
             reason = (
-                f"no candidate reachable within v_max*dt={v_max * dt_s:.3g} m"
-                f" and omega_max*dt={w_max * dt_s:.3g} rad;"
-                f" moving toward candidate {index} as far as the limits allow"
+                f"no candidate reachable within v_max*dt={limits[0] * dt_s:.3g} m and "
+                f"omega_max*dt={limits[1] * dt_s:.3g} rad; moving toward candidate {index} as far as allowed"
             )
-            fx, fy, fyaw = fallback_pose(pose, xy[index], float(yaw[index]), v_max, w_max, dt_s)
-            T_fb = camera_poses(np.array([[fx, fy]]), np.array([fyaw]), cfg.camera.T_base_cam)
-            fb_score = float(self._expected(T_fb, T_world_obj, proxy)[0]) if proxy is not None else math.nan
-            best = Candidate((fx, fy, fyaw), T_fb[0], True, fb_score)
         elif proxy is not None and proxy.frontier.count + proxy.occupied.count == 0:
             degraded, reason = (
                 True,
                 "map has no frontier or occupied voxels: every score is 0, chose the least travel",
             )
-        t_end = time.perf_counter()
+        t3 = time.perf_counter()
+        fit_ms = proxy.clustering_ms + proxy.ellipsoids_ms if proxy is not None else 0.0
         timing = {
-            "candidates": 1e3 * (t_cand - t_start),
-            "clustering": proxy.clustering_ms if proxy else 0.0,
-            "ellipsoids": proxy.ellipsoids_ms if proxy else 0.0,
-            "scoring": 1e3 * (t_score - t_cand)
-            - (proxy.clustering_ms + proxy.ellipsoids_ms if proxy else 0.0),
-            "total": 1e3 * (t_end - t_start),
+            "candidates": 1e3 * (t1 - t0),
+            "clustering": proxy.clustering_ms if proxy is not None else 0.0,
+            "ellipsoids": proxy.ellipsoids_ms if proxy is not None else 0.0,
+            "scoring": max(0.0, 1e3 * (t2 - t1) - fit_ms),
+            "total": 1e3 * (t3 - t0),
         }
-        return PlanResult(best, index, best.score, candidates, timing, degraded, reason, pol.value, n_samples)
+        return PlanResult(
+            best, index, best.score, candidates, timing, degraded, reason, pol.value, samples.drawn
+        )
 
-    def _expected(
-        self, T_world_cam: np.ndarray, T_world_obj: np.ndarray, proxy: ProxyResult | None
-    ) -> np.ndarray:
-        """Monte Carlo expected score (C,) over the given object-pose samples (N, 4, 4)."""
-        assert proxy is not None
+    def _samples(self, basis: Belief, pol: Policy, rng: np.random.Generator) -> _Samples:
+        """Object poses at execution time: N samples of the basis belief (common to every candidate), or
+        its mean alone for ``mean``. The heading of each comes from its velocity (low-speed rule)."""
+        states = basis.mean[None, :] if pol is Policy.MEAN else basis.sample(rng, self.config.n_samples)
+        drawn = states.shape[0]
+        if np.all(states == states[0]):  # zero covariance: every sample IS the mean; score it once, so
+            states = states[:1]  # that mc equals mean exactly instead of up to rounding
+        return _Samples(planar_T_batch(states[:, :2], basis.sample_headings(states)), drawn)
+
+    def _expected(self, T_world_cam: np.ndarray, samples: _Samples, proxy: ProxyResult) -> np.ndarray:
+        """Monte Carlo expected score (C,) of cameras T_world_cam (C, 4, 4) over the samples."""
         per_sample = expected_scores(
             T_world_cam,
-            T_world_obj,
+            samples.T_world_obj,
             proxy.frontier,
             proxy.occupied,
             self.config.camera,
@@ -263,3 +289,18 @@ class Planner:
             exact_clipping=self.config.exact_clipping,
         )
         return per_sample.mean(axis=1)
+
+    def _fallback(
+        self,
+        pose: tuple[float, float, float],
+        target: Candidate,
+        limits: tuple[float, float],
+        dt_s: float,
+        samples: _Samples,
+        proxy: ProxyResult | None,
+    ) -> Candidate:
+        """The reachable move toward ``target`` (see ``reachability.fallback_pose``), scored like the rest."""
+        x, y, yaw = fallback_pose(pose, np.array(target.base_pose[:2]), target.base_pose[2], *limits, dt_s)
+        T = camera_poses(np.array([[x, y]]), np.array([yaw]), self.config.camera.T_base_cam)
+        score = float(self._expected(T, samples, proxy)[0]) if proxy is not None else math.nan
+        return Candidate((x, y, yaw), T[0], True, score)

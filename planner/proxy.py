@@ -8,6 +8,7 @@ steps); ``reset()`` forgets them. Given the same sequence of maps it returns the
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -30,15 +31,15 @@ class VoxelSets:
 
     def __post_init__(self) -> None:
         for name in ("frontier", "occupied"):
-            arr = (
-                np.asarray(getattr(self, name), dtype=float).reshape(-1, 3)
-                if np.size(getattr(self, name))
-                else np.zeros((0, 3))
-            )
-            if not np.all(np.isfinite(arr)):
-                raise InvalidInputError(f"{name} voxel centres must be finite")
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.size == 0:
+                arr = np.zeros((0, 3))
+            if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
+                raise InvalidInputError(
+                    f"{name} voxel centres must be a finite (M, 3) array, got shape {arr.shape}"
+                )
             object.__setattr__(self, name, arr)
-        if not (np.isfinite(self.resolution_m) and self.resolution_m > 0):
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
             raise InvalidInputError(f"voxel resolution must be > 0, got {self.resolution_m!r}")
 
     @staticmethod
@@ -46,11 +47,15 @@ class VoxelSets:
         """Frontier and occupied centres of a ``mapping.VoxelMap`` (anything with the same three members)."""
         from mapping import Label  # the map type lives in mapping; imported here so planner stays light
 
-        return VoxelSets(
-            np.asarray(voxel_map.frontier(), dtype=float),
-            np.asarray(voxel_map.centers(Label.OCCUPIED), dtype=float),
-            float(voxel_map.resolution),
-        )
+        try:
+            frontier, occupied = voxel_map.frontier(), voxel_map.centers(Label.OCCUPIED)
+            resolution = float(voxel_map.resolution)
+        except AttributeError:
+            raise InvalidInputError(
+                "expected a mapping.VoxelMap (frontier(), centers(label), resolution),"
+                f" got {type(voxel_map).__name__}"
+            ) from None
+        return VoxelSets(np.asarray(frontier, dtype=float), np.asarray(occupied, dtype=float), resolution)
 
 
 @dataclass(frozen=True, eq=False)

@@ -197,3 +197,17 @@ def test_config_validates_and_loads_from_toml_tables() -> None:
     with pytest.raises(ConfigFileError, match="n_samples"):
         from_mapping(PlannerConfig, {"n_samples": "forty"})
     assert dataclasses.replace(cfg, seed=3).seed == 3
+
+
+def test_bad_maps_seeds_and_voxel_sets_are_rejected() -> None:
+    current, predicted = moving_beliefs()
+    with pytest.raises(InvalidInputError, match="VoxelMap"):
+        Planner().plan(object(), current, predicted, ROBOT, LIMITS, 1.0)
+    with pytest.raises(InvalidInputError, match="rng_seed"):
+        Planner().plan_sets(SETS, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=-1)
+    with pytest.raises(InvalidInputError, match=r"\(M, 3\)"):
+        VoxelSets(np.zeros((4, 2)), np.zeros((0, 3)), 0.03)
+    with pytest.raises(InvalidInputError, match="finite"):
+        VoxelSets(np.full((2, 3), np.nan), np.zeros((0, 3)), 0.03)
+    with pytest.raises(InvalidInputError, match="resolution"):
+        VoxelSets(np.zeros((2, 3)), np.zeros((0, 3)), 0.0)
