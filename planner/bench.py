@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from estimator.belief import Belief
 from mapping.camera import Camera
-from mapping.geometry import invert_T, planar_T
+from mapping.geometry import invert_T, planar_T, planar_T_batch
 from planner.config import PlannerConfig
 from planner.ellipsoids import cluster_ellipsoids
 from planner.planner import Planner
@@ -78,25 +79,40 @@ def _view(azimuth_rad: float, radius_m: float, cam: Camera) -> np.ndarray:
     return planar_T(x, y, azimuth_rad + np.pi) @ cam.T_base_cam
 
 
-def _stats(samples_ms: list[float], stage: str, **extra: Any) -> dict[str, Any]:
-    a = np.asarray(samples_ms)
-    row = {
-        "stage": stage,
-        "p50_ms": float(np.percentile(a, 50)),
-        "p99_ms": float(np.percentile(a, 99)),
-        "n": a.size,
-    }
-    row.update(extra)
-    return row
+@dataclass
+class _Timings:
+    """Wall-clock and CPU (process) times of repeated calls, in ms. CPU time is reported too because the
+    2-core machine is shared: under load the wall clock also counts time spent waiting for a core."""
+
+    wall: list[float] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
+
+    def call(self, fn: Callable[[], Any]) -> Any:
+        w, c = time.perf_counter(), time.process_time()
+        out = fn()
+        self.wall.append(1e3 * (time.perf_counter() - w))
+        self.cpu.append(1e3 * (time.process_time() - c))
+        return out
+
+    def row(self, stage: str, **extra: Any) -> dict[str, Any]:
+        a = np.asarray(self.wall)
+        row = {
+            "stage": stage,
+            "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)),
+            "n": int(a.size),
+            "p90_ms": float(np.percentile(a, 90)),
+            "cpu_p50_ms": float(np.percentile(self.cpu, 50)),
+        }
+        row.update(extra)
+        return row
 
 
-def _time(fn: Callable[[], Any], n: int) -> list[float]:
-    out = []
+def _time(fn: Callable[[], Any], n: int) -> _Timings:
+    t = _Timings()
     for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        out.append(1e3 * (time.perf_counter() - t0))
-    return out
+        t.call(fn)
+    return t
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -117,87 +133,88 @@ def _run(quick: bool) -> dict[str, Any]:
         T = _view(az, cfg.r_off_m, cam)
         vmap.integrate(render_depth(scene, cam, T), cam.K, T)
     sets = VoxelSets.from_map(vmap)
-    notes = [f"map: {sets.frontier.shape[0]} frontier, {sets.occupied.shape[0]} occupied voxels at 3 cm"]
+    notes = [
+        f"map: bunny {BUNNY_SIZE_M} m, 3 views, {sets.frontier.shape[0]} frontier and"
+        f" {sets.occupied.shape[0]} occupied voxels at {sets.resolution_m * 100:.0f} cm",
+        "targets: scoring <= 15 ms, plan_warm p50 <= 50 ms and p90 <= 100 ms, plan_cold <= 600 ms",
+    ]
 
     # clustering: cold (no warm start) and warm (from the previous result on the same map)
     cold_proxy = EllipsoidProxy(PlannerConfig(warm_start=False))
     cold = _time(lambda: cold_proxy.fit(sets), max(2, reps // 3))
     proxy = EllipsoidProxy(cfg)
     fitted = proxy.fit(sets)
-    warm_clust = []
+    warm_clust = _Timings()
     for _ in range(reps):
-        fitted = proxy.fit(sets)
-        warm_clust.append(fitted.clustering_ms)
+        fitted = warm_clust.call(lambda: proxy.fit(sets))
     notes.append(f"mixtures: k_frontier={fitted.k_frontier}, k_occupied={fitted.k_occupied}")
-
-    # MVEE fitting alone, on the cluster labels of the last fit
+    n_ell = fitted.frontier.count + fitted.occupied.count
     lf, lo = fitted.labels_frontier, fitted.labels_occupied
-    res = sets.resolution_m
 
-    def fit_mvee() -> None:
+    def fit_mvee() -> None:  # MVEE fitting alone, on the cluster labels of the last fit
         if lf is not None:
-            cluster_ellipsoids(sets.frontier, lf, res, cfg.mvee_tol)
+            cluster_ellipsoids(sets.frontier, lf, sets.resolution_m, cfg.mvee_tol)
         if lo is not None:
-            cluster_ellipsoids(sets.occupied, lo, res, cfg.mvee_tol)
+            cluster_ellipsoids(sets.occupied, lo, sets.resolution_m, cfg.mvee_tol)
 
     mvee = _time(fit_mvee, reps)
 
-    # scoring 72 candidates x 40 samples (all candidates feasible)
+    # scoring all 72 candidates x 40 samples with exact clipping
     current = Belief(0.0, np.array([0.0, 0.0, 0.5, 0.0]), np.diag([0.01, 0.01, 0.004, 0.004]), q_c=0.01)
     predicted = current.predict(1.0)
     planner = Planner(cfg)
-    wide = ((5.0, 0.0, np.pi), (100.0, 100.0), 1.0)
+    wide = ((5.0, 0.0, np.pi), (100.0, 100.0), 1.0)  # limits that make every candidate reachable
     plan0 = planner.plan(vmap, current, predicted, *wide, rng_seed=0)
     T_wc = np.stack([c.T_world_cam for c in plan0.candidates])
     states = predicted.sample(np.random.default_rng(0), cfg.n_samples)
-    from mapping.geometry import planar_T_batch
-
     T_wo = planar_T_batch(states[:, :2], predicted.sample_headings(states))
     scoring = _time(
         lambda: expected_scores(T_wc, T_wo, fitted.frontier, fitted.occupied, cam, cfg.alpha).mean(axis=1),
         reps,
     )
+    ell, _ = _stack(fitted.frontier, fitted.occupied)
+    clipped = float(project(relative_poses(T_wc, T_wo).reshape(-1, 4, 4), ell, cam).clipped.mean())
     rows = [
-        _stats(cold, "clustering_cold"),
-        _stats(warm_clust, "clustering_warm"),
-        _stats(mvee, "ellipsoids", n_ellipsoids=fitted.frontier.count + fitted.occupied.count),
-        _stats(
-            scoring,
-            "scoring",
-            pairs=int(T_wc.shape[0] * cfg.n_samples * (fitted.frontier.count + fitted.occupied.count)),
-        ),
+        cold.row("clustering_cold"),
+        warm_clust.row("clustering_warm"),
+        mvee.row("ellipsoids", n_ellipsoids=n_ell),
+        scoring.row("scoring", pairs=int(T_wc.shape[0] * cfg.n_samples * n_ell), clipped_fraction=clipped),
     ]
 
-    # whole plans: the cold first plan of a fresh planner, then warm plans
-    colds = []
+    # whole plans: the cold first plan of a fresh planner; warm plans on the same map; warm plans
+    # right after new views were fused (the episode case)
+    colds = _Timings()
     for _ in range(1 if quick else 3):
-        fresh = Planner(cfg)
-        t0 = time.perf_counter()
-        fresh.plan(vmap, current, predicted, *wide, rng_seed=1)
-        colds.append(1e3 * (time.perf_counter() - t0))
-    warm = [planner.plan(vmap, current, predicted, *wide, rng_seed=i).timing_ms["total"] for i in range(reps)]
-    rows.append(_stats(colds, "plan_cold"))
-    rows.append(_stats(warm, "plan_warm", p90_ms=float(np.percentile(warm, 90))))
+        colds.call(lambda: Planner(cfg).plan(vmap, current, predicted, *wide, rng_seed=1))
+    warm = _Timings()
+    for i in range(reps):
+        warm.call(lambda i=i: planner.plan(vmap, current, predicted, *wide, rng_seed=i))  # type: ignore[misc]
+    changed = _Timings()
+    for az in (1.0, 3.0, 5.0)[: 1 if quick else 3]:
+        T = _view(az, cfg.r_off_m, cam)
+        vmap.integrate(render_depth(scene, cam, T), cam.K, T)
+        changed.call(lambda: planner.plan(vmap, current, predicted, *wide, rng_seed=7))
+    rows += [colds.row("plan_cold"), warm.row("plan_warm"), changed.row("plan_warm_after_new_view")]
 
     # fast scorer vs the rasterizing reference on the same views
     n_views = 4 if quick else 16
     T_co = relative_poses(T_wc[:: max(1, T_wc.shape[0] // n_views)], T_wo[:1]).reshape(-1, 4, 4)
-    ell, _ = _stack(fitted.frontier, fitted.occupied)
-    fast = _time(lambda: project(T_co, ell, cam), 3)
-    t0 = time.perf_counter()
-    ref = raster_areas(T_co, ell, cam)
-    ref_ms = 1e3 * (time.perf_counter() - t0)
-    areas = project(T_co, ell, cam).area
+    fast = _time(lambda: project(T_co, ell, cam), 5)
+    raster = _time(lambda: raster_areas(T_co, ell, cam), 1)
+    areas, ref = project(T_co, ell, cam).area, raster_areas(T_co, ell, cam)
     rel = float(abs(areas.sum() - ref.sum()) / max(ref.sum(), 1.0))
+    ratio = float(np.median(raster.wall) / np.median(fast.wall))
     rows.append(
-        _stats(
-            fast,
+        fast.row(
             "fast_projection",
             views=int(T_co.shape[0]),
-            raster_ms=ref_ms,
-            raster_over_fast=ref_ms / float(np.median(fast)),
+            raster_ms=float(raster.wall[0]),
+            raster_over_fast=ratio,
             area_rel_diff=rel,
         )
     )
-    notes.append(f"fast vs raster total area relative difference {rel:.2e} over {T_co.shape[0]} views")
+    notes.append(
+        f"fast vs raster on {T_co.shape[0]} views x {ell.count} ellipsoids: total area differs by {rel:.2e}"
+        f" (relative), the raster reference is {ratio:.0f}x slower"
+    )
     return {"name": NAME, "rows": rows, "notes": notes}
