@@ -14,10 +14,12 @@ As with any ``spawn`` pool, a script that calls ``run_experiment`` must guard it
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import multiprocessing as mp
 import os
 import re
+import traceback
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -196,6 +198,22 @@ def plan_runs(
     return runs
 
 
+@dataclass(frozen=True)
+class FailedRun:
+    """A run that raised: kept (with its traceback) so that one broken episode does not discard the
+    rest of a long experiment, and reported next to the results."""
+
+    run: int
+    setting: str
+    method: str
+    seed: int
+    error: str
+    traceback: str
+
+    def to_record(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
 def run_one(spec: RunSpec) -> Any:
     """Run one episode in this process (the pool's work function); returns its ``EpisodeResult``."""
     from sim.episode import make_scene, run_episode
@@ -212,6 +230,24 @@ def run_one(spec: RunSpec) -> Any:
         scene.close()
     result.labels = {"run": spec.index, "setting": spec.setting, "method": spec.method, "config": spec.config}
     return result
+
+
+def run_one_safely(spec: RunSpec) -> tuple[int, Any]:
+    """``(spec.index, EpisodeResult or FailedRun)``: the pool's work function."""
+    try:
+        return spec.index, run_one(spec)
+    except Exception as exc:  # any failure of one episode is reported, not fatal to the experiment
+        log.error(
+            "run %d (%s, %s, seed %d) failed: %s", spec.index, spec.setting, spec.method, spec.seed, exc
+        )
+        return spec.index, FailedRun(
+            spec.index,
+            spec.setting,
+            spec.method,
+            spec.seed,
+            f"{type(exc).__name__}: {exc}",
+            traceback.format_exc(),
+        )
 
 
 @contextmanager
@@ -241,11 +277,15 @@ def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:
         key = (cfg.sim, cfg.camera)
         if key not in seen:
             seen.add(key)
-            make_scene(cfg).close()
+            try:
+                make_scene(cfg).close()
+            except Exception as exc:  # the runs that need this scene fail one by one, with this reason
+                log.error("cannot prepare the scene of %s: %s", cfg.sim.target, exc)
 
 
 def run_experiment(runs: Sequence[RunSpec], *, workers: int = 2, progress: bool = True) -> list[Any]:
-    """Run ``runs`` over ``workers`` spawned processes (1: in this process); results in run order."""
+    """Run ``runs`` over ``workers`` spawned processes (1: in this process); results in run order, each an
+    ``EpisodeResult`` or a ``FailedRun``."""
     from tqdm import tqdm
 
     if workers < 1:
@@ -257,7 +297,8 @@ def run_experiment(runs: Sequence[RunSpec], *, workers: int = 2, progress: bool 
     try:
         if workers == 1 or len(runs) == 1:
             for spec in runs:
-                results[position[spec.index]] = run_one(spec)
+                index, result = run_one_safely(spec)
+                results[position[index]] = result
                 bar.update(1)
         else:
             with _single_threaded_children(), mp.get_context("spawn").Pool(min(workers, len(runs))) as pool:

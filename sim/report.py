@@ -162,17 +162,24 @@ def write_report(
     config: SystemConfig | Mapping[str, Any],
     *,
     experiment: Mapping[str, Any] | None = None,
+    failures: Sequence[Any] = (),
 ) -> dict[str, Path | list[Path]]:
-    """Write results.json, completeness.png, table.md, PLYs and config.toml into ``out_dir``."""
+    """Write results.json, completeness.png, table.md, PLYs and config.toml into ``out_dir``.
+
+    ``failures`` (``sim.experiments.FailedRun`` or their records) are listed in results.json ("failed")
+    and under the table; they take no part in any statistic.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     records = [_record(r) for r in results]
+    failed = [_record(f) for f in failures]
     cfg_data = system_config_to_dict(config) if isinstance(config, SystemConfig) else dict(config)
     doc = {
         "schema_version": SCHEMA_VERSION,
         "experiment": dict(experiment or {}),
         "config": cfg_data,
         "runs": records,
+        "failed": failed,
     }
     results_path, config_path, table_path = out / "results.json", out / "config.toml", out / "table.md"
     results_path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
@@ -180,6 +187,11 @@ def write_report(
     paper = (experiment or {}).get("paper")
     title = (experiment or {}).get("name", "episodes")
     table = markdown_table(records, paper)
+    if failed:
+        table += f"\n{len(failed)} run(s) failed and are excluded:\n\n" + "".join(
+            f"- run {f['run']} ({f['setting']}, {f['method']}, seed {f['seed']}): {f['error']}\n"
+            for f in failed
+        )
     table_path.write_text(f"# {title}\n\n{(experiment or {}).get('description', '')}\n\n{table}")
     files: dict[str, Path | list[Path]] = {
         "results": results_path,

@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from sim.config import ConfigFileError, load_toml
     from sim.errors import SimError
-    from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
+    from sim.experiments import PRESETS, FailedRun, base_config, plan_runs, run_experiment
     from sim.report import write_report
 
     exp = PRESETS.get(args.preset)
@@ -69,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
         runs = plan_runs(exp, base, seeds=args.seeds, methods=methods)
         out = args.out or Path("reports") / exp.name
         print(f"{exp.name}: {len(runs)} runs on {args.workers} worker(s) -> {out}", file=sys.stderr)
-        results = run_experiment(runs, workers=args.workers, progress=not args.no_progress)
+        outcomes = run_experiment(runs, workers=args.workers, progress=not args.no_progress)
+        failures = [r for r in outcomes if isinstance(r, FailedRun)]
+        results = [r for r in outcomes if not isinstance(r, FailedRun)]
         write_report(
             out,
             results,
@@ -84,4 +86,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"mua-nbv experiment: {exc}", file=sys.stderr)
         return 2
     print((out / "table.md").read_text())
+    if failures:
+        print(
+            f"mua-nbv experiment: {len(failures)} of {len(runs)} runs failed (see results.json)",
+            file=sys.stderr,
+        )
+        return 1
     return 0

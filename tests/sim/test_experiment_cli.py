@@ -97,3 +97,28 @@ def test_cli_rejects_bad_input_with_one_line(tmp_path: Path) -> None:
     )
     assert bad.returncode == 2 and "trajectory.kind" in bad.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_failing_run_is_reported_and_does_not_discard_the_others(tmp_path: Path) -> None:
+    from sim.experiments import FailedRun, run_experiment
+    from sim.report import write_report
+    from sim.settings import system_config_from_mapping, system_config_to_dict
+
+    good = system_config_to_dict(
+        system_config_from_mapping(
+            {
+                "sim": {"cache_dir": str(tmp_path / "cache")},
+                "episode": {"iterations": 1},
+                "planner": {"policy": "tracking"},
+            }
+        )
+    )
+    bad = {**good, "sim": {**good["sim"], "target": str(tmp_path / "missing.obj")}}
+    runs = [RunSpec(0, "default", "tracking", 0, good), RunSpec(1, "default", "tracking", 1, bad)]
+    outcomes = run_experiment(runs, workers=1, progress=False)
+    assert not isinstance(outcomes[0], FailedRun) and isinstance(outcomes[1], FailedRun)
+    assert outcomes[1].error.startswith("TargetError") and "missing.obj" in outcomes[1].error
+    write_report(tmp_path / "out", [outcomes[0]], good, failures=[outcomes[1]])
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert len(doc["runs"]) == 1 and doc["failed"][0]["run"] == 1
+    assert "1 run(s) failed" in (tmp_path / "out" / "table.md").read_text()
