@@ -52,7 +52,7 @@ def _n_params(k: int, d: int = 3) -> int:
 def _features(X: np.ndarray) -> np.ndarray:
     """Quadratic features (n, 10) [xx, yy, zz, xy, xz, yz, x, y, z, 1]: with them every E-step is ONE
     matrix product (n, 10) @ (10, k) and every M-step one (k, n) @ (n, 10), instead of (k, n, 3)
-    temporaries (~10x faster on the voxel sets here)."""
+    temporaries (~3x faster on the voxel sets here)."""
     x, y, z = X[:, 0], X[:, 1], X[:, 2]
     return np.stack([x * x, y * y, z * z, x * y, x * z, y * z, x, y, z, np.ones_like(x)], axis=1)
 

@@ -52,7 +52,8 @@ def camera_frame_moments(
     """Centres c (3, V, E) and the six entries S_ab (V, E) of the duals in the camera frames."""
     R = T_cam_obj[:, :3, :3]
     t = T_cam_obj[:, :3, 3]
-    c = np.einsum("vai,ei->ave", R, ell.centers) + t.T[:, :, None]
+    V = R.shape[0]
+    c = (R.reshape(3 * V, 3) @ ell.centers.T).reshape(V, 3, -1).transpose(1, 0, 2) + t.T[:, :, None]
     S_flat = ell.dual.reshape(ell.count, 9).T  # (9, E)
     S = {(a, b): (R[:, a, :, None] * R[:, b, None, :]).reshape(-1, 9) @ S_flat for a, b in _PAIRS}
     return c, S

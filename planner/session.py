@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from estimator.belief import Belief
+from mapping.errors import MappingError
 from mapping.geometry import check_rigid, invert_T
 from planner.config import PlannerConfig, Policy
 from planner.errors import InvalidInputError
@@ -51,13 +52,13 @@ class PlanningSession:
 
     def integrate(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, belief: Belief) -> Any:
         """Fuse one depth image (H, W) with intrinsics K (3, 3) taken from ``T_world_cam`` (4, 4);
-        returns the map's integration statistics."""
+        returns the map's ``IntegrateStats``. A frame the map rejects raises ``InvalidInputError`` (the
+        map's one-line reason) and leaves the map unchanged (the map validates before it writes)."""
         try:
-            T_world_cam = check_rigid(T_world_cam, "T_world_cam")
-        except ValueError as exc:
+            T_obj_cam = invert_T(self.fusion_pose(belief)) @ check_rigid(T_world_cam, "T_world_cam")
+            return self.voxel_map.integrate(depth, K, T_obj_cam)
+        except MappingError as exc:
             raise InvalidInputError(str(exc)) from None
-        T_obj_cam = invert_T(self.fusion_pose(belief)) @ T_world_cam
-        return self.voxel_map.integrate(depth, K, T_obj_cam)
 
     def plan(
         self,

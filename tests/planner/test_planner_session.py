@@ -8,7 +8,7 @@ from planner_helpers import CAM
 
 from estimator.belief import Belief
 from mapping import Label, MapConfig
-from mapping.geometry import invert_T, planar_T
+from mapping.geometry import planar_T
 from planner import InvalidInputError, PlannerConfig, PlanningSession, object_pose
 from planner.bench import _bunny_scene, _open3d, render_depth, run
 
@@ -58,8 +58,12 @@ def test_session_rejects_a_non_rigid_camera_pose_without_touching_the_map() -> N
     bad[0, 0] = 2.0
     with pytest.raises(InvalidInputError, match="rigid"):
         session.integrate(np.ones((240, 320), np.float32), CAM.K, bad, _belief(0, 0, 0))
+    with pytest.raises(InvalidInputError):  # the map's own rejection, as a planner error
+        session.integrate(np.ones((10, 10, 3), np.float32), CAM.K, np.eye(4), _belief(0, 0, 0))
+    with pytest.raises(InvalidInputError, match="Belief"):
+        session.integrate(np.ones((240, 320), np.float32), CAM.K, np.eye(4), "belief")  # type: ignore[arg-type]
     assert session.voxel_map.n_frames == 0
-    assert invert_T(np.eye(4)).shape == (4, 4)
+    assert session.voxel_map.centers(Label.FREE).shape[0] == 0
 
 
 def test_bench_quick_run_reports_every_stage() -> None:
