@@ -211,3 +211,37 @@ def test_bad_maps_seeds_and_voxel_sets_are_rejected() -> None:
         VoxelSets(np.full((2, 3), np.nan), np.zeros((0, 3)), 0.03)
     with pytest.raises(InvalidInputError, match="resolution"):
         VoxelSets(np.zeros((2, 3)), np.zeros((0, 3)), 0.0)
+
+
+@pytest.mark.parametrize("policy", ["mc", "mean", "nonpredictive", "tracking"])
+def test_translating_the_whole_world_changes_no_decision(policy: str) -> None:
+    # object beliefs and robot moved together: the same samples (same covariance, same seed) shifted,
+    # hence the same relative camera-object poses, scores and choice
+    shift = np.array([3.25, -1.5])
+    current, predicted = moving_beliefs()
+
+    def moved(b: Belief) -> Belief:
+        return Belief(
+            b.t, b.mean + np.array([*shift, 0.0, 0.0]), b.cov, q_c=b.q_c, prev_heading_rad=b.prev_heading_rad
+        )
+
+    robot = (ROBOT[0] + shift[0], ROBOT[1] + shift[1], ROBOT[2])
+    a = Planner().plan_sets(SETS, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=4, policy=policy)
+    b = Planner().plan_sets(
+        SETS, moved(current), moved(predicted), robot, LIMITS, 1.0, rng_seed=4, policy=policy
+    )
+    assert a.best_index == b.best_index
+    np.testing.assert_allclose(_scores(a), _scores(b), rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(np.array(b.best.base_pose[:2]) - a.best.base_pose[:2], shift, atol=1e-9)
+
+
+def test_ring_candidates_and_border_blind_scoring_plan_too() -> None:
+    current, predicted = moving_beliefs(cov_scale=3.0)
+    ring = _plan("mc", current, predicted, candidate_shape="ring")
+    radii = [np.hypot(*(np.array(c.base_pose[:2]) - predicted.position)) for c in ring.candidates]
+    assert np.ptp(radii) < 1e-9 and ring.best.feasible
+    exact = _plan("mc", current, predicted, seed=2)
+    blind = _plan("mc", current, predicted, seed=2, exact_clipping=False)
+    feasible = np.array([c.feasible for c in exact.candidates])
+    # counting whole ellipses instead of their in-image part can only add frontier and occupied area
+    assert not np.allclose(_scores(exact)[feasible], _scores(blind)[feasible])

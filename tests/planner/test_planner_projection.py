@@ -194,3 +194,14 @@ def test_closed_form_cap_clipping_equals_the_general_polygon_formula(
     meets = (u + hx > BOX[0]) and (u - hx < BOX[1]) and (v + hy > BOX[2]) and (v - hy < BOX[3])
     if meets:  # clipped_area is only used for ellipses whose bounding box meets the image
         assert clipped_area(*args)[0] == pytest.approx(clipped_ellipse_area(*args)[0], rel=1e-9, abs=1e-6)
+
+
+def test_border_blind_areas_bound_the_exact_ones_and_agree_away_from_the_border() -> None:
+    rng = np.random.default_rng(5)
+    ell = random_ellipsoids(rng, 12)
+    views = np.stack([random_view(rng, (0.8, 1.6)) for _ in range(10)])
+    exact, blind = project(views, ell, CAM), project(views, ell, CAM, exact_clipping=False)
+    assert np.all(blind.area >= exact.area - 1e-9)
+    free = ~exact.clipped & ~exact.straddling
+    np.testing.assert_array_equal(blind.area[free], exact.area[free])
+    assert np.any(blind.area[exact.clipped] > exact.area[exact.clipped] + 1.0)
