@@ -146,7 +146,11 @@ class ZenohEstimatorPort:
         self._close_episode()
         from bridge.codecs import POSITION_JSON_ENCODING
 
-        pub = self.session.declare_publisher(self.keys.position(episode_id), encoding=POSITION_JSON_ENCODING)
+        import zenoh
+
+        # BLOCK: a measurement must never be dropped on a full queue (the default drops).
+        pub = self.session.declare_publisher(self.keys.position(episode_id), encoding=POSITION_JSON_ENCODING,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
         ep = _Episode(target_id=episode_id, publisher=pub, subscriber=None, generation=self.presence.generation)
         ep.subscriber = self.session.declare_subscriber(self.keys.belief(episode_id), ep.beliefs.put)
         self._ep = ep
@@ -287,7 +291,11 @@ class ZenohPlannerPort:
         self.robot_id = episode_id
         from bridge.codecs import DEPTH_ENCODING
 
-        self._publisher = self.session.declare_publisher(self.keys.depth(episode_id), encoding=DEPTH_ENCODING)
+        import zenoh
+
+        # BLOCK: a dropped frame would change the map (the default congestion control drops).
+        self._publisher = self.session.declare_publisher(self.keys.depth(episode_id), encoding=DEPTH_ENCODING,
+                                                         congestion_control=zenoh.CongestionControl.BLOCK)
         self._frames = []
         self._generation = self.presence.generation
 
