@@ -57,8 +57,11 @@ def _features(X: np.ndarray) -> np.ndarray:
     return np.stack([x * x, y * y, z * z, x * y, x * z, y * z, x, y, z, np.ones_like(x)], axis=1)
 
 
-def _log_weighted(F: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
-    """log(w_k N(x | mu_k, Sigma_k)) (n, k) from the features F (n, 10) of the points."""
+def _log_weighted(FT: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """log(w_k N(x | mu_k, Sigma_k)) (k, n) from the transposed features FT (10, n) of the points.
+
+    Component-major (k, n) layout: the reductions over components run along axis 0 of contiguous
+    rows, which numpy vectorizes (reducing a short trailing axis is several times slower)."""
     P = np.linalg.inv(covs)
     Pm = np.einsum("kij,kj->ki", P, means)
     coef = np.stack(
@@ -77,25 +80,26 @@ def _log_weighted(F: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndar
     )  # (10, k): the Mahalanobis distance as a linear function of the features
     log_det = np.linalg.slogdet(covs)[1]
     const = np.log(w) - 0.5 * (3 * _LOG_2PI + log_det)
-    return const[None, :] - 0.5 * np.maximum(F @ coef, 0.0)
+    return const[:, None] - 0.5 * np.maximum(coef.T @ FT, 0.0)
 
 
 def _e_step(
-    F: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray
+    FT: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted log-densities (n, k) and per-point log-likelihood (n,)."""
-    lp = _log_weighted(F, w, means, covs)
-    top = lp.max(axis=1)
-    lse = top + np.log(np.exp(np.maximum(lp - top[:, None], -LOG_CLAMP)).sum(axis=1))
+    """Weighted log-densities (k, n) and per-point log-likelihood (n,)."""
+    lp = _log_weighted(FT, w, means, covs)
+    top = lp.max(axis=0)
+    lse = top + np.log(np.exp(np.maximum(lp - top[None, :], -LOG_CLAMP)).sum(axis=0))
     return lp, lse
 
 
 def _m_step(F: np.ndarray, resp: np.ndarray, reg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    sums = resp.T @ F  # (k, 10): second moments, first moments, counts
+    """Parameters from responsibilities (k, n) and features F (n, 10)."""
+    sums = resp @ F  # (k, 10): second moments, first moments, counts
     nk = sums[:, 9] + 10.0 * np.finfo(float).eps
     means = sums[:, 6:9] / nk[:, None]
     m2 = sums[:, :6] / nk[:, None]
-    covs = np.empty((resp.shape[1], 3, 3))
+    covs = np.empty((resp.shape[0], 3, 3))
     for col, (a, b) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
         covs[:, a, b] = covs[:, b, a] = m2[:, col] - means[:, a] * means[:, b]
     covs += reg * np.eye(3)[None]
@@ -159,32 +163,34 @@ def fit_gmm(
     offset = X.mean(axis=0)  # centred features keep the moment sums well conditioned
     Xc = X - offset
     F = _features(Xc)
+    FT = np.ascontiguousarray(F.T)
     if init is None:
         labels = _lloyd(Xc, _kmeanspp(Xc, k, np.random.default_rng([seed, k])), _LLOYD_ITERS)
-        resp = np.zeros((n, k))
-        resp[np.arange(n), labels] = 1.0
+        resp = np.zeros((k, n))
+        resp[labels, np.arange(n)] = 1.0
         w, means, covs = _m_step(F, resp, reg_covar)
     else:
         w, means, covs = init[0], init[1] - offset, init[2]
     prev = -np.inf
     for _ in range(max_iter):
-        lp, lse = _e_step(F, w, means, covs)
-        resp = np.exp(np.maximum(lp - lse[:, None], -LOG_CLAMP))
+        lp, lse = _e_step(FT, w, means, covs)
+        resp = np.exp(np.maximum(lp - lse[None, :], -LOG_CLAMP))
         w, means, covs = _m_step(F, resp, reg_covar)
         ll = float(lse.mean())
         if abs(ll - prev) < tol:
             break
         prev = ll
-    lp, lse = _e_step(F, w, means, covs)
+    lp, lse = _e_step(FT, w, means, covs)
     total = float(lse.sum())
     bic = -2.0 * total + _n_params(k) * np.log(n)
-    return Mixture(w, means + offset, covs, lp.argmax(axis=1), total, bic)
+    return Mixture(w, means + offset, covs, lp.argmax(axis=0), total, bic)
 
 
 def assign(m: Mixture, X: np.ndarray) -> np.ndarray:
     """Most responsible component (n,) of each point X (n, 3) under mixture ``m``."""
     offset = X.mean(axis=0)
-    return _log_weighted(_features(X - offset), m.weights, m.means - offset, m.covs).argmax(axis=1)
+    FT = np.ascontiguousarray(_features(X - offset).T)
+    return _log_weighted(FT, m.weights, m.means - offset, m.covs).argmax(axis=0)
 
 
 def _choose(fits: dict[int, Mixture], tie_tol: float) -> int:

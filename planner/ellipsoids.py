@@ -47,6 +47,10 @@ class Ellipsoids:
         dual = 0.5 * (dual + np.swapaxes(dual, 1, 2))
         return Ellipsoids(np.asarray(centers, dtype=float), np.linalg.inv(dual), dual)
 
+    def take(self, index: slice | np.ndarray) -> Ellipsoids:
+        """The ellipsoids selected by ``index``."""
+        return Ellipsoids(self.centers[index], self.shape[index], self.dual[index])
+
     def volumes(self) -> np.ndarray:
         """Volumes (E,) in m³: 4/3 pi / sqrt(det A)."""
         return 4.0 / 3.0 * np.pi / np.sqrt(np.linalg.det(self.shape))

@@ -119,6 +119,20 @@ class EllipsoidProxy:
         self._warm[kind] = mix
         return mix
 
+    def _ellipsoids(
+        self, XF: np.ndarray, lf: np.ndarray | None, XO: np.ndarray, lo: np.ndarray | None, voxel_m: float
+    ) -> tuple[Ellipsoids, Ellipsoids]:
+        """Both sets' clusters in ONE batched MVEE call (half the per-iteration overhead)."""
+        offset = int(lf.max()) + 1 if lf is not None else 0  # occupied labels after the frontier ones
+        parts = [(X, lab + shift) for X, lab, shift in ((XF, lf, 0), (XO, lo, offset)) if lab is not None]
+        if not parts:
+            return Ellipsoids.empty(), Ellipsoids.empty()
+        points = np.concatenate([X for X, _ in parts])
+        labels = np.concatenate([lab for _, lab in parts])
+        both = cluster_ellipsoids(points, labels, voxel_m, self._cfg.mvee_tol)
+        n_f = np.unique(lf).size if lf is not None else 0  # ellipsoids come in label order
+        return both.take(slice(0, n_f)), both.take(slice(n_f, both.count))
+
     def fit(self, sets: VoxelSets) -> ProxyResult:
         """Ellipsoids (object frame) of the frontier and occupied sets."""
         cfg = self._cfg
@@ -132,15 +146,6 @@ class EllipsoidProxy:
         lf = assign(mf, XF) if mf is not None else None
         lo = assign(mo, XO) if mo is not None else None
         t1 = time.perf_counter()
-        ef = (
-            cluster_ellipsoids(XF, lf, sets.resolution_m, cfg.mvee_tol)
-            if lf is not None
-            else Ellipsoids.empty()
-        )
-        eo = (
-            cluster_ellipsoids(XO, lo, sets.resolution_m, cfg.mvee_tol)
-            if lo is not None
-            else Ellipsoids.empty()
-        )
+        ef, eo = self._ellipsoids(XF, lf, XO, lo, sets.resolution_m)
         t2 = time.perf_counter()
         return ProxyResult(ef, eo, mf, mo, lf, lo, 1e3 * (t1 - t0), 1e3 * (t2 - t1))

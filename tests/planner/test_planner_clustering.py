@@ -133,3 +133,21 @@ def test_dropping_interior_voxels_keeps_every_hull_vertex() -> None:
         kept = {tuple(p) for p in X[(labels == j) & ~inner]}
         assert hull <= kept
     assert not inner[-5:].any()
+
+
+def test_the_map_proxy_encloses_every_voxel_of_each_set_in_its_own_ellipsoids() -> None:
+    from planner_helpers import shell_sets
+
+    from planner.config import PlannerConfig
+    from planner.proxy import EllipsoidProxy
+
+    sets = shell_sets()
+    fit = EllipsoidProxy(PlannerConfig(max_cluster_points=300)).fit(sets)  # sub-sampled fit, all assigned
+    for ell, pts, labels in (
+        (fit.frontier, sets.frontier, fit.labels_frontier),
+        (fit.occupied, sets.occupied, fit.labels_occupied),
+    ):
+        assert labels is not None and ell.count == np.unique(labels).size
+        for e, j in enumerate(np.unique(labels)):
+            d = pts[labels == j] - ell.centers[e]
+            assert np.einsum("pi,ij,pj->p", d, ell.shape[e], d).max() <= 1.0 + 1e-9
