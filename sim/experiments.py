@@ -302,11 +302,10 @@ def run_experiment(runs: Sequence[RunSpec], *, workers: int = 2, progress: bool 
                 bar.update(1)
         else:
             with _single_threaded_children(), mp.get_context("spawn").Pool(min(workers, len(runs))) as pool:
-                for result in pool.imap_unordered(run_one, runs, chunksize=1):
-                    results[position[result.labels["run"]]] = result
-                    bar.set_postfix_str(
-                        f"{result.labels['method']} {result.labels['setting']}", refresh=False
-                    )
+                for index, result in pool.imap_unordered(run_one_safely, runs, chunksize=1):
+                    results[position[index]] = result
+                    spec = runs[position[index]]
+                    bar.set_postfix_str(f"{spec.method} {spec.setting}", refresh=False)
                     bar.update(1)
     finally:
         bar.close()

@@ -115,7 +115,7 @@ def test_a_failing_run_is_reported_and_does_not_discard_the_others(tmp_path: Pat
     )
     bad = {**good, "sim": {**good["sim"], "target": str(tmp_path / "missing.obj")}}
     runs = [RunSpec(0, "default", "tracking", 0, good), RunSpec(1, "default", "tracking", 1, bad)]
-    outcomes = run_experiment(runs, workers=1, progress=False)
+    outcomes = run_experiment(runs, workers=2, progress=False)  # the spawned-pool path
     assert not isinstance(outcomes[0], FailedRun) and isinstance(outcomes[1], FailedRun)
     assert outcomes[1].error.startswith("TargetError") and "missing.obj" in outcomes[1].error
     write_report(tmp_path / "out", [outcomes[0]], good, failures=[outcomes[1]])
