@@ -3,14 +3,16 @@
 For an ellipsoid with camera-frame centre c and dual shape S = A^-1, the image outline is the dual
 conic C* = P Q* P^T = S - c c^T (normalised camera), an ellipse whenever the ellipsoid lies wholly in
 front of the camera plane. Normalising C*[2, 2] = -1 gives the ellipse centre x0 and shape E (points
-(x - x0)^T E^-1 (x - x0) <= 1) in closed form; its area is pi*sqrt(det E).
+(x - x0)^T E^-1 (x - x0) <= 1) in closed form; its area is pi*sqrt(det E). E is computed from its
+numerator expanded (``nxx`` ... in ``_project_block``) so that no large terms cancel off axis.
 
 * All views x ellipsoids at once: the six entries of S = R S_obj R^T and the three of c are plain
-  matrix products (V, 9) @ (9, E), so a plan's ~140k pairs cost a few milliseconds.
+  matrix products (V, 9) @ (9, E); views go in cache-sized blocks.
 * Image border: pixel centres sit at integer coordinates, so the image is [-0.5, W-0.5] x [-0.5, H-0.5].
   Ellipses whose bounding box is inside count fully, disjoint ones count zero, and the rest are clipped
-  EXACTLY: map the ellipse to the unit disc (x = x0 + L u, E = L L^T), the rectangle becomes a convex
-  quadrilateral, and the disc-polygon area is a sum over edges of signed (segment + sector) areas.
+  EXACTLY: by closed-form caps when only one border (or two opposite ones) cut the ellipse, otherwise
+  by mapping the ellipse to the unit disc (x = x0 + L u, E = L L^T), where the rectangle becomes a
+  convex quadrilateral and the disc-polygon area is a sum over edges of signed (triangle + sector) areas.
 * Ellipsoids wholly behind the camera plane count zero. Ellipsoids straddling it (or containing the
   camera) have no elliptic image; they are counted by the ray-casting reference (``raster.py``),
   exact and rare (a camera within an ellipsoid's reach of the map).
