@@ -34,8 +34,14 @@ STAGES = ("plan(tracking)", "plan(mc)", "frame+plan(tracking)")
 
 def _row(stage: str, samples_ms: list[float], **extra: Any) -> dict[str, Any]:
     a = np.asarray(samples_ms, dtype=float)
-    return {"stage": stage, "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "n": int(a.size), "max_ms": float(a.max()), **extra}
+    return {
+        "stage": stage,
+        "p50_ms": float(np.percentile(a, 50)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "n": int(a.size),
+        "max_ms": float(a.max()),
+        **extra,
+    }
 
 
 def _frame(t_s: float, seq: int) -> Any:
@@ -47,7 +53,7 @@ def _frame(t_s: float, seq: int) -> Any:
     cam = Camera()
     depth = np.zeros((cam.height, cam.width), dtype=np.float32)
     half = int(0.3 / 1.7 * cam.fx)
-    depth[int(cam.cy) - half:int(cam.cy) + half, int(cam.cx) - half:int(cam.cx) + half] = 1.7
+    depth[int(cam.cy) - half : int(cam.cy) + half, int(cam.cx) - half : int(cam.cx) + half] = 1.7
     T = planar_T(0.5 * t_s, -1.7, math.pi / 2) @ cam.T_base_cam
     return DepthFrame(t_s=t_s, depth_m=depth, K=cam.K, T_world_cam=T, seq=seq)
 
@@ -78,12 +84,22 @@ def client_main(argv: list[str]) -> int:
         plan.integrate(_frame(t_s, 0))
 
         def request(i: int, policy: str | None) -> PlanRequest:
-            return PlanRequest(t_s=t_s, dt_s=1.0, robot_pose=(1.0, -1.7, math.pi / 2), limits=(1.0, math.pi / 2),
-                               rng_seed=i, iteration=i, policy=policy)
+            return PlanRequest(
+                t_s=t_s,
+                dt_s=1.0,
+                robot_pose=(1.0, -1.7, math.pi / 2),
+                limits=(1.0, math.pi / 2),
+                rng_seed=i,
+                iteration=i,
+                policy=policy,
+            )
 
         for i in range(args.n + args.warmup):
-            for stage, policy, with_frame in (("plan(tracking)", "tracking", False), ("plan(mc)", None, False),
-                                               ("frame+plan(tracking)", "tracking", True)):
+            for stage, policy, with_frame in (
+                ("plan(tracking)", "tracking", False),
+                ("plan(mc)", None, False),
+                ("frame+plan(tracking)", "tracking", True),
+            ):
                 t0 = time.perf_counter()
                 if with_frame:
                     plan.integrate(_frame(t_s, i + 1))
@@ -98,17 +114,45 @@ def client_main(argv: list[str]) -> int:
 
 def _measure(n: int, warmup: int, lan: NetnsLan | None, workdir: Path) -> dict[str, list[float]]:
     host = [lan.address(i) for i in range(3)] if lan else ["127.0.0.1"] * 3
-    e_ep, p_ep = f"tcp/{host[0]}:{free_tcp_port() if not lan else 7447}", f"tcp/{host[1]}:{free_tcp_port() if not lan else 7448}"
+    e_ep, p_ep = (
+        f"tcp/{host[0]}:{free_tcp_port() if not lan else 7447}",
+        f"tcp/{host[1]}:{free_tcp_port() if not lan else 7448}",
+    )
     prefix = f"muabench{int(time.time() * 1000) % 10**9}"
     pre = [tuple(lan.exec_prefix(i)) if lan else () for i in range(3)]
-    est = ServiceProcess("estimator", bridge_command("estimator", "--listen", e_ep, "--prefix", prefix),
-                         workdir / "estimator.log", prefix=pre[0])
-    pln = ServiceProcess("planner", bridge_command("planner", "--listen", p_ep, "--connect", e_ep, "--prefix", prefix),
-                         workdir / "planner.log", prefix=pre[1])
+    est = ServiceProcess(
+        "estimator",
+        bridge_command("estimator", "--listen", e_ep, "--prefix", prefix),
+        workdir / "estimator.log",
+        prefix=pre[0],
+    )
+    pln = ServiceProcess(
+        "planner",
+        bridge_command("planner", "--listen", p_ep, "--connect", e_ep, "--prefix", prefix),
+        workdir / "planner.log",
+        prefix=pre[1],
+    )
     client = ServiceProcess(
-        "client", [*pre[2], sys.executable, "-m", "bridge.bench_system", "client", "--connect", e_ep,
-                   "--connect", p_ep, "--prefix", prefix, "--n", str(n), "--warmup", str(warmup)],
-        workdir / "client.log")
+        "client",
+        [
+            *pre[2],
+            sys.executable,
+            "-m",
+            "bridge.bench_system",
+            "client",
+            "--connect",
+            e_ep,
+            "--connect",
+            p_ep,
+            "--prefix",
+            prefix,
+            "--n",
+            str(n),
+            "--warmup",
+            str(warmup),
+        ],
+        workdir / "client.log",
+    )
     try:
         est.start()
         pln.start()

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import logging
 import queue
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import BridgeError, CodecError, PlanRemoteError
 from bridge.keys import Keys
+from bridge.presence import Presence, error_text, wait_matched
 
 if TYPE_CHECKING:
     import numpy as np
@@ -48,71 +48,6 @@ class PlanTimeoutError(BridgeTimeoutError):
     """The plan query had no answer after every retry."""
 
 
-class Presence:
-    """Liveliness of one kind of node (``alive/{node}/*``): alive now, and a generation counter that
-    increases whenever a node appears, so callers can tell a restarted service from the same one."""
-
-    def __init__(self, session: zenoh.Session, keys: Keys, node: str) -> None:
-        import zenoh
-
-        self.node = node
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
-        self._alive: set[str] = set()
-        self.generation = 0
-        self._put_kind = zenoh.SampleKind.PUT
-        self._sub = session.liveliness().declare_subscriber(keys.alive(node, "*"), self._on_sample, history=True)
-        # The history arrives asynchronously; asking once synchronously makes ``alive`` and
-        # ``generation`` settled when the constructor returns (a key already seen does not count twice).
-        for reply in session.liveliness().get(keys.alive(node, "*"), timeout=1.0):
-            if reply.ok is not None:
-                self._on_sample(reply.ok)
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Callback: only record and notify.
-        with self._cond:
-            key = str(sample.key_expr)
-            if sample.kind == self._put_kind:
-                if key not in self._alive:
-                    self.generation += 1
-                self._alive.add(key)
-            else:
-                self._alive.discard(key)
-            self._cond.notify_all()
-
-    @property
-    def alive(self) -> bool:
-        with self._lock:
-            return bool(self._alive)
-
-    def wait_alive(self, timeout_s: float) -> bool:
-        """True once at least one node of this kind is alive (False after ``timeout_s``)."""
-        with self._cond:
-            return self._cond.wait_for(lambda: bool(self._alive), timeout=timeout_s)
-
-    def close(self) -> None:
-        self._sub.undeclare()
-
-
-def _error_text(payload: bytes) -> str:
-    from bridge.codecs import decode_error
-
-    try:
-        return decode_error(payload)[:200]
-    except CodecError:
-        return payload.decode("utf-8", "replace")[:200]
-
-
-def _wait_matched(publisher: zenoh.Publisher, timeout_s: float) -> bool:
-    """Wait until a subscriber matches ``publisher`` (True) or ``timeout_s`` passes (False)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if publisher.matching_status.matching:
-            return True
-        time.sleep(0.01)
-    return publisher.matching_status.matching
-
-
 @dataclass
 class _Episode:
     target_id: str
@@ -129,8 +64,14 @@ class ZenohEstimatorPort:
     """``EstimatorPort`` over Zenoh: measurements out on ``position``, beliefs back on ``belief``."""
 
     def __init__(
-        self, session: zenoh.Session, keys: Keys, target_id: str = "target0", *, timeout_s: float = 5.0,
-        match_timeout_s: float = 10.0, sigma_m: float | None = None,
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        target_id: str = "target0",
+        *,
+        timeout_s: float = 5.0,
+        match_timeout_s: float = 10.0,
+        sigma_m: float | None = None,
     ) -> None:
         self.session = session
         self.keys = keys
@@ -144,14 +85,19 @@ class ZenohEstimatorPort:
 
     def start_episode(self, episode_id: str) -> None:
         self._close_episode()
-        from bridge.codecs import POSITION_JSON_ENCODING
-
         import zenoh
 
+        from bridge.codecs import POSITION_JSON_ENCODING
+
         # BLOCK: a measurement must never be dropped on a full queue (the default drops).
-        pub = self.session.declare_publisher(self.keys.position(episode_id), encoding=POSITION_JSON_ENCODING,
-                                             congestion_control=zenoh.CongestionControl.BLOCK)
-        ep = _Episode(target_id=episode_id, publisher=pub, subscriber=None, generation=self.presence.generation)
+        pub = self.session.declare_publisher(
+            self.keys.position(episode_id),
+            encoding=POSITION_JSON_ENCODING,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        ep = _Episode(
+            target_id=episode_id, publisher=pub, subscriber=None, generation=self.presence.generation
+        )
         ep.subscriber = self.session.declare_subscriber(self.keys.belief(episode_id), ep.beliefs.put)
         self._ep = ep
 
@@ -160,8 +106,14 @@ class ZenohEstimatorPort:
 
         ep = self._episode()
         sigma = self.sigma_m if sigma_m is None else sigma_m
-        msg = PositionMsg(t=float(t_s), x=float(xy[0]), y=float(xy[1]), sigma=None if sigma is None else float(sigma),
-                          seq=ep.seq, frame="world")
+        msg = PositionMsg(
+            t=float(t_s),
+            x=float(xy[0]),
+            y=float(xy[1]),
+            sigma=None if sigma is None else float(sigma),
+            seq=ep.seq,
+            frame="world",
+        )
         ep.seq += 1
         payload = encode_position(msg)
         ep.measurements.append(payload)
@@ -169,14 +121,18 @@ class ZenohEstimatorPort:
             return self._fallback(ep, t_s, "estimator lost")
         if ep.generation != self.presence.generation:
             # A (re)started estimator: resend the whole episode so it rebuilds the track.
-            log.warning("estimator (re)appeared: resending %d measurements of %s", len(ep.measurements), ep.target_id)
+            log.warning(
+                "estimator (re)appeared: resending %d measurements of %s", len(ep.measurements), ep.target_id
+            )
             ep.generation = self.presence.generation
             to_send = list(ep.measurements)
         else:
             to_send = [payload]
-        if not _wait_matched(ep.publisher, self.match_timeout_s):
+        if not wait_matched(ep.publisher, self.match_timeout_s):
             raise EstimatorTimeoutError(
-                f"no estimator subscribes to {self.keys.position(ep.target_id)} after {self.match_timeout_s:.1f} s")
+                f"no estimator subscribes to {self.keys.position(ep.target_id)} "
+                f"after {self.match_timeout_s:.1f} s"
+            )
         for p in to_send:
             ep.publisher.put(p)
         belief = self._wait_belief(ep, float(t_s))
@@ -185,7 +141,8 @@ class ZenohEstimatorPort:
                 return self._fallback(ep, t_s, "estimator lost while waiting")
             raise EstimatorTimeoutError(
                 f"no belief for target {ep.target_id} at t={t_s!r} within {self.timeout_s:.1f} s "
-                f"(estimator alive but silent)")
+                f"(estimator alive but silent)"
+            )
         ep.last = belief
         return belief
 
@@ -200,7 +157,7 @@ class ZenohEstimatorPort:
                 if reply.ok is not None:
                     return decode_belief_single(reply.ok.payload.to_bytes())
                 if reply.err is not None:
-                    reason = _error_text(reply.err.payload.to_bytes())
+                    reason = error_text(reply.err.payload.to_bytes())
         else:
             reason = "estimator lost"
         if ep.last is not None and not self.presence.alive:
@@ -239,9 +196,13 @@ class ZenohEstimatorPort:
 
     def _fallback(self, ep: _Episode, t_s: float, reason: str) -> Belief:
         if ep.last is None:
-            raise EstimatorTimeoutError(f"no belief of {ep.target_id} at t={t_s!r}: {reason}, and none before")
+            raise EstimatorTimeoutError(
+                f"no belief of {ep.target_id} at t={t_s!r}: {reason}, and none before"
+            )
         self.fallbacks += 1
-        log.warning("estimator port: %s; using the last belief (t=%r) predicted to t=%r", reason, ep.last.t, t_s)
+        log.warning(
+            "estimator port: %s; using the last belief (t=%r) predicted to t=%r", reason, ep.last.t, t_s
+        )
         return ep.last.predict(float(t_s)) if t_s >= ep.last.t else ep.last
 
     def _close_episode(self) -> None:
@@ -266,11 +227,20 @@ class ZenohPlannerPort:
     """``PlannerPort`` over Zenoh: frames out on ``depth``, plans from the ``plan`` queryable."""
 
     def __init__(
-        self, session: zenoh.Session, keys: Keys, robot_id: str = "robot0", *, timeout_s: float = 10.0,
-        retries: int = 3, retry_backoff_s: float = 0.5, match_timeout_s: float = 10.0,
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        robot_id: str = "robot0",
+        *,
+        timeout_s: float = 10.0,
+        retries: int = 3,
+        retry_backoff_s: float = 0.5,
+        match_timeout_s: float = 10.0,
     ) -> None:
         if retries < 0 or timeout_s <= 0:
-            raise BridgeError(f"planner port needs retries >= 0 and timeout_s > 0, got {retries}, {timeout_s}")
+            raise BridgeError(
+                f"planner port needs retries >= 0 and timeout_s > 0, got {retries}, {timeout_s}"
+            )
         self.session = session
         self.keys = keys
         self.timeout_s = timeout_s
@@ -289,13 +259,16 @@ class ZenohPlannerPort:
         if self._publisher is not None:
             self._publisher.undeclare()
         self.robot_id = episode_id
-        from bridge.codecs import DEPTH_ENCODING
-
         import zenoh
 
+        from bridge.codecs import DEPTH_ENCODING
+
         # BLOCK: a dropped frame would change the map (the default congestion control drops).
-        self._publisher = self.session.declare_publisher(self.keys.depth(episode_id), encoding=DEPTH_ENCODING,
-                                                         congestion_control=zenoh.CongestionControl.BLOCK)
+        self._publisher = self.session.declare_publisher(
+            self.keys.depth(episode_id),
+            encoding=DEPTH_ENCODING,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         self._frames = []
         self._generation = self.presence.generation
 
@@ -306,9 +279,12 @@ class ZenohPlannerPort:
         self._frames.append(payload)  # kept: a restarted planner gets the episode's frames again
         if self._sync_frames():
             return
-        if not self.presence.alive or not _wait_matched(self._publisher, self.match_timeout_s):
-            log.warning("planner port: no planner subscribes to %s; frame t=%r kept for resending",
-                        self.keys.depth(self.robot_id), frame.t_s)
+        if not self.presence.alive or not wait_matched(self._publisher, self.match_timeout_s):
+            log.warning(
+                "planner port: no planner subscribes to %s; frame t=%r kept for resending",
+                self.keys.depth(self.robot_id),
+                frame.t_s,
+            )
             return
         self._publisher.put(payload)
 
@@ -322,8 +298,15 @@ class ZenohPlannerPort:
             result_payload, err_payload = self._query(payload)
             if result_payload is not None:
                 result = decode_plan_reply(result_payload)
-                self.log.append(PlanAttempt(request.iteration, attempt, bool(result.degraded),
-                                            str(result.degraded_reason), time.monotonic() - t0))
+                self.log.append(
+                    PlanAttempt(
+                        request.iteration,
+                        attempt,
+                        bool(result.degraded),
+                        str(result.degraded_reason),
+                        time.monotonic() - t0,
+                    )
+                )
                 return result
             if err_payload is not None:
                 try:
@@ -335,16 +318,23 @@ class ZenohPlannerPort:
                     raise PlanRemoteError(remote_reason)  # the planner refused this request: no retry
             else:
                 reason = "no planner answered"
-            log.warning("plan query %s (iteration %d) failed within %.1f s: %s (attempt %d of %d)",
-                        self.keys.plan(self.robot_id), request.iteration, self.timeout_s, reason, attempt,
-                        self.retries + 1)
+            log.warning(
+                "plan query %s (iteration %d) failed within %.1f s: %s (attempt %d of %d)",
+                self.keys.plan(self.robot_id),
+                request.iteration,
+                self.timeout_s,
+                reason,
+                attempt,
+                self.retries + 1,
+            )
             if attempt <= self.retries:
                 # A planner being restarted needs a moment; waiting for its token avoids spending a
                 # whole timeout on a query nobody can receive.
                 self.presence.wait_alive(self.retry_backoff_s)
         raise PlanTimeoutError(
             f"plan query {self.keys.plan(self.robot_id)} (iteration {request.iteration}) unanswered after "
-            f"{self.retries + 1} attempts of {self.timeout_s:.1f} s: {reason}")
+            f"{self.retries + 1} attempts of {self.timeout_s:.1f} s: {reason}"
+        )
 
     def close(self) -> None:
         if self._publisher is not None:
@@ -359,8 +349,9 @@ class ZenohPlannerPort:
         self._sync_frames()  # a restarted planner gets the frames before the query that counts them
         # The attachment says how many frames were sent, so the planner fuses all of them first.
         attachment = f"frames={len(self._frames)}".encode()
-        for reply in self.session.get(self.keys.plan(self.robot_id), payload=payload, attachment=attachment,
-                                      timeout=self.timeout_s):
+        for reply in self.session.get(
+            self.keys.plan(self.robot_id), payload=payload, attachment=attachment, timeout=self.timeout_s
+        ):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes(), None
             if reply.err is not None:
@@ -373,11 +364,13 @@ class ZenohPlannerPort:
         True when the history was sent (the newest frame included)."""
         if self._generation == self.presence.generation or not self.presence.alive:
             return False
-        if not _wait_matched(self._publisher, self.match_timeout_s):
+        if not wait_matched(self._publisher, self.match_timeout_s):
             return False
         self._generation = self.presence.generation
         if self._frames:
-            log.warning("planner (re)appeared: sending the %d frames of %s again", len(self._frames), self.robot_id)
+            log.warning(
+                "planner (re)appeared: sending the %d frames of %s again", len(self._frames), self.robot_id
+            )
         for p in self._frames:
             self._publisher.put(p)
         return True

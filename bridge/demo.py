@@ -31,7 +31,7 @@ class DemoConfig:
     seed: int = 0
     host: str = "127.0.0.1"
     timeout_s: float = 110.0
-    config_path: Path | None = None     # one TOML file; each service reads its own tables
+    config_path: Path | None = None  # one TOML file; each service reads its own tables
     extra_sim_args: tuple[str, ...] = ()
     verbose: int = 0
     prefix: str = "mua"
@@ -58,8 +58,21 @@ def service_commands(cfg: DemoConfig, est_port: int, plan_port: int) -> dict[str
     return {
         "estimator": bridge_command(*verb, "estimator", "--listen", e_ep, *common, *conf),
         "planner": bridge_command(*verb, "planner", "--listen", p_ep, "--connect", e_ep, *common, *conf),
-        "sim": bridge_command(*verb, "sim", "--connect", e_ep, "--connect", p_ep, *common, *conf,
-                              "--seed", str(cfg.seed), "--out", str(cfg.out_dir), *sim_extra),
+        "sim": bridge_command(
+            *verb,
+            "sim",
+            "--connect",
+            e_ep,
+            "--connect",
+            p_ep,
+            *common,
+            *conf,
+            "--seed",
+            str(cfg.seed),
+            "--out",
+            str(cfg.out_dir),
+            *sim_extra,
+        ),
     }
 
 
@@ -88,7 +101,8 @@ def run_demo(cfg: DemoConfig, echo: Callable[[str], None] | None = None) -> Demo
                 break
             for name in ("estimator", "planner"):
                 if not procs[name].running():
-                    msg = f"{name} exited early (code {procs[name].returncode()}):\n{procs[name].log_text(2000)}"
+                    code = procs[name].returncode()
+                    msg = f"{name} exited early (code {code}):\n{procs[name].log_text(2000)}"
                     return DemoOutcome(1, msg, time.monotonic() - t0, paths)
             if time.monotonic() - t0 > cfg.timeout_s:
                 msg = f"simulator did not finish within {cfg.timeout_s:.0f} s:\n{procs['sim'].log_text(2000)}"
@@ -96,7 +110,9 @@ def run_demo(cfg: DemoConfig, echo: Callable[[str], None] | None = None) -> Demo
             time.sleep(0.1)
     elapsed = time.monotonic() - t0
     if rc != 0:
-        return DemoOutcome(rc, f"simulator failed (code {rc}):\n{procs['sim'].log_text(3000)}", elapsed, paths)
+        return DemoOutcome(
+            rc, f"simulator failed (code {rc}):\n{procs['sim'].log_text(3000)}", elapsed, paths
+        )
     return DemoOutcome(0, f"report written to {out} in {elapsed:.1f} s", elapsed, paths)
 
 
@@ -124,4 +140,3 @@ class _LogRelay:
         self._partial = lines.pop()
         for line in lines:
             self.echo(line)
-

@@ -30,125 +30,43 @@ from typing import TYPE_CHECKING, Any
 from bridge.config import ZenohSettings, open_session
 from bridge.counters import Counters
 from bridge.errors import BridgeError, CodecError
+from bridge.planner_state import (
+    BeliefCache,
+    PendingFrame,
+    PendingPlan,
+    RobotState,
+    error_text,
+    mark_degraded,
+    parse_frames_attachment,
+)
 
 if TYPE_CHECKING:
     import zenoh
 
     from estimator.belief import Belief
     from mapping import MapConfig
-    from planner import PlannerConfig, PlanningSession, PlanResult
-    from sim.ports import DepthFrame, PlanRequest
+    from planner import PlannerConfig
 
 log = logging.getLogger(__name__)
-
-
-#: Beliefs kept per target (the stream and query answers); enough for a few episodes' frames.
-_BELIEFS_PER_TARGET = 256
-_MAX_TARGETS = 8
-
-
-class BeliefCache:
-    """The belief stream per target, by exact time (the estimator's answer to each measurement)."""
-
-    def __init__(self) -> None:
-        self._stream: OrderedDict[str, OrderedDict[float, Belief]] = OrderedDict()
-
-    def add(self, target_id: str, b: Belief) -> None:
-        per = self._stream.setdefault(target_id, OrderedDict())
-        self._stream.move_to_end(target_id)
-        per[b.t] = b
-        while len(per) > _BELIEFS_PER_TARGET:
-            per.popitem(last=False)
-        while len(self._stream) > _MAX_TARGETS:
-            self._stream.popitem(last=False)
-
-    def exact(self, target_id: str, t_s: float) -> Belief | None:
-        """The stream belief with exactly this ``t``."""
-        return self._stream.get(target_id, {}).get(t_s)
-
-    def predicted_to(self, target_id: str, t_s: float) -> Belief | None:
-        """The latest stream belief at or before ``t_s`` propagated to ``t_s`` (the degraded fallback)."""
-        best: Belief | None = None
-        for b in self._stream.get(target_id, {}).values():
-            if b.t <= t_s and (best is None or b.t > best.t):
-                best = b
-        return None if best is None else best.predict(t_s)
-
-
-@dataclass
-class PendingFrame:
-    frame: DepthFrame
-    t_rx: float
-    next_query: float = 0.0
-
-
-@dataclass
-class PendingPlan:
-    query: zenoh.Query
-    robot_id: str
-    request: PlanRequest
-    episode_id: str
-    frames_expected: int | None
-    t_rx: float
-
-
-@dataclass
-class RobotState:
-    session: PlanningSession
-    pending: list[PendingFrame] = field(default_factory=list)
-    frames_handled: int = 0   # fused, or dropped with a counted reason
-    frames_fused: int = 0
-
-
-def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:
-    """``frames=<n>`` from a plan query's attachment (None when absent); ``CodecError`` when malformed."""
-    if attachment is None:
-        return None
-    text = attachment.to_bytes().decode("ascii", "replace")
-    key, sep, value = text.partition("=")
-    if key != "frames" or not sep or not value.isdigit() or len(value) > 9:
-        raise CodecError("bad_attachment", f"plan attachment must be frames=<n>, got {text[:40]!r}")
-    return int(value)
-
-
-def _error_text(payload: bytes) -> str:
-    """The reason of an error reply (``bridge.codecs.decode_error``), or its raw text."""
-    from bridge.codecs import decode_error
-
-    try:
-        return decode_error(payload)[:200]
-    except CodecError:
-        return payload.decode("utf-8", "replace")[:200]
-
-
-def mark_degraded(result: PlanResult, reason: str) -> PlanResult:
-    """The same result flagged ``degraded`` with ``reason`` (fields as the planner defines them)."""
-    import dataclasses
-
-    names = {f.name for f in dataclasses.fields(result)}
-    changes: dict[str, Any] = {"degraded": True}
-    if "degraded_reason" in names:
-        changes["degraded_reason"] = reason
-    return dataclasses.replace(result, **changes)
 
 
 @dataclass(frozen=True)
 class PlannerNodeConfig:
     """Service behaviour (middleware timing), apart from the map and planner algorithm parameters."""
 
-    target_id: str | None = None        # None: the target id equals the robot id (the episode id)
+    target_id: str | None = None  # None: the target id equals the robot id (the episode id)
     belief_query_timeout_s: float = 1.0
-    belief_retry_s: float = 0.5         # a frame with no belief at all asks again this often ...
-    frame_wait_s: float = 5.0           # ... and is dropped after this long
-    plan_frames_wait_s: float = 3.0     # how long a plan waits for announced frames
-    max_robots: int = 4                 # sessions kept (least recently used dropped first)
+    belief_retry_s: float = 0.5  # a frame with no belief at all asks again this often ...
+    frame_wait_s: float = 5.0  # ... and is dropped after this long
+    plan_frames_wait_s: float = 3.0  # how long a plan waits for announced frames
+    max_robots: int = 4  # sessions kept (least recently used dropped first)
     max_pending_frames: int = 64
     status_period_s: float = 1.0
 
 
 @dataclass
 class _Event:
-    kind: str          # "depth" | "belief" | "plan" | "alive"
+    kind: str  # "depth" | "belief" | "plan" | "alive"
     item: Any
     t_rx: float = field(default_factory=time.monotonic)
 
@@ -157,8 +75,11 @@ class PlannerNode:
     """The planner service. ``run(stop_event)`` blocks until the event is set."""
 
     def __init__(
-        self, settings: ZenohSettings, map_config: MapConfig | None = None,
-        planner_config: PlannerConfig | None = None, node_config: PlannerNodeConfig | None = None,
+        self,
+        settings: ZenohSettings,
+        map_config: MapConfig | None = None,
+        planner_config: PlannerConfig | None = None,
+        node_config: PlannerNodeConfig | None = None,
         node_id: str = "p0",
     ) -> None:
         from mapping import MapConfig
@@ -189,7 +110,8 @@ class PlannerNode:
                 session.declare_subscriber(k.depth("*"), lambda s: put(_Event("depth", s))),
                 session.declare_subscriber(k.belief("*"), lambda s: put(_Event("belief", s))),
                 session.liveliness().declare_subscriber(
-                    k.alive("estimator", "*"), lambda s: put(_Event("alive", s)), history=True),
+                    k.alive("estimator", "*"), lambda s: put(_Event("alive", s)), history=True
+                ),
             ]
             queryable = session.declare_queryable(k.plan("*"), lambda q: put(_Event("plan", q)))
             token = session.liveliness().declare_token(k.alive("planner", self.node_id))
@@ -224,8 +146,14 @@ class PlannerNode:
 
     def status_json(self) -> bytes:
         """Status payload: counters, estimator liveliness, robots with their frame counts."""
-        robots = {rid: {"frames_fused": r.frames_fused, "frames_handled": r.frames_handled, "pending": len(r.pending)}
-                  for rid, r in self._robots.items()}
+        robots = {
+            rid: {
+                "frames_fused": r.frames_fused,
+                "frames_handled": r.frames_handled,
+                "pending": len(r.pending),
+            }
+            for rid, r in self._robots.items()
+        }
         return self.counters.to_json(estimator_alive=self.estimator_alive, robots=robots)
 
     @property
@@ -272,8 +200,12 @@ class PlannerNode:
             dropped = robot.pending.pop(0)
             robot.frames_handled += 1
             self.counters.incr("depth.dropped_overflow")
-            log.warning("planner: robot %s has %d frames waiting; dropped the oldest (t=%r)",
-                        robot_id, self.cfg.max_pending_frames, dropped.frame.t_s)
+            log.warning(
+                "planner: robot %s has %d frames waiting; dropped the oldest (t=%r)",
+                robot_id,
+                self.cfg.max_pending_frames,
+                dropped.frame.t_s,
+            )
         robot.pending.append(PendingFrame(frame=frame, t_rx=ev.t_rx))
 
     def _on_belief(self, ev: _Event) -> None:
@@ -287,7 +219,9 @@ class PlannerNode:
             self._reject("belief", exc)
             return
         if msg.target_id != target_id:
-            self._reject("belief", CodecError("bad_target", f"payload target {msg.target_id!r} != key {target_id!r}"))
+            self._reject(
+                "belief", CodecError("bad_target", f"payload target {msg.target_id!r} != key {target_id!r}")
+            )
             return
         self.counters.incr("belief.received")
         self._beliefs.add(target_id, msg.current)
@@ -327,9 +261,16 @@ class PlannerNode:
             self._reject("plan", exc)
             self._reply_error(query, f"bad plan request: {exc}")
             return
-        self._pending_plans.append(PendingPlan(
-            query=query, robot_id=robot_id, request=request, episode_id=episode_id,
-            frames_expected=frames_expected, t_rx=ev.t_rx))
+        self._pending_plans.append(
+            PendingPlan(
+                query=query,
+                robot_id=robot_id,
+                request=request,
+                episode_id=episode_id,
+                frames_expected=frames_expected,
+                t_rx=ev.t_rx,
+            )
+        )
 
     # -- pending work ----------------------------------------------------------------------------------
     def _service_pending(self) -> None:
@@ -345,8 +286,12 @@ class PlannerNode:
                     still.append(p)
                     continue
                 self.counters.incr("plan.frames_missing")
-                log.warning("planner: robot %s plan went ahead with %d of %d announced frames",
-                            p.robot_id, robot.frames_handled, p.frames_expected)
+                log.warning(
+                    "planner: robot %s plan went ahead with %d of %d announced frames",
+                    p.robot_id,
+                    robot.frames_handled,
+                    p.frames_expected,
+                )
             self._answer_plan(p, robot)
         self._pending_plans = still
 
@@ -382,8 +327,12 @@ class PlannerNode:
                 robot.pending.pop(0)
                 robot.frames_handled += 1
                 self.counters.incr("depth.dropped_no_belief")
-                log.warning("planner: robot %s frame t=%r dropped: no belief of target %s at that time",
-                            robot_id, t, target_id)
+                log.warning(
+                    "planner: robot %s frame t=%r dropped: no belief of target %s at that time",
+                    robot_id,
+                    t,
+                    target_id,
+                )
                 continue
             robot.pending.pop(0)
             robot.frames_handled += 1
@@ -416,11 +365,20 @@ class PlannerNode:
             predicted = self._beliefs.predicted_to(target_id, t_exec)
             if current is None or predicted is None:
                 self.counters.incr("plan.no_belief")
-                self._reply_error(p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})")
+                self._reply_error(
+                    p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})"
+                )
                 return
         try:
             result = robot.session.plan(
-                current, predicted, req.robot_pose, req.limits, req.dt_s, rng_seed=req.rng_seed, policy=req.policy)
+                current,
+                predicted,
+                req.robot_pose,
+                req.limits,
+                req.dt_s,
+                rng_seed=req.rng_seed,
+                policy=req.policy,
+            )
         except Exception as exc:  # a request the planner rejects gets an error reply
             self.counters.incr("plan.failed")
             log.warning("planner: robot %s plan failed: %s: %s", p.robot_id, type(exc).__name__, exc)
@@ -469,7 +427,7 @@ class PlannerNode:
                     self.counters.incr("belief.queries_ok")
                     return belief, ""
                 if reply.err is not None:
-                    reason = "estimator error: " + _error_text(reply.err.payload.to_bytes())
+                    reason = "estimator error: " + error_text(reply.err.payload.to_bytes())
         except (CodecError, BridgeError) as exc:
             reason = f"bad belief reply: {exc}"
         self.counters.incr("belief.queries_failed")

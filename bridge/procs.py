@@ -50,8 +50,14 @@ class ServiceProcess:
     """
 
     def __init__(
-        self, name: str, argv: Sequence[str], log_path: Path, *, prefix: Sequence[str] = (),
-        env: dict[str, str] | None = None, cwd: Path | None = None,
+        self,
+        name: str,
+        argv: Sequence[str],
+        log_path: Path,
+        *,
+        prefix: Sequence[str] = (),
+        env: dict[str, str] | None = None,
+        cwd: Path | None = None,
     ) -> None:
         self.name = name
         self.argv = [*prefix, *argv]
@@ -72,8 +78,13 @@ class ServiceProcess:
         # Unbuffered so the log shows progress lines as they happen (tests read them).
         env.setdefault("PYTHONUNBUFFERED", "1")
         self.proc = subprocess.Popen(
-            self.argv, stdout=self._log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=env, cwd=self.cwd, start_new_session=True,
+            self.argv,
+            stdout=self._log_file,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            cwd=self.cwd,
+            start_new_session=True,
         )
         log.info("started %s (pid %d): %s", self.name, self.proc.pid, " ".join(self.argv))
         return self
@@ -241,15 +252,29 @@ class NetnsLan:
             _ip("link", "set", "br0", "up", netns=self.switch)
             for i, ns in enumerate(self.hosts):
                 port = f"p{i}"
-                # Both veth ends are born inside our namespaces: created in the host, peer moved to the switch.
-                _ip("link", "add", "eth0", "type", "veth", "peer", "name", port, "netns", self.switch, netns=ns)
+                # Both veth ends are born inside our namespaces: made in the host, peer moved to the switch.
+                _ip(
+                    "link",
+                    "add",
+                    "eth0",
+                    "type",
+                    "veth",
+                    "peer",
+                    "name",
+                    port,
+                    "netns",
+                    self.switch,
+                    netns=ns,
+                )
                 _ip("addr", "add", f"{self.address(i)}/24", "dev", "eth0", netns=ns)
                 _ip("link", "set", "eth0", "up", netns=ns)
                 _ip("link", "set", port, "master", "br0", netns=self.switch)
                 _ip("link", "set", port, "up", netns=self.switch)
         except subprocess.CalledProcessError as exc:
             self.down()
-            raise RuntimeError(f"could not build the namespace LAN: {' '.join(exc.cmd)}: {exc.stderr.strip()}") from exc
+            raise RuntimeError(
+                f"could not build the namespace LAN: {' '.join(exc.cmd)}: {exc.stderr.strip()}"
+            ) from exc
         return self
 
     def down(self) -> None:
@@ -259,5 +284,9 @@ class NetnsLan:
                 _ip("netns", "del", ns, check=False)
         self._made.clear()
 
-    def run_in(self, i: int, argv: Sequence[str], timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([*self.exec_prefix(i), *argv], capture_output=True, text=True, timeout=timeout_s)
+    def run_in(
+        self, i: int, argv: Sequence[str], timeout_s: float = 30.0
+    ) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [*self.exec_prefix(i), *argv], capture_output=True, text=True, timeout=timeout_s
+        )

@@ -20,9 +20,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bridge.clients import Presence, ZenohEstimatorPort, ZenohPlannerPort
+from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
 from bridge.config import ZenohSettings, open_session
 from bridge.errors import BridgeError
+from bridge.presence import Presence
 
 if TYPE_CHECKING:
     from planner import PlanResult
@@ -39,7 +40,7 @@ class ServicesUnavailableError(BridgeError):
 @dataclass(frozen=True)
 class SimNodeOptions:
     seed: int = 0
-    episode_id: str | None = None        # None: a fresh id per run (fresh estimator and planner state)
+    episode_id: str | None = None  # None: a fresh id per run (fresh estimator and planner state)
     estimator_timeout_s: float = 5.0
     plan_timeout_s: float = 10.0
     plan_retries: int = 3
@@ -78,13 +79,17 @@ def wait_for_services(session: Any, settings: ZenohSettings, timeout_s: float) -
             if not presence.wait_alive(max(0.0, deadline - time.monotonic())):
                 raise ServicesUnavailableError(
                     f"no {node} alive under prefix {settings.prefix!r} after {timeout_s:.0f} s "
-                    f"(is `mua-nbv {node}` running and reachable? connect={list(settings.connect)})")
+                    f"(is `mua-nbv {node}` running and reachable? connect={list(settings.connect)})"
+                )
         finally:
             presence.close()
 
 
 def run_sim(
-    settings: ZenohSettings, config: SystemConfig, options: SimNodeOptions, out_dir: Path | None = None,
+    settings: ZenohSettings,
+    config: SystemConfig,
+    options: SimNodeOptions,
+    out_dir: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """One episode through Zenoh; writes the report to ``out_dir`` when given.
@@ -98,12 +103,14 @@ def run_sim(
     with open_session(settings) as session:
         wait_for_services(session, settings, options.wait_services_s)
         est = ZenohEstimatorPort(session, settings.keys, episode_id, timeout_s=options.estimator_timeout_s)
-        plan = ZenohPlannerPort(session, settings.keys, episode_id, timeout_s=options.plan_timeout_s,
-                                retries=options.plan_retries)
+        plan = ZenohPlannerPort(
+            session, settings.keys, episode_id, timeout_s=options.plan_timeout_s, retries=options.plan_retries
+        )
         planner_port: Any = _PacedPlanner(plan, options.step_period_s) if options.step_period_s > 0 else plan
         try:
-            result = run_episode(config, est, planner_port, seed=options.seed, episode_id=episode_id,
-                                 progress=progress)
+            result = run_episode(
+                config, est, planner_port, seed=options.seed, episode_id=episode_id, progress=progress
+            )
         finally:
             est.close()
             plan.close()

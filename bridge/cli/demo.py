@@ -17,8 +17,12 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="reports/demo", help="report folder")
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
-    parser.add_argument("--config", default=None, metavar="FILE.toml",
-                        help="one TOML file for all three services (each reads its own tables)")
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE.toml",
+        help="one TOML file for all three services (each reads its own tables)",
+    )
     parser.add_argument("--host", default="127.0.0.1", help="loopback address the services listen on")
     parser.add_argument("--timeout-s", type=float, default=110.0, help="give up after this long")
     parser.add_argument("--prefix", default="mua", help="key-expression prefix")
@@ -37,11 +41,18 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _on_sigterm)
     cfg = DemoConfig(
-        out_dir=Path(args.out), seed=args.seed, host=args.host, timeout_s=args.timeout_s,
-        config_path=Path(args.config) if args.config else None, verbose=args.verbose, prefix=args.prefix,
+        out_dir=Path(args.out),
+        seed=args.seed,
+        host=args.host,
+        timeout_s=args.timeout_s,
+        config_path=Path(args.config) if args.config else None,
+        verbose=args.verbose,
+        prefix=args.prefix,
     )
-    print(f"mua-nbv demo: estimator, planner and simulator over Zenoh on {args.host}; report in {args.out}",
-          flush=True)
+    print(
+        f"mua-nbv demo: estimator, planner and simulator over Zenoh on {args.host}; report in {args.out}",
+        flush=True,
+    )
     outcome = run_demo(cfg, echo=lambda line: print(line, flush=True))
     stream = sys.stdout if outcome.returncode == 0 else sys.stderr
     print(f"mua-nbv demo: {outcome.message}", file=stream, flush=True)

@@ -18,9 +18,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
     parser.add_argument("--node-id", default="p0", help="id of this planner (liveliness and status keys)")
-    parser.add_argument("--target-id", default=None,
-                        help="fixed target id for every robot (default: the target id equals the robot id)")
-    parser.add_argument("--policy", default=None, help="default policy: mc, mean, nonpredictive, tracking, random")
+    parser.add_argument(
+        "--target-id",
+        default=None,
+        help="fixed target id for every robot (default: the target id equals the robot id)",
+    )
+    parser.add_argument(
+        "--policy", default=None, help="default policy: mc, mean, nonpredictive, tracking, random"
+    )
     add_zenoh_arguments(parser)
 
 
@@ -57,9 +62,9 @@ def load_planner_configs(path: str | None, target_id: str | None = None, policy:
 def run(args: argparse.Namespace) -> int:
     import logging
 
-    from bridge.procs import stop_on_signals
     from bridge.config import settings_from_args
     from bridge.planner_node import PlannerNode
+    from bridge.procs import stop_on_signals
 
     settings = settings_from_args(args)
     map_cfg, planner_cfg, node_cfg = load_planner_configs(args.config, args.target_id, args.policy)

@@ -23,12 +23,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episode-id", default=None, help="episode id (default: fresh per run)")
     parser.add_argument("--plan-timeout-s", type=float, default=10.0, help="timeout of one plan query")
     parser.add_argument("--plan-retries", type=int, default=3, help="plan query retries after a timeout")
-    parser.add_argument("--estimator-timeout-s", type=float, default=5.0,
-                        help="how long to wait for the belief of a measurement")
-    parser.add_argument("--wait-services-s", type=float, default=30.0,
-                        help="how long to wait for the estimator and planner to appear")
-    parser.add_argument("--step-period-s", type=float, default=0.0,
-                        help="minimum wall time between planning steps (0: as fast as possible)")
+    parser.add_argument(
+        "--estimator-timeout-s",
+        type=float,
+        default=5.0,
+        help="how long to wait for the belief of a measurement",
+    )
+    parser.add_argument(
+        "--wait-services-s",
+        type=float,
+        default=30.0,
+        help="how long to wait for the estimator and planner to appear",
+    )
+    parser.add_argument(
+        "--step-period-s",
+        type=float,
+        default=0.0,
+        help="minimum wall time between planning steps (0: as fast as possible)",
+    )
     add_zenoh_arguments(parser)
 
 
@@ -45,16 +57,22 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     config, _ = load_system_tables(args.config)
     options = SimNodeOptions(
-        seed=args.seed, episode_id=args.episode_id, estimator_timeout_s=args.estimator_timeout_s,
-        plan_timeout_s=args.plan_timeout_s, plan_retries=args.plan_retries,
-        wait_services_s=args.wait_services_s, step_period_s=args.step_period_s,
+        seed=args.seed,
+        episode_id=args.episode_id,
+        estimator_timeout_s=args.estimator_timeout_s,
+        plan_timeout_s=args.plan_timeout_s,
+        plan_retries=args.plan_retries,
+        wait_services_s=args.wait_services_s,
+        step_period_s=args.step_period_s,
     )
 
     def progress(k: int, total: int) -> None:
         print(f"[sim] iteration {k}/{total} done", flush=True)
 
-    print(f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
-          flush=True)
+    print(
+        f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
+        flush=True,
+    )
 
     def _on_sigterm(signum: int, _frame: object) -> None:
         raise KeyboardInterrupt  # unwind: sessions close, nothing half-written is reported as done
@@ -67,8 +85,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     degraded = sum(1 for p in net["plans"] if p["degraded"])
     retried = sum(1 for p in net["plans"] if p["attempts"] > 1)
-    print(f"[sim] episode {net['episode_id']} done: {len(net['plans'])} plans "
-          f"({degraded} degraded, {retried} retried)", flush=True)
+    print(
+        f"[sim] episode {net['episode_id']} done: {len(net['plans'])} plans "
+        f"({degraded} degraded, {retried} retried)",
+        flush=True,
+    )
     if args.out:
         print(f"[sim] report written to {args.out}", flush=True)
     return 0

@@ -22,7 +22,6 @@ from bridge.config import ZenohSettings, open_session
 from bridge.procs import ServiceProcess, bridge_command, free_tcp_port, tcp_endpoint
 
 
-
 @dataclass
 class Services:
     """Starts service processes; remembers them so the fixture can stop them all."""
@@ -32,8 +31,9 @@ class Services:
     procs: list[ServiceProcess] = field(default_factory=list)
 
     def start(self, name: str, *args: str, prefix: tuple[str, ...] = ()) -> ServiceProcess:
-        p = ServiceProcess(name, bridge_command(*args, "--prefix", self.prefix), self.log_dir / f"{name}.log",
-                           prefix=prefix)
+        p = ServiceProcess(
+            name, bridge_command(*args, "--prefix", self.prefix), self.log_dir / f"{name}.log", prefix=prefix
+        )
         self.procs.append(p)
         return p.start()
 
@@ -82,8 +82,13 @@ class Probe:
             time.sleep(0.1)
         return False
 
-    def status(self, node: str, node_id: str, timeout_s: float = 5.0,
-               until: Callable[[dict[str, Any]], bool] | None = None) -> dict[str, Any]:
+    def status(
+        self,
+        node: str,
+        node_id: str,
+        timeout_s: float = 5.0,
+        until: Callable[[dict[str, Any]], bool] | None = None,
+    ) -> dict[str, Any]:
         """The next status of ``node/node_id`` (the first satisfying ``until`` when given)."""
         q: queue.Queue[Any] = queue.Queue()
         sub = self.session.declare_subscriber(self.keys.status(node, node_id), q.put)

@@ -30,7 +30,7 @@ def synthetic_frame(t_s: float, object_xy: tuple[float, float], seq: int = 0) ->
     depth = np.zeros((cam.height, cam.width), dtype=np.float32)
     half = int(0.3 / 1.7 * cam.fx)
     cy, cx = int(cam.cy), int(cam.cx)
-    depth[cy - half:cy + half, cx - half:cx + half] = 1.7
+    depth[cy - half : cy + half, cx - half : cx + half] = 1.7
     return DepthFrame(t_s=t_s, depth_m=depth, K=cam.K, T_world_cam=T_world_cam, seq=seq)
 
 
@@ -44,7 +44,9 @@ def _must_fail(decode, payload: bytes) -> bytes:  # type: ignore[no-untyped-def]
 
 def bad_depth_payloads(rng: np.random.Generator, n: int) -> list[bytes]:
     frame = synthetic_frame(1.0, (0.0, 0.0))
-    small = DepthFrame(t_s=1.0, depth_m=frame.depth_m[::10, ::10].copy(), K=frame.K, T_world_cam=frame.T_world_cam)
+    small = DepthFrame(
+        t_s=1.0, depth_m=frame.depth_m[::10, ::10].copy(), K=frame.K, T_world_cam=frame.T_world_cam
+    )
     base = bytearray(codecs.encode_depth(small))
     h = _HEADER.size
     out: list[bytes] = []
@@ -65,7 +67,7 @@ def bad_depth_payloads(rng: np.random.Generator, n: int) -> list[bytes]:
             b[104:112] = struct.pack("<d", 1.0 + rng.uniform(0.1, 5.0))  # T[0, 0]: not a rotation
         elif kind == 6:
             pix = int(rng.integers(0, (len(b) - h) // 4))
-            b[h + 4 * pix:h + 4 * pix + 4] = struct.pack("<f", -float(rng.uniform(0.1, 3.0)))
+            b[h + 4 * pix : h + 4 * pix + 4] = struct.pack("<f", -float(rng.uniform(0.1, 3.0)))
         elif kind == 7:
             b += rng.bytes(int(rng.integers(1, 64)))
         elif kind == 8:
@@ -133,7 +135,9 @@ def bad_plan_payloads(rng: np.random.Generator, n: int) -> list[tuple[bytes | No
             out.append((None, None))  # no payload at all
             continue
         if kind == 2:
-            out.append((json.dumps(base).encode(), b"frames=" + rng.bytes(3)))  # valid request, bad attachment
+            out.append(
+                (json.dumps(base).encode(), b"frames=" + rng.bytes(3))
+            )  # valid request, bad attachment
             continue
         if kind == 3:
             obj["kind"] = "plan_reply"

@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from system_stack import in_process_run, network_log, pids_with_arg, read_run
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(240)]
@@ -36,7 +35,9 @@ def test_demo_writes_the_report_and_matches_the_in_process_episode(tmp_path: Pat
     net = network_log(out)
     assert len(net["plans"]) == 10 and not any(p["degraded"] or p["attempts"] > 1 for p in net["plans"])
     local = in_process_run(None, seed=0)
-    assert [it.get("chosen_pose") for it in remote["iterations"]] == [it.get("chosen_pose") for it in local["iterations"]]
+    assert [it.get("chosen_pose") for it in remote["iterations"]] == [
+        it.get("chosen_pose") for it in local["iterations"]
+    ]
     assert remote["completeness"] == local["completeness"]
     assert remote == local  # every recorded number: beliefs, poses, scores, both completeness curves
 
@@ -68,7 +69,9 @@ def test_demo_fails_cleanly_when_a_service_cannot_start(tmp_path: Path, prefix: 
     bad = tmp_path / "bad.toml"
     bad.write_text("[estimator]\nno_such_setting = 1\n")
     out = tmp_path / "demo"
-    done = subprocess.run(_demo(out, prefix, "--config", str(bad)), capture_output=True, text=True, timeout=90)
+    done = subprocess.run(
+        _demo(out, prefix, "--config", str(bad)), capture_output=True, text=True, timeout=90
+    )
     assert done.returncode != 0
     assert "no_such_setting" in done.stderr  # the failing service's own one-line reason is shown
     assert not pids_with_arg(prefix)

@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
+from system_stack import FAST_CONFIG, FAULTS_CONFIG, network_log, read_run
 
 from bridge.procs import wait_for_log
-from system_stack import FAST_CONFIG, FAULTS_CONFIG, network_log, read_run
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 
@@ -30,12 +30,28 @@ def _start_stack(services, endpoints, out: Path, *sim_extra: str):  # type: igno
     plan = services.start("planner", *plan_args)
     # Paced like a robot executing one viewpoint per 1.5 s, so the restart happens mid-episode.
     sim = services.start(
-        "sim", "sim", "--connect", e_ep, "--connect", p_ep, "--config", cfg, "--seed", "3",
-        "--out", str(out), "--step-period-s", "1.5", *sim_extra)
+        "sim",
+        "sim",
+        "--connect",
+        e_ep,
+        "--connect",
+        p_ep,
+        "--config",
+        cfg,
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--step-period-s",
+        "1.5",
+        *sim_extra,
+    )
     return est, plan, sim, est_args, plan_args
 
 
-def test_estimator_killed_and_restarted_mid_episode(services, endpoints, probe_factory, tmp_path: Path) -> None:
+def test_estimator_killed_and_restarted_mid_episode(
+    services, endpoints, probe_factory, tmp_path: Path
+) -> None:
     out = tmp_path / "out"
     est, plan, sim, est_args, _ = _start_stack(services, endpoints, out)
     probe = probe_factory([endpoints["estimator"], endpoints["planner"]])
@@ -46,8 +62,9 @@ def test_estimator_killed_and_restarted_mid_episode(services, endpoints, probe_f
     lost = probe.status("planner", "p0", timeout_s=5.0, until=lambda s: not s["estimator_alive"])
     assert time.monotonic() - t_kill < 2.0, "the planner took more than 2 s to notice the lost estimator"
     assert lost["counters"]["estimator_lost"] == 1
-    degraded = probe.status("planner", "p0", timeout_s=10.0,
-                            until=lambda s: s["counters"].get("plan.degraded", 0) >= 1)
+    degraded = probe.status(
+        "planner", "p0", timeout_s=10.0, until=lambda s: s["counters"].get("plan.degraded", 0) >= 1
+    )
     assert not degraded["estimator_alive"]
 
     services.procs.remove(est)
@@ -71,7 +88,8 @@ def test_estimator_killed_and_restarted_mid_episode(services, endpoints, probe_f
 def test_planner_killed_and_restarted_mid_episode(services, endpoints, probe_factory, tmp_path: Path) -> None:
     out = tmp_path / "out"
     est, plan, sim, _, plan_args = _start_stack(
-        services, endpoints, out, "--plan-timeout-s", "3", "--plan-retries", "6")
+        services, endpoints, out, "--plan-timeout-s", "3", "--plan-retries", "6"
+    )
     probe = probe_factory([endpoints["estimator"], endpoints["planner"]])
     assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 60), sim.log_text(3000)
 
@@ -100,8 +118,20 @@ def test_plan_query_without_any_planner_fails_clearly(services, endpoints, tmp_p
     """No planner ever: the simulator gives up after its retries with a one-line reason and exit code 1."""
     e_ep = endpoints["estimator"]
     services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
-    sim = services.start("sim", "sim", "--connect", e_ep, "--connect", endpoints["planner"], "--config",
-                         str(FAST_CONFIG), "--wait-services-s", "2", "--out", str(tmp_path / "out"))
+    sim = services.start(
+        "sim",
+        "sim",
+        "--connect",
+        e_ep,
+        "--connect",
+        endpoints["planner"],
+        "--config",
+        str(FAST_CONFIG),
+        "--wait-services-s",
+        "2",
+        "--out",
+        str(tmp_path / "out"),
+    )
     assert sim.wait(60) == 1, sim.log_text(3000)
     assert "no planner alive" in sim.log_text()
     assert not (tmp_path / "out" / "results.json").exists()

@@ -9,19 +9,21 @@ import time
 
 import numpy as np
 import pytest
+from system_payloads import bad_belief_payloads, bad_depth_payloads, bad_plan_payloads, synthetic_frame
 
 from bridge import codecs
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
 from bridge.errors import PlanRemoteError
 from sim.ports import DepthFrame, PlanRequest
-from system_payloads import bad_belief_payloads, bad_depth_payloads, bad_plan_payloads, synthetic_frame
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 
 N_PER_KEY = 1000
 
 
-def test_planner_survives_malformed_input_and_still_plans_correctly(services, endpoints, probe_factory) -> None:
+def test_planner_survives_malformed_input_and_still_plans_correctly(
+    services, endpoints, probe_factory
+) -> None:
     e_ep, p_ep = endpoints["estimator"], endpoints["planner"]
     est = services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
     plan = services.start("planner", "planner", "--listen", p_ep, "--connect", e_ep, "--node-id", "p0")
@@ -40,10 +42,10 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(services, en
         time.sleep(0.05)
     bad_depth = bad_depth_payloads(rng, N_PER_KEY)
     bad_belief = bad_belief_payloads(rng, N_PER_KEY)
-    for payload in bad_depth:
-        depth_pub.put(payload)
-    for payload in bad_belief:
-        belief_pub.put(payload)
+    for raw in bad_depth:
+        depth_pub.put(raw)
+    for raw in bad_belief:
+        belief_pub.put(raw)
 
     # Plan queries: each malformed request must get an error reply (not a timeout, not a crash).
     error_replies = 0
@@ -55,8 +57,15 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(services, en
             error_replies += 1
     assert error_replies == N_PER_KEY
 
-    status = probe.status("planner", "p0", timeout_s=10.0, until=lambda s: (
-        s["counters"].get("depth.rejected", 0) >= N_PER_KEY and s["counters"].get("belief.rejected", 0) >= N_PER_KEY))
+    status = probe.status(
+        "planner",
+        "p0",
+        timeout_s=10.0,
+        until=lambda s: (
+            s["counters"].get("depth.rejected", 0) >= N_PER_KEY
+            and s["counters"].get("belief.rejected", 0) >= N_PER_KEY
+        ),
+    )
     c = status["counters"]
     assert c["depth.rejected"] == N_PER_KEY and c.get("depth.received", 0) == 0
     assert c["belief.rejected"] == N_PER_KEY and c.get("belief.received", 0) == 0
@@ -84,7 +93,9 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(services, en
     frame: DepthFrame = synthetic_frame(t_s=2.0, object_xy=(1.0, 0.04))
     plan_port.integrate(frame)
     local_plan.integrate(frame)
-    request = PlanRequest(t_s=2.0, dt_s=1.0, robot_pose=(1.0, -1.7, np.pi / 2), limits=(1.0, np.pi / 2), rng_seed=11)
+    request = PlanRequest(
+        t_s=2.0, dt_s=1.0, robot_pose=(1.0, -1.7, np.pi / 2), limits=(1.0, np.pi / 2), rng_seed=11
+    )
     got = plan_port.plan(request)
     want = local_plan.plan(request)
     assert not got.degraded
@@ -98,3 +109,4 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(services, en
     est_port.close()
     plan_port.close()
     json.dumps(after)  # the status is plain JSON
+    assert plan.stop() == 0 and est.stop() == 0  # SIGTERM: both services shut down cleanly

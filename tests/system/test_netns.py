@@ -8,7 +8,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
 from system_netns import NetnsLan, netns_unavailable_reason
 from system_stack import FAST_CONFIG, first_difference, in_process_run, network_log, read_run
 
@@ -30,12 +29,36 @@ def lan() -> Iterator[NetnsLan]:
 def test_episode_across_three_network_namespaces(lan: NetnsLan, services, tmp_path: Path) -> None:
     e_ep, p_ep = f"tcp/{lan.address(0)}:7447", f"tcp/{lan.address(1)}:7448"
     cfg = str(FAST_CONFIG)
-    services.start("estimator", "estimator", "--listen", e_ep, "--config", cfg, prefix=tuple(lan.exec_prefix(0)))
-    services.start("planner", "planner", "--listen", p_ep, "--connect", e_ep, "--config", cfg,
-                   prefix=tuple(lan.exec_prefix(1)))
+    services.start(
+        "estimator", "estimator", "--listen", e_ep, "--config", cfg, prefix=tuple(lan.exec_prefix(0))
+    )
+    services.start(
+        "planner",
+        "planner",
+        "--listen",
+        p_ep,
+        "--connect",
+        e_ep,
+        "--config",
+        cfg,
+        prefix=tuple(lan.exec_prefix(1)),
+    )
     out = tmp_path / "out"
-    sim = services.start("sim", "sim", "--connect", e_ep, "--connect", p_ep, "--config", cfg, "--seed", "5",
-                         "--out", str(out), prefix=tuple(lan.exec_prefix(2)))
+    sim = services.start(
+        "sim",
+        "sim",
+        "--connect",
+        e_ep,
+        "--connect",
+        p_ep,
+        "--config",
+        cfg,
+        "--seed",
+        "5",
+        "--out",
+        str(out),
+        prefix=tuple(lan.exec_prefix(2)),
+    )
     assert sim.wait(100) == 0, sim.log_text(4000)
     assert all(p.running() for p in services.procs[:2])
 

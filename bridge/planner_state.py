@@ -1,0 +1,108 @@
+"""State the planner service keeps between inputs: the belief stream, waiting frames and plans.
+
+Plain data and pure helpers (no session, no threads); ``bridge.planner_node`` drives them from its loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from bridge.errors import CodecError
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from estimator.belief import Belief
+    from planner import PlanningSession, PlanResult
+    from sim.ports import DepthFrame, PlanRequest
+
+#: Beliefs kept per target (the stream and query answers); enough for a few episodes' frames.
+_BELIEFS_PER_TARGET = 256
+_MAX_TARGETS = 8
+
+
+class BeliefCache:
+    """The belief stream per target, by exact time (the estimator's answer to each measurement)."""
+
+    def __init__(self) -> None:
+        self._stream: OrderedDict[str, OrderedDict[float, Belief]] = OrderedDict()
+
+    def add(self, target_id: str, b: Belief) -> None:
+        per = self._stream.setdefault(target_id, OrderedDict())
+        self._stream.move_to_end(target_id)
+        per[b.t] = b
+        while len(per) > _BELIEFS_PER_TARGET:
+            per.popitem(last=False)
+        while len(self._stream) > _MAX_TARGETS:
+            self._stream.popitem(last=False)
+
+    def exact(self, target_id: str, t_s: float) -> Belief | None:
+        """The stream belief with exactly this ``t``."""
+        per = self._stream.get(target_id)
+        return None if per is None else per.get(t_s)
+
+    def predicted_to(self, target_id: str, t_s: float) -> Belief | None:
+        """The latest stream belief at or before ``t_s`` propagated to ``t_s`` (the degraded fallback)."""
+        best: Belief | None = None
+        for b in self._stream.get(target_id, OrderedDict()).values():
+            if b.t <= t_s and (best is None or b.t > best.t):
+                best = b
+        return None if best is None else best.predict(t_s)
+
+
+@dataclass
+class PendingFrame:
+    frame: DepthFrame
+    t_rx: float
+    next_query: float = 0.0
+
+
+@dataclass
+class PendingPlan:
+    query: zenoh.Query
+    robot_id: str
+    request: PlanRequest
+    episode_id: str
+    frames_expected: int | None
+    t_rx: float
+
+
+@dataclass
+class RobotState:
+    session: PlanningSession
+    pending: list[PendingFrame] = field(default_factory=list)
+    frames_handled: int = 0  # fused, or dropped with a counted reason
+    frames_fused: int = 0
+
+
+def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:
+    """``frames=<n>`` from a plan query's attachment (None when absent); ``CodecError`` when malformed."""
+    if attachment is None:
+        return None
+    text = attachment.to_bytes().decode("ascii", "replace")
+    key, sep, value = text.partition("=")
+    if key != "frames" or not sep or not value.isdigit() or len(value) > 9:
+        raise CodecError("bad_attachment", f"plan attachment must be frames=<n>, got {text[:40]!r}")
+    return int(value)
+
+
+def error_text(payload: bytes) -> str:
+    """The reason of an error reply (``bridge.codecs.decode_error``), or its raw text."""
+    from bridge.codecs import decode_error
+
+    try:
+        return decode_error(payload)[:200]
+    except CodecError:
+        return payload.decode("utf-8", "replace")[:200]
+
+
+def mark_degraded(result: PlanResult, reason: str) -> PlanResult:
+    """The same result flagged ``degraded`` with ``reason`` (fields as the planner defines them)."""
+    names = {f.name for f in dataclasses.fields(result)}
+    changes: dict[str, Any] = {"degraded": True}
+    if "degraded_reason" in names:
+        changes["degraded_reason"] = reason
+    return dataclasses.replace(result, **changes)
