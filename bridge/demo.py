@@ -116,6 +116,10 @@ def run_demo(cfg: DemoConfig, echo: Callable[[str], None] | None = None) -> Demo
     return DemoOutcome(0, f"report written to {out} in {elapsed:.1f} s", elapsed, paths)
 
 
+#: Lines pybullet prints on import (not progress, not a problem).
+_NOISE = ("pybullet build time", "argv[0]=")
+
+
 class _LogRelay:
     """Hands every new complete line of a growing log file to ``echo``."""
 
@@ -139,4 +143,5 @@ class _LogRelay:
         lines = text.split("\n")
         self._partial = lines.pop()
         for line in lines:
-            self.echo(line)
+            if not line.startswith(_NOISE):
+                self.echo(line)

@@ -91,6 +91,7 @@ class PlannerNode:
         self.planner_config = planner_config or PlannerConfig()
         self.cfg = node_config or PlannerNodeConfig()
         self.node_id = node_id
+        self.keys.alive("planner", node_id)  # a node id that is not one key chunk fails here, not in run()
         self.counters = Counters("planner", node_id)
         self._events: queue.Queue[_Event] = queue.Queue()
         self._robots: OrderedDict[str, RobotState] = OrderedDict()

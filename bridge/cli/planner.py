@@ -61,14 +61,22 @@ def load_planner_configs(path: str | None, target_id: str | None = None, policy:
 
 def run(args: argparse.Namespace) -> int:
     import logging
+    import sys
 
     from bridge.config import settings_from_args
+    from bridge.errors import BridgeError
     from bridge.planner_node import PlannerNode
     from bridge.procs import stop_on_signals
 
-    settings = settings_from_args(args)
-    map_cfg, planner_cfg, node_cfg = load_planner_configs(args.config, args.target_id, args.policy)
-    node = PlannerNode(settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id)
+    try:
+        settings = settings_from_args(args)
+        map_cfg, planner_cfg, node_cfg = load_planner_configs(args.config, args.target_id, args.policy)
+        node = PlannerNode(settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id)
+    except (BridgeError, ValueError, OSError) as exc:  # config and settings errors are all ValueErrors
+        print(f"mua-nbv planner: {exc}", file=sys.stderr)
+        return 2
+    print(f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
+          f"prefix={settings.prefix} policy={planner_cfg.policy.value}", file=sys.stderr, flush=True)
     with stop_on_signals() as stop:
         logging.getLogger(__name__).info("planner %s starting", args.node_id)
         node.run(stop)

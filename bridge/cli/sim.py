@@ -54,8 +54,12 @@ def run(args: argparse.Namespace) -> int:
     from bridge.errors import BridgeError
     from bridge.sim_node import SimNodeOptions, run_sim
 
-    settings = settings_from_args(args)
-    config, _ = load_system_tables(args.config)
+    try:
+        settings = settings_from_args(args)
+        config, _ = load_system_tables(args.config)
+    except (BridgeError, ValueError, OSError) as exc:  # config and settings errors are all ValueErrors
+        print(f"mua-nbv sim: {exc}", file=sys.stderr)
+        return 2
     options = SimNodeOptions(
         seed=args.seed,
         episode_id=args.episode_id,
@@ -79,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        _result, net = run_sim(settings, config, options, Path(args.out) if args.out else None, progress)
+        result, net = run_sim(settings, config, options, Path(args.out) if args.out else None, progress)
     except BridgeError as exc:
         print(f"[sim] failed: {exc}", file=sys.stderr, flush=True)
         return 1
@@ -90,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
         f"({degraded} degraded, {retried} retried)",
         flush=True,
     )
+    curve = " ".join(f"{c:.1f}" for c in result.completeness)
+    print(f"[sim] completeness per iteration (%): {curve}", flush=True)
     if args.out:
         print(f"[sim] report written to {args.out}", flush=True)
     return 0
