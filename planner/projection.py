@@ -14,8 +14,8 @@ numerator expanded (``nxx`` ... in ``_project_block``) so that no large terms ca
   by mapping the ellipse to the unit disc (x = x0 + L u, E = L L^T), where the rectangle becomes a
   convex quadrilateral and the disc-polygon area is a sum over edges of signed (triangle + sector) areas.
 * Ellipsoids wholly behind the camera plane count zero. Ellipsoids straddling it (or containing the
-  camera) have no elliptic image; they are counted by the ray-casting reference (``raster.py``),
-  exact and rare (a camera within an ellipsoid's reach of the map).
+  camera) have no elliptic image; they are counted by ray casting (``raster.ray_hit_counts``, batched,
+  every 2nd pixel in u and v): rare (a camera within an ellipsoid's reach) and bounded in cost.
 """
 
 from __future__ import annotations
@@ -26,10 +26,12 @@ import numpy as np
 
 from mapping.camera import Camera
 from planner.ellipsoids import Ellipsoids
-from planner.raster import silhouette_mask
+from planner.raster import ray_hit_counts
 
 #: An ellipsoid closer than this to the camera plane (m) is treated as straddling it.
 NEAR_PLANE_M = 1e-3
+#: Straddling ellipsoids are ray cast through every STRADDLE_STRIDE-th pixel in u and v.
+STRADDLE_STRIDE = 2
 #: Pairs per processing block (see ``project``).
 BLOCK_PAIRS = 16384
 _PAIRS = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
@@ -196,7 +198,10 @@ def project(T_cam_obj: np.ndarray, ell: Ellipsoids, cam: Camera, exact_clipping:
     step = max(1, BLOCK_PAIRS // max(ell.count, 1))
     parts = [_project_block(T_cam_obj[i : i + step], ell, cam, exact_clipping) for i in range(0, V, step)]
     area, depth, behind, clipped, straddling = (np.concatenate([p[k] for p in parts]) for k in range(5))
-    for v, e in zip(*np.nonzero(straddling), strict=True):
+    if straddling.any():
+        v, e = np.nonzero(straddling)
         R, t = T_cam_obj[v, :3, :3], T_cam_obj[v, :3, 3]
-        area[v, e] = silhouette_mask(R @ ell.centers[e] + t, R @ ell.shape[e] @ R.T, cam).sum()
+        centers = np.einsum("pij,pj->pi", R, ell.centers[e]) + t
+        shapes = np.matmul(np.matmul(R, ell.shape[e]), np.swapaxes(R, 1, 2))
+        area[v, e] = ray_hit_counts(centers, shapes, cam, STRADDLE_STRIDE)
     return Projection(area, depth, behind, clipped, straddling)

@@ -48,6 +48,45 @@ def silhouette_mask(c: np.ndarray, A: np.ndarray, cam: Camera) -> np.ndarray:
     return mask
 
 
+def ray_hit_counts(centers: np.ndarray, shapes: np.ndarray, cam: Camera, stride: int = 2) -> np.ndarray:
+    """Pixel counts (P,) of P camera-frame ellipsoids (centres (P, 3), A (P, 3, 3)) from rays through
+    every ``stride``-th pixel centre in u and v, each ray standing for stride^2 pixels.
+
+    The batched form of ``silhouette_mask`` used by the fast scorer for ellipsoids that straddle the
+    camera plane: with quadratic features of the ray directions, the three coefficients of every
+    ray-ellipsoid quadratic come from matrix products over (P, rays), so hundreds of such pairs cost
+    milliseconds. Exact up to the sub-sampling (an error along the silhouette border only).
+    """
+    uu, vv = np.meshgrid(
+        np.arange(stride // 2, cam.width, stride, dtype=float),
+        np.arange(stride // 2, cam.height, stride, dtype=float),
+    )
+    d = np.stack([(uu.ravel() - cam.cx) / cam.fx, (vv.ravel() - cam.cy) / cam.fy, np.ones(uu.size)], axis=1)
+    quad = np.stack(
+        [
+            d[:, 0] ** 2,
+            d[:, 1] ** 2,
+            d[:, 2] ** 2,
+            2 * d[:, 0] * d[:, 1],
+            2 * d[:, 0] * d[:, 2],
+            2 * d[:, 1] * d[:, 2],
+        ],
+        axis=1,
+    )  # (rays, 6): d^T A d = quad @ [A00, A11, A22, A01, A02, A12]
+    out = np.zeros(centers.shape[0])
+    for lo in range(0, centers.shape[0], 64):  # chunks keep the (P, rays) temporaries small
+        c, A = centers[lo : lo + 64], shapes[lo : lo + 64]
+        a6 = np.stack([A[:, 0, 0], A[:, 1, 1], A[:, 2, 2], A[:, 0, 1], A[:, 0, 2], A[:, 1, 2]], axis=1)
+        Ac = np.einsum("pij,pj->pi", A, c)
+        a = a6 @ quad.T  # (p, rays)
+        b = -2.0 * (Ac @ d.T)
+        cc = (np.einsum("pi,pi->p", c, Ac) - 1.0)[:, None]
+        disc = b * b - 4.0 * a * cc
+        far_root_positive = np.sqrt(np.maximum(disc, 0.0)) > b  # (-b + sqrt(disc)) / 2a > 0, a > 0
+        out[lo : lo + 64] = ((disc >= 0.0) & far_root_positive).sum(axis=1) * float(stride * stride)
+    return out
+
+
 def raster_areas(T_cam_obj: np.ndarray, ell: Ellipsoids, cam: Camera) -> np.ndarray:
     """Pixel counts (V, E) of every ellipsoid (object frame) seen from every view T_cam_obj (V, 4, 4)."""
     V, E = T_cam_obj.shape[0], ell.count

@@ -12,7 +12,7 @@ from planner_helpers import CAM, random_ellipsoids, random_view
 from mapping.geometry import planar_T
 from planner.ellipsoids import Ellipsoids
 from planner.projection import clipped_area, clipped_ellipse_area, project
-from planner.raster import raster_areas
+from planner.raster import raster_areas, ray_hit_counts
 from planner.score import view_scores
 
 BOX = (-0.5, CAM.width - 0.5, -0.5, CAM.height - 0.5)
@@ -112,7 +112,10 @@ def test_straddling_and_enclosing_ellipsoids_are_counted_by_ray_casting() -> Non
         proj = project(np.eye(4)[None], ell, CAM)
         assert proj.straddling[0, 0]
         ref = raster_areas(np.eye(4)[None], ell, CAM)[0, 0]
-        assert proj.area[0, 0] == ref
+        assert proj.area[0, 0] == pytest.approx(ref, rel=0.02)  # every 2nd pixel in u and v
+        assert (
+            ray_hit_counts(ell.centers, ell.shape, CAM, stride=1)[0] == ref
+        )  # full resolution IS the reference
         assert (ref == CAM.width * CAM.height) == expect_full
         assert 0 < ref
 
@@ -205,3 +208,14 @@ def test_border_blind_areas_bound_the_exact_ones_and_agree_away_from_the_border(
     free = ~exact.clipped & ~exact.straddling
     np.testing.assert_array_equal(blind.area[free], exact.area[free])
     assert np.any(blind.area[exact.clipped] > exact.area[exact.clipped] + 1.0)
+
+
+def test_many_straddling_pairs_are_counted_in_one_batch_close_to_the_reference() -> None:
+    rng = np.random.default_rng(8)
+    ell = random_ellipsoids(rng, 10, spread_m=0.3)
+    views = np.stack([random_view(rng, (0.25, 0.6)) for _ in range(8)])  # cameras among the ellipsoids
+    proj = project(views, ell, CAM)
+    assert proj.straddling.sum() >= 5
+    ref = raster_areas(views, ell, CAM)
+    s = proj.straddling
+    assert abs(proj.area[s].sum() - ref[s].sum()) <= 0.01 * ref[s].sum()
