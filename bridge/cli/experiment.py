@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
                 "seeds": len({r.seed for r in runs}),
                 "methods": list(methods or exp.methods),
             },
+            failures=failures,
         )
     except (ConfigFileError, SimError, ValueError) as exc:
         print(f"mua-nbv experiment: {exc}", file=sys.stderr)

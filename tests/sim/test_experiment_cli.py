@@ -97,6 +97,18 @@ def test_cli_rejects_bad_input_with_one_line(tmp_path: Path) -> None:
     )
     assert bad.returncode == 2 and "trajectory.kind" in bad.stderr
     assert not (tmp_path / "o").exists()
+    # Runs that fail at run time (a missing mesh) are reported in results.json and the exit status is 1.
+    missing = str(tmp_path / "missing.obj")
+    bad = subprocess.run(
+        [*base, "--preset", "smoke", "--seeds", "1", "--object", missing, "--workers", "1", "--no-progress"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode == 1 and "2 of 2 runs failed" in bad.stderr
+    doc = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert doc["runs"] == [] and [f["method"] for f in doc["failed"]] == ["mc10", "tracking"]
 
 
 def test_a_failing_run_is_reported_and_does_not_discard_the_others(tmp_path: Path) -> None:
