@@ -9,10 +9,10 @@ import time
 
 import numpy as np
 import pytest
+from system_payloads import synthetic_frame
 
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
 from sim.ports import PlanRequest
-from system_payloads import synthetic_frame
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(90)]
 
