@@ -65,6 +65,8 @@ class ExperimentConfig:
     base: Mapping[str, Any] = field(default_factory=dict)
     #: paper figures to print next to ours: {setting label: {method: (mean, std)}} (final completeness)
     paper: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
+    #: caveats printed under the table
+    notes: tuple[str, ...] = ()
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -75,6 +77,7 @@ class ExperimentConfig:
             "seeds": self.seeds,
             "base": dict(self.base),
             "paper": {k: {m: list(v) for m, v in d.items()} for k, d in self.paper.items()},
+            "notes": list(self.notes),
         }
 
 
@@ -131,6 +134,12 @@ PRESETS: dict[str, ExperimentConfig] = {
                 "ring": {"random": (61.1, 8.2), "mean": (65.9, 9.1), "mc40": (69.4, 10.7)},
                 "ellipse": {"random": (64.8, 6.4), "mean": (67.1, 9.5), "mc40": (70.8, 8.7)},
             },
+            notes=(
+                "With isotropic measurement noise (sigma^2 I), isotropic process noise (q_c I) and an "
+                "isotropic prior, the predictive position covariance is exactly c*I, so sigma_par = "
+                "sigma_perp = sqrt(lambda_max): the adaptive ellipse IS the ring and both rows coincide to "
+                "the last digit; an anisotropic covariance (a 2x2 measurement covariance) separates them.",
+            ),
         ),
         ExperimentConfig(
             "paper-measurement-noise",

@@ -192,7 +192,8 @@ def write_report(
             f"- run {f['run']} ({f['setting']}, {f['method']}, seed {f['seed']}): {f['error']}\n"
             for f in failed
         )
-    table_path.write_text(f"# {title}\n\n{(experiment or {}).get('description', '')}\n\n{table}")
+    notes = "".join(f"\nNote: {n}\n" for n in (experiment or {}).get("notes", []))
+    table_path.write_text(f"# {title}\n\n{(experiment or {}).get('description', '')}\n\n{table}{notes}")
     files: dict[str, Path | list[Path]] = {
         "results": results_path,
         "config": config_path,
