@@ -137,6 +137,9 @@ def _run(quick: bool) -> dict[str, Any]:
         f"map: bunny {BUNNY_SIZE_M} m, 3 views, {sets.frontier.shape[0]} frontier and"
         f" {sets.occupied.shape[0]} occupied voxels at {sets.resolution_m * 100:.0f} cm",
         "targets: scoring <= 15 ms, plan_warm p50 <= 50 ms and p90 <= 100 ms, plan_cold <= 600 ms",
+        "plan_warm: map changed by 1% between plans (re-clustered, warm-started); plan_warm_same_map:"
+        " unchanged map (cached ellipsoids, e.g. a retried query); plan_warm_after_new_view: a new"
+        " depth view fused before each plan",
     ]
 
     # clustering: cold (no warm start) and warm (from the previous result on the same map)
@@ -144,9 +147,21 @@ def _run(quick: bool) -> dict[str, Any]:
     cold = _time(lambda: cold_proxy.fit(sets), max(2, reps // 3))
     proxy = EllipsoidProxy(cfg)
     fitted = proxy.fit(sets)
+    # warm re-fits on slightly changed maps (1% of each set dropped, a different 1% each time): an
+    # unchanged map would only return the cached result
+    rng = np.random.default_rng(0)
+    perturbed = [
+        VoxelSets(
+            sets.frontier[rng.random(sets.frontier.shape[0]) > 0.01],
+            sets.occupied[rng.random(sets.occupied.shape[0]) > 0.01],
+            sets.resolution_m,
+        )
+        for _ in range(reps)
+    ]
     warm_clust = _Timings()
-    for _ in range(reps):
-        fitted = warm_clust.call(lambda: proxy.fit(sets))
+    for p in perturbed:
+        warm_clust.call(lambda p=p: proxy.fit(p))  # type: ignore[misc]
+    fitted = proxy.fit(sets)
     notes.append(f"mixtures: k_frontier={fitted.k_frontier}, k_occupied={fitted.k_occupied}")
     n_ell = fitted.frontier.count + fitted.occupied.count
     lf, lo = fitted.labels_frontier, fitted.labels_occupied
@@ -187,14 +202,22 @@ def _run(quick: bool) -> dict[str, Any]:
     for _ in range(1 if quick else 3):
         colds.call(lambda: Planner(cfg).plan(vmap, current, predicted, *wide, rng_seed=1))
     warm = _Timings()
+    for i, p in enumerate(perturbed):
+        warm.call(lambda i=i, p=p: planner.plan_sets(p, current, predicted, *wide, rng_seed=i))  # type: ignore[misc]
+    same = _Timings()
     for i in range(reps):
-        warm.call(lambda i=i: planner.plan(vmap, current, predicted, *wide, rng_seed=i))  # type: ignore[misc]
+        same.call(lambda i=i: planner.plan_sets(perturbed[-1], current, predicted, *wide, rng_seed=i))  # type: ignore[misc]
     changed = _Timings()
     for az in (1.0, 3.0, 5.0)[: 1 if quick else 3]:
         T = _view(az, cfg.r_off_m, cam)
         vmap.integrate(render_depth(scene, cam, T), cam.K, T)
         changed.call(lambda: planner.plan(vmap, current, predicted, *wide, rng_seed=7))
-    rows += [colds.row("plan_cold"), warm.row("plan_warm"), changed.row("plan_warm_after_new_view")]
+    rows += [
+        colds.row("plan_cold"),
+        warm.row("plan_warm"),
+        same.row("plan_warm_same_map"),
+        changed.row("plan_warm_after_new_view"),
+    ]
 
     # fast scorer vs the rasterizing reference on the same views
     n_views = 4 if quick else 16

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -83,15 +83,33 @@ class ProxyResult:
 
 
 class EllipsoidProxy:
-    """Clusters the two voxel sets and fits one MVEE per cluster, warm-started from the last call."""
+    """Clusters the two voxel sets and fits one MVEE per cluster, warm-started from the last call.
+
+    A call on the SAME voxel sets as the previous call returns the previous result: re-planning on an
+    unchanged map (a retried query, a second policy on the same step) then gives the same ellipsoids
+    instead of a fit warm-started from itself, so a plan depends only on the sequence of maps.
+    """
 
     def __init__(self, config: PlannerConfig) -> None:
         self._cfg = config
         self._warm: dict[str, Mixture | None] = {"frontier": None, "occupied": None}
+        self._last: tuple[VoxelSets, ProxyResult] | None = None
 
     def reset(self) -> None:
-        """Forget the warm-start mixtures."""
+        """Forget the warm-start mixtures and the last result."""
         self._warm = {"frontier": None, "occupied": None}
+        self._last = None
+
+    def _unchanged(self, sets: VoxelSets) -> ProxyResult | None:
+        if self._last is None:
+            return None
+        old, result = self._last
+        same = (
+            old.resolution_m == sets.resolution_m
+            and np.array_equal(old.frontier, sets.frontier)
+            and np.array_equal(old.occupied, sets.occupied)
+        )
+        return result if same else None
 
     def _subsample(self, X: np.ndarray) -> np.ndarray:
         if X.shape[0] <= self._cfg.max_cluster_points:
@@ -138,6 +156,9 @@ class EllipsoidProxy:
         cfg = self._cfg
         reg = cfg.reg_covar_m2 if cfg.reg_covar_m2 is not None else sets.resolution_m**2 / 12.0
         t0 = time.perf_counter()
+        cached = self._unchanged(sets)
+        if cached is not None:
+            return replace(cached, clustering_ms=1e3 * (time.perf_counter() - t0), ellipsoids_ms=0.0)
         XF, XO = sets.frontier, sets.occupied
         mf = self._cluster("frontier", self._subsample(XF), cfg.k_min_frontier, cfg.k_max_frontier, reg)
         mo = self._cluster("occupied", self._subsample(XO), cfg.k_min_occupied, cfg.k_max_occupied, reg)
@@ -148,4 +169,6 @@ class EllipsoidProxy:
         t1 = time.perf_counter()
         ef, eo = self._ellipsoids(XF, lf, XO, lo, sets.resolution_m)
         t2 = time.perf_counter()
-        return ProxyResult(ef, eo, mf, mo, lf, lo, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+        result = ProxyResult(ef, eo, mf, mo, lf, lo, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+        self._last = (VoxelSets(XF.copy(), XO.copy(), sets.resolution_m), result)
+        return result

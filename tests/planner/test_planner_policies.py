@@ -245,3 +245,17 @@ def test_ring_candidates_and_border_blind_scoring_plan_too() -> None:
     feasible = np.array([c.feasible for c in exact.candidates])
     # counting whole ellipses instead of their in-image part can only add frontier and occupied area
     assert not np.allclose(_scores(exact)[feasible], _scores(blind)[feasible])
+
+
+def test_replanning_on_an_unchanged_map_reuses_the_ellipsoids_exactly() -> None:
+    current, predicted = moving_beliefs()
+    planner = Planner()
+    first = planner.plan_sets(SETS, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=3)
+    retry = planner.plan_sets(SETS, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=3)
+    np.testing.assert_array_equal(_scores(first), _scores(retry))
+    grown = VoxelSets(SETS.frontier[:-10], SETS.occupied, SETS.resolution_m)
+    changed = planner.plan_sets(grown, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=3)
+    assert not np.array_equal(_scores(first), _scores(changed), equal_nan=True)
+    planner.reset()
+    after_reset = planner.plan_sets(SETS, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=3)
+    np.testing.assert_array_equal(_scores(first), _scores(after_reset))  # reset == a fresh planner
