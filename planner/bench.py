@@ -1,10 +1,10 @@
 """Planner benchmark on a realistic map: the pybullet_data bunny (scaled to 0.9 m) seen from 3 views,
 rendered with open3d ray casting and fused into the default 3 cm ``VoxelMap``.
 
-Stages timed (ms): cold clustering of both voxel sets, warm clustering, MVEE fitting, scoring of all
-72 candidates x N=40 samples with exact clipping, the cold first plan (fresh planner), warm whole
-plans; plus the speed ratio and area agreement of the fast scorer against the rasterizing reference,
-measured in the same run. ``run`` returns rows; the ``mua-nbv bench`` CLI prints and stores them.
+Stages timed (ms): the map proxy (clustering both voxel sets + MVEE fitting) cold and warm, MVEE
+fitting alone, scoring of all 72 candidates x N=40 samples with exact clipping, the cold first plan
+(fresh planner), warm whole plans; plus the speed ratio and area agreement of the fast scorer against
+the rasterizing reference, measured in the same run. ``run`` returns rows; the ``mua-nbv bench`` CLI prints and stores them.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from planner.config import PlannerConfig
 from planner.ellipsoids import cluster_ellipsoids
 from planner.planner import Planner
 from planner.projection import project
-from planner.proxy import EllipsoidProxy, VoxelSets
+from planner.proxy import EllipsoidProxy, ProxyResult, VoxelSets
 from planner.raster import raster_areas
 from planner.score import _stack, expected_scores, relative_poses
 from planner.threads import single_threaded_blas
@@ -108,6 +108,14 @@ class _Timings:
         return row
 
 
+def _split_ms(fits: list[ProxyResult]) -> dict[str, float]:
+    """Median clustering and ellipsoid-fitting parts (wall ms) of proxy fits."""
+    return {
+        "clustering_p50_ms": float(np.median([f.clustering_ms for f in fits])),
+        "ellipsoids_p50_ms": float(np.median([f.ellipsoids_ms for f in fits])),
+    }
+
+
 def _time(fn: Callable[[], Any], n: int) -> _Timings:
     t = _Timings()
     for _ in range(n):
@@ -143,8 +151,9 @@ def _run(quick: bool) -> dict[str, Any]:
     ]
 
     # clustering: cold (no warm start) and warm (from the previous result on the same map)
-    cold_proxy = EllipsoidProxy(PlannerConfig(warm_start=False))
-    cold = _time(lambda: cold_proxy.fit(sets), max(2, reps // 3))
+    cold, cold_fits = _Timings(), []
+    for _ in range(max(2, reps // 3)):  # a fresh proxy each time: no warm start, no cached result
+        cold_fits.append(cold.call(lambda: EllipsoidProxy(cfg).fit(sets)))
     proxy = EllipsoidProxy(cfg)
     fitted = proxy.fit(sets)
     # warm re-fits on slightly changed maps (1% of each set dropped, a different 1% each time): an
@@ -158,9 +167,9 @@ def _run(quick: bool) -> dict[str, Any]:
         )
         for _ in range(reps)
     ]
-    warm_clust = _Timings()
+    warm_clust, warm_fits = _Timings(), []
     for p in perturbed:
-        warm_clust.call(lambda p=p: proxy.fit(p))  # type: ignore[misc]
+        warm_fits.append(warm_clust.call(lambda p=p: proxy.fit(p)))  # type: ignore[misc]
     fitted = proxy.fit(sets)
     notes.append(f"mixtures: k_frontier={fitted.k_frontier}, k_occupied={fitted.k_occupied}")
     n_ell = fitted.frontier.count + fitted.occupied.count
@@ -190,8 +199,8 @@ def _run(quick: bool) -> dict[str, Any]:
     ell, _ = _stack(fitted.frontier, fitted.occupied)
     clipped = float(project(relative_poses(T_wc, T_wo).reshape(-1, 4, 4), ell, cam).clipped.mean())
     rows = [
-        cold.row("clustering_cold"),
-        warm_clust.row("clustering_warm"),
+        cold.row("proxy_cold", **_split_ms(cold_fits)),
+        warm_clust.row("proxy_warm", **_split_ms(warm_fits)),
         mvee.row("ellipsoids", n_ellipsoids=n_ell),
         scoring.row("scoring", pairs=int(T_wc.shape[0] * cfg.n_samples * n_ell), clipped_fraction=clipped),
     ]

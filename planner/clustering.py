@@ -24,6 +24,10 @@ LOG_CLAMP = 200.0
 _LOG_2PI = float(np.log(2.0 * np.pi))
 _LLOYD_ITERS = 10
 
+#: Entries (flat 3x3 index) and factors of the quadratic features xx, yy, zz, xy, xz, yz.
+_QUAD_IDX = np.array([0, 4, 8, 1, 2, 5])
+_QUAD_FACTOR = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
+
 #: Mixture parameters (weights (k,), means (k, 3), covariances (k, 3, 3)).
 Params = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -63,21 +67,12 @@ def _log_weighted(FT: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.nda
     Component-major (k, n) layout: the reductions over components run along axis 0 of contiguous
     rows, which numpy vectorizes (reducing a short trailing axis is several times slower)."""
     P = np.linalg.inv(covs)
-    Pm = np.einsum("kij,kj->ki", P, means)
-    coef = np.stack(
-        [
-            P[:, 0, 0],
-            P[:, 1, 1],
-            P[:, 2, 2],
-            2 * P[:, 0, 1],
-            2 * P[:, 0, 2],
-            2 * P[:, 1, 2],
-            -2 * Pm[:, 0],
-            -2 * Pm[:, 1],
-            -2 * Pm[:, 2],
-            (Pm * means).sum(axis=1),
-        ],
-    )  # (10, k): the Mahalanobis distance as a linear function of the features
+    Pm = np.matmul(P, means[:, :, None])[:, :, 0]
+    # (10, k): the Mahalanobis distance as a linear function of the features
+    coef = np.empty((10, means.shape[0]))
+    coef[:6] = (P.reshape(-1, 9)[:, _QUAD_IDX] * _QUAD_FACTOR).T
+    coef[6:9] = -2.0 * Pm.T
+    coef[9] = (Pm * means).sum(axis=1)
     log_det = np.linalg.slogdet(covs)[1]
     const = np.log(w) - 0.5 * (3 * _LOG_2PI + log_det)
     return const[:, None] - 0.5 * np.maximum(coef.T @ FT, 0.0)

@@ -166,7 +166,7 @@ def interior_voxels(points: np.ndarray, labels: np.ndarray, voxel_m: float) -> n
 def _hull_vertices(points: np.ndarray) -> np.ndarray:
     """The convex-hull vertices of points (n, 3): the MVEE depends only on them, and Khachiyan's cost
     grows with the number of points (a cluster of 150 voxels has ~30 hull vertices)."""
-    if points.shape[0] <= 16:
+    if points.shape[0] <= 96:  # below this qhull costs more than the extra Khachiyan work
         return points
     try:
         return points[ConvexHull(points).vertices]

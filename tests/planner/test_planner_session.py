@@ -69,7 +69,15 @@ def test_session_rejects_a_non_rigid_camera_pose_without_touching_the_map() -> N
 def test_bench_quick_run_reports_every_stage() -> None:
     result = run(quick=True)
     stages = {row["stage"] for row in result["rows"]}
-    assert {"clustering_cold", "clustering_warm", "ellipsoids", "scoring", "plan_cold", "plan_warm"} <= stages
+    assert {
+        "proxy_cold",
+        "proxy_warm",
+        "ellipsoids",
+        "scoring",
+        "plan_cold",
+        "plan_warm",
+        "plan_warm_after_new_view",
+    } <= stages
     for row in result["rows"]:
         assert row["p50_ms"] > 0 and row["p99_ms"] >= row["p50_ms"] and row["n"] >= 1
     fast = next(r for r in result["rows"] if r["stage"] == "fast_projection")
