@@ -4,7 +4,8 @@ rendered with open3d ray casting and fused into the default 3 cm ``VoxelMap``.
 Stages timed (ms): the map proxy (clustering both voxel sets + MVEE fitting) cold and warm, MVEE
 fitting alone, scoring of all 72 candidates x N=40 samples with exact clipping, the cold first plan
 (fresh planner), warm whole plans; plus the speed ratio and area agreement of the fast scorer against
-the rasterizing reference, measured in the same run. ``run`` returns rows; the ``mua-nbv bench`` CLI prints and stores them.
+the rasterizing reference, measured in the same run. ``run`` returns rows; the ``mua-nbv bench`` CLI
+prints and stores them.
 """
 
 from __future__ import annotations
