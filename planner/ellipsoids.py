@@ -97,7 +97,10 @@ def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, n
         F[c, : s.shape[0]] = q[:, [a for a, _ in _PAIRS4]] * q[:, [b for _, b in _PAIRS4]]
         proj = local @ _CORE_DIRS.T
         core = np.unique(np.concatenate([proj.argmin(axis=0), proj.argmax(axis=0)]))
-        u[c, core] = 1.0 / core.size
+        # most weight on the core set, a little spread over all points: the start must be full rank
+        # even when the core points are (nearly) coplanar
+        u[c, : s.shape[0]] = 0.1 / s.shape[0]
+        u[c, core] += 0.9 / core.size
     live = np.arange(C)
     for _ in range(_MAX_ITER):
         Fl, ul = F[live], u[live]
