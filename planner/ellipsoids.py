@@ -16,10 +16,13 @@ S = A^-1 (the scorer projects S, the raster reference tests A).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
+
+log = logging.getLogger(__name__)
 
 _D = 3
 _MAX_ITER = 5000
@@ -177,6 +180,18 @@ def _hull_vertices(points: np.ndarray) -> np.ndarray:
         return points
 
 
+def covariance_ellipsoids(sets: list[np.ndarray], voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Fallback enclosing ellipsoids: each set's covariance shape (plus the quantization variance) around
+    its mean, scaled to contain every point. Larger than the MVEE, never singular."""
+    centers = np.stack([s.mean(axis=0) for s in sets])
+    A = np.empty((len(sets), 3, 3))
+    for c, s in enumerate(sets):
+        d = s - centers[c]
+        P = np.linalg.inv(d.T @ d / s.shape[0] + voxel_m**2 / 12.0 * np.eye(3))
+        A[c] = P / max(float(np.einsum("pi,ij,pj->p", d, P, d).max()), 1e-12)
+    return centers, A
+
+
 def floor_axes(A: np.ndarray, min_semi_axis_m: float) -> np.ndarray:
     """A (E, 3, 3) with every semi-axis length raised to at least ``min_semi_axis_m``."""
     lam, vec = np.linalg.eigh(A)
@@ -193,6 +208,13 @@ def cluster_ellipsoids(
     keep = ~interior_voxels(points, labels, voxel_m)
     kept_points, kept_labels = points[keep], labels[keep]
     sets = [_hull_vertices(thicken(kept_points[kept_labels == j], voxel_m)) for j in np.unique(labels)]
-    centers, A = mvee_batch(sets, tol)
+    try:
+        centers, A = mvee_batch(sets, tol)
+        ok = bool(np.all(np.isfinite(A)) and np.all(np.linalg.eigvalsh(A) > 0))
+    except np.linalg.LinAlgError:
+        ok = False
+    if not ok:  # numerically singular iterate (not seen in tests): never fail a plan over it
+        log.warning("MVEE failed on %d clusters; using covariance-shaped enclosing ellipsoids", len(sets))
+        centers, A = covariance_ellipsoids(sets, voxel_m)
     A = floor_axes(A, 0.5 * voxel_m)
     return Ellipsoids(centers, A, np.linalg.inv(A))

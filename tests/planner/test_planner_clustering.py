@@ -151,3 +151,15 @@ def test_the_map_proxy_encloses_every_voxel_of_each_set_in_its_own_ellipsoids() 
         for e, j in enumerate(np.unique(labels)):
             d = pts[labels == j] - ell.centers[e]
             assert np.einsum("pi,ij,pj->p", d, ell.shape[e], d).max() <= 1.0 + 1e-9
+
+
+def test_the_covariance_fallback_encloses_its_points() -> None:
+    from planner.ellipsoids import covariance_ellipsoids
+
+    rng = np.random.default_rng(3)
+    sets = [rng.standard_normal((n, 3)) * 0.05 for n in (1, 5, 40)]
+    centers, A = covariance_ellipsoids(sets, RES)
+    for c, s in enumerate(sets):
+        d = s - centers[c]
+        assert np.einsum("pi,ij,pj->p", d, A[c], d).max() <= 1.0 + 1e-9
+        assert np.all(np.linalg.eigvalsh(A[c]) > 0)
