@@ -54,7 +54,7 @@ class _Episode:
     publisher: Any
     subscriber: Any
     beliefs: queue.Queue[Any] = field(default_factory=queue.Queue)
-    measurements: list[bytes] = field(default_factory=list)
+    measurements: list[tuple[float, bytes]] = field(default_factory=list)  # (t_s, payload)
     generation: int = 0
     last: Belief | None = None
     seq: int = 0
@@ -68,8 +68,8 @@ class ZenohEstimatorPort:
         session: zenoh.Session,
         keys: Keys,
         target_id: str = "target0",
-        *,
         timeout_s: float = 5.0,
+        *,
         match_timeout_s: float = 10.0,
         sigma_m: float | None = None,
     ) -> None:
@@ -114,53 +114,36 @@ class ZenohEstimatorPort:
             seq=ep.seq,
             frame="world",
         )
-        ep.seq += 1
         payload = encode_position(msg)
-        ep.measurements.append(payload)
+        ep.seq += 1
+        ep.measurements.append((float(t_s), payload))
         if not self.presence.alive:
             return self._fallback(ep, t_s, "estimator lost")
         if ep.generation != self.presence.generation:
-            # A (re)started estimator: resend the whole episode so it rebuilds the track.
-            log.warning(
-                "estimator (re)appeared: resending %d measurements of %s", len(ep.measurements), ep.target_id
-            )
-            ep.generation = self.presence.generation
-            to_send = list(ep.measurements)
-        else:
-            to_send = [payload]
-        if not wait_matched(ep.publisher, self.match_timeout_s):
-            raise EstimatorTimeoutError(
-                f"no estimator subscribes to {self.keys.position(ep.target_id)} "
-                f"after {self.match_timeout_s:.1f} s"
-            )
-        for p in to_send:
-            ep.publisher.put(p)
-        belief = self._wait_belief(ep, float(t_s))
-        if belief is None:
+            belief = self._resync(ep)  # sends this measurement too
+            if belief is not None:
+                return belief
             if not self.presence.alive:
-                return self._fallback(ep, t_s, "estimator lost while waiting")
-            raise EstimatorTimeoutError(
-                f"no belief for target {ep.target_id} at t={t_s!r} within {self.timeout_s:.1f} s "
-                f"(estimator alive but silent)"
-            )
-        ep.last = belief
-        return belief
+                return self._fallback(ep, t_s, "estimator lost while resending")
+            raise EstimatorTimeoutError(f"no belief for target {ep.target_id} at t={t_s!r} after resending")
+        return self._send(ep, [payload], float(t_s))
 
     def belief_at(self, t_s: float) -> Belief:
         from bridge.codecs import decode_belief_single
 
         ep = self._episode()
-        reason = "no reply"
+        reason = "estimator lost"
         if self.presence.alive:
+            if ep.generation != self.presence.generation and ep.measurements:
+                self._resync(ep)
+            reason = "no reply"
             selector = f"{self.keys.belief_at(ep.target_id)}?t={float(t_s)!r}"
             for reply in self.session.get(selector, timeout=self.timeout_s):
                 if reply.ok is not None:
                     return decode_belief_single(reply.ok.payload.to_bytes())
                 if reply.err is not None:
                     reason = error_text(reply.err.payload.to_bytes())
-        else:
-            reason = "estimator lost"
-        if ep.last is not None and not self.presence.alive:
+        if ep.last is not None and t_s >= ep.last.t:
             return self._fallback(ep, t_s, reason)
         raise EstimatorTimeoutError(f"belief of {ep.target_id} at t={t_s!r} unavailable: {reason}")
 
@@ -173,6 +156,46 @@ class ZenohEstimatorPort:
         if self._ep is None:
             raise BridgeError("estimator port is closed")
         return self._ep
+
+    def _send(self, ep: _Episode, payloads: list[bytes], t_s: float) -> Belief:
+        """Publish measurements and wait for the belief with ``t == t_s``."""
+        if not wait_matched(ep.publisher, self.match_timeout_s):
+            raise EstimatorTimeoutError(
+                f"no estimator subscribes to {self.keys.position(ep.target_id)} "
+                f"after {self.match_timeout_s:.1f} s"
+            )
+        for p in payloads:
+            ep.publisher.put(p)
+        belief = self._wait_belief(ep, t_s)
+        if belief is None:
+            if not self.presence.alive:
+                return self._fallback(ep, t_s, "estimator lost while waiting")
+            raise EstimatorTimeoutError(
+                f"no belief for target {ep.target_id} at t={t_s!r} within {self.timeout_s:.1f} s "
+                f"(estimator alive but silent)"
+            )
+        ep.last = belief
+        return belief
+
+    def _resync(self, ep: _Episode) -> Belief | None:
+        """A (re)started estimator: send every measurement of the episode so it rebuilds the track.
+
+        Returns the belief of the last one, or None if none came (an estimator that already had
+        them rejects them all as out of order)."""
+        log.warning(
+            "estimator (re)appeared: sending the %d measurements of %s again",
+            len(ep.measurements),
+            ep.target_id,
+        )
+        ep.generation = self.presence.generation
+        if not wait_matched(ep.publisher, self.match_timeout_s):
+            return None
+        for _, p in ep.measurements:
+            ep.publisher.put(p)
+        belief = self._wait_belief(ep, ep.measurements[-1][0])
+        if belief is not None:
+            ep.last = belief
+        return belief
 
     def _wait_belief(self, ep: _Episode, t_s: float) -> Belief | None:
         from bridge.codecs import decode_belief
@@ -231,9 +254,9 @@ class ZenohPlannerPort:
         session: zenoh.Session,
         keys: Keys,
         robot_id: str = "robot0",
-        *,
         timeout_s: float = 10.0,
         retries: int = 3,
+        *,
         retry_backoff_s: float = 0.5,
         match_timeout_s: float = 10.0,
     ) -> None:

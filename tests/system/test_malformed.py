@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import zenoh
 from system_payloads import bad_belief_payloads, bad_depth_payloads, bad_plan_payloads, synthetic_frame
 
 from bridge import codecs
@@ -34,8 +35,10 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(
     rng = np.random.default_rng(7)
 
     # Depth and belief: published samples (fire and forget); the status counters show what arrived.
-    depth_pub = session.declare_publisher(keys.depth("fuzz"))
-    belief_pub = session.declare_publisher(keys.belief("fuzz"))
+    # BLOCK: a flood from one publisher must reach the planner whole (the default drops on a full queue).
+    block = zenoh.CongestionControl.BLOCK
+    depth_pub = session.declare_publisher(keys.depth("fuzz"), congestion_control=block)
+    belief_pub = session.declare_publisher(keys.belief("fuzz"), congestion_control=block)
     for _ in range(50):  # publishers match the planner's wildcard subscribers before the flood
         if depth_pub.matching_status.matching and belief_pub.matching_status.matching:
             break

@@ -8,8 +8,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from system_netns import NetnsLan, netns_unavailable_reason
 from system_stack import FAST_CONFIG, first_difference, in_process_run, network_log, read_run
+
+from bridge.procs import NetnsLan, netns_unavailable_reason
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 
