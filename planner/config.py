@@ -84,6 +84,7 @@ class PlannerConfig:
             "k_min_occupied": (self.k_min_occupied, 1),
             "em_max_iter": (self.em_max_iter, 1),
             "max_cluster_points": (self.max_cluster_points, 16),
+            "seed": (self.seed, 0),
         }
         for name, (value, lowest) in ints.items():
             if isinstance(value, bool) or not isinstance(value, int) or value < lowest:

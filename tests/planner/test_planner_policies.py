@@ -188,6 +188,9 @@ def test_config_validates_and_loads_from_toml_tables() -> None:
         {"r_off_m": -1.0},
         {"policy": "greedy"},
         {"reg_covar_m2": -1.0},
+        {"seed": -1},
+        {"n_samples": 2.5},
+        {"mvee_tol": 0.0},
     ):
         with pytest.raises(ConfigError) as info:
             PlannerConfig(**bad)  # type: ignore[arg-type]
