@@ -42,6 +42,8 @@ services:
     <<: *service
     depends_on: [estimator, planner]
     user: "${MUA_UID:-1000}:${MUA_GID:-1000}"
+    environment:
+      HOME: /tmp            # ground-truth cache (~/.cache/mua-nbv) writable for any MUA_UID
     volumes:
       - ../reports:/reports
     command:
