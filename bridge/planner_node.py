@@ -20,6 +20,7 @@ the node returns to normal by itself.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -62,6 +63,27 @@ class PlannerNodeConfig:
     max_robots: int = 4  # sessions kept (least recently used dropped first)
     max_pending_frames: int = 64
     status_period_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        from bridge.errors import SettingsError
+        from bridge.keys import check_id
+
+        if self.target_id is not None:
+            check_id(self.target_id, "planner_node.target_id", allow_wildcard=False)
+        for name in (
+            "belief_query_timeout_s",
+            "belief_retry_s",
+            "frame_wait_s",
+            "plan_frames_wait_s",
+            "status_period_s",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise SettingsError(f"{name}: expected a number > 0, got {value!r}")
+        for name in ("max_robots", "max_pending_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise SettingsError(f"{name}: expected an integer >= 1, got {value!r}")
 
 
 @dataclass
