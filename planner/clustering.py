@@ -8,10 +8,11 @@ every covariance, mean log-likelihood tolerance) several times faster. Details t
   collapse onto single voxel planes and BIC swings between seeds.
 * Log-responsibilities are clamped at ``-LOG_CLAMP`` before ``exp`` (tiny responsibilities do not
   matter, and ``exp`` of huge negative numbers is very slow).
-* k is searched coarse-to-fine (a geometric grid, then bisection around the best), or, warm, from the
-  previous plan's mixture by merging / splitting one component while BIC improves. BIC differences
-  below ``tie_tol`` are ties and go to the smaller k. Every fit of a given k is seeded by ``(seed, k)``,
-  so the answer does not depend on the order in which k values are tried.
+* k is searched coarse-to-fine (a geometric grid, then bisection around the best), or, warm, starting
+  from the previous plan's mixture; both end with a local refinement that merges / splits one
+  component of the chosen mixture while that moves the choice. BIC differences below ``tie_tol`` are
+  ties and go to the smaller k. Cold fits of a given k are seeded by ``(seed, k)``, so the answer
+  does not depend on the order in which k values are tried.
 """
 
 from __future__ import annotations
