@@ -63,6 +63,7 @@ class PlannerNodeConfig:
     max_robots: int = 4  # sessions kept (least recently used dropped first)
     max_pending_frames: int = 64
     status_period_s: float = 1.0
+    startup_wait_s: float = 3.0  # wait this long for the estimator's token before announcing ours
 
     def __post_init__(self) -> None:
         from bridge.errors import SettingsError
@@ -76,6 +77,7 @@ class PlannerNodeConfig:
             "frame_wait_s",
             "plan_frames_wait_s",
             "status_period_s",
+            "startup_wait_s",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -137,6 +139,7 @@ class PlannerNode:
                 ),
             ]
             queryable = session.declare_queryable(k.plan("*"), lambda q: put(_Event("plan", q)))
+            self._await_estimator(stop_event)
             token = session.liveliness().declare_token(k.alive("planner", self.node_id))
             status_pub = session.declare_publisher(k.status("planner", self.node_id))
             log.info("planner %s up (prefix %s)", self.node_id, self.settings.prefix)
@@ -166,6 +169,25 @@ class PlannerNode:
                     s.undeclare()
                 self._session = None
         log.info("planner %s stopped: %s", self.node_id, self.counters.as_dict())
+
+    def _await_estimator(self, stop_event: threading.Event) -> None:
+        """Before announcing ourselves, give the estimator's token ``startup_wait_s`` to arrive.
+
+        Otherwise a simulator that sees both tokens could send its first plan before this node has
+        heard of the estimator, and get a needlessly degraded plan. Without an estimator the node
+        still starts (and plans degraded until one appears)."""
+        deadline = time.monotonic() + self.cfg.startup_wait_s
+        while not self.estimator_alive and not stop_event.is_set() and time.monotonic() < deadline:
+            try:
+                self._dispatch(self._events.get(timeout=0.05))
+            except queue.Empty:
+                pass
+        if not self.estimator_alive:
+            log.warning(
+                "planner %s: no estimator after %.1f s; starting anyway (plans degraded until one appears)",
+                self.node_id,
+                self.cfg.startup_wait_s,
+            )
 
     def status_json(self) -> bytes:
         """Status payload: counters, estimator liveliness, robots with their frame counts."""
