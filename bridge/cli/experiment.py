@@ -20,9 +20,12 @@ DESCRIPTION = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", required=True, help="experiment preset name (see the description)")
+    p.add_argument("--preset", required=True, help="experiment preset name (see above)")
     p.add_argument(
-        "--seeds", type=int, default=None, help="seeds per setting and method (default: the preset's)"
+        "--seeds",
+        type=int,
+        default=None,
+        help="seeds per setting and method (default: %(default)s = the preset's)",
     )
     p.add_argument("--iterations", type=int, default=None, help="planning iterations per episode")
     p.add_argument(
@@ -31,10 +34,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--trajectory",
         default=None,
-        help="cv_random, circle, figure8, line, wiggle or s_curve (default: the preset's)",
+        help="cv_random, circle, figure8, line, wiggle or s_curve (default: %(default)s = the preset's)",
     )
-    p.add_argument("--methods", default=None, help="comma-separated methods (default: the preset's)")
-    p.add_argument("--out", type=Path, default=None, help="report folder (default: reports/<preset>)")
+    p.add_argument(
+        "--methods", default=None, help="comma-separated methods (default: %(default)s = the preset's)"
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="report folder (default: %(default)s = reports/<preset>)"
+    )
     p.add_argument("--config", type=Path, default=None, help="TOML file overriding the preset's base config")
     p.add_argument("--workers", type=int, default=2, help="worker processes (1: run in this process)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
