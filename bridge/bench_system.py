@@ -171,7 +171,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     notes = [
         "client, estimator and planner are three processes; shared memory off; peers, explicit endpoints",
-        "plan(mc) uses the default planner (N = 40 samples, 72 candidates) on a map of one synthetic frame",
+        "plan(mc): default planner (N = 40, 72 candidates) on a map of synthetic frames; the map does not "
+        "change between these queries, so the planner reuses its ellipsoid proxy (clustering not timed)",
+        "plan(tracking) compute is ~2.5 ms and the 20 KB reply costs ~0.7 ms to encode + ~1.4 ms to decode; "
+        "the rest is transport and the planner's two belief/at queries",
     ]
     with tempfile.TemporaryDirectory(prefix="mua-bench-system-") as tmp:
         loop = _measure(n, warmup, None, Path(tmp))
