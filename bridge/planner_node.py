@@ -163,6 +163,13 @@ class PlannerNode:
                 for p in self._pending_plans:
                     self._reply_error(p.query, "planner shutting down")
                 self._pending_plans.clear()
+                while True:
+                    try:
+                        ev = self._events.get_nowait()
+                    except queue.Empty:
+                        break
+                    if ev.kind == "plan":
+                        self._reply_error(ev.item, "planner shutting down")
                 token.undeclare()
                 queryable.undeclare()
                 for s in subs:
