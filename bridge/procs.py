@@ -284,6 +284,10 @@ class NetnsLan:
                 _ip("netns", "del", ns, check=False)
         self._made.clear()
 
+    def set_link(self, i: int, up: bool) -> None:
+        """Bring host ``i``'s LAN interface up or down (a dead link: no FIN, no RST reaches anyone)."""
+        _ip("link", "set", "eth0", "up" if up else "down", netns=self.hosts[i])
+
     def run_in(
         self, i: int, argv: Sequence[str], timeout_s: float = 30.0
     ) -> subprocess.CompletedProcess[str]:
