@@ -9,8 +9,12 @@ floats on the wire). What only a network has is handled here:
   clear error). While the estimator is lost (liveliness) it answers from the last belief predicted to
   ``t`` and logs it; when an estimator (re)appears, every measurement of the episode is sent again in
   order, so a restarted estimator rebuilds the track;
-- ``plan`` queries with a timeout and retries, and raises ``PlanTimeoutError`` after the last one. When
-  a planner (re)appears, the episode's frames are sent again so a restarted planner rebuilds its map.
+- ``plan`` queries with a timeout and retries, and raises ``PlanTimeoutError`` after the last one; a
+  refusal by the planner (``PlanRemoteError``) is raised at once. When a planner (re)appears, the
+  episode's frames are sent again: the ones the estimator can still place in the object frame (at its
+  latest time) are fused, older ones are dropped by the planner (counted), so a restarted planner's map
+  starts again from the most recent frame. The plan query's attachment ``frames=<n>`` (frames sent
+  this episode) lets the planner fuse all of them before it plans.
 """
 
 from __future__ import annotations
