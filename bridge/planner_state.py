@@ -1,4 +1,5 @@
-"""State the planner service keeps between inputs: the belief stream, waiting frames and plans.
+"""The planner service's configuration and the state it keeps between inputs: the belief stream,
+waiting frames and plans.
 
 Plain data and pure helpers (no session, no threads); ``bridge.planner_node`` drives them from its loop.
 """
@@ -6,6 +7,7 @@ Plain data and pure helpers (no session, no threads); ``bridge.planner_node`` dr
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -106,3 +108,40 @@ def mark_degraded(result: PlanResult, reason: str) -> PlanResult:
     if "degraded_reason" in names:
         changes["degraded_reason"] = reason
     return dataclasses.replace(result, **changes)
+
+
+@dataclass(frozen=True)
+class PlannerNodeConfig:
+    """Service behaviour (middleware timing), apart from the map and planner algorithm parameters."""
+
+    target_id: str | None = None  # None: the target id equals the robot id (the episode id)
+    belief_query_timeout_s: float = 1.0
+    belief_retry_s: float = 0.5  # a frame with no belief at all asks again this often ...
+    frame_wait_s: float = 5.0  # ... and is dropped after this long
+    plan_frames_wait_s: float = 3.0  # how long a plan waits for announced frames
+    max_robots: int = 4  # sessions kept (least recently used dropped first)
+    max_pending_frames: int = 64
+    status_period_s: float = 1.0
+    startup_wait_s: float = 3.0  # wait this long for the estimator's token before announcing ours
+
+    def __post_init__(self) -> None:
+        from bridge.errors import SettingsError
+        from bridge.keys import check_id
+
+        if self.target_id is not None:
+            check_id(self.target_id, "planner_node.target_id", allow_wildcard=False)
+        for name in (
+            "belief_query_timeout_s",
+            "belief_retry_s",
+            "frame_wait_s",
+            "plan_frames_wait_s",
+            "status_period_s",
+            "startup_wait_s",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise SettingsError(f"{name}: expected a number > 0, got {value!r}")
+        for name in ("max_robots", "max_pending_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise SettingsError(f"{name}: expected an integer >= 1, got {value!r}")
