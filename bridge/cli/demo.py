@@ -26,6 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="loopback address the services listen on")
     parser.add_argument("--timeout-s", type=float, default=110.0, help="give up after this long")
     parser.add_argument("--prefix", default="mua", help="key-expression prefix")
+    parser.add_argument(
+        "--step-period-s",
+        type=float,
+        default=0.0,
+        help="minimum wall time per planning step, to watch the loop in robot time (0: as fast as possible)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         config_path=Path(args.config) if args.config else None,
         verbose=args.verbose,
         prefix=args.prefix,
+        extra_sim_args=("--step-period-s", repr(args.step_period_s)) if args.step_period_s > 0 else (),
     )
     print(
         f"mua-nbv demo: estimator, planner and simulator over Zenoh on {args.host}; report in {args.out}",

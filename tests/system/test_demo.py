@@ -44,7 +44,9 @@ def test_demo_writes_the_report_and_matches_the_in_process_episode(tmp_path: Pat
 
 def test_demo_stops_every_process_on_ctrl_c(tmp_path: Path, prefix: str) -> None:
     out = tmp_path / "demo"
-    proc = subprocess.Popen(_demo(out, prefix), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Paced at 1 s per step, so the interrupt surely lands mid-episode however fast planning is.
+    cmd = _demo(out, prefix, "--step-period-s", "1.0")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert proc.stdout is not None
         deadline = time.monotonic() + 60
