@@ -36,10 +36,10 @@ from bridge.planner_state import (
     PendingPlan,
     PlannerNodeConfig,
     RobotState,
-    error_text,
     mark_degraded,
     parse_frames_attachment,
 )
+from bridge.presence import error_text
 
 if TYPE_CHECKING:
     import zenoh

@@ -91,16 +91,6 @@ def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:
     return int(value)
 
 
-def error_text(payload: bytes) -> str:
-    """The reason of an error reply (``bridge.codecs.decode_error``), or its raw text."""
-    from bridge.codecs import decode_error
-
-    try:
-        return decode_error(payload)[:200]
-    except CodecError:
-        return payload.decode("utf-8", "replace")[:200]
-
-
 def mark_degraded(result: PlanResult, reason: str) -> PlanResult:
     """The same result flagged ``degraded`` with ``reason`` (fields as the planner defines them)."""
     names = {f.name for f in dataclasses.fields(result)}
