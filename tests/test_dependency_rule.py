@@ -22,7 +22,9 @@ FORBIDDEN = {
 
 def _modules_loaded_by(package: str) -> set[str]:
     names = [package] + [
-        f"{package}.{m.name}" for m in pkgutil.walk_packages([str(ROOT / package)]) if not m.name.startswith("_")
+        f"{package}.{m.name}"
+        for m in pkgutil.walk_packages([str(ROOT / package)])
+        if not m.name.startswith("_")
     ]
     code = (
         "import importlib, json, sys\n"

@@ -34,7 +34,9 @@ TARGETS: dict[str, str] = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", choices=[*TARGETS, "all"], help="what to measure")
-    p.add_argument("--quick", action="store_true", help="a few iterations only (a smoke run, not a measurement)")
+    p.add_argument(
+        "--quick", action="store_true", help="a few iterations only (a smoke run, not a measurement)"
+    )
     p.add_argument("--out", type=Path, default=None, help="folder for one JSON file per target")
 
 
@@ -50,8 +52,11 @@ def machine_info() -> dict[str, Any]:
         pass
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     return {
-        "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-        "platform": platform.platform(), "loadavg_1m": round(load[0], 2),
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "loadavg_1m": round(load[0], 2),
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
 
@@ -79,7 +84,9 @@ def _fmt(v: Any) -> str:
 def run(args: argparse.Namespace) -> int:
     names = list(TARGETS) if args.target == "all" else [args.target]
     info = machine_info()
-    print(f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}")
+    print(
+        f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}"
+    )
     status = 0
     for name in names:
         try:
