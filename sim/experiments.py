@@ -25,6 +25,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
+from sim.config import ConfigFileError
 from sim.errors import SimConfigError
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict
 
@@ -166,6 +167,61 @@ def _merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
     for k, v in b.items():
         out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
     return out
+
+
+def customize(exp: ExperimentConfig, table: Mapping[str, Any]) -> ExperimentConfig:
+    """``exp`` with a TOML ``[experiment]`` table applied: ``methods`` (list), ``seeds`` (int),
+    ``description`` (str) and ``settings`` (array of tables ``{label, overrides}``) replace the preset's.
+
+    Example::
+
+        [experiment]
+        methods = ["mc40", "tracking"]
+        seeds = 5
+        [[experiment.settings]]
+        label = "duck"
+        overrides = { sim = { target = "duck" } }
+    """
+    known = {"methods", "seeds", "description", "settings"}
+    for key in table:
+        if key not in known:
+            raise ConfigFileError(f"experiment.{key}: unknown key (known: {', '.join(sorted(known))})")
+    changes: dict[str, Any] = {"name": f"{exp.name}+custom", "paper": {}}
+    if "methods" in table:
+        methods = table["methods"]
+        if not isinstance(methods, list) or not methods or not all(isinstance(m, str) for m in methods):
+            raise ConfigFileError(f"experiment.methods: expected a non-empty list of names, got {methods!r}")
+        for m in methods:
+            method_overrides(m)
+        changes["methods"] = tuple(methods)
+    if "seeds" in table:
+        seeds = table["seeds"]
+        if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+            raise ConfigFileError(f"experiment.seeds: expected an integer >= 1, got {seeds!r}")
+        changes["seeds"] = seeds
+    if "description" in table:
+        changes["description"] = str(table["description"])
+    if "settings" in table:
+        items = table["settings"]
+        if not isinstance(items, list) or not items:
+            raise ConfigFileError("experiment.settings: expected a non-empty array of tables")
+        settings = []
+        for i, item in enumerate(items):
+            where = f"experiment.settings[{i}]"
+            if (
+                not isinstance(item, Mapping)
+                or not isinstance(item.get("label"), str)
+                or set(item) - {"label", "overrides"}
+            ):
+                raise ConfigFileError(
+                    f"{where}: expected a table with 'label' (string) and optional 'overrides'"
+                )
+            overrides = item.get("overrides", {})
+            if not isinstance(overrides, Mapping):
+                raise ConfigFileError(f"{where}.overrides: expected a table")
+            settings.append(Setting(item["label"], dict(overrides)))
+        changes["settings"] = tuple(settings)
+    return dataclasses.replace(exp, **changes)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out", type=Path, default=None, help="report folder (default: %(default)s = reports/<preset>)"
     )
-    p.add_argument("--config", type=Path, default=None, help="TOML file overriding the preset's base config")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML file overriding the preset's base config; an [experiment] table (methods, seeds, "
+        "settings = [{label, overrides}]) replaces the preset's grid",
+    )
     p.add_argument("--workers", type=int, default=2, help="worker processes (1: run in this process)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -50,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from sim.config import ConfigFileError, load_toml
     from sim.errors import SimError
-    from sim.experiments import PRESETS, FailedRun, base_config, plan_runs, run_experiment
+    from sim.experiments import PRESETS, FailedRun, base_config, customize, plan_runs, run_experiment
     from sim.report import write_report
 
     exp = PRESETS.get(args.preset)
@@ -62,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         user = load_toml(args.config) if args.config else {}
+        if "experiment" in user:  # a custom grid over the preset (see sim.experiments.customize)
+            exp = customize(exp, user.pop("experiment"))
         flags: dict[str, dict[str, object]] = {}
         if args.iterations is not None:
             flags.setdefault("episode", {})["iterations"] = args.iterations

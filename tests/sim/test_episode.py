@@ -137,3 +137,27 @@ def test_presets_expand_to_the_paper_grids() -> None:
     assert method_overrides("mc20") == {"policy": "mc", "n_samples": 20}
     with pytest.raises(ValueError, match="unknown method"):
         method_overrides("greedy")
+
+
+def test_an_experiment_table_replaces_the_preset_grid() -> None:
+    from sim.experiments import customize
+
+    table = tomllib.loads(
+        '[experiment]\nmethods = ["mc20", "tracking"]\nseeds = 2\n'
+        '[[experiment.settings]]\nlabel = "duck"\noverrides = { sim = { target = "duck" } }\n'
+        '[[experiment.settings]]\nlabel = "teddy"\noverrides = { sim = { target = "teddy" } }\n'
+    )["experiment"]
+    exp = customize(PRESETS["smoke"], table)
+    runs = plan_runs(exp, base_config(exp))
+    assert [(r.setting, r.method, r.seed) for r in runs][:3] == [
+        ("duck", "mc20", 0),
+        ("duck", "mc20", 1),
+        ("duck", "tracking", 0),
+    ]
+    assert len(runs) == 8 and {r.config["sim"]["target"] for r in runs} == {"duck", "teddy"}
+    with pytest.raises(ConfigFileError, match=r"experiment\.nope: unknown key"):
+        customize(PRESETS["smoke"], {"nope": 1})
+    with pytest.raises(ValueError, match="unknown method 'greedy'"):
+        customize(PRESETS["smoke"], {"methods": ["greedy"]})
+    with pytest.raises(ConfigFileError, match=r"experiment\.settings\[0\]"):
+        customize(PRESETS["smoke"], {"settings": [{"overrides": {}}]})
