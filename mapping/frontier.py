@@ -8,6 +8,13 @@ Two rules:
   voxel and at least one occupied voxel, i.e. unknown space at the rim of an observed surface.
 
 Voxels outside the grid count as unknown, so the grid border never creates frontier by itself.
+
+Measured (issue 3): ``"boundary"`` gives the higher completeness, so it is the default. Closed loop,
+bunny, ``cv_random`` with q_c = 0.010, sigma = 0.10 m, 10 seeds, final Comp (true object frame),
+mean ± std: mc40 69.2 ± 5.5 % (boundary) vs 58.9 ± 7.0 % (free_occupied); mean policy 66.0 ± 5.0 %
+vs 59.9 ± 7.4 %. The narrow rule leaves only a few dozen frontier voxels on the bunny, so the score
+is dominated by the occupied penalty and the planner stops seeking new surface. Reproduce with
+``mua-nbv experiment --preset paper-process-noise --config configs/frontier-rule.toml``.
 """
 
 from __future__ import annotations
