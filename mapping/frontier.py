@@ -12,8 +12,10 @@ Voxels outside the grid count as unknown, so the grid border never creates front
 Measured (issue 3): ``"boundary"`` gives the higher completeness, so it is the default. Closed loop,
 bunny, ``cv_random`` with q_c = 0.010, sigma = 0.10 m, 10 seeds, final Comp (true object frame),
 mean ± std: mc40 69.2 ± 5.5 % (boundary) vs 58.9 ± 7.0 % (free_occupied); mean policy 66.0 ± 5.0 %
-vs 59.9 ± 7.4 %. The narrow rule leaves only a few dozen frontier voxels on the bunny, so the score
-is dominated by the occupied penalty and the planner stops seeking new surface. Reproduce with
+vs 59.9 ± 7.4 %. After one episode (seed 0) the narrow rule leaves 68 frontier voxels against 2,417
+occupied ones, so the score is dominated by the occupied penalty and stops seeking new surface; the
+boundary rule keeps 1,890, of which 1,576 lie above z = 0.95 m, out of sight of a level camera at
+0.3 m (they bias all candidates alike and do no harm to the ranking). Reproduce with
 ``mua-nbv experiment --preset paper-process-noise --config configs/frontier-rule.toml``.
 """
 
