@@ -15,7 +15,7 @@ mean ± std: mc40 69.2 ± 5.5 % (boundary) vs 58.9 ± 7.0 % (free_occupied); mea
 vs 59.9 ± 7.4 %. After one episode (seed 0) the narrow rule leaves 68 frontier voxels against 2,417
 occupied ones, so the score is dominated by the occupied penalty and stops seeking new surface; the
 boundary rule keeps 1,890, of which 1,576 lie above z = 0.95 m, out of sight of a level camera at
-0.3 m (they bias all candidates alike and do no harm to the ranking). Reproduce with
+0.3 m (the rule still wins in closed loop with them counted). Reproduce with
 ``mua-nbv experiment --preset paper-process-noise --config configs/frontier-rule.toml``.
 """
 
