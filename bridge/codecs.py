@@ -355,7 +355,8 @@ def decode_depth(payload: Any, *, max_bytes: int = MAX_DEPTH_BYTES) -> DepthFram
         raise CodecError("bad_value", "K is not a pinhole intrinsic matrix")
     R = T[:3, :3]
     if (
-        np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])) > 1e-6
+        np.max(np.abs(R)) > 1.0 + 1e-6  # a rotation's entries are within [-1, 1]; also keeps R @ R.T finite
+        or np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])) > 1e-6
         or np.max(np.abs(R @ R.T - np.eye(3))) > 1e-6
         or np.linalg.det(R) < 0
         or np.max(np.abs(T[:3, 3])) > MAX_ABS_COORD_M
