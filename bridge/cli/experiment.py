@@ -53,6 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+#: Tables of a shared config file that belong to the services, not to the experiment (ignored here;
+#: any other unknown table is still an error naming the key).
+SERVICE_TABLES = ("planner_node", "zenoh")
+
+
 def run(args: argparse.Namespace) -> int:
     from sim.config import ConfigFileError, load_toml
     from sim.errors import SimError
@@ -70,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
         user = load_toml(args.config) if args.config else {}
         if "experiment" in user:  # a custom grid over the preset (see sim.experiments.customize)
             exp = customize(exp, user.pop("experiment"))
+        for table in SERVICE_TABLES:  # one file configures every command: other services' tables
+            user.pop(table, None)
         flags: dict[str, dict[str, object]] = {}
         if args.iterations is not None:
             flags.setdefault("episode", {})["iterations"] = args.iterations
