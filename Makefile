@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml constraints.txt scripts/setup-system.sh
 
 setup: $(STAMP)
 
-# pytest exits 5 when it collects nothing, which fails this target (never a silent pass).
+# pytest exits 5 when it collects nothing: that fails this target with a clear line (never a silent pass).
 test: setup
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	@$(BIN)/python -m pytest -q -p no:cacheprovider $(PYTEST_ARGS); rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: failing"; fi; exit $$rc
 
 demo: setup
 	$(BIN)/mua-nbv demo --out $(OUT)
