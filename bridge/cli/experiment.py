@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.config import ConfigFileError, load_toml
     from sim.errors import SimError
     from sim.experiments import PRESETS, FailedRun, base_config, customize, plan_runs, run_experiment
+    from sim.meshes import resolve_target
     from sim.report import write_report
 
     exp = PRESETS.get(args.preset)
@@ -89,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         base = base_config(exp, user)
         methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
         runs = plan_runs(exp, base, seeds=args.seeds, methods=methods)
+        for target in sorted({str(r.config["sim"]["target"]) for r in runs}):
+            resolve_target(target)  # a bad --object is one line now, not a failure in every run
         out = args.out or Path("reports") / exp.name
         print(f"{exp.name}: {len(runs)} runs on {args.workers} worker(s) -> {out}", file=sys.stderr)
         outcomes = run_experiment(runs, workers=args.workers, progress=not args.no_progress)
