@@ -97,8 +97,10 @@ def test_cli_rejects_bad_input_with_one_line(tmp_path: Path) -> None:
     )
     assert bad.returncode == 2 and "trajectory.kind" in bad.stderr
     assert not (tmp_path / "o").exists()
-    # Runs that fail at run time (a missing mesh) are reported in results.json and the exit status is 1.
-    missing = str(tmp_path / "missing.obj")
+    # Runs that fail at run time (a mesh file that exists but holds no mesh) are reported in
+    # results.json and the exit status is 1. (A missing file is refused up front, exit 2.)
+    missing = str(tmp_path / "broken.obj")
+    Path(missing).write_text("this is not a mesh\n", encoding="utf-8")
     bad = subprocess.run(
         [*base, "--preset", "smoke", "--seeds", "1", "--object", missing, "--workers", "1", "--no-progress"],
         cwd=ROOT,
