@@ -3,8 +3,8 @@
 Per state k: a Point2 key ``X(k)`` (position) and a 2-vector key ``V(k)`` (velocity). The first state
 gets priors on both (position at the first measurement, zero velocity); every new state is linked to
 the previous one by a ``WnoaMotionFactorPoint2`` in the same update (pitfalls.md: the incremental
-smoother is fragile with keys lacking factors). A measurement is a ``PriorFactorPoint2`` on ``X(k)``,
-optionally wrapped in a Huber / Cauchy robust loss.
+smoother is fragile with keys lacking factors). A measurement is a ``PriorFactorPoint2`` on ``X(k)``
+(isotropic sigma, or a full 2x2 covariance), optionally wrapped in a Huber / Cauchy robust loss.
 
 Window: the smoothers marginalize keys whose timestamp is older than ``newest - lag``. We give each
 key its state *index* k as timestamp (not its time in seconds) and ``lag = window - 1``, so exactly
@@ -72,9 +72,16 @@ class FixedLagCore:
         g = self._gtsam
         return int(g.symbol("x", k)), int(g.symbol("v", k))
 
-    def _measurement_factor(self, x_key: int, xy: np.ndarray, sigma_m: float) -> Any:
+    def _measurement_factor(self, x_key: int, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None) -> Any:
         g = self._gtsam
-        noise = g.noiseModel.Isotropic.Sigma(2, sigma_m)
+        # A full covariance whitens by its Cholesky factor, so the robust loss below sees the Mahalanobis
+        # residual and robust_k stays "in units of sigma" along every axis.
+        if cov is None:
+            noise = g.noiseModel.Isotropic.Sigma(2, sigma_m)
+        else:
+            # smart=False: the "smart" constructor turns a matrix with off-diagonals below 1e-9 into a
+            # Diagonal model, silently dropping small correlations (1e-9 off the Kalman answer).
+            noise = g.noiseModel.Gaussian.Covariance(np.asarray(cov, dtype=float), False)
         if self._robust == "huber":
             noise = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Huber.Create(self._robust_k), noise)
         elif self._robust == "cauchy":
@@ -82,20 +89,24 @@ class FixedLagCore:
         return g.PriorFactorPoint2(x_key, np.asarray(xy, dtype=float), noise)
 
     # -- the three updates -------------------------------------------------------------------------
-    def initialize(self, t_s: float, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def initialize(
+        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """State 0: priors on X(0) and V(0), then the first measurement."""
         g = self._gtsam
         x0, v0 = self._keys(0)
         graph = g.NonlinearFactorGraph()
         graph.add(g.PriorFactorPoint2(x0, xy, g.noiseModel.Isotropic.Sigma(2, self._init_pos_sigma)))
         graph.add(g.PriorFactorVector(v0, np.zeros(2), g.noiseModel.Isotropic.Sigma(2, self._init_vel_sigma)))
-        graph.add(self._measurement_factor(x0, xy, sigma_m))
+        graph.add(self._measurement_factor(x0, xy, sigma_m, cov))
         values = g.Values()
         values.insert(x0, np.asarray(xy, dtype=float))
         values.insert(v0, np.zeros(2))
         return self._run(graph, values, {x0: 0.0, v0: 0.0}, 0, t_s)
 
-    def add_state(self, t_s: float, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def add_state(
+        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """State k+1 at ``t_s``, linked to state k by the WNOA factor, initialized at the prediction."""
         g = self._gtsam
         x_prev, v_prev = self._keys(self._k)
@@ -105,7 +116,7 @@ class FixedLagCore:
         graph.add(g.WnoaMotionFactorPoint2(
             g.StateData(x_prev, v_prev, self._t), g.StateData(x_new, v_new, t_s), self._q_psd,
         ))
-        graph.add(self._measurement_factor(x_new, xy, sigma_m))
+        graph.add(self._measurement_factor(x_new, xy, sigma_m, cov))
         # The prediction is the natural linearization point; with a robust loss it is also what the
         # first reweighting sees, so an outlier is judged against the motion model, not against itself.
         dt = t_s - self._t
@@ -114,12 +125,14 @@ class FixedLagCore:
         values.insert(v_new, self._mean[2:].copy())
         return self._run(graph, values, {x_new: float(k), v_new: float(k)}, k, t_s)
 
-    def add_measurement(self, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def add_measurement(
+        self, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One more measurement factor on the latest X(k); no new key."""
         g = self._gtsam
         x_key, _ = self._keys(self._k)
         graph = g.NonlinearFactorGraph()
-        graph.add(self._measurement_factor(x_key, xy, sigma_m))
+        graph.add(self._measurement_factor(x_key, xy, sigma_m, cov))
         return self._run(graph, g.Values(), {}, self._k, self._t)
 
     def _run(

@@ -31,23 +31,31 @@ class KalmanCore:
         self._mean = np.zeros(4)
         self._cov = np.eye(4)
 
-    def initialize(self, t_s: float, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def initialize(
+        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Prior ``N([xy, 0, 0], diag(init vars))``, then ``xy`` applied as a measurement."""
         self._t = t_s
         self._mean = np.array([xy[0], xy[1], 0.0, 0.0])
         self._cov = self._init_cov.copy()
-        return self.add_measurement(xy, sigma_m)
+        return self.add_measurement(xy, sigma_m, cov)
 
-    def add_state(self, t_s: float, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def add_state(
+        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Predict over ``t_s - t`` with Phi/Q, then apply ``xy``."""
         self._mean, self._cov = propagate(self._mean, self._cov, t_s - self._t, self._q_c)
         self._t = t_s
-        return self.add_measurement(xy, sigma_m)
+        return self.add_measurement(xy, sigma_m, cov)
 
-    def add_measurement(self, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Measurement update with ``H = [I 0]``, ``R = sigma^2 I`` (Joseph-free form, then symmetrized)."""
+    def add_measurement(
+        self, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Measurement update with ``H = [I 0]``, ``R = cov`` or ``sigma^2 I`` (Joseph-free form, then
+        symmetrized)."""
         P = self._cov
-        S = P[:2, :2] + sigma_m**2 * np.eye(2)
+        R = sigma_m**2 * np.eye(2) if cov is None else cov
+        S = P[:2, :2] + R
         # 2x2 inverse in closed form: LAPACK's threaded solve stalls for ms when the cores are busy
         S_inv = np.array([[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0])
         K = P[:, :2] @ S_inv  # (4, 2) = P H^T S^-1

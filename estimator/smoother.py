@@ -37,17 +37,24 @@ RobustLoss = Literal["huber", "cauchy"]
 
 class SmootherCore(Protocol):
     """The math of one backend. Inputs are already validated by ``Smoother``; each call returns the
-    ``(mean (4,), cov (4, 4))`` of the latest state."""
+    ``(mean (4,), cov (4, 4))`` of the latest state. The measurement noise is ``sigma_m^2 I``, or the
+    symmetric positive definite (2, 2) ``cov`` when given (then ``sigma_m`` is ignored)."""
 
-    def initialize(self, t_s: float, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def initialize(
+        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """First measurement: prior ``[xy, 0, 0]``, then ``xy`` applied as a measurement."""
         ...
 
-    def add_state(self, t_s: float, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def add_state(
+        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """A new state at ``t_s`` > the latest time, linked by the WNOA prior, measured by ``xy``."""
         ...
 
-    def add_measurement(self, xy: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    def add_measurement(
+        self, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Another measurement of the latest state (same timestamp, e.g. a second source)."""
         ...
 
@@ -142,6 +149,30 @@ def _validate_measurement(t_s: object, xy: object, sigma: object) -> tuple[float
     return t, z, s
 
 
+#: Relative asymmetry tolerated in a measurement covariance (a covariance computed in floating point,
+#: e.g. sigma^2 I + s^2 h h^T, is symmetric only to rounding); it is symmetrized afterwards.
+_SYMMETRY_RTOL = 1e-9
+
+
+def _validate_cov(cov: object) -> np.ndarray:
+    """Checked (2, 2) measurement covariance, exactly symmetrized; raises ``InvalidMeasurementError``."""
+    try:
+        c = np.array(cov, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidMeasurementError(f"measurement cov must be 2x2 numbers, got {cov!r:.80}") from None
+    if c.shape != (2, 2):
+        raise InvalidMeasurementError(f"measurement cov must have shape (2, 2), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise InvalidMeasurementError(f"measurement cov must be finite, got {c.tolist()}")
+    if abs(c[0, 1] - c[1, 0]) > _SYMMETRY_RTOL * float(np.max(np.abs(c))):
+        raise InvalidMeasurementError(f"measurement cov must be symmetric, got {c.tolist()}")
+    c = 0.5 * (c + c.T)
+    # Sylvester's criterion for 2x2: both leading minors positive <=> positive definite.
+    if not (c[0, 0] > 0.0 and c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0] > 0.0):
+        raise InvalidMeasurementError(f"measurement cov must be positive definite, got {c.tolist()}")
+    return c
+
+
 class Smoother:
     """Online fixed-lag estimator of ``[px, py, vx, vy]`` from planar position measurements.
 
@@ -183,27 +214,31 @@ class Smoother:
         """Number of accepted measurements."""
         return self._n_updates
 
-    def update(self, t_s: float, xy: ArrayLike, sigma: float | None = None) -> Belief:
+    def update(
+        self, t_s: float, xy: ArrayLike, sigma: float | None = None, *, cov: ArrayLike | None = None,
+    ) -> Belief:
         """Apply the position measurement ``xy`` (2,) at ``t_s``; return the current belief at ``t_s``.
 
-        ``sigma`` (m) overrides ``meas_sigma`` for this measurement. ``t_s`` equal to the latest time is a
-        second measurement of the same state. Raises ``InvalidMeasurementError`` / ``TimeOrderError``
-        with the smoother unchanged.
+        ``sigma`` (m) overrides ``meas_sigma`` for this measurement; ``cov`` (2, 2) (m^2, symmetric,
+        positive definite, finite) overrides both with a full measurement covariance, e.g. an along-track
+        error ``sigma^2 I + s^2 h h^T``. ``t_s`` equal to the latest time is a second measurement of the
+        same state. Raises ``InvalidMeasurementError`` / ``TimeOrderError`` with the smoother unchanged.
         """
         t, z, s = _validate_measurement(t_s, xy, sigma)
+        R = None if cov is None else _validate_cov(cov)
         sigma_m = float(self._config.meas_sigma) if s is None else s
         latest = self._latest
         if latest is not None and t < latest.t:
             raise TimeOrderError(f"measurement at t={t!r} is older than the latest one at t={latest.t!r}")
         if latest is None:
-            mean, cov = self._core.initialize(t, z, sigma_m)
+            mean, P = self._core.initialize(t, z, sigma_m, R)
         elif t > latest.t:
-            mean, cov = self._core.add_state(t, z, sigma_m)
+            mean, P = self._core.add_state(t, z, sigma_m, R)
         else:
-            mean, cov = self._core.add_measurement(z, sigma_m)
+            mean, P = self._core.add_measurement(z, sigma_m, R)
         cfg = self._config
         self._latest = Belief(
-            t=t, mean=mean, cov=0.5 * (cov + cov.T), q_c=float(cfg.q_c),
+            t=t, mean=mean, cov=0.5 * (P + P.T), q_c=float(cfg.q_c),
             prev_heading_rad=0.0 if latest is None else latest.heading_rad,
             min_speed_mps=float(cfg.min_speed_mps), backend=self.backend,
         )

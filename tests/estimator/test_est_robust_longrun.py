@@ -51,3 +51,39 @@ def test_long_run_keeps_a_bounded_graph(backend: str, steps: int) -> None:
             sizes.add(tuple(sm.core.graph_size().values()))  # type: ignore[attr-defined]
     (slots, factors, values), = sizes  # one constant size over the whole run
     assert values == 2 * window and factors == 2 * window and slots <= 3 * window
+
+
+def _robust_track(
+    backend: str, robust: str | None, R: np.ndarray, rot: np.ndarray, jump: np.ndarray
+) -> np.ndarray:
+    """Last position of a straight track along rot @ x (0.5 m/s, noiseless) whose last fix jumps by
+    rot @ jump, every fix with covariance rot R rot^T."""
+    sm = make_smoother(config(backend, robust=robust))
+    cov = rot @ R @ rot.T
+    for k in range(8):
+        sm.update(float(k), rot @ np.array([0.5 * k, 0.0]), cov=cov)
+    return sm.update(8.0, rot @ (np.array([4.0, 0.0]) + jump), cov=cov).position
+
+
+@pytest.mark.parametrize("backend", GTSAM_BACKENDS)
+def test_robust_loss_judges_residuals_in_the_units_of_the_full_covariance(backend: str) -> None:
+    """R = diag(0.5^2, 0.05^2): a 0.6 m jump along x is 1.2 sigma, an inlier (Huber = Gaussian = Kalman),
+    whereas with sigma = 0.05 m on both axes the same jump is 12 sigma and Huber departs from Kalman."""
+    R, iso, jump, eye = np.diag([0.25, 0.0025]), 0.0025 * np.eye(2), np.array([0.6, 0.0]), np.eye(2)
+    np.testing.assert_allclose(
+        _robust_track(backend, "huber", R, eye, jump), _robust_track("kalman", None, R, eye, jump), atol=1e-9
+    )
+    diff = _robust_track(backend, "huber", iso, eye, jump) - _robust_track("kalman", None, iso, eye, jump)
+    assert np.abs(diff).max() > 1e-3
+
+
+@pytest.mark.parametrize("backend", GTSAM_BACKENDS)
+@pytest.mark.parametrize("robust", ["huber", "cauchy"])
+def test_robust_full_covariance_is_rotation_equivariant(backend: str, robust: str) -> None:
+    """The isotropic WNOA prior and a Mahalanobis robust loss commute with rotations: rotating every fix
+    and its covariance rotates the estimate (an outlier across the track is included)."""
+    R, jump = np.diag([0.25, 0.0025]), np.array([0.3, 1.0])
+    a = 0.9
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    plain = _robust_track(backend, robust, R, np.eye(2), jump)
+    np.testing.assert_allclose(_robust_track(backend, robust, R, rot, jump), rot @ plain, atol=1e-6)

@@ -152,6 +152,47 @@ def test_bad_input_leaves_state_unchanged_and_smoother_keeps_matching_kalman(bac
     assert sm.n_updates == 12
 
 
+BAD_COVS = [
+    [[0.01, 0.002], [0.0, 0.01]],  # asymmetric
+    [[0.01, 0.02], [0.02, 0.01]],  # symmetric, indefinite
+    [[0.0, 0.0], [0.0, 0.01]],  # singular (positive semi-definite only)
+    [[-0.01, 0.0], [0.0, -0.01]],  # negative definite
+    [[math.nan, 0.0], [0.0, 0.01]],
+    [[0.01, 0.0], [0.0, math.inf]],
+    [0.01, 0.0, 0.01],  # wrong shape (the wire's [xx, xy, yy] is not a matrix)
+    [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0]],
+    0.01,
+    "0.01",
+    [["a", 0.0], [0.0, 0.01]],
+]
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_bad_cov_leaves_state_unchanged_and_smoother_keeps_matching_kalman(backend: str) -> None:
+    sm = make_smoother(config(backend, window=3))
+    ref = kalman_twin(sm)
+    cov_ok = np.array([[0.02, 0.005], [0.005, 0.01]])
+    for k in range(4):
+        z = np.array([0.4 * k, 0.1])
+        sm.update(float(k), z, cov=cov_ok)
+        ref.update(float(k), z, cov=cov_ok)
+    before = sm.latest
+    for bad in BAD_COVS:
+        with pytest.raises(InvalidMeasurementError) as exc:
+            sm.update(4.0, [1.6, 0.1], cov=bad)  # type: ignore[arg-type]
+        assert "\n" not in str(exc.value) and "cov" in str(exc.value)
+        assert sm.latest is before and sm.n_updates == 4
+    with pytest.raises(InvalidMeasurementError):  # a bad sigma is still refused next to a good cov
+        sm.update(4.0, [1.6, 0.1], -1.0, cov=cov_ok)
+    assert sm.latest is before
+    # rounding-level asymmetry (a computed covariance) is accepted and symmetrized
+    nearly = cov_ok + np.array([[0.0, 1e-15], [0.0, 0.0]])
+    assert_beliefs_match(sm.update(4.0, [1.6, 0.1], cov=nearly), ref.update(4.0, [1.6, 0.1], cov=cov_ok))
+    for k in range(5, 10):  # still working, still exact
+        z = np.array([0.4 * k, 0.1])
+        assert_beliefs_match(sm.update(float(k), z, cov=cov_ok), ref.update(float(k), z, cov=cov_ok))
+
+
 @pytest.mark.parametrize("backend", ALL)
 def test_predict_semantics(backend: str) -> None:
     sm = make_smoother(config(backend))
