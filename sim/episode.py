@@ -30,7 +30,7 @@ import numpy as np
 from mapping.geometry import invert_T, planar_T, transform_points
 from sim.errors import SimConfigError
 from sim.ground_truth import backproject_depth, load_ground_truth
-from sim.measurements import MeasurementSource
+from sim.measurements import Measurement, MeasurementSource
 from sim.meshes import TargetMesh, load_target
 from sim.metrics import RevealedVoxels, voxel_centers
 from sim.ports import DepthFrame, EstimatorPort, PlannerPort, PlanRequest
@@ -198,18 +198,27 @@ def _run(
     estimator.start_episode(episode_id)
     planner.start_episode(episode_id)
 
+    # The full covariance is reported only when it is anisotropic, so default runs make exactly the
+    # isotropic estimator calls (and give bit-identical results) they always did.
+    report_cov = cfg.measurement.sigma_along_m > 0
+
+    def report(m: Measurement) -> None:
+        estimator.update(
+            m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None, cov=m.cov if report_cov else None
+        )
+
     def measure(t_s: float) -> tuple[Any, float]:
         t0 = time.perf_counter()
         m = meas.measure(t_s)
         if m is not None:
-            estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None)
+            report(m)
         belief = estimator.belief_at(t_s)
         return (m, belief), 1e3 * (time.perf_counter() - t0)
 
     for j in range(ep.bootstrap_measurements, 0, -1):
         m = meas.measure(-j * dt)
         if m is not None:
-            estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None)
+            report(m)
 
     x0, y0, _, _, yaw0 = traj.state(0.0)
     a = yaw0 + math.radians(ep.start_azimuth_deg)

@@ -143,6 +143,20 @@ PRESETS: dict[str, ExperimentConfig] = {
             ),
         ),
         ExperimentConfig(
+            "aniso-candidate-geometry",
+            "Ring vs ellipse under anisotropic (along-track) measurement noise: sigma_along = 0.30 m",
+            ("mean", "mc40"),
+            tuple(Setting(s, {"planner": {"candidate_shape": s}}) for s in ("ring", "ellipse")),
+            10,
+            {**_BASE, "measurement": {"sigma_m": 0.10, "sigma_along_m": 0.30}},
+            notes=(
+                "Each fix has R = sigma^2 I + sigma_along^2 h h^T (sigma = 0.10 m, sigma_along = 0.30 m, h "
+                "the true heading) and the estimator is given that R per measurement (meas_sigma stays "
+                "0.10), so the predictive position covariance is elongated along the track and the adaptive "
+                "ellipse differs from the ring (paper-candidate-geometry is the isotropic, degenerate case).",
+            ),
+        ),
+        ExperimentConfig(
             "paper-measurement-noise",
             "Fig. real-world analogue: S-curve, three methods, growing sigma",
             ("mc40", "nonpredictive", "tracking"),

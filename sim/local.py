@@ -39,8 +39,10 @@ class LocalEstimator:
             raise SimError("LocalEstimator: call start_episode first")
         return self._smoother
 
-    def update(self, t_s: float, xy: np.ndarray, sigma_m: float | None = None) -> Belief:
-        return self._active().update(t_s, xy, sigma_m)
+    def update(
+        self, t_s: float, xy: np.ndarray, sigma_m: float | None = None, cov: np.ndarray | None = None
+    ) -> Belief:
+        return self._active().update(t_s, xy, sigma_m, cov=cov)
 
     def belief_at(self, t_s: float) -> Belief:
         return self._active().predict(t_s)

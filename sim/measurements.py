@@ -1,5 +1,8 @@
-"""Noisy planar position measurements of the object: true position + N(0, sigma^2 I), seeded.
+"""Noisy planar position measurements of the object: true position + N(0, R), seeded.
 
+R = sigma^2 I + sigma_along^2 h h^T, h the unit true heading at the measurement time: a fix whose
+timestamp jitters by sigma_t has an extra along-track error of speed * sigma_t (``sigma_along_m``; 0 by
+default, which keeps R isotropic and the random draws exactly those of the isotropic model).
 Options model an imperfect external tracker: each measurement is dropped with probability
 ``dropout_prob`` (the estimator then predicts through the gap), and a delay ``delay_s`` makes the
 measurement available at planning time t describe the object at ``t - delay_s`` (it is stamped with that
@@ -19,15 +22,21 @@ from sim.trajectories import Trajectory
 
 @dataclass(frozen=True)
 class MeasurementConfig:
-    """Measurement noise sigma (m), dropout probability, delay (s)."""
+    """Measurement noise sigma (m), extra along-track std (m), dropout probability, delay (s)."""
 
     sigma_m: float = 0.10
     dropout_prob: float = 0.0
     delay_s: float = 0.0
+    sigma_along_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sigma_m) and self.sigma_m >= 0.0):
             raise SimConfigError(f"measurement.sigma_m: must be >= 0, got {self.sigma_m!r}")
+        if not (math.isfinite(self.sigma_along_m) and self.sigma_along_m >= 0.0):
+            raise SimConfigError(f"measurement.sigma_along_m: must be >= 0, got {self.sigma_along_m!r}")
+        if self.sigma_along_m > 0.0 and self.sigma_m == 0.0:
+            # R = s^2 h h^T alone is singular: no estimator can weigh such a fix
+            raise SimConfigError("measurement.sigma_along_m: needs sigma_m > 0 (R would be singular)")
         if not 0.0 <= self.dropout_prob < 1.0:
             raise SimConfigError(f"measurement.dropout_prob: must be in [0, 1), got {self.dropout_prob!r}")
         if not (math.isfinite(self.delay_s) and self.delay_s >= 0.0):
@@ -36,11 +45,14 @@ class MeasurementConfig:
 
 @dataclass(frozen=True)
 class Measurement:
-    """One position fix: source time ``t_s``, ``xy`` (2,), the noise ``sigma_m`` it was drawn with."""
+    """One position fix: source time ``t_s``, ``xy`` (2,), the noise ``sigma_m`` and full covariance
+    ``cov`` (2, 2) (m^2, = sigma^2 I + sigma_along^2 h h^T) it was drawn with."""
 
     t_s: float
     xy: np.ndarray
     sigma_m: float
+    cov: np.ndarray
+
 
 
 class MeasurementSource:
@@ -54,10 +66,16 @@ class MeasurementSource:
 
     def measure(self, t_s: float) -> Measurement | None:
         """The measurement available at time ``t_s``, or None when it is dropped."""
-        noise = self._rng.standard_normal(2) * self.cfg.sigma_m
-        keep = self._rng.random() >= self.cfg.dropout_prob
+        cfg = self.cfg
+        noise = self._rng.standard_normal(2) * cfg.sigma_m
+        # The along-track draw exists only when used, so the isotropic default draws what it always did.
+        along = float(self._rng.standard_normal()) * cfg.sigma_along_m if cfg.sigma_along_m > 0 else 0.0
+        keep = self._rng.random() >= cfg.dropout_prob
         if not keep:
             return None
-        t_src = float(t_s) - self.cfg.delay_s
-        xy = self.trajectory.state(t_src)[:2] + noise
-        return Measurement(t_s=t_src, xy=xy, sigma_m=self.cfg.sigma_m)
+        t_src = float(t_s) - cfg.delay_s
+        state = self.trajectory.state(t_src)
+        h = np.array([math.cos(state[4]), math.sin(state[4])])
+        xy = state[:2] + noise + along * h if cfg.sigma_along_m > 0 else state[:2] + noise
+        cov = cfg.sigma_m**2 * np.eye(2) + cfg.sigma_along_m**2 * np.outer(h, h)
+        return Measurement(t_s=t_src, xy=xy, sigma_m=cfg.sigma_m, cov=0.5 * (cov + cov.T))

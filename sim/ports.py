@@ -57,8 +57,13 @@ class EstimatorPort(Protocol):
     def start_episode(self, episode_id: str) -> None:
         """Forget all state; the next ``update`` is the first measurement of a new target."""
 
-    def update(self, t_s: float, xy: np.ndarray, sigma_m: float | None = None) -> Belief:
-        """Apply one position measurement (2,) at ``t_s``; return the current belief at ``t_s``."""
+    def update(
+        self, t_s: float, xy: np.ndarray, sigma_m: float | None = None, cov: np.ndarray | None = None
+    ) -> Belief:
+        """Apply one position measurement (2,) at ``t_s``; return the current belief at ``t_s``.
+
+        ``sigma_m`` overrides the estimator's default noise; ``cov`` (2, 2) (m^2, symmetric positive
+        definite) overrides both with a full measurement covariance."""
 
     def belief_at(self, t_s: float) -> Belief:
         """Belief at ``t_s`` >= the latest measurement time (predicted when later)."""

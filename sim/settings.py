@@ -6,7 +6,7 @@ differs (``load_system_config``)::
     [sim]          target, size, depth noise, ground truth, cache     (SimConfig)
     [episode]      iterations, Δt, bootstrap, robot limits, start     (EpisodeConfig)
     [trajectory]   path kind and shape                                 (sim.trajectories.TrajectoryConfig)
-    [measurement]  position noise, dropouts, delay                     (sim.measurements.MeasurementConfig)
+    [measurement]  position noise (+ along-track), dropouts, delay     (sim.measurements.MeasurementConfig)
     [camera]       intrinsics, range, mount                            (mapping.Camera)
     [estimator]    smoother backend, q_c, meas_sigma, window ...       (estimator.SmootherConfig)
     [map]          voxel grid                                          (mapping.MapConfig)
