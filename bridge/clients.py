@@ -105,11 +105,23 @@ class ZenohEstimatorPort:
         ep.subscriber = self.session.declare_subscriber(self.keys.belief(episode_id), ep.beliefs.put)
         self._ep = ep
 
-    def update(self, t_s: float, xy: np.ndarray, sigma_m: float | None = None) -> Belief:
+    def update(
+        self, t_s: float, xy: np.ndarray, sigma_m: float | None = None, cov: np.ndarray | None = None
+    ) -> Belief:
+        """Publish the measurement (``cov`` (2, 2) goes out as ``[xx, (xy + yx) / 2, yy]``, which is the
+        matrix the in-process smoother uses after symmetrizing) and wait for its belief."""
+        import numpy
+
         from bridge.codecs import PositionMsg, encode_position
 
         ep = self._episode()
         sigma = self.sigma_m if sigma_m is None else sigma_m
+        wire_cov = None
+        if cov is not None:
+            c = numpy.asarray(cov, dtype=float)
+            if c.shape != (2, 2):
+                raise CodecError("bad_shape", f"cov must have shape (2, 2), got {c.shape}")
+            wire_cov = (float(c[0, 0]), float(0.5 * (c[0, 1] + c[1, 0])), float(c[1, 1]))
         msg = PositionMsg(
             t=float(t_s),
             x=float(xy[0]),
@@ -117,6 +129,7 @@ class ZenohEstimatorPort:
             sigma=None if sigma is None else float(sigma),
             seq=ep.seq,
             frame="world",
+            cov=wire_cov,
         )
         payload = encode_position(msg)
         ep.seq += 1

@@ -7,9 +7,11 @@ are re-exported here; ROS 2 CDR is in ``bridge.ros_msgs``.
 
 Payloads (every JSON object carries ``"v": 1``; unknown fields are rejected):
 
-- position, ``application/json``: ``{"t", "x", "y"}`` + optional ``"sigma"`` (m, > 0), ``"seq"`` (int >= 0),
-  ``"frame"`` (default ``"world"``); ``"v"`` may be omitted by third-party sources.
-  ``application/cdr;geometry_msgs/msg/PointStamped``: ROS 2 CDR (stamp -> t, point.x/y, header.frame_id).
+- position, ``application/json``: ``{"t", "x", "y"}`` + optional ``"sigma"`` (m, > 0), ``"cov"``
+  (``[xx, xy, yy]``, m^2, a positive definite 2x2 measurement covariance that overrides sigma),
+  ``"seq"`` (int >= 0), ``"frame"`` (default ``"world"``); ``"v"`` may be omitted by third-party sources.
+  ``application/cdr;geometry_msgs/msg/PointStamped``: ROS 2 CDR (stamp -> t, point.x/y, header.frame_id;
+  it has no covariance).
 - belief: ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}``, each
   belief ``{"t", "mean": [4], "cov": [[4] x 4], "q_c", "prev_heading_rad", "min_speed_mps", "backend"}``.
 - belief/at reply: ``{"v", "kind": "belief", <belief fields>}``; refusals are ``reply_err`` payloads
@@ -101,7 +103,8 @@ DEPTH_ENCODING = "application/octet-stream;mua/depth/v1"
 # ---------------------------------------------------------------------------------------------- position
 @dataclass(frozen=True)
 class PositionMsg:
-    """A planar position measurement at source time ``t`` (s); ``sigma`` (m) overrides the default noise."""
+    """A planar position measurement at source time ``t`` (s); ``sigma`` (m) overrides the default noise,
+    ``cov`` = ``(xx, xy, yy)`` (m^2) a full 2x2 measurement covariance that overrides both."""
 
     t: float
     x: float
@@ -109,6 +112,24 @@ class PositionMsg:
     sigma: float | None = None
     seq: int | None = None
     frame: str = "world"
+    cov: tuple[float, float, float] | None = None
+
+    def cov_matrix(self) -> np.ndarray | None:
+        """``cov`` as a symmetric (2, 2) array, or None."""
+        if self.cov is None:
+            return None
+        xx, xy, yy = self.cov
+        return np.array([[xx, xy], [xy, yy]], dtype=float)
+
+
+def _position_cov(value: Any) -> tuple[float, float, float]:
+    """``[xx, xy, yy]`` -> a checked tuple: finite entries and a positive definite matrix."""
+    entries = list(value) if isinstance(value, tuple) else value
+    xx, xy, yy = (float(v) for v in as_float_array(entries, (3,), "cov", MAX_ABS_COORD_M))
+    # Sylvester: both leading minors > 0 (|entries| <= 1e9, so the products cannot overflow)
+    if not (xx > 0.0 and xx * yy - xy * xy > 0.0):
+        raise CodecError("bad_value", f"cov [xx, xy, yy] = {[xx, xy, yy]!r:.100} is not positive definite")
+    return xx, xy, yy
 
 
 def _position_fields(msg: PositionMsg) -> PositionMsg:
@@ -125,15 +146,18 @@ def _position_fields(msg: PositionMsg) -> PositionMsg:
     frame = as_str(msg.frame, "frame", 128)
     if not frame:
         raise CodecError("bad_value", "frame must not be empty")
-    return PositionMsg(t=t, x=x, y=y, sigma=sigma, seq=seq, frame=frame)
+    cov = None if msg.cov is None else _position_cov(msg.cov)
+    return PositionMsg(t=t, x=x, y=y, sigma=sigma, seq=seq, frame=frame, cov=cov)
 
 
 def encode_position(msg: PositionMsg) -> bytes:
-    """JSON ``{"v", "t", "x", "y"}`` plus ``"sigma"``/``"seq"`` when set and ``"frame"``."""
+    """JSON ``{"v", "t", "x", "y"}`` plus ``"sigma"``/``"cov"``/``"seq"`` when set and ``"frame"``."""
     m = _position_fields(msg)
     obj: dict[str, Any] = {"v": WIRE_VERSION, "t": m.t, "x": m.x, "y": m.y}
     if m.sigma is not None:
         obj["sigma"] = m.sigma
+    if m.cov is not None:
+        obj["cov"] = list(m.cov)
     if m.seq is not None:
         obj["seq"] = m.seq
     obj["frame"] = m.frame
@@ -141,7 +165,7 @@ def encode_position(msg: PositionMsg) -> bytes:
 
 
 def encode_position_cdr(msg: PositionMsg) -> bytes:
-    """ROS 2 CDR ``geometry_msgs/msg/PointStamped`` (no sigma or seq; time quantized to 1 ns)."""
+    """ROS 2 CDR ``geometry_msgs/msg/PointStamped`` (no sigma, cov or seq; time quantized to 1 ns)."""
     m = _position_fields(msg)
     return ros_msgs.encode_point_stamped(m.t, m.x, m.y, m.frame)
 
@@ -165,7 +189,7 @@ def decode_position(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BY
         )
     obj = load_json_object(payload, max_bytes)
     check_version(obj, "position", required=False)
-    check_keys(obj, {"t", "x", "y"}, {"v", "sigma", "seq", "frame"}, "position")
+    check_keys(obj, {"t", "x", "y"}, {"v", "sigma", "cov", "seq", "frame"}, "position")
     return _position_fields(
         PositionMsg(
             t=obj["t"],
@@ -174,6 +198,7 @@ def decode_position(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BY
             sigma=obj.get("sigma"),
             seq=obj.get("seq"),
             frame=obj.get("frame", "world"),
+            cov=obj.get("cov"),
         )
     )
 

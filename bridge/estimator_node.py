@@ -223,7 +223,7 @@ class EstimatorNode:
         fresh = target is None
         smoother = make_smoother(self.smoother_config) if target is None else target.smoother
         try:
-            current = smoother.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma)
+            current = smoother.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma, cov=msg.cov_matrix())
             predicted = smoother.predict(current.t + self.predict_dt_s)
         except EstimatorError as exc:
             self._reject(item.key, estimator_reason(exc), str(exc))

@@ -28,6 +28,16 @@ def same_bits(a: object, b: object) -> bool:
 
 
 @st.composite
+def position_covs(draw: st.DrawFn) -> tuple[float, float, float]:
+    """``(xx, xy, yy)`` of a positive definite 2x2 covariance (|correlation| <= 0.99, so the determinant
+    stays clearly positive after rounding)."""
+    variances = st.floats(min_value=1e-9, max_value=1e3, allow_nan=False, allow_infinity=False)
+    xx, yy = draw(variances), draw(variances)
+    rho = draw(st.floats(min_value=-0.99, max_value=0.99))
+    return xx, rho * (xx * yy) ** 0.5, yy
+
+
+@st.composite
 def positions(draw: st.DrawFn, with_optional: bool = True) -> PositionMsg:
     return PositionMsg(
         t=draw(TIMES),
@@ -36,6 +46,7 @@ def positions(draw: st.DrawFn, with_optional: bool = True) -> PositionMsg:
         sigma=draw(st.none() | SIGMAS) if with_optional else None,
         seq=draw(st.none() | st.integers(0, 2**63 - 1)) if with_optional else None,
         frame=draw(st.sampled_from(["world", "map", "odom"])),
+        cov=draw(st.none() | position_covs()) if with_optional else None,
     )
 
 

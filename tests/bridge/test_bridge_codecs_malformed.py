@@ -66,6 +66,7 @@ def _valid_payloads() -> dict[str, list[bytes]]:
             y=float(rng.normal()),
             sigma=None if i % 2 else 0.1,
             seq=None if i % 3 else i,
+            cov=None if i % 4 else (0.1, 0.005 * (i - 2), 0.01),
         )
         out["position"].append(codecs.encode_position(pos))
         out["cdr"].append(codecs.encode_position_cdr(pos))
@@ -356,6 +357,15 @@ def test_plan_reply_payload_rejects_garbage_before_needing_the_planner() -> None
         (b'{"t": 1, "x": 1e300, "y": 3}', "out_of_range"),
         (b'{"t": 1, "x": 2, "y": 3, "seq": -1}', "out_of_range"),
         (b'{"t": 1, "x": 2, "y": 3, "frame": ""}', "bad_value"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [0.01, 0.02, 0.01]}', "bad_value"),  # indefinite
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [0.0, 0.0, 0.01]}', "bad_value"),  # singular
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [-0.01, 0.0, -0.01]}', "bad_value"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [0.01, 0.0]}', "bad_shape"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [[0.01, 0.0], [0.0, 0.01]]}', "bad_shape"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": 0.01}', "bad_shape"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [0.01, NaN, 0.01]}', "non_finite"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [0.01, 0.0, "0.01"]}', "bad_type"),
+        (b'{"t": 1, "x": 2, "y": 3, "cov": [1e10, 0.0, 0.01]}', "out_of_range"),
         (b" " * (codecs.MAX_JSON_BYTES + 1), "too_large"),
     ],
 )

@@ -41,6 +41,19 @@ def test_position_json_round_trip_is_bit_exact(msg: PositionMsg) -> None:
     out = codecs.decode_position(codecs.encode_position(msg), codecs.POSITION_JSON_ENCODING)
     assert out == msg
     assert same_bits([out.t, out.x, out.y], [msg.t, msg.x, msg.y])
+    assert (out.cov is None) == (msg.cov is None)
+    if msg.cov is not None:
+        assert same_bits(out.cov, msg.cov)
+        assert same_bits(out.cov_matrix(), [[msg.cov[0], msg.cov[1]], [msg.cov[1], msg.cov[2]]])
+
+
+def test_position_cov_is_optional_on_the_wire_and_dropped_by_cdr() -> None:
+    bare = PositionMsg(t=1.0, x=2.0, y=3.0)
+    assert b'"cov"' not in codecs.encode_position(bare) and bare.cov_matrix() is None
+    msg = PositionMsg(t=1.0, x=2.0, y=3.0, cov=(0.1, -0.02, 0.01))
+    assert b'"cov":[0.1,-0.02,0.01]' in codecs.encode_position(msg).replace(b" ", b"")
+    out = codecs.decode_position(codecs.encode_position_cdr(msg), codecs.POSITION_CDR_ENCODING)
+    assert out.cov is None  # geometry_msgs/PointStamped has no covariance
 
 
 @SETTINGS

@@ -31,22 +31,25 @@ def assert_same(a: Belief, b: Belief) -> None:
 
 
 def track(n: int, seed: int = 0) -> list[PositionMsg]:
-    """An object moving ~0.5 m/s with noisy positions at irregular times (some with a sigma override)."""
+    """An object moving ~0.5 m/s with noisy positions at irregular times (some with a sigma override,
+    some with an along-track covariance)."""
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.3, 1.5, n))
     out = []
     for i, ti in enumerate(t):
         sigma = 0.2 if i % 4 == 3 else None
+        cov = (0.01 + 0.09 * 0.96, 0.09 * 0.196, 0.01 + 0.09 * 0.04) if i % 3 == 1 else None
         out.append(
             PositionMsg(
-                t=float(ti), x=float(0.5 * ti + rng.normal(0, 0.1)), y=float(0.1 * ti), sigma=sigma, seq=i
+                t=float(ti), x=float(0.5 * ti + rng.normal(0, 0.1)), y=float(0.1 * ti), sigma=sigma, seq=i,
+                cov=cov,
             )
         )
     return out
 
 
 def apply(direct: Smoother, msg: PositionMsg, dt: float = 1.0) -> tuple[Belief, Belief]:
-    cur = direct.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma)
+    cur = direct.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma, cov=msg.cov_matrix())
     return cur, direct.predict(cur.t + dt)
 
 
@@ -66,6 +69,28 @@ def test_beliefs_and_odometry_equal_a_direct_smoother_to_the_last_bit(
         assert got.predicted.t == cur.t + 1.0
         key, odom = odoms.next_raw()
         assert key == KEYS.odom("ep1") and odom == codecs.encode_odometry_cdr(cur)
+
+
+def test_zenoh_estimator_port_sends_the_covariance_the_local_port_uses(
+    estimator: RunningNode, client: Any
+) -> None:
+    """The episode's two estimator ports agree to the last bit with a per-measurement 2x2 covariance."""
+    from bridge.clients import ZenohEstimatorPort
+    from sim.local import LocalEstimator
+
+    remote = ZenohEstimatorPort(client, KEYS, "aniso", timeout_s=5.0)
+    local = LocalEstimator(SmootherConfig())
+    local.start_episode("aniso")
+    try:
+        for k in range(6):
+            h = np.array([np.cos(0.3 * k), np.sin(0.3 * k)])
+            cov = 0.01 * np.eye(2) + 0.09 * np.outer(h, h)
+            xy = np.array([0.5 * k, 0.05 * k * k])
+            assert_same(remote.update(float(k), xy, 0.1, cov), local.update(float(k), xy, 0.1, cov))
+        w = np.linalg.eigvalsh(local.belief_at(6.0).cov[:2, :2])
+        assert w[1] > 1.5 * w[0]  # the anisotropy reached the belief
+    finally:
+        remote.close()
 
 
 def test_cdr_positions_feed_the_same_smoother(estimator: RunningNode, client: Any) -> None:
@@ -135,6 +160,7 @@ def test_malformed_traffic_is_counted_and_valid_traffic_still_processed(
         (b'{"t": 1, "x": 1, "y": 2}', "text/plain", "bad_encoding"),
         (bytes(rng.integers(0, 256, 64, dtype=np.uint8)), codecs.POSITION_JSON_ENCODING, "bad_encoding"),
         (b" " * (codecs.MAX_JSON_BYTES + 1), codecs.POSITION_JSON_ENCODING, "too_large"),
+        (b'{"t": 1, "x": 1, "y": 2, "cov": [0.01, 0.02, 0.01]}', codecs.POSITION_JSON_ENCODING, "bad_value"),
     ]
     direct = make_smoother(SmootherConfig())
     valid = track(9, seed=4)
@@ -150,8 +176,8 @@ def test_malformed_traffic_is_counted_and_valid_traffic_still_processed(
     counts = estimator.node.counters
     assert counts["received"] == 18 and counts["accepted"] == 9 and counts["rejected"] == 9
     rejected = counts.rejected_by_reason()
-    assert rejected["non_finite"] == 2 and rejected["missing_field"] == 1 and rejected["wrong_frame"] == 1
-    assert rejected["too_large"] == 1 and sum(rejected.values()) == 9
+    assert rejected["non_finite"] == 1 and rejected["missing_field"] == 1 and rejected["wrong_frame"] == 1
+    assert rejected["too_large"] == 1 and rejected["bad_value"] == 1 and sum(rejected.values()) == 9
 
 
 def test_garbage_on_a_new_target_creates_no_smoother(estimator: RunningNode, client: Any) -> None:
