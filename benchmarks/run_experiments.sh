@@ -3,7 +3,7 @@
 # Wall time of each preset is printed and stored beside its report (results/<preset>/wall_time.txt).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-presets=(paper-process-noise paper-mc-ablation paper-candidate-geometry paper-speed paper-measurement-noise)
+presets=(paper-process-noise paper-mc-ablation paper-candidate-geometry paper-speed paper-measurement-noise aniso-candidate-geometry)
 for p in "${presets[@]}"; do
   start=$(date +%s)
   .venv/bin/mua-nbv experiment --preset "$p" --out "results/$p"
