@@ -41,7 +41,8 @@ def _free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def _row(stage: str, samples_ms: list[float], **extra: Any) -> dict[str, Any]:
+def latency_row(stage: str, samples_ms: list[float], **extra: Any) -> dict[str, Any]:
+    """One benchmark row: p50, p99 and max of ``samples_ms`` (ms) and their count."""
     a = np.asarray(samples_ms, dtype=float)
     return {
         "stage": stage,
@@ -107,7 +108,9 @@ def stage_belief_pubsub(ctx: Context) -> dict[str, Any]:
         if child.is_alive():
             child.kill()
         sub.undeclare()
-    return _row("belief pub->sub (one-way, 2 processes)", lat, payload_bytes=len(_sample_belief_payload()))
+    return latency_row(
+        "belief pub->sub (one-way, 2 processes)", lat, payload_bytes=len(_sample_belief_payload())
+    )
 
 
 def stage_position_to_belief(ctx: Context) -> dict[str, Any]:
@@ -138,7 +141,7 @@ def stage_position_to_belief(ctx: Context) -> dict[str, Any]:
     finally:
         pub.undeclare()
         sub.undeclare()
-    return _row("position->belief via estimator (isam2 update incl.)", lat)
+    return latency_row("position->belief via estimator (isam2 update incl.)", lat)
 
 
 def stage_belief_at(ctx: Context) -> dict[str, Any]:
@@ -154,7 +157,7 @@ def stage_belief_at(ctx: Context) -> dict[str, Any]:
         assert len(replies) == 1 and belief.t > latest
         if k >= ctx.warmup:
             lat.append(dt)
-    return _row("belief/at query round trip (2 processes)", lat)
+    return latency_row("belief/at query round trip (2 processes)", lat)
 
 
 #: Stages in the order they run; each takes the shared context and returns one row.

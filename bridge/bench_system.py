@@ -27,21 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from bridge.bench import latency_row
 from bridge.procs import NetnsLan, ServiceProcess, bridge_command, free_tcp_port, netns_unavailable_reason
 
 STAGES = ("plan(tracking)", "plan(mc)", "frame+plan(tracking)")
-
-
-def _row(stage: str, samples_ms: list[float], **extra: Any) -> dict[str, Any]:
-    a = np.asarray(samples_ms, dtype=float)
-    return {
-        "stage": stage,
-        "p50_ms": float(np.percentile(a, 50)),
-        "p99_ms": float(np.percentile(a, 99)),
-        "n": int(a.size),
-        "max_ms": float(a.max()),
-        **extra,
-    }
 
 
 def _frame(t_s: float, seq: int) -> Any:
@@ -178,7 +167,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     ]
     with tempfile.TemporaryDirectory(prefix="mua-bench-system-") as tmp:
         loop = _measure(n, warmup, None, Path(tmp))
-        rows += [_row(f"{s} loopback", v, link="loopback") for s, v in loop.items()]
+        rows += [latency_row(f"{s} loopback", v, link="loopback") for s, v in loop.items()]
         reason = netns_unavailable_reason()
         if reason is None:
             lan = NetnsLan(3, tag=f"muab{int(time.time()) % 100000}").up()
@@ -186,7 +175,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                 across = _measure(n, warmup, lan, Path(tmp) / "netns")
             finally:
                 lan.down()
-            rows += [_row(f"{s} netns veth", v, link="netns veth+bridge") for s, v in across.items()]
+            rows += [latency_row(f"{s} netns veth", v, link="netns veth+bridge") for s, v in across.items()]
         else:
             notes.append(f"network-namespace rows skipped: {reason}")
     return {"name": "bridge-system", "rows": rows, "notes": notes}
