@@ -25,7 +25,7 @@ demo: setup
 	$(BIN)/mua-nbv demo --out $(OUT)
 
 lint: setup
-	$(BIN)/ruff check estimator mapping planner bridge sim tests
+	$(BIN)/ruff check mua_config estimator mapping planner bridge sim tests
 	$(BIN)/mypy
 
 bench: setup

@@ -1,7 +1,7 @@
 """Typed planner configuration (defaults of design.md §4) and the policy names (design.md §5).
 
 ``PlannerConfig`` is a frozen dataclass with every default in code; a TOML ``[planner]`` table
-overrides only what differs (``sim.config.from_mapping``). Validation runs once, in ``__post_init__``,
+overrides only what differs (``mua_config.from_mapping``). Validation runs once, in ``__post_init__``,
 and a bad value raises ``ConfigError`` naming the field.
 """
 

@@ -1,7 +1,7 @@
 """The one exception base of the planner package and its specific kinds.
 
 Every rejection carries a one-line reason. ``ConfigError`` and ``InvalidInputError`` are also
-``ValueError`` so the strict TOML loader (``sim.config.from_mapping``) reports them as config errors.
+``ValueError`` so the strict TOML loader (``mua_config.from_mapping``) reports them as config errors.
 """
 
 from __future__ import annotations

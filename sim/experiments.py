@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.config import ConfigFileError
+from mua_config import ConfigFileError
 from sim.errors import SimConfigError
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict
 

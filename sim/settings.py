@@ -27,8 +27,8 @@ from typing import Any
 from estimator import SmootherConfig
 from mapping.camera import Camera
 from mapping.voxel_map import MapConfig
+from mua_config import ConfigFileError, from_mapping, load_toml, replace_from_mapping, to_dict
 from planner.config import PlannerConfig
-from sim.config import ConfigFileError, from_mapping, load_toml, replace_from_mapping, to_dict
 from sim.errors import SimConfigError
 from sim.measurements import MeasurementConfig
 from sim.trajectories import TrajectoryConfig

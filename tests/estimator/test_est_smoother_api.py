@@ -92,7 +92,7 @@ def test_backend_swap_by_config_string(backend: str) -> None:
 
 
 def test_config_loads_from_a_toml_table_through_the_strict_loader() -> None:
-    from sim.config import ConfigFileError, from_mapping
+    from mua_config import ConfigFileError, from_mapping
 
     cfg = from_mapping(SmootherConfig, {"backend": "batch", "window": 5, "robust": "cauchy"}, "estimator")
     assert (cfg.backend, cfg.window, cfg.robust, cfg.q_c) == ("batch", 5, "cauchy", 0.010)

@@ -7,7 +7,7 @@ import pytest
 from mapping_render import box_mesh, render_depth, ring_pose
 
 from mapping import Camera, Label, MapConfig, VoxelMap
-from sim.config import ConfigFileError, from_mapping, to_dict
+from mua_config import ConfigFileError, from_mapping, to_dict
 
 CAM = Camera()
 

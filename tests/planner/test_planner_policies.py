@@ -177,7 +177,7 @@ def test_bad_policy_and_belief_are_rejected() -> None:
 
 
 def test_config_validates_and_loads_from_toml_tables() -> None:
-    from sim.config import ConfigFileError, from_mapping
+    from mua_config import ConfigFileError, from_mapping
 
     assert PlannerConfig(policy="tracking").policy is Policy.TRACKING  # type: ignore[arg-type]
     for bad in (

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from mua_config import ConfigFileError
 from planner.config import Policy
-from sim.config import ConfigFileError
 from sim.episode import make_scene, plan_seed, run_episode
 from sim.experiments import PRESETS, base_config, method_overrides, plan_runs
 from sim.local import local_ports
