@@ -41,3 +41,15 @@ class SessionError(BridgeError):
 
 class SettingsError(BridgeError, ValueError):
     """Bad Zenoh settings (unknown mode, malformed endpoint, bad number)."""
+
+
+class BridgeTimeoutError(BridgeError, TimeoutError):
+    """A service did not answer in time."""
+
+
+class EstimatorTimeoutError(BridgeTimeoutError):
+    """No belief came back for a measurement."""
+
+
+class PlanTimeoutError(BridgeTimeoutError):
+    """The plan query had no answer after every retry."""

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.config import ZenohSettings, settings_from_mapping
-from bridge.planner_state import PlannerNodeConfig
+from bridge.nodes.planner_state import PlannerNodeConfig
+from bridge.nodes.session import ZenohSettings, settings_from_mapping
 from mapping import Camera
 from mapping.geometry import invert_T, planar_T
 from sim.config import from_mapping, load_toml, to_dict

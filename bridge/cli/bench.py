@@ -27,8 +27,8 @@ TARGETS: dict[str, str] = {
     "mapping": "mapping.bench",
     "planner": "planner.bench",
     "loop": "sim.bench_loop",
-    "bridge": "bridge.bench",
-    "bridge-system": "bridge.bench_system",
+    "bridge": "bridge.tools.bench",
+    "bridge-system": "bridge.tools.bench_system",
 }
 
 

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from bridge.demo import DemoConfig, run_demo
+    from bridge.tools.demo import DemoConfig, run_demo
 
     def _on_sigterm(signum: int, _frame: object) -> None:
         # Unwind like Ctrl-C so every child is stopped by run_demo's cleanup.

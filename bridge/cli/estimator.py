@@ -17,7 +17,7 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from bridge.config import add_zenoh_arguments
+    from bridge.nodes.session import add_zenoh_arguments
 
     p.add_argument(
         "--config",
@@ -76,9 +76,9 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from bridge.config import settings_from_args
     from bridge.errors import BridgeError
-    from bridge.estimator_node import EstimatorNode
+    from bridge.nodes.estimator import EstimatorNode
+    from bridge.nodes.session import settings_from_args
     from estimator import EstimatorError
     from sim.config import ConfigFileError
 

@@ -14,7 +14,7 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bridge.config import add_zenoh_arguments
+    from bridge.nodes.session import add_zenoh_arguments
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
     parser.add_argument("--node-id", default="p0", help="id of this planner (liveliness and status keys)")
@@ -46,7 +46,7 @@ def load_planner_configs(path: str | None, target_id: str | None = None, policy:
     """``(MapConfig, PlannerConfig, PlannerNodeConfig)`` from the optional TOML file and flags."""
     import dataclasses
 
-    from bridge.planner_node import PlannerNodeConfig
+    from bridge.nodes.planner import PlannerNodeConfig
     from sim.config import from_mapping
 
     system, data = load_system_tables(path)
@@ -63,10 +63,10 @@ def run(args: argparse.Namespace) -> int:
     import logging
     import sys
 
-    from bridge.config import settings_from_args
     from bridge.errors import BridgeError
-    from bridge.planner_node import PlannerNode
-    from bridge.procs import stop_on_signals
+    from bridge.nodes.planner import PlannerNode
+    from bridge.nodes.session import settings_from_args
+    from bridge.tools.procs import stop_on_signals
 
     try:
         settings = settings_from_args(args)
@@ -75,8 +75,12 @@ def run(args: argparse.Namespace) -> int:
     except (BridgeError, ValueError, OSError) as exc:  # config and settings errors are all ValueErrors
         print(f"mua-nbv planner: {exc}", file=sys.stderr)
         return 2
-    print(f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
-          f"prefix={settings.prefix} policy={planner_cfg.policy.value}", file=sys.stderr, flush=True)
+    print(
+        f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
+        f"prefix={settings.prefix} policy={planner_cfg.policy.value}",
+        file=sys.stderr,
+        flush=True,
+    )
     with stop_on_signals() as stop:
         logging.getLogger(__name__).info("planner %s starting", args.node_id)
         node.run(stop)

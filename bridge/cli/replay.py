@@ -32,7 +32,7 @@ def parse_rate(text: str) -> float | None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from bridge.config import add_zenoh_arguments
+    from bridge.nodes.session import add_zenoh_arguments
 
     p.add_argument("file", metavar="FILE.csv", help="rows t, x, y[, sigma] (s, m, m, m)")
     p.add_argument("--target-id", default="replay", help="target id in the position key")
@@ -60,10 +60,10 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from bridge.config import open_session, settings_from_args
     from bridge.errors import BridgeError, CodecError
-    from bridge.keys import check_id
-    from bridge.replay import read_rows, replay
+    from bridge.nodes.session import open_session, settings_from_args
+    from bridge.tools.replay import read_rows, replay
+    from bridge.wire.keys import check_id
     from sim.config import ConfigFileError
 
     try:

@@ -15,7 +15,7 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bridge.config import add_zenoh_arguments
+    from bridge.nodes.session import add_zenoh_arguments
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
@@ -50,9 +50,9 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bridge.cli.planner import load_system_tables
-    from bridge.config import settings_from_args
     from bridge.errors import BridgeError
-    from bridge.sim_node import SimNodeOptions, run_sim
+    from bridge.nodes.session import settings_from_args
+    from bridge.tools.sim_node import SimNodeOptions, run_sim
 
     try:
         settings = settings_from_args(args)

@@ -8,8 +8,8 @@ from typing import Any
 
 import zenoh
 
-from bridge import codecs
-from bridge.keys import Keys
+from bridge.wire import codecs
+from bridge.wire.keys import Keys
 
 
 class BeliefStream:

@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from bridge.codecs import BeliefMsg, PositionMsg
+from bridge.wire.codecs import BeliefMsg, PositionMsg
 from estimator.belief import Belief
 from sim.ports import DepthFrame, PlanRequest
 

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from bridge.config import ZenohSettings, open_session
-from bridge.estimator_node import EstimatorNode
+from bridge.nodes.estimator import EstimatorNode
+from bridge.nodes.session import ZenohSettings, open_session
 from estimator import SmootherConfig
 
 

@@ -18,8 +18,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bridge import codecs
 from bridge.errors import CodecError
+from bridge.wire import codecs
 from estimator.belief import Belief
 from sim.ports import DepthFrame, PlanRequest
 

@@ -19,10 +19,10 @@ from bridge_strategies import (
 )
 from hypothesis import given, settings
 
-from bridge import codecs
-from bridge.codecs import PositionMsg
 from bridge.errors import CodecError, PlanRemoteError
-from bridge.ros_msgs import UNIFORM_ANGLE_VAR, UNMODELLED_VAR, decode_odometry, seconds_from_stamp
+from bridge.wire import codecs
+from bridge.wire.codecs import PositionMsg
+from bridge.wire.ros import UNIFORM_ANGLE_VAR, UNMODELLED_VAR, decode_odometry, seconds_from_stamp
 from estimator.belief import Belief
 from sim.ports import PlanRequest
 

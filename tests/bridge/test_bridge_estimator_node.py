@@ -16,9 +16,9 @@ from bridge_helpers import BeliefStream, position_publisher, put_position, query
 from bridge_strategies import same_bits
 from conftest import RunningNode, start_node
 
-from bridge import codecs
-from bridge.codecs import PositionMsg
-from bridge.keys import Keys
+from bridge.wire import codecs
+from bridge.wire.codecs import PositionMsg
+from bridge.wire.keys import Keys
 from estimator import Smoother, SmootherConfig, make_smoother
 from estimator.belief import Belief
 
@@ -41,7 +41,11 @@ def track(n: int, seed: int = 0) -> list[PositionMsg]:
         cov = (0.01 + 0.09 * 0.96, 0.09 * 0.196, 0.01 + 0.09 * 0.04) if i % 3 == 1 else None
         out.append(
             PositionMsg(
-                t=float(ti), x=float(0.5 * ti + rng.normal(0, 0.1)), y=float(0.1 * ti), sigma=sigma, seq=i,
+                t=float(ti),
+                x=float(0.5 * ti + rng.normal(0, 0.1)),
+                y=float(0.1 * ti),
+                sigma=sigma,
+                seq=i,
                 cov=cov,
             )
         )
@@ -225,7 +229,7 @@ def test_time_going_backwards_is_rejected_and_counted(estimator: RunningNode, cl
 
 
 def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
-    from bridge.config import ZenohSettings, open_session
+    from bridge.nodes.session import ZenohSettings, open_session
 
     running = start_node(endpoint, status_period_s=0.1)
     try:
@@ -256,8 +260,8 @@ def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
 
 
 def test_node_settings_are_validated() -> None:
-    from bridge.config import ZenohSettings
-    from bridge.estimator_node import EstimatorNode
+    from bridge.nodes.estimator import EstimatorNode
+    from bridge.nodes.session import ZenohSettings
 
     with pytest.raises(ValueError):
         EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", predict_dt_s=float("nan"))
@@ -266,7 +270,7 @@ def test_node_settings_are_validated() -> None:
 
 
 def test_kalman_backend_through_the_node(endpoint: str) -> None:
-    from bridge.config import ZenohSettings, open_session
+    from bridge.nodes.session import ZenohSettings, open_session
 
     cfg = SmootherConfig(backend="kalman", q_c=0.005, meas_sigma=0.15)
     running = start_node(endpoint, cfg, predict_dt_s=2.0)
@@ -310,7 +314,7 @@ def test_a_flood_of_random_garbage_is_counted_and_changes_nothing(
 
 def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: str) -> None:
     """The connect retry settings redial a restarted peer (the wait below is only a finiteness bound)."""
-    from bridge.config import ZenohSettings, open_session
+    from bridge.nodes.session import ZenohSettings, open_session
 
     first = start_node(endpoint)
     with open_session(ZenohSettings(connect=(endpoint,))) as session:
@@ -337,7 +341,7 @@ def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: s
 
 
 def test_least_recently_updated_target_is_forgotten_beyond_max_targets(endpoint: str) -> None:
-    from bridge.config import ZenohSettings, open_session
+    from bridge.nodes.session import ZenohSettings, open_session
 
     running = start_node(endpoint, max_targets=2)
     try:

@@ -16,10 +16,10 @@ from bridge_helpers import BeliefStream, position_publisher, put_position
 from bridge_strategies import same_bits
 from conftest import start_node
 
-from bridge.codecs import PositionMsg
-from bridge.config import ZenohSettings, open_session
-from bridge.keys import Keys
-from bridge.replay import parse_lines, read_rows, replay
+from bridge.nodes.session import ZenohSettings, open_session
+from bridge.tools.replay import parse_lines, read_rows, replay
+from bridge.wire.codecs import PositionMsg
+from bridge.wire.keys import Keys
 from estimator import SmootherConfig, make_smoother
 
 KEYS = Keys()
@@ -185,7 +185,7 @@ def test_replay_cli_fast_cdr(endpoint: str, tmp_path: Path) -> None:
 
 
 def test_bench_quick_returns_rows_for_every_stage() -> None:
-    from bridge.bench import STAGES, run
+    from bridge.tools.bench import STAGES, run
 
     result = run(quick=True)
     assert result["name"] == "bridge" and len(result["rows"]) == len(STAGES)

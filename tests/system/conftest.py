@@ -18,8 +18,8 @@ from typing import Any
 
 import pytest
 
-from bridge.config import ZenohSettings, open_session
-from bridge.procs import ServiceProcess, bridge_command, free_tcp_port, tcp_endpoint
+from bridge.nodes.session import ZenohSettings, open_session
+from bridge.tools.procs import ServiceProcess, bridge_command, free_tcp_port, tcp_endpoint
 
 
 @dataclass

@@ -13,8 +13,8 @@ import struct
 
 import numpy as np
 
-from bridge import codecs
 from bridge.errors import CodecError
+from bridge.wire import codecs
 from estimator.belief import Belief
 from mapping.camera import Camera
 from mapping.geometry import planar_T

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from system_stack import FAST_CONFIG, FAULTS_CONFIG, network_log, read_run
 
-from bridge.procs import wait_for_log
+from bridge.tools.procs import wait_for_log
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 

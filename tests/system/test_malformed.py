@@ -12,9 +12,9 @@ import pytest
 import zenoh
 from system_payloads import bad_belief_payloads, bad_depth_payloads, bad_plan_payloads, synthetic_frame
 
-from bridge import codecs
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
 from bridge.errors import PlanRemoteError
+from bridge.wire import codecs
 from sim.ports import DepthFrame, PlanRequest
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 from system_stack import FAST_CONFIG, first_difference, in_process_run, network_log, read_run
 
-from bridge.procs import NetnsLan, netns_unavailable_reason, wait_for_log
+from bridge.tools.netns import NetnsLan, netns_unavailable_reason
+from bridge.tools.procs import wait_for_log
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 

@@ -47,7 +47,7 @@ class Counters:
     def rejected_by_reason(self, prefix: str = "") -> dict[str, int]:
         """``{reason: count}`` of the rejections counted with ``prefix``."""
         head = f"{prefix}rejected."
-        return {k[len(head):]: v for k, v in self.as_dict().items() if k.startswith(head)}
+        return {k[len(head) :]: v for k, v in self.as_dict().items() if k.startswith(head)}
 
     def snapshot(self, **extra: Any) -> dict[str, Any]:
         """``{"node", "node_id", "uptime_s", "counters", **extra}`` (JSON-able)."""

@@ -1,20 +1,14 @@
-"""Zenoh implementations of the episode ports (``sim.ports.EstimatorPort`` / ``PlannerPort``).
+"""``EstimatorPort`` over Zenoh: measurements out on ``position``, beliefs back on ``belief``.
 
-The episode loop cannot tell them from the in-process ports: same calls, same results (bit-exact
-floats on the wire). What only a network has is handled here:
+The episode loop cannot tell it from the in-process port: same calls, same results (bit-exact floats
+on the wire). What only a network has is handled here:
 
-- a publisher waits until the service's subscriber is matched before its first sample, so nothing
+- the publisher waits until the service's subscriber is matched before its first sample, so nothing
   sent while the service is still starting is lost;
 - ``update`` waits for the belief with exactly the measurement's ``t`` on the belief stream (timeout,
   clear error). While the estimator is lost (liveliness) it answers from the last belief predicted to
   ``t`` and logs it; when an estimator (re)appears, every measurement of the episode is sent again in
-  order, so a restarted estimator rebuilds the track;
-- ``plan`` queries with a timeout and retries, and raises ``PlanTimeoutError`` after the last one; a
-  refusal by the planner (``PlanRemoteError``) is raised at once. When a planner (re)appears, the
-  episode's frames are sent again: the ones the estimator can still place in the object frame (at its
-  latest time) are fused, older ones are dropped by the planner (counted), so a restarted planner's map
-  starts again from the most recent frame. The plan query's attachment ``frames=<n>`` (frames sent
-  this episode) lets the planner fuse all of them before it plans.
+  order, so a restarted estimator rebuilds the track.
 """
 
 from __future__ import annotations
@@ -25,31 +19,17 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from bridge.errors import BridgeError, CodecError, PlanRemoteError
-from bridge.keys import Keys
-from bridge.presence import Presence, error_text, wait_matched
+from bridge.errors import BridgeError, CodecError, EstimatorTimeoutError
+from bridge.nodes.presence import Presence, error_text, wait_matched
+from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:
     import numpy as np
     import zenoh
 
     from estimator.belief import Belief
-    from planner import PlanResult
-    from sim.ports import DepthFrame, PlanRequest
 
 log = logging.getLogger(__name__)
-
-
-class BridgeTimeoutError(BridgeError, TimeoutError):
-    """A service did not answer in time."""
-
-
-class EstimatorTimeoutError(BridgeTimeoutError):
-    """No belief came back for a measurement."""
-
-
-class PlanTimeoutError(BridgeTimeoutError):
-    """The plan query had no answer after every retry."""
 
 
 @dataclass
@@ -91,7 +71,7 @@ class ZenohEstimatorPort:
         self._close_episode()
         import zenoh
 
-        from bridge.codecs import POSITION_JSON_ENCODING
+        from bridge.wire.codecs import POSITION_JSON_ENCODING
 
         # BLOCK: a measurement must never be dropped on a full queue (the default drops).
         pub = self.session.declare_publisher(
@@ -112,7 +92,7 @@ class ZenohEstimatorPort:
         matrix the in-process smoother uses after symmetrizing) and wait for its belief."""
         import numpy
 
-        from bridge.codecs import PositionMsg, encode_position
+        from bridge.wire.codecs import PositionMsg, encode_position
 
         ep = self._episode()
         sigma = self.sigma_m if sigma_m is None else sigma_m
@@ -146,7 +126,7 @@ class ZenohEstimatorPort:
         return self._send(ep, [payload], float(t_s))
 
     def belief_at(self, t_s: float) -> Belief:
-        from bridge.codecs import decode_belief_single
+        from bridge.wire.codecs import decode_belief_single
 
         ep = self._episode()
         reason = "estimator lost"
@@ -215,7 +195,7 @@ class ZenohEstimatorPort:
         return belief
 
     def _wait_belief(self, ep: _Episode, t_s: float) -> Belief | None:
-        from bridge.codecs import decode_belief
+        from bridge.wire.codecs import decode_belief
 
         deadline = time.monotonic() + self.timeout_s
         while (left := deadline - time.monotonic()) > 0:
@@ -250,167 +230,3 @@ class ZenohEstimatorPort:
             self._ep.subscriber.undeclare()
             self._ep.publisher.undeclare()
             self._ep = None
-
-
-@dataclass
-class PlanAttempt:
-    """One plan query as the client saw it (for reports and fault tests)."""
-
-    iteration: int
-    attempts: int
-    degraded: bool
-    reason: str
-    latency_s: float
-
-
-class ZenohPlannerPort:
-    """``PlannerPort`` over Zenoh: frames out on ``depth``, plans from the ``plan`` queryable."""
-
-    def __init__(
-        self,
-        session: zenoh.Session,
-        keys: Keys,
-        robot_id: str = "robot0",
-        timeout_s: float = 10.0,
-        retries: int = 3,
-        *,
-        retry_backoff_s: float = 0.5,
-        match_timeout_s: float = 10.0,
-    ) -> None:
-        if retries < 0 or timeout_s <= 0:
-            raise BridgeError(
-                f"planner port needs retries >= 0 and timeout_s > 0, got {retries}, {timeout_s}"
-            )
-        self.session = session
-        self.keys = keys
-        self.timeout_s = timeout_s
-        self.retries = retries
-        self.retry_backoff_s = retry_backoff_s
-        self.match_timeout_s = match_timeout_s
-        self.presence = Presence(session, keys, "planner")
-        self.log: list[PlanAttempt] = []
-        self.robot_id = robot_id
-        self._publisher: Any = None
-        self._frames: list[bytes] = []
-        self._generation = 0
-        self.start_episode(robot_id)
-
-    def start_episode(self, episode_id: str) -> None:
-        if self._publisher is not None:
-            self._publisher.undeclare()
-        self.robot_id = episode_id
-        import zenoh
-
-        from bridge.codecs import DEPTH_ENCODING
-
-        # BLOCK: a dropped frame would change the map (the default congestion control drops).
-        self._publisher = self.session.declare_publisher(
-            self.keys.depth(episode_id),
-            encoding=DEPTH_ENCODING,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-        self._frames = []
-        self._generation = self.presence.generation
-
-    def integrate(self, frame: DepthFrame) -> None:
-        from bridge.codecs import encode_depth
-
-        payload = encode_depth(frame)
-        self._frames.append(payload)  # kept: a restarted planner gets the episode's frames again
-        if self._sync_frames():
-            return
-        if not self.presence.alive or not wait_matched(self._publisher, self.match_timeout_s):
-            log.warning(
-                "planner port: no planner subscribes to %s; frame t=%r kept for resending",
-                self.keys.depth(self.robot_id),
-                frame.t_s,
-            )
-            return
-        self._publisher.put(payload)
-
-    def plan(self, request: PlanRequest) -> PlanResult:
-        from bridge.codecs import decode_error, decode_plan_reply, encode_plan_request
-
-        payload = encode_plan_request(request, self.robot_id)
-        t0 = time.monotonic()
-        reason = ""
-        for attempt in range(1, self.retries + 2):
-            result_payload, err_payload = self._query(payload)
-            if result_payload is not None:
-                result = decode_plan_reply(result_payload)
-                self.log.append(
-                    PlanAttempt(
-                        request.iteration,
-                        attempt,
-                        bool(result.degraded),
-                        str(result.degraded_reason),
-                        time.monotonic() - t0,
-                    )
-                )
-                return result
-            if err_payload is not None:
-                try:
-                    remote_reason = decode_error(err_payload)
-                except CodecError:
-                    # Not the planner's error payload: zenoh's own (e.g. "Timeout"); worth a retry.
-                    reason = "query error: " + err_payload.decode("utf-8", "replace")[:120]
-                else:
-                    raise PlanRemoteError(remote_reason)  # the planner refused this request: no retry
-            else:
-                reason = "no planner answered"
-            log.warning(
-                "plan query %s (iteration %d) failed within %.1f s: %s (attempt %d of %d)",
-                self.keys.plan(self.robot_id),
-                request.iteration,
-                self.timeout_s,
-                reason,
-                attempt,
-                self.retries + 1,
-            )
-            if attempt <= self.retries:
-                # A planner being restarted needs a moment; waiting for its token avoids spending a
-                # whole timeout on a query nobody can receive.
-                self.presence.wait_alive(self.retry_backoff_s)
-        raise PlanTimeoutError(
-            f"plan query {self.keys.plan(self.robot_id)} (iteration {request.iteration}) unanswered after "
-            f"{self.retries + 1} attempts of {self.timeout_s:.1f} s: {reason}"
-        )
-
-    def close(self) -> None:
-        if self._publisher is not None:
-            self._publisher.undeclare()
-            self._publisher = None
-        self.presence.close()
-
-    def _query(self, payload: bytes) -> tuple[bytes | None, bytes | None]:
-        """``(reply payload, None)``, ``(None, error payload)`` or ``(None, None)`` when nobody answered."""
-        if not self.presence.alive:
-            self.presence.wait_alive(min(self.timeout_s, 2.0))
-        self._sync_frames()  # a restarted planner gets the frames before the query that counts them
-        # The attachment says how many frames were sent, so the planner fuses all of them first.
-        attachment = f"frames={len(self._frames)}".encode()
-        for reply in self.session.get(
-            self.keys.plan(self.robot_id), payload=payload, attachment=attachment, timeout=self.timeout_s
-        ):
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes(), None
-            if reply.err is not None:
-                return None, reply.err.payload.to_bytes()
-        return None, None
-
-    def _sync_frames(self) -> bool:
-        """If a planner (re)appeared since the frames were sent, send every frame of the episode to it.
-
-        True when the history was sent (the newest frame included)."""
-        if self._generation == self.presence.generation or not self.presence.alive:
-            return False
-        if not wait_matched(self._publisher, self.match_timeout_s):
-            return False
-        self._generation = self.presence.generation
-        if self._frames:
-            log.warning(
-                "planner (re)appeared: sending the %d frames of %s again", len(self._frames), self.robot_id
-            )
-        for p in self._frames:
-            self._publisher.put(p)
-        return True

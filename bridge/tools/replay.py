@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bridge import codecs
 from bridge.errors import BridgeError
-from bridge.keys import Keys
+from bridge.wire import codecs
+from bridge.wire.keys import Keys
 
 log = logging.getLogger(__name__)
 
@@ -93,11 +93,8 @@ def parse_lines(lines: Iterable[str]) -> tuple[list[Row], list[Skipped]]:
             continue
         cols = columns or _COLUMNS[: len(fields)]
         try:
-            if (
-                (columns is None
-                and len(fields) not in (3, 4))
-                or (columns is not None
-                and len(fields) != len(columns))
+            if (columns is None and len(fields) not in (3, 4)) or (
+                columns is not None and len(fields) != len(columns)
             ):
                 expected = len(columns) if columns else "3 or 4"
                 raise ValueError(f"expected {expected} fields, got {len(fields)}")

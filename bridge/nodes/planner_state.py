@@ -1,7 +1,7 @@
 """The planner service's configuration and the state it keeps between inputs: the belief stream,
 waiting frames and plans.
 
-Plain data and pure helpers (no session, no threads); ``bridge.planner_node`` drives them from its loop.
+Plain data and pure helpers (no session, no threads); ``bridge.nodes.planner`` drives them from its loop.
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ class PlannerNodeConfig:
 
     def __post_init__(self) -> None:
         from bridge.errors import SettingsError
-        from bridge.keys import check_id
+        from bridge.wire.keys import check_id
 
         if self.target_id is not None:
             check_id(self.target_id, "planner_node.target_id", allow_wildcard=False)

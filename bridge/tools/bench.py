@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from bridge import codecs
-from bridge.config import ZenohSettings, open_session
-from bridge.keys import Keys
+from bridge.nodes.session import ZenohSettings, open_session
+from bridge.wire import codecs
+from bridge.wire.keys import Keys
 
 _STAMP = struct.Struct("<q")
 

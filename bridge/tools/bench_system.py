@@ -10,8 +10,8 @@ processes, shared memory off, peers with explicit endpoints):
   waits until that frame is fused: frame transport + fusion + the plan above.
 
 With ``ip netns`` permitted, the same stages run with estimator, planner and client in three network
-namespaces joined by veth pairs on a bridge (``bridge.procs.NetnsLan``), i.e. over a real link.
-The client is ``python -m bridge.bench_system client ...`` and prints its samples as JSON.
+namespaces joined by veth pairs on a bridge (``bridge.tools.procs.NetnsLan``), i.e. over a real link.
+The client is ``python -m bridge.tools.bench_system client ...`` and prints its samples as JSON.
 """
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from bridge.bench import latency_row
-from bridge.procs import NetnsLan, ServiceProcess, bridge_command, free_tcp_port, netns_unavailable_reason
+from bridge.tools.bench import latency_row
+from bridge.tools.netns import NetnsLan, netns_unavailable_reason
+from bridge.tools.procs import ServiceProcess, bridge_command, free_tcp_port
 
 STAGES = ("plan(tracking)", "plan(mc)", "frame+plan(tracking)")
 
@@ -57,8 +58,8 @@ def client_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
 
     from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
-    from bridge.config import ZenohSettings, open_session
-    from bridge.sim_node import wait_for_services
+    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.tools.sim_node import wait_for_services
     from sim.ports import PlanRequest
 
     settings = ZenohSettings(connect=tuple(args.connect), prefix=args.prefix)
@@ -127,7 +128,7 @@ def _measure(n: int, warmup: int, lan: NetnsLan | None, workdir: Path) -> dict[s
             *pre[2],
             sys.executable,
             "-m",
-            "bridge.bench_system",
+            "bridge.tools.bench_system",
             "client",
             "--connect",
             e_ep,
@@ -184,5 +185,8 @@ def run(quick: bool = False) -> dict[str, Any]:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "client":
         sys.exit(client_main(sys.argv[2:]))
-    print("usage: python -m bridge.bench_system client --connect EP ...  (or: mua-nbv bench bridge-system)")
+    print(
+        "usage: python -m bridge.tools.bench_system client --connect EP ..."
+        "  (or: mua-nbv bench bridge-system)"
+    )
     sys.exit(2)

@@ -1,4 +1,4 @@
-"""Plan request / reply / error codecs (JSON, versioned, strict); re-exported by ``bridge.codecs``.
+"""Plan request / reply / error codecs (JSON, versioned, strict); re-exported by ``bridge.wire.codecs``.
 
 A reply carries the chosen pose, the expected score, every candidate (base pose, 4x4 camera pose,
 feasibility, score), timing per stage and the degraded flag. Scores may be NaN ("not scored") or
@@ -12,8 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from bridge.errors import CodecError, PlanRemoteError
-from bridge.keys import check_id
-from bridge.wire import (
+from bridge.wire.fields import (
     MAX_ABS_COORD_M,
     MAX_ABS_TIME_S,
     MAX_JSON_BYTES,
@@ -31,6 +30,7 @@ from bridge.wire import (
     load_json_object,
     parse_float_or_special,
 )
+from bridge.wire.keys import check_id
 from sim.ports import PlanRequest
 
 if TYPE_CHECKING:

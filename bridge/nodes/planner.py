@@ -27,10 +27,9 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from bridge.config import ZenohSettings, open_session
-from bridge.counters import Counters
 from bridge.errors import BridgeError, CodecError
-from bridge.planner_state import (
+from bridge.nodes.counters import Counters
+from bridge.nodes.planner_state import (
     BeliefCache,
     PendingFrame,
     PendingPlan,
@@ -39,7 +38,8 @@ from bridge.planner_state import (
     mark_degraded,
     parse_frames_attachment,
 )
-from bridge.presence import error_text
+from bridge.nodes.presence import error_text
+from bridge.nodes.session import ZenohSettings, open_session
 
 if TYPE_CHECKING:
     import zenoh
@@ -200,7 +200,7 @@ class PlannerNode:
         log.log(level, "planner: rejected %s payload: %s", kind, exc)
 
     def _on_depth(self, ev: _Event) -> None:
-        from bridge.codecs import decode_depth
+        from bridge.wire.codecs import decode_depth
 
         sample = ev.item
         try:
@@ -224,7 +224,7 @@ class PlannerNode:
         robot.pending.append(PendingFrame(frame=frame, t_rx=ev.t_rx))
 
     def _on_belief(self, ev: _Event) -> None:
-        from bridge.codecs import decode_belief
+        from bridge.wire.codecs import decode_belief
 
         sample = ev.item
         try:
@@ -261,7 +261,7 @@ class PlannerNode:
             log.log(level, "planner: estimator available (%s)", key)
 
     def _on_plan(self, ev: _Event) -> None:
-        from bridge.codecs import decode_plan_request
+        from bridge.wire.codecs import decode_plan_request
 
         query = ev.item
         self.counters.incr("plan.queries")
@@ -361,7 +361,7 @@ class PlannerNode:
             self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
 
     def _answer_plan(self, p: PendingPlan, robot: RobotState) -> None:
-        from bridge.codecs import encode_plan_reply
+        from bridge.wire.codecs import encode_plan_reply
 
         req = p.request
         target_id = self._target_of(p.robot_id)
@@ -430,7 +430,7 @@ class PlannerNode:
         """Ask the estimator for the belief at ``t_s``; ``(belief, "")`` or ``(None, reason)``.
 
         Never cached: the belief at a time changes when a measurement at or before it arrives."""
-        from bridge.codecs import decode_belief_single
+        from bridge.wire.codecs import decode_belief_single
 
         assert self._session is not None
         selector = f"{self.keys.belief_at(target_id)}?t={t_s!r}"
@@ -450,7 +450,7 @@ class PlannerNode:
         return None, reason
 
     def _reply_error(self, query: zenoh.Query, reason: str) -> None:
-        from bridge.codecs import encode_plan_error
+        from bridge.wire.codecs import encode_plan_error
 
         self.counters.incr("plan.errors_sent")
         try:

@@ -7,7 +7,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError
-from bridge.keys import Keys
+from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:
     import zenoh
@@ -62,7 +62,7 @@ class Presence:
 
 
 def error_text(payload: bytes) -> str:
-    from bridge.codecs import decode_error
+    from bridge.wire.codecs import decode_error
 
     try:
         return decode_error(payload)[:200]

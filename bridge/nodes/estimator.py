@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from bridge import codecs
-from bridge.config import ZenohSettings, open_session
-from bridge.counters import Counters
 from bridge.errors import CodecError
-from bridge.keys import Keys
+from bridge.nodes.counters import Counters
+from bridge.nodes.session import ZenohSettings, open_session
+from bridge.wire import codecs
+from bridge.wire.keys import Keys
 from estimator import (
     EstimatorError,
     InvalidMeasurementError,

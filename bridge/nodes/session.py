@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError, SessionError, SettingsError
-from bridge.keys import Keys
+from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:
     import zenoh

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from bridge.procs import ServiceProcess, bridge_command, free_tcp_port, running, tcp_endpoint
+from bridge.tools.procs import ServiceProcess, bridge_command, free_tcp_port, running, tcp_endpoint
 
 log = logging.getLogger(__name__)
 

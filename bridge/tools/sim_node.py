@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
-from bridge.config import ZenohSettings, open_session
 from bridge.errors import BridgeError
-from bridge.presence import Presence
+from bridge.nodes.presence import Presence
+from bridge.nodes.session import ZenohSettings, open_session
 
 if TYPE_CHECKING:
     from planner import PlanResult

@@ -2,8 +2,8 @@
 
 Every decoder validates strictly and raises only ``CodecError`` (with a ``reason`` slug); floats
 round-trip bit-exactly (JSON via repr floats, binary via little-endian float64). Size limits are keyword
-arguments with the module defaults below. Plan request/reply codecs live in ``bridge.plan_codecs`` and
-are re-exported here; ROS 2 CDR is in ``bridge.ros_msgs``.
+arguments with the module defaults below. Plan request/reply codecs live in ``bridge.wire.plans`` and
+are re-exported here; ROS 2 CDR is in ``bridge.wire.ros``.
 
 Payloads (every JSON object carries ``"v": 1``; unknown fields are rejected):
 
@@ -16,10 +16,10 @@ Payloads (every JSON object carries ``"v": 1``; unknown fields are rejected):
   belief ``{"t", "mean": [4], "cov": [[4] x 4], "q_c", "prev_heading_rad", "min_speed_mps", "backend"}``.
 - belief/at reply: ``{"v", "kind": "belief", <belief fields>}``; refusals are ``reply_err`` payloads
   ``{"v", "kind": "error", "reason": "<slug>: <message>"}``.
-- odom: ROS 2 CDR ``nav_msgs/msg/Odometry`` (see ``bridge.ros_msgs`` for the covariance layout).
+- odom: ROS 2 CDR ``nav_msgs/msg/Odometry`` (see ``bridge.wire.ros`` for the covariance layout).
 - depth: binary, little-endian: ``b"MUAD"``, u16 version, u16 0, u32 height, u32 width, i64 seq, f64 t,
   9 x f64 K, 16 x f64 T_world_cam (row-major), then height x width float32 depth (row-major).
-- plan request / reply / error: JSON, see ``bridge.plan_codecs``.
+- plan request / reply / error: JSON, see ``bridge.wire.plans``.
 """
 
 from __future__ import annotations
@@ -31,20 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from bridge import ros_msgs
 from bridge.errors import CodecError
-from bridge.keys import check_id
-from bridge.plan_codecs import (
-    MAX_PLAN_REPLY_BYTES,
-    decode_error,
-    decode_plan_reply,
-    decode_plan_request,
-    encode_error,
-    encode_plan_error,
-    encode_plan_reply,
-    encode_plan_request,
-)
-from bridge.wire import (
+from bridge.wire import ros as ros_msgs
+from bridge.wire.fields import (
     MAX_ABS_COORD_M,
     MAX_ABS_TIME_S,
     MAX_JSON_BYTES,
@@ -59,6 +48,17 @@ from bridge.wire import (
     check_version,
     dump_json,
     load_json_object,
+)
+from bridge.wire.keys import check_id
+from bridge.wire.plans import (
+    MAX_PLAN_REPLY_BYTES,
+    decode_error,
+    decode_plan_reply,
+    decode_plan_request,
+    encode_error,
+    encode_plan_error,
+    encode_plan_reply,
+    encode_plan_request,
 )
 from estimator.belief import Belief
 from sim.ports import DepthFrame
@@ -304,7 +304,7 @@ def decode_belief_single(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> Be
 
 
 def encode_odometry_cdr(b: Belief, frame_id: str = "world", child_frame_id: str = "object") -> bytes:
-    """ROS 2 CDR ``nav_msgs/msg/Odometry`` mirror of a belief (layout in ``bridge.ros_msgs``)."""
+    """ROS 2 CDR ``nav_msgs/msg/Odometry`` mirror of a belief (layout in ``bridge.wire.ros``)."""
     return ros_msgs.encode_odometry(b, frame_id, child_frame_id)
 
 

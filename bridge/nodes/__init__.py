@@ -1,0 +1,1 @@
+"""The services: estimator and planner nodes, their state, counters, presence, session opening."""

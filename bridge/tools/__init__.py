@@ -1,0 +1,1 @@
+"""Tools around the services: demo, replay, the simulator participant, process supervision, benchmarks."""
