@@ -5,6 +5,7 @@ Pure core: never imports zenoh, pybullet, bridge or sim (open3d only lazily, for
 
 from mapping.camera import Camera
 from mapping.errors import InvalidInputError, MappingError
+from mapping.frame import DepthFrame
 from mapping.frontier import FRONTIER_RULES, frontier_mask
 from mapping.fusion import backproject, check_intrinsics, depth_to_points
 from mapping.io import colors_by_iteration, read_points_ply, write_map_ply, write_points_ply
@@ -14,6 +15,7 @@ from mapping.voxel_map import IntegrateStats, Label, MapConfig, VoxelMap
 __all__ = [
     "FRONTIER_RULES",
     "Camera",
+    "DepthFrame",
     "IntegrateStats",
     "InvalidInputError",
     "Label",

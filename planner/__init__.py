@@ -7,12 +7,14 @@ from planner.config import PlannerConfig, Policy
 from planner.errors import ConfigError, InvalidInputError, PlannerError
 from planner.planner import Candidate, Planner, PlanResult, object_pose
 from planner.proxy import VoxelSets
+from planner.request import PlanRequest
 from planner.session import PlanningSession
 
 __all__ = [
     "Candidate",
     "ConfigError",
     "InvalidInputError",
+    "PlanRequest",
     "PlanResult",
     "Planner",
     "PlannerConfig",

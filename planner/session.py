@@ -16,12 +16,14 @@ import numpy as np
 from estimator.belief import Belief
 from mapping.errors import MappingError
 from mapping.geometry import check_rigid, invert_T
-from planner.config import PlannerConfig, Policy
+from planner.config import PlannerConfig
 from planner.errors import InvalidInputError
 from planner.planner import Planner, PlanResult, object_pose
+from planner.request import PlanRequest
 
 if TYPE_CHECKING:
     from mapping import MapConfig, VoxelMap
+    from mapping.frame import DepthFrame
 
 
 class PlanningSession:
@@ -60,18 +62,34 @@ class PlanningSession:
         except MappingError as exc:
             raise InvalidInputError(str(exc)) from None
 
+    def integrate_frame(self, frame: DepthFrame, belief: Belief) -> Any:
+        """``integrate`` of a ``mapping.DepthFrame`` (taken at the time of ``belief``)."""
+        return self.integrate(frame.depth_m, frame.K, frame.T_world_cam, belief)
+
     def plan(
         self,
+        request: PlanRequest | Belief,
         current: Belief,
-        predicted: Belief,
-        robot_pose: tuple[float, float, float],
-        limits: tuple[float, float],
-        dt: float,
-        *,
-        rng_seed: int | None = None,
-        policy: Policy | str | None = None,
+        predicted: Any = None,
+        *args: Any,
+        **kwargs: Any,
     ) -> PlanResult:
-        """``Planner.plan`` on this session's map."""
+        """The viewpoint for ``request`` on this session's map; ``current`` is the belief at
+        ``request.t_s``, ``predicted`` the belief at ``request.t_exec_s``.
+
+        Also accepts the older ``plan(current, predicted, robot_pose, limits, dt, *, rng_seed, policy)``.
+        """
+        if not isinstance(request, PlanRequest):  # older positional form
+            return self.planner.plan(self.voxel_map, request, current, *(predicted, *args), **kwargs)
+        if predicted is None or args or kwargs:
+            raise TypeError("plan(request, current, predicted) takes exactly three arguments")
         return self.planner.plan(
-            self.voxel_map, current, predicted, robot_pose, limits, dt, rng_seed=rng_seed, policy=policy
+            self.voxel_map,
+            current,
+            predicted,
+            request.robot_pose,
+            request.limits,
+            request.dt_s,
+            rng_seed=request.rng_seed,
+            policy=request.policy,
         )

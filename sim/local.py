@@ -70,20 +70,11 @@ class LocalPlanner:
         return self._session
 
     def integrate(self, frame: DepthFrame) -> None:
-        self._active().integrate(frame.depth_m, frame.K, frame.T_world_cam, self._beliefs(frame.t_s))
+        self._active().integrate_frame(frame, self._beliefs(frame.t_s))
 
     def plan(self, request: PlanRequest) -> PlanResult:
         current = self._beliefs(request.t_s)
-        predicted = self._beliefs(request.t_s + request.dt_s)
-        return self._active().plan(
-            current,
-            predicted,
-            request.robot_pose,
-            request.limits,
-            request.dt_s,
-            rng_seed=request.rng_seed,
-            policy=request.policy,
-        )
+        return self._active().plan(request, current, self._beliefs(request.t_exec_s))
 
 
 def local_ports(

@@ -1,4 +1,4 @@
-"""The two small ports the episode loop talks to (design.md §2).
+"""The two small ports the episode loop talks to, and the messages they carry (re-exported).
 
 The in-process experiment runner and the distributed demo run the same episode loop against two
 implementations of these ports: direct calls (``sim.local``) or Zenoh clients (``bridge.clients``).
@@ -10,45 +10,18 @@ in key expressions, so every episode gets fresh estimator and planner state on t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+from mapping.frame import DepthFrame
+from planner.request import PlanRequest
 
 if TYPE_CHECKING:
     from estimator.belief import Belief
     from planner import PlanResult
 
-
-@dataclass(frozen=True, eq=False)
-class DepthFrame:
-    """One depth image: ``depth_m`` (H, W) float32 z-depth (0/NaN/inf = no return), ``K`` (3, 3),
-    ``T_world_cam`` (4, 4) optical-frame pose, source time ``t_s``, running ``seq``."""
-
-    t_s: float
-    depth_m: np.ndarray
-    K: np.ndarray
-    T_world_cam: np.ndarray
-    seq: int = 0
-
-
-@dataclass(frozen=True)
-class PlanRequest:
-    """Ask for the viewpoint to execute at ``t_s + dt_s``.
-
-    ``t_s`` is the planning time t_k (time of the latest measurement), ``robot_pose`` the current base
-    pose (x_m, y_m, yaw_rad), ``limits`` (v_max_mps, omega_max_radps). ``rng_seed`` seeds every random
-    choice of this plan (Monte Carlo samples, the random policy) so a plan is reproducible wherever it
-    is computed. ``policy`` overrides the planner's configured policy when not None.
-    """
-
-    t_s: float
-    dt_s: float
-    robot_pose: tuple[float, float, float]
-    limits: tuple[float, float]
-    rng_seed: int
-    iteration: int = 0
-    policy: str | None = None
+__all__ = ["DepthFrame", "EstimatorPort", "PlanRequest", "PlannerPort"]
 
 
 class EstimatorPort(Protocol):

@@ -9,7 +9,7 @@ from planner_helpers import CAM
 from estimator.belief import Belief
 from mapping import Label, MapConfig
 from mapping.geometry import planar_T
-from planner import InvalidInputError, PlannerConfig, PlanningSession, object_pose
+from planner import InvalidInputError, Planner, PlannerConfig, PlanningSession, PlanRequest, object_pose
 from planner.bench import _bunny_scene, _open3d, render_depth, run
 
 
@@ -46,8 +46,17 @@ def test_session_fuses_in_the_estimated_object_frame_and_plans(scene: object) ->
     dist = scene.compute_distance(o3d.core.Tensor(occupied.astype(np.float32))).numpy()  # type: ignore[attr-defined]
     assert np.percentile(dist, 95) <= 0.03
     predicted = belief.predict(4.0)
-    result = session.plan(belief, predicted, (3.0, -0.5, np.pi), (1.0, 1.0), 1.0, rng_seed=0)
+    request = PlanRequest(t_s=0.0, dt_s=1.0, robot_pose=(3.0, -0.5, np.pi), limits=(1.0, 1.0), rng_seed=0)
+    result = session.plan(request, belief, predicted)
     assert result.best.feasible and np.isfinite(result.expected_score)
+    # the request form is the planner's eight-argument call on the session's map, to the last digit
+    fresh = Planner(session.config)  # no warm-start state yet, like the session before its first plan
+    direct = fresh.plan(session.voxel_map, belief, predicted, (3.0, -0.5, np.pi), (1.0, 1.0), 1.0, rng_seed=0)
+    assert result.best_index == direct.best_index and result.expected_score == direct.expected_score
+    scores = [[c.score for c in r.candidates] for r in (result, direct)]
+    assert np.array_equal(scores[0], scores[1], equal_nan=True)
+    with pytest.raises(TypeError, match="three arguments"):
+        session.plan(request, belief)
     session.reset()
     assert session.voxel_map.centers(Label.OCCUPIED).shape[0] == 0
 

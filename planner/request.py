@@ -1,0 +1,29 @@
+"""The plan request message: what a robot asks the planner (owned by ``planner``, carried on the wire)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """Ask for the viewpoint to execute at ``t_s + dt_s``.
+
+    ``t_s`` is the planning time t_k (time of the latest measurement), ``robot_pose`` the current base
+    pose (x_m, y_m, yaw_rad), ``limits`` (v_max_mps, omega_max_radps). ``rng_seed`` seeds every random
+    choice of this plan (Monte Carlo samples, the random policy) so a plan is reproducible wherever it
+    is computed. ``policy`` overrides the planner's configured policy when not None.
+    """
+
+    t_s: float
+    dt_s: float
+    robot_pose: tuple[float, float, float]
+    limits: tuple[float, float]
+    rng_seed: int
+    iteration: int = 0
+    policy: str | None = None
+
+    @property
+    def t_exec_s(self) -> float:
+        """When the chosen viewpoint is executed: ``t_s + dt_s``."""
+        return self.t_s + self.dt_s
