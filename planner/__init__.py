@@ -6,11 +6,13 @@ Pure core: may import ``mapping`` and ``estimator.belief``; never zenoh, pybulle
 from planner.config import PlannerConfig, Policy
 from planner.errors import ConfigError, InvalidInputError, PlannerError
 from planner.planner import Candidate, Planner, PlanResult, object_pose
+from planner.policies import POLICIES, PolicySpec, policy_names
 from planner.proxy import VoxelSets
 from planner.request import PlanRequest
 from planner.session import PlanningSession
 
 __all__ = [
+    "POLICIES",
     "Candidate",
     "ConfigError",
     "InvalidInputError",
@@ -21,6 +23,8 @@ __all__ = [
     "PlannerError",
     "PlanningSession",
     "Policy",
+    "PolicySpec",
     "VoxelSets",
     "object_pose",
+    "policy_names",
 ]

@@ -25,7 +25,7 @@ from mapping.geometry import planar_T, planar_T_batch
 from planner.candidates import camera_poses, candidate_poses
 from planner.config import PlannerConfig, Policy
 from planner.errors import InvalidInputError
-from planner.policies import SCORED, select_best, select_random, select_tracking
+from planner.policies import PolicySpec, Selection, policy_spec
 from planner.proxy import EllipsoidProxy, ProxyResult, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_scores
@@ -177,10 +177,11 @@ class Planner:
         _check_seed(rng_seed)
         if not isinstance(sets, VoxelSets):
             raise InvalidInputError(f"expected VoxelSets, got {type(sets).__name__}")
-        basis = self._with_threshold(current if pol is Policy.NONPREDICTIVE else predicted)
+        spec = policy_spec(pol)
+        basis = self._with_threshold(current if spec.basis == "current" else predicted)
         rng = np.random.default_rng(cfg.seed if rng_seed is None else int(rng_seed))
         with single_threaded_blas():
-            return self._plan(sets, basis, pol, pose, (v_max, w_max), dt_s, rng)
+            return self._plan(sets, basis, spec, pose, (v_max, w_max), dt_s, rng)
 
     def _with_threshold(self, belief: Belief) -> Belief:
         threshold = self.config.min_speed_mps
@@ -190,7 +191,7 @@ class Planner:
         self,
         sets: VoxelSets,
         basis: Belief,
-        pol: Policy,
+        spec: PolicySpec,
         pose: tuple[float, float, float],
         limits: tuple[float, float],
         dt_s: float,
@@ -220,19 +221,14 @@ class Planner:
         scores = np.full(cfg.n_candidates, np.nan)
         proxy: ProxyResult | None = None
         samples = _Samples(np.zeros((0, 4, 4)), 0)
-        if pol in SCORED:
+        if spec.scores:
             proxy = self._proxy.fit(sets)
-            samples = self._samples(basis, pol, rng)
+            samples = self._samples(basis, spec, rng)
             scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
         t2 = time.perf_counter()
 
         # 4. selection, then the fallback move when nothing was reachable
-        if pol in SCORED:
-            index = select_best(scores, allowed, travel)
-        elif pol is Policy.TRACKING:
-            index = select_tracking(xy, basis.position, allowed, travel)
-        else:
-            index = select_random(allowed, rng)
+        index = spec.select(Selection(scores, allowed, travel, xy, basis.position, rng))
         candidates = tuple(
             Candidate(
                 (float(xy[i, 0]), float(xy[i, 1]), float(yaw[i])),
@@ -265,13 +261,16 @@ class Planner:
             "total": 1e3 * (t3 - t0),
         }
         return PlanResult(
-            best, index, best.score, candidates, timing, degraded, reason, pol.value, samples.drawn
+            best, index, best.score, candidates, timing, degraded, reason, spec.name, samples.drawn
         )
 
-    def _samples(self, basis: Belief, pol: Policy, rng: np.random.Generator) -> _Samples:
+    def _samples(self, basis: Belief, spec: PolicySpec, rng: np.random.Generator) -> _Samples:
         """Object poses at execution time: N samples of the basis belief (common to every candidate), or
         its mean alone for ``mean``. The heading of each comes from its velocity (low-speed rule)."""
-        states = basis.mean[None, :] if pol is Policy.MEAN else basis.sample(rng, self.config.n_samples)
+        if spec.poses == "mean":
+            states = basis.mean[None, :]
+        else:
+            states = basis.sample(rng, self.config.n_samples)
         drawn = states.shape[0]
         if np.all(states == states[0]):  # zero covariance: every sample IS the mean; score it once, so
             states = states[:1]  # that mc equals mean exactly instead of up to rounding

@@ -26,23 +26,32 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mua_config import ConfigFileError
+from planner.policies import POLICIES
 from sim.errors import SimConfigError
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict
 
 log = logging.getLogger(__name__)
 
-METHOD_NAMES = ("mc", "mcN (e.g. mc10)", "mean", "nonpredictive", "tracking", "random")
-_POLICIES = ("mean", "nonpredictive", "tracking", "random")
+
+def _method_names() -> tuple[str, ...]:
+    names: list[str] = []
+    for spec in POLICIES.values():
+        names += [spec.name, f"{spec.name}N (e.g. {spec.name}10)"] if spec.sample_suffix else [spec.name]
+    return tuple(names)
+
+
+#: Method names an experiment accepts: every planner policy, and NAME<N> (N samples) where it applies.
+METHOD_NAMES = _method_names()
 
 
 def method_overrides(name: str) -> dict[str, Any]:
-    """Planner overrides of a method name: mc, mc10/mc20/mc40 (N samples), mean, nonpredictive, tracking,
-    random."""
-    if name in _POLICIES:
+    """Planner overrides of a method name: a policy name (``planner.policy_names()``), or e.g. mc10 /
+    mc20 / mc40 (N samples) for a policy that draws samples."""
+    if name in POLICIES:
         return {"policy": name}
-    match = re.fullmatch(r"mc(\d*)", name)
-    if match:
-        return {"policy": "mc", **({"n_samples": int(match.group(1))} if match.group(1) else {})}
+    match = re.fullmatch(r"([a-z]+)(\d+)", name)
+    if match and match.group(1) in POLICIES and POLICIES[match.group(1)].sample_suffix:
+        return {"policy": match.group(1), "n_samples": int(match.group(2))}
     raise SimConfigError(f"unknown method {name!r} (known: {', '.join(METHOD_NAMES)})")
 
 
