@@ -8,6 +8,7 @@ heading (paper Eq. nominal heading): the direction of the mean velocity, or the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -96,6 +97,10 @@ class Belief:
             min_speed_mps=self.min_speed_mps,
             backend=self.backend,
         )
+
+    def with_min_speed(self, min_speed_mps: float | None) -> Belief:
+        """The same belief with another low-speed heading threshold (m/s); None keeps this one's."""
+        return self if min_speed_mps is None else dataclasses.replace(self, min_speed_mps=min_speed_mps)
 
     def with_prev_heading(self, prev_heading_rad: float) -> Belief:
         """The same belief with another fallback heading (used to carry heading continuity across steps)."""

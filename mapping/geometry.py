@@ -15,6 +15,11 @@ from mapping.errors import InvalidInputError
 R_BASE_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
+def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Angles wrapped into [-pi, pi)."""
+    return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def rot_z(yaw_rad: float) -> np.ndarray:
     """Rotation about z by ``yaw_rad``, shape (3, 3)."""
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)

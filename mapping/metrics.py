@@ -38,26 +38,34 @@ def _check_resolution(resolution: float) -> float:
     return r
 
 
-_BITS = 21  # per axis: packed keys span up to 2^21 voxels (63 km at 3 cm) per axis
+_BITS = 21  # per axis
+_OFFSET = 1 << (_BITS - 1)  # keys in [-2^20, 2^20) per axis (+-31 km at 3 cm) pack into one int64
+_MASK = (1 << _BITS) - 1
 
 
 def _floor_keys(points: np.ndarray, resolution: float, name: str) -> np.ndarray:
     return np.floor(_check_points(points, name) / _check_resolution(resolution)).astype(np.int64)
 
 
-def _pack(keys: np.ndarray, lo: np.ndarray) -> np.ndarray:
-    """One int64 code (N,) per key row (N, 3), ordered like the rows lexicographically."""
-    k = keys - lo
+def packable(keys: np.ndarray) -> bool:
+    """Whether every integer voxel key row of ``keys`` (N, 3) fits ``pack_keys``."""
+    return len(keys) == 0 or bool(np.all((keys >= -_OFFSET) & (keys < _OFFSET)))
+
+
+def pack_keys(keys: np.ndarray) -> np.ndarray:
+    """One int64 code (N,) per integer voxel key row (N, 3), ordered like the rows lexicographically.
+
+    Raises ``InvalidInputError`` for a key outside [-2^20, 2^20) (check with ``packable``)."""
+    if not packable(keys):
+        raise InvalidInputError(f"voxel keys beyond +-{_OFFSET} voxels per axis cannot be packed")
+    k = np.asarray(keys, dtype=np.int64).reshape(-1, 3) + _OFFSET
     return (k[:, 0] << (2 * _BITS)) | (k[:, 1] << _BITS) | k[:, 2]
 
 
-def _packable(*key_sets: np.ndarray) -> tuple[bool, np.ndarray]:
-    rows = [k for k in key_sets if len(k)]
-    if not rows:
-        return True, np.zeros(3, dtype=np.int64)
-    lo = np.min([k.min(axis=0) for k in rows], axis=0)
-    hi = np.max([k.max(axis=0) for k in rows], axis=0)
-    return bool(np.all(hi - lo < (1 << _BITS))), lo
+def unpack_keys(codes: np.ndarray) -> np.ndarray:
+    """Integer voxel keys (N, 3) of ``pack_keys`` codes (N,)."""
+    c = np.asarray(codes, dtype=np.int64)
+    return np.stack([(c >> (2 * _BITS)) & _MASK, (c >> _BITS) & _MASK, c & _MASK], axis=1) - _OFFSET
 
 
 def voxelize(points: np.ndarray, resolution: float) -> np.ndarray:
@@ -65,12 +73,9 @@ def voxelize(points: np.ndarray, resolution: float) -> np.ndarray:
     keys = _floor_keys(points, resolution, "points")
     if len(keys) == 0:
         return keys.reshape(0, 3)
-    ok, lo = _packable(keys)
-    if not ok:  # clouds kilometres across: slower row-wise unique
+    if not packable(keys):  # clouds tens of kilometres from the origin: slower row-wise unique
         return np.unique(keys, axis=0)
-    codes = np.unique(_pack(keys, lo))
-    mask = (1 << _BITS) - 1
-    return np.column_stack((codes >> (2 * _BITS), (codes >> _BITS) & mask, codes & mask)) + lo
+    return unpack_keys(np.unique(pack_keys(keys)))
 
 
 def completeness(points_obj: np.ndarray, gt_points_obj: np.ndarray, resolution: float) -> float:
@@ -84,9 +89,8 @@ def completeness(points_obj: np.ndarray, gt_points_obj: np.ndarray, resolution: 
         raise InvalidInputError("ground-truth cloud is empty: completeness is undefined")
     if len(rec) == 0:
         return 0.0
-    ok, lo = _packable(gt, rec)
-    if ok:
-        gt_codes, rec_codes = np.unique(_pack(gt, lo)), np.unique(_pack(rec, lo))
+    if packable(gt) and packable(rec):
+        gt_codes, rec_codes = np.unique(pack_keys(gt)), np.unique(pack_keys(rec))
     else:
         gt_codes, rec_codes = _row_codes(np.unique(gt, axis=0)), _row_codes(np.unique(rec, axis=0))
     common = np.intersect1d(rec_codes, gt_codes, assume_unique=True)

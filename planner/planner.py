@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -184,8 +184,7 @@ class Planner:
             return self._plan(sets, basis, spec, pose, (v_max, w_max), dt_s, rng)
 
     def _with_threshold(self, belief: Belief) -> Belief:
-        threshold = self.config.min_speed_mps
-        return belief if threshold is None else replace(belief, min_speed_mps=threshold)
+        return belief.with_min_speed(self.config.min_speed_mps)
 
     def _plan(
         self,

@@ -13,13 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from mapping.geometry import wrap_angle
+
 #: Slack on the limits so a candidate exactly on the boundary is not lost to rounding (m, rad).
 BOUNDARY_SLACK = 1e-9
-
-
-def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped into [-pi, pi)."""
-    return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def feasible_mask(

@@ -8,7 +8,6 @@ is never available to the planner): T_obj_cam = inv(object_pose(belief)) @ T_wor
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -49,8 +48,7 @@ class PlanningSession:
         """``T_world_obj`` (4, 4) used to fuse a frame taken at the time of ``belief``."""
         if not isinstance(belief, Belief):
             raise InvalidInputError(f"expected an estimator Belief, got {type(belief).__name__}")
-        threshold = self.config.min_speed_mps
-        return object_pose(belief if threshold is None else replace(belief, min_speed_mps=threshold))
+        return object_pose(belief.with_min_speed(self.config.min_speed_mps))
 
     def integrate(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, belief: Belief) -> Any:
         """Fuse one depth image (H, W) with intrinsics K (3, 3) taken from ``T_world_cam`` (4, 4);

@@ -17,7 +17,6 @@ measurement realisations for one seed.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -27,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from mapping.geometry import invert_T, planar_T, transform_points
+from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
 from sim.errors import SimConfigError
 from sim.ground_truth import backproject_depth, load_ground_truth
 from sim.measurements import Measurement, MeasurementSource
@@ -53,10 +52,6 @@ def plan_seed(seed: int, iteration: int) -> int:
     """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
     state = np.random.SeedSequence([seed, _STREAM_PLAN, iteration]).generate_state(1, np.uint64)[0]
     return int(state >> np.uint64(1))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _finite_or_none(x: Any) -> float | None:
@@ -203,9 +198,7 @@ def _run(
     report_cov = cfg.measurement.sigma_along_m > 0
 
     def report(m: Measurement) -> None:
-        estimator.update(
-            m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None, cov=m.cov if report_cov else None
-        )
+        estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None, cov=m.cov if report_cov else None)
 
     def measure(t_s: float) -> tuple[Any, float]:
         t0 = time.perf_counter()
@@ -223,7 +216,7 @@ def _run(
     x0, y0, _, _, yaw0 = traj.state(0.0)
     a = yaw0 + math.radians(ep.start_azimuth_deg)
     d = cfg.start_distance_m
-    robot = (x0 + d * math.cos(a), y0 + d * math.sin(a), _wrap(a + math.pi))
+    robot = (x0 + d * math.cos(a), y0 + d * math.sin(a), float(wrap_angle(a + math.pi)))
 
     plan_info: dict[str, Any] = {}
     for k in range(K + 1):
@@ -255,7 +248,8 @@ def _run(
                 "n_samples": int(result.n_samples),
                 "n_feasible": int(sum(bool(c.feasible) for c in result.candidates)),
                 "reachable": bool(
-                    reach <= limits[0] * dt + 1e-9 and abs(_wrap(byaw - prev[2])) <= limits[1] * dt + 1e-9
+                    reach <= limits[0] * dt + 1e-9
+                    and abs(float(wrap_angle(byaw - prev[2]))) <= limits[1] * dt + 1e-9
                 ),
                 "planner_timing_ms": {str(n): float(v) for n, v in dict(result.timing_ms).items()},
             }
@@ -281,9 +275,7 @@ def _run(
         points_cam = backproject_depth(depth, cam)
         T_obj_true = planar_T(x, y, yaw)
         # The frame the planner fuses this depth in (PlanningSession.fusion_pose).
-        threshold = cfg.planner.min_speed_mps
-        fusion_belief = belief if threshold is None else dataclasses.replace(belief, min_speed_mps=threshold)
-        T_obj_est = np.asarray(object_pose(fusion_belief), dtype=float)
+        T_obj_est = np.asarray(object_pose(belief.with_min_speed(cfg.planner.min_speed_mps)), dtype=float)
         revealed.add(transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam), k)
         revealed_est.add(transform_points(invert_T(T_obj_est) @ T_world_cam, points_cam), k)
         comp, comp_est = revealed.completeness(gt), revealed_est.completeness(gt)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mapping.camera import Camera
+from mapping.fusion import backproject
 from mapping.geometry import transform_points
 from sim.meshes import TargetMesh
 from sim.render import T_world_cam_of
@@ -32,10 +33,9 @@ _CACHE_VERSION = 1
 
 
 def backproject_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
-    """Camera-frame points (n, 3) of the valid (> 0, finite) pixels of ``depth_m`` (H, W)."""
-    v, u = np.nonzero(np.isfinite(depth_m) & (depth_m > 0.0))
-    z = depth_m[v, u].astype(np.float64)
-    return np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], axis=1)
+    """Camera-frame points (n, 3) of the valid (> 0, finite) pixels of ``depth_m`` (H, W)
+    (``mapping.backproject`` with the camera's intrinsics)."""
+    return backproject(depth_m, camera.K)
 
 
 def gt_view_poses(n_views: int, r_off_m: float) -> list[tuple[float, float, float]]:

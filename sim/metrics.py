@@ -11,18 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from mapping import completeness, voxelize
-
-_OFFSET = 1 << 20  # keys within ±1e6 voxels (±30 km at 3 cm) pack into one int64
-
-
-def _codes(keys: np.ndarray) -> np.ndarray:
-    k = keys.astype(np.int64) + _OFFSET
-    return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
-
-
-def _keys(codes: np.ndarray) -> np.ndarray:
-    mask = (1 << 21) - 1
-    return np.stack([(codes >> 42) & mask, (codes >> 21) & mask, codes & mask], axis=1) - _OFFSET
+from mapping.metrics import pack_keys, unpack_keys
 
 
 def voxel_centers(points: np.ndarray, resolution: float) -> np.ndarray:
@@ -42,7 +31,7 @@ class RevealedVoxels:
         """Add points (N, 3); return how many new voxels they revealed."""
         if len(points) == 0:
             return 0
-        codes = _codes(voxelize(points, self.resolution))
+        codes = pack_keys(voxelize(points, self.resolution))
         new = np.setdiff1d(codes, self._codes, assume_unique=True)
         merged = np.concatenate([self._codes, new])
         order = np.argsort(merged, kind="stable")
@@ -57,7 +46,7 @@ class RevealedVoxels:
 
     def centers(self) -> np.ndarray:
         """Voxel centres (M, 3) float64, sorted by voxel key."""
-        return (_keys(self._codes) + 0.5) * self.resolution
+        return (unpack_keys(self._codes) + 0.5) * self.resolution
 
     def iterations(self) -> np.ndarray:
         """Revealing iteration (M,) of each voxel of ``centers()``."""

@@ -131,3 +131,20 @@ def test_clouds_kilometres_apart_use_the_row_wise_path_with_the_same_answer() ->
     keys = voxelize(np.vstack((gt, far)), RES)
     assert len(keys) == len(voxelize(gt, RES)) + 1 and tuple(keys[-1]) == (int(1.0e5 / RES), 0, 0)
     assert np.all(np.diff(voxelize(gt, RES)[:, 0]) >= 0)
+
+
+def test_packed_voxel_keys_round_trip_keep_row_order_and_refuse_what_does_not_fit() -> None:
+    from mapping.metrics import pack_keys, packable, unpack_keys
+
+    rng = np.random.default_rng(4)
+    keys = rng.integers(-(1 << 20), 1 << 20, size=(500, 3))
+    keys[:2] = [[-(1 << 20)] * 3, [(1 << 20) - 1] * 3]  # both ends of the range
+    codes = pack_keys(keys)
+    np.testing.assert_array_equal(unpack_keys(codes), keys)
+    order = np.lexsort(keys.T[::-1])  # lexicographic by x, then y, then z
+    np.testing.assert_array_equal(np.argsort(codes, kind="stable"), order)
+    assert not packable(np.array([[1 << 20, 0, 0]])) and packable(np.zeros((0, 3), np.int64))
+    with pytest.raises(InvalidInputError, match="cannot be packed"):
+        pack_keys(np.array([[0, -(1 << 20) - 1, 0]]))
+    far = np.array([[4e4, 0.0, 0.0], [4e4, 0.0, 0.0], [4e4 + RES, 0.0, 0.0]])  # beyond the packed range
+    assert voxelize(far, RES).shape == (2, 3) and completeness(far, far, RES) == 100.0
