@@ -16,7 +16,6 @@ def test_tiny_but_nonzero_velocity_defines_heading_with_zero_threshold() -> None
 
 
 def test_with_min_speed_overrides_the_low_speed_threshold_and_none_keeps_it() -> None:
-
     slow = Belief(t=0.0, mean=np.array([0.0, 0.0, 0.0, 0.1]), cov=np.eye(4), prev_heading_rad=1.0)
     assert slow.with_min_speed(None) is slow
     assert slow.heading_rad == np.pi / 2  # 0.1 m/s is above the default 0.05 m/s
