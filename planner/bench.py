@@ -154,8 +154,8 @@ def _run(quick: bool) -> dict[str, Any]:
     # clustering: cold (no warm start) and warm (from the previous result on the same map)
     cold, cold_fits = _Timings(), []
     for _ in range(max(2, reps // 3)):  # a fresh proxy each time: no warm start, no cached result
-        cold_fits.append(cold.call(lambda: EllipsoidProxy(cfg).fit(sets)))
-    proxy = EllipsoidProxy(cfg)
+        cold_fits.append(cold.call(lambda: EllipsoidProxy.from_config(cfg).fit(sets)))
+    proxy = EllipsoidProxy.from_config(cfg)
     fitted = proxy.fit(sets)
     # warm re-fits on slightly changed maps (1% of each set dropped, a different 1% each time): an
     # unchanged map would only return the cached result

@@ -26,7 +26,7 @@ from planner.candidates import camera_poses, candidate_poses
 from planner.config import PlannerConfig, Policy
 from planner.errors import InvalidInputError
 from planner.policies import PolicySpec, Selection, policy_spec
-from planner.proxy import EllipsoidProxy, ProxyResult, VoxelSets
+from planner.proxy import EllipsoidProxy, MapView, ProxyResult, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_scores
 from planner.threads import single_threaded_blas
@@ -118,9 +118,10 @@ class _Samples:
 class Planner:
     """Next-best-view planner. Keeps only warm-start state for clustering (``reset()`` clears it)."""
 
-    def __init__(self, config: PlannerConfig | None = None) -> None:
+    def __init__(self, config: PlannerConfig | None = None, proxy: EllipsoidProxy | None = None) -> None:
+        """``proxy`` replaces the map proxy ``EllipsoidProxy.from_config(config)`` would build."""
         self.config = config if config is not None else PlannerConfig()
-        self._proxy = EllipsoidProxy(self.config)
+        self._proxy = proxy if proxy is not None else EllipsoidProxy.from_config(self.config)
 
     def reset(self) -> None:
         """Forget the warm-start state (a new episode)."""
@@ -128,7 +129,7 @@ class Planner:
 
     def plan(
         self,
-        voxel_map: Any,
+        voxel_map: MapView,
         current: Belief,
         predicted: Belief,
         robot_pose: tuple[float, float, float],

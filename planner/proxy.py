@@ -11,14 +11,28 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from planner.clustering import Mixture, assign, select_gmm
-from planner.config import PlannerConfig
 from planner.ellipsoids import Ellipsoids, cluster_ellipsoids
 from planner.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from planner.config import PlannerConfig
+
+
+class MapView(Protocol):
+    """What the planner reads of a voxel map (``mapping.VoxelMap`` is one): voxel size (m), the frontier
+    voxel centres (M_F, 3) and the centres of the voxels with a label (M, 3), all in the object frame."""
+
+    @property
+    def resolution(self) -> float: ...
+
+    def frontier(self) -> np.ndarray: ...
+
+    def centers(self, label: Any) -> np.ndarray: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,8 +57,8 @@ class VoxelSets:
             raise InvalidInputError(f"voxel resolution must be > 0, got {self.resolution_m!r}")
 
     @staticmethod
-    def from_map(voxel_map: Any) -> VoxelSets:
-        """Frontier and occupied centres of a ``mapping.VoxelMap`` (anything with the same three members)."""
+    def from_map(voxel_map: MapView) -> VoxelSets:
+        """Frontier and occupied centres of a ``mapping.VoxelMap`` (any ``MapView``)."""
         from mapping import Label  # the map type lives in mapping; imported here so planner stays light
 
         try:
@@ -90,10 +104,52 @@ class EllipsoidProxy:
     instead of a fit warm-started from itself, so a plan depends only on the sequence of maps.
     """
 
-    def __init__(self, config: PlannerConfig) -> None:
-        self._cfg = config
+    def __init__(
+        self,
+        *,
+        k_frontier: tuple[int, int],
+        k_occupied: tuple[int, int],
+        reg_covar_m2: float | None,
+        seed: int,
+        warm_start: bool,
+        bic_tie_tol: float,
+        em_max_iter: int,
+        em_tol: float,
+        mvee_tol: float,
+        max_cluster_points: int,
+    ) -> None:
+        """GMM k within ``k_frontier`` / ``k_occupied`` (min, max) by BIC (differences below
+        ``bic_tie_tol`` go to the smaller k), EM regularization ``reg_covar_m2`` (None: voxel^2/12),
+        ``em_max_iter`` / ``em_tol``; sets above ``max_cluster_points`` sub-sampled with ``seed``;
+        MVEE tolerance ``mvee_tol``. Build one from a ``PlannerConfig`` with ``from_config``."""
+        self.k_frontier = k_frontier
+        self.k_occupied = k_occupied
+        self.reg_covar_m2 = reg_covar_m2
+        self.seed = seed
+        self.warm_start = warm_start
+        self.bic_tie_tol = bic_tie_tol
+        self.em_max_iter = em_max_iter
+        self.em_tol = em_tol
+        self.mvee_tol = mvee_tol
+        self.max_cluster_points = max_cluster_points
         self._warm: dict[str, Mixture | None] = {"frontier": None, "occupied": None}
         self._last: tuple[VoxelSets, ProxyResult] | None = None
+
+    @classmethod
+    def from_config(cls, config: PlannerConfig) -> EllipsoidProxy:
+        """The proxy a ``PlannerConfig`` describes."""
+        return cls(
+            k_frontier=(config.k_min_frontier, config.k_max_frontier),
+            k_occupied=(config.k_min_occupied, config.k_max_occupied),
+            reg_covar_m2=config.reg_covar_m2,
+            seed=config.seed,
+            warm_start=config.warm_start,
+            bic_tie_tol=config.bic_tie_tol,
+            em_max_iter=config.em_max_iter,
+            em_tol=config.em_tol,
+            mvee_tol=config.mvee_tol,
+            max_cluster_points=config.max_cluster_points,
+        )
 
     def reset(self) -> None:
         """Forget the warm-start mixtures and the last result."""
@@ -112,27 +168,26 @@ class EllipsoidProxy:
         return result if same else None
 
     def _subsample(self, X: np.ndarray) -> np.ndarray:
-        if X.shape[0] <= self._cfg.max_cluster_points:
+        if X.shape[0] <= self.max_cluster_points:
             return X
-        rng = np.random.default_rng(self._cfg.seed)
-        keep = np.sort(rng.choice(X.shape[0], self._cfg.max_cluster_points, replace=False))
+        rng = np.random.default_rng(self.seed)
+        keep = np.sort(rng.choice(X.shape[0], self.max_cluster_points, replace=False))
         return X[keep]
 
-    def _cluster(self, kind: str, X: np.ndarray, k_min: int, k_max: int, reg: float) -> Mixture | None:
+    def _cluster(self, kind: str, X: np.ndarray, k_range: tuple[int, int], reg: float) -> Mixture | None:
         if X.shape[0] == 0:
             self._warm[kind] = None
             return None
-        cfg = self._cfg
         mix = select_gmm(
             X,
-            k_min,
-            k_max,
+            k_range[0],
+            k_range[1],
             reg,
-            seed=cfg.seed,
-            warm=self._warm[kind] if cfg.warm_start else None,
-            tie_tol=cfg.bic_tie_tol,
-            max_iter=cfg.em_max_iter,
-            tol=cfg.em_tol,
+            seed=self.seed,
+            warm=self._warm[kind] if self.warm_start else None,
+            tie_tol=self.bic_tie_tol,
+            max_iter=self.em_max_iter,
+            tol=self.em_tol,
         )
         self._warm[kind] = mix
         return mix
@@ -147,21 +202,20 @@ class EllipsoidProxy:
             return Ellipsoids.empty(), Ellipsoids.empty()
         points = np.concatenate([X for X, _ in parts])
         labels = np.concatenate([lab for _, lab in parts])
-        both = cluster_ellipsoids(points, labels, voxel_m, self._cfg.mvee_tol)
+        both = cluster_ellipsoids(points, labels, voxel_m, self.mvee_tol)
         n_f = np.unique(lf).size if lf is not None else 0  # ellipsoids come in label order
         return both.take(slice(0, n_f)), both.take(slice(n_f, both.count))
 
     def fit(self, sets: VoxelSets) -> ProxyResult:
         """Ellipsoids (object frame) of the frontier and occupied sets."""
-        cfg = self._cfg
-        reg = cfg.reg_covar_m2 if cfg.reg_covar_m2 is not None else sets.resolution_m**2 / 12.0
+        reg = self.reg_covar_m2 if self.reg_covar_m2 is not None else sets.resolution_m**2 / 12.0
         t0 = time.perf_counter()
         cached = self._unchanged(sets)
         if cached is not None:
             return replace(cached, clustering_ms=1e3 * (time.perf_counter() - t0), ellipsoids_ms=0.0)
         XF, XO = sets.frontier, sets.occupied
-        mf = self._cluster("frontier", self._subsample(XF), cfg.k_min_frontier, cfg.k_max_frontier, reg)
-        mo = self._cluster("occupied", self._subsample(XO), cfg.k_min_occupied, cfg.k_max_occupied, reg)
+        mf = self._cluster("frontier", self._subsample(XF), self.k_frontier, reg)
+        mo = self._cluster("occupied", self._subsample(XO), self.k_occupied, reg)
         # every voxel (not only the sub-sample) goes to its most responsible cluster, so the
         # ellipsoids enclose the whole set
         lf = assign(mf, XF) if mf is not None else None

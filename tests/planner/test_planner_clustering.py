@@ -142,7 +142,8 @@ def test_the_map_proxy_encloses_every_voxel_of_each_set_in_its_own_ellipsoids() 
     from planner.proxy import EllipsoidProxy
 
     sets = shell_sets()
-    fit = EllipsoidProxy(PlannerConfig(max_cluster_points=300)).fit(sets)  # sub-sampled fit, all assigned
+    # sub-sampled fit, all assigned
+    fit = EllipsoidProxy.from_config(PlannerConfig(max_cluster_points=300)).fit(sets)
     for ell, pts, labels in (
         (fit.frontier, sets.frontier, fit.labels_frontier),
         (fit.occupied, sets.occupied, fit.labels_occupied),

@@ -36,7 +36,7 @@ def test_mc_expected_scores_are_the_average_over_the_same_samples_for_every_cand
     T_world_obj = planar_T_batch(states[:, :2], predicted.sample_headings(states))
     feasible = np.array([c.feasible for c in result.candidates])
     T_world_cam = np.stack([c.T_world_cam for c in result.candidates])[feasible]
-    proxy = EllipsoidProxy(PlannerConfig(n_samples=12)).fit(SETS)
+    proxy = EllipsoidProxy.from_config(PlannerConfig(n_samples=12)).fit(SETS)
     manual = expected_scores(T_world_cam, T_world_obj, proxy.frontier, proxy.occupied, CAM, 0.5).mean(axis=1)
     np.testing.assert_allclose(_scores(result)[feasible], manual, rtol=1e-12)
     assert np.all(np.isnan(_scores(result)[~feasible]))

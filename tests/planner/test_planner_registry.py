@@ -74,3 +74,36 @@ def test_experiment_method_names_come_from_the_registry() -> None:
     for bad in ("mean10", "mcx", "greedy", "mc-3"):
         with pytest.raises(SimConfigError, match="unknown method"):
             method_overrides(bad)
+
+
+def test_the_proxy_takes_plain_arguments_and_the_planner_takes_a_proxy() -> None:
+    from planner.proxy import EllipsoidProxy
+
+    cfg = PlannerConfig(n_samples=6, max_cluster_points=200, k_max_frontier=4)
+    plain = EllipsoidProxy(
+        k_frontier=(1, 4),
+        k_occupied=(1, 20),
+        reg_covar_m2=None,
+        seed=0,
+        warm_start=True,
+        bic_tie_tol=20.0,
+        em_max_iter=100,
+        em_tol=1e-3,
+        mvee_tol=1e-2,
+        max_cluster_points=200,
+    )
+    a, b = plain.fit(SETS), EllipsoidProxy.from_config(cfg).fit(SETS)
+    assert a.k_frontier == b.k_frontier <= 4 and a.k_occupied == b.k_occupied
+    np.testing.assert_array_equal(a.frontier.centers, b.frontier.centers)
+    current, predicted = moving_beliefs()
+    args = (SETS, current, predicted, ROBOT, LIMITS, 1.0)
+    injected = Planner(cfg, proxy=plain).plan_sets(*args, rng_seed=1)
+    built = Planner(cfg).plan_sets(*args, rng_seed=1)
+    assert injected.best_index == built.best_index and injected.expected_score == built.expected_score
+    # the injected proxy is the one the planner fits: one cluster per set changes the plan's scores
+    single = EllipsoidProxy.from_config(dataclasses.replace(cfg, k_max_frontier=1, k_max_occupied=1))
+    coarse = Planner(cfg, proxy=single).plan_sets(*args, rng_seed=1)
+    assert single.fit(SETS).k_frontier == 1
+    assert not np.array_equal(
+        [c.score for c in coarse.candidates], [c.score for c in built.candidates], equal_nan=True
+    )
