@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
 import pytest
 
 from bridge.cli import COMMANDS, build_parser
+
+pytestmark = pytest.mark.system  # every test here runs the command line in a child process
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -47,3 +50,13 @@ def test_bench_rejects_unknown_target() -> None:
     out = _cli("bench", "nonsense")
     assert out.returncode == 2
     assert "invalid choice" in out.stderr
+
+
+def test_experiment_help_lists_every_preset_and_method() -> None:
+    from sim.experiments import METHOD_NAMES, PRESETS
+
+    out = _cli("experiment", "--help")
+    assert out.returncode == 0, out.stderr
+    text = " ".join(re.sub(r"-\s*\n\s*", "-", out.stdout).split())  # argparse wraps at hyphens
+    for name in (*PRESETS, *METHOD_NAMES):
+        assert name in text, name

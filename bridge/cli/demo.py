@@ -35,17 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import sys
     from pathlib import Path
 
     from bridge.tools.demo import DemoConfig, run_demo
 
-    def _on_sigterm(signum: int, _frame: object) -> None:
-        # Unwind like Ctrl-C so every child is stopped by run_demo's cleanup.
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _on_sigterm)
     cfg = DemoConfig(
         out_dir=Path(args.out),
         seed=args.seed,

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from estimator import SmootherConfig
 
 HELP = "run the estimator service: position measurements in, beliefs and belief/at answers out"
 DESCRIPTION = (
@@ -23,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--config",
         metavar="FILE.toml",
         default=argparse.SUPPRESS,
-        help="TOML file whose [estimator] table sets SmootherConfig fields (other tables ignored)",
+        help="TOML file whose [estimator] table sets SmootherConfig fields (other services' tables ignored)",
     )
     p.add_argument(
         "--backend",
@@ -54,65 +58,42 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(p)
 
 
-def smoother_config_from_args(args: argparse.Namespace):  # -> estimator.SmootherConfig
+def smoother_config_from_args(args: argparse.Namespace) -> SmootherConfig:
     """Defaults, then the ``[estimator]`` table of ``--config`` (strict), then explicit flags."""
+    from bridge.cli.launcher import load_tables, table
     from estimator import SmootherConfig
-    from sim.config import ConfigFileError, from_mapping, load_toml, replace_from_mapping
+    from mua_config import from_mapping, replace_from_mapping
 
-    cfg = SmootherConfig()
     path = getattr(args, "config", None)
-    if path:
-        data = load_toml(path)
-        table = data.get("estimator", {})
-        if not isinstance(table, dict):
-            raise ConfigFileError(f"{path}: [estimator] must be a table")
-        cfg = from_mapping(SmootherConfig, table, "estimator")
+    cfg = from_mapping(SmootherConfig, table(load_tables(path), "estimator", path), "estimator")
     given = {k: getattr(args, k) for k in ("backend", "q_c", "meas_sigma", "window") if hasattr(args, k)}
     return replace_from_mapping(cfg, given, "estimator") if given else cfg
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import sys
-    import threading
 
-    from bridge.errors import BridgeError
+    from bridge.cli.launcher import stop_on_signals
     from bridge.nodes.estimator import EstimatorNode
     from bridge.nodes.session import settings_from_args
-    from estimator import EstimatorError
-    from sim.config import ConfigFileError
 
-    try:
-        settings = settings_from_args(args)
-        smoother_config = smoother_config_from_args(args)
-        node = EstimatorNode(
-            settings,
-            smoother_config,
-            args.node_id,
-            predict_dt_s=args.predict_dt,
-            status_period_s=args.status_period,
-            frame=args.frame,
-        )
-    except (ConfigFileError, BridgeError, EstimatorError, ValueError) as exc:
-        print(f"mua-nbv estimator: {exc}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-
-    def _stop(signum: int, _frame: object) -> None:
-        log.info("estimator: signal %d, shutting down", signum)
-        stop.set()
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    settings = settings_from_args(args)
+    smoother_config = smoother_config_from_args(args)
+    node = EstimatorNode(
+        settings,
+        smoother_config,
+        args.node_id,
+        predict_dt_s=args.predict_dt,
+        status_period_s=args.status_period,
+        frame=args.frame,
+    )
     print(
         f"estimator {args.node_id}: backend={smoother_config.backend} listen={list(settings.listen)} "
         f"connect={list(settings.connect)} prefix={settings.prefix}",
         file=sys.stderr,
         flush=True,
     )
-    try:
+    with stop_on_signals() as stop:
+        log.info("estimator %s starting", args.node_id)
         node.run(stop)
-    except BridgeError as exc:
-        print(f"mua-nbv estimator: {exc}", file=sys.stderr)
-        return 1
     return 0

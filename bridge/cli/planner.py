@@ -3,18 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from bridge.nodes.planner_state import PlannerNodeConfig
+    from mapping import MapConfig
+    from planner import PlannerConfig
 
 HELP = "run the planner service (voxel map per robot, answers plan queries over Zenoh)"
 DESCRIPTION = (
     "Subscribes to depth frames (robot/*/depth) and beliefs (target/*/belief), keeps one object-centric "
     "map per robot id, and answers plan queries (robot/*/plan). When the estimator is lost it answers "
-    "degraded plans from the last belief. A --config TOML file may hold [map], [planner] and "
-    "[planner_node] tables (other tables are ignored, so one file can configure every service)."
+    "degraded plans from the last belief. A --config TOML file may hold [map], [planner], [camera] and "
+    "[planner_node] tables (the other services' tables are ignored, so one file can configure every "
+    "service; an unknown table is an error)."
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
+    from planner import policy_names
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
     parser.add_argument("--node-id", default="p0", help="id of this planner (liveliness and status keys)")
@@ -24,57 +34,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="fixed target id for every robot (default: the target id equals the robot id)",
     )
     parser.add_argument(
-        "--policy", default=None, help="default policy: mc, mean, nonpredictive, tracking, random"
+        "--policy", default=None, choices=policy_names(), help="default policy (default: [planner] policy)"
     )
     add_zenoh_arguments(parser)
 
 
-def load_system_tables(path: str | None):  # type: ignore[no-untyped-def]
-    """``(SystemConfig, raw tables)`` of a shared TOML file: the tables the simulator knows are read
-    strictly (so planner and simulator agree on map, planner and camera); others are returned as is."""
-    import dataclasses
+def planner_configs(
+    data: dict[str, Any], path: str | Path | None = None
+) -> tuple[MapConfig, PlannerConfig, PlannerNodeConfig]:
+    """``(MapConfig, PlannerConfig, PlannerNodeConfig)`` from the tables of a shared config file.
 
-    from sim.config import load_toml
-    from sim.settings import SystemConfig, system_config_from_mapping
+    Built from the cores' dataclasses alone (no simulator). The camera is one: a ``[planner]`` table
+    without its own camera follows ``[camera]``, as the simulator's config does, so the planner renders
+    candidates with the camera that took the frames; two different cameras are an error.
+    """
+    from bridge.cli.launcher import table
+    from bridge.nodes.planner_state import PlannerNodeConfig
+    from mapping import MapConfig
+    from mapping.camera import Camera
+    from mua_config import ConfigFileError, from_mapping
+    from planner import PlannerConfig
 
-    data = load_toml(path) if path else {}
-    known = {f.name for f in dataclasses.fields(SystemConfig)}
-    return system_config_from_mapping({k: v for k, v in data.items() if k in known}), data
-
-
-def load_planner_configs(path: str | None, target_id: str | None = None, policy: str | None = None):  # type: ignore[no-untyped-def]
-    """``(MapConfig, PlannerConfig, PlannerNodeConfig)`` from the optional TOML file and flags."""
-    import dataclasses
-
-    from bridge.nodes.planner import PlannerNodeConfig
-    from sim.config import from_mapping
-
-    system, data = load_system_tables(path)
-    planner_cfg = system.planner
-    node_cfg = from_mapping(PlannerNodeConfig, data.get("planner_node", {}), "planner_node")
-    if target_id is not None:
-        node_cfg = dataclasses.replace(node_cfg, target_id=target_id)
-    if policy is not None:
-        planner_cfg = dataclasses.replace(planner_cfg, policy=policy)
-    return system.map, planner_cfg, node_cfg
+    where = f"{path}: " if path else ""
+    camera = from_mapping(Camera, table(data, "camera", path), f"{where}camera")
+    map_cfg = from_mapping(MapConfig, table(data, "map", path), f"{where}map")
+    planner_cfg = from_mapping(PlannerConfig, table(data, "planner", path), f"{where}planner")
+    if planner_cfg.camera != camera:
+        if planner_cfg.camera != Camera():
+            raise ConfigFileError(
+                f"{where}planner.camera differs from camera: set the camera once, in [camera]"
+            )
+        planner_cfg = dataclasses.replace(planner_cfg, camera=camera)
+    node_cfg = from_mapping(PlannerNodeConfig, table(data, "planner_node", path), f"{where}planner_node")
+    return map_cfg, planner_cfg, node_cfg
 
 
 def run(args: argparse.Namespace) -> int:
     import logging
     import sys
 
-    from bridge.errors import BridgeError
+    from bridge.cli.launcher import load_tables, stop_on_signals
     from bridge.nodes.planner import PlannerNode
     from bridge.nodes.session import settings_from_args
-    from bridge.tools.procs import stop_on_signals
 
-    try:
-        settings = settings_from_args(args)
-        map_cfg, planner_cfg, node_cfg = load_planner_configs(args.config, args.target_id, args.policy)
-        node = PlannerNode(settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id)
-    except (BridgeError, ValueError, OSError) as exc:  # config and settings errors are all ValueErrors
-        print(f"mua-nbv planner: {exc}", file=sys.stderr)
-        return 2
+    settings = settings_from_args(args)
+    map_cfg, planner_cfg, node_cfg = planner_configs(load_tables(args.config), args.config)
+    if args.target_id is not None:
+        node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
+    if args.policy is not None:
+        planner_cfg = dataclasses.replace(planner_cfg, policy=args.policy)
+    node = PlannerNode(settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id)
     print(
         f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
         f"prefix={settings.prefix} policy={planner_cfg.policy.value}",

@@ -56,32 +56,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import sys
-    import threading
 
-    from bridge.errors import BridgeError, CodecError
+    from bridge.cli.launcher import stop_on_signals
     from bridge.nodes.session import open_session, settings_from_args
     from bridge.tools.replay import read_rows, replay
     from bridge.wire.keys import check_id
-    from sim.config import ConfigFileError
 
-    try:
-        settings = settings_from_args(args)
-        check_id(args.target_id, "target id", allow_wildcard=False)
-        rows, skipped = read_rows(args.file)
-    except (BridgeError, CodecError, ConfigFileError) as exc:
-        print(f"mua-nbv replay: {exc}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        session = open_session(settings)
-    except BridgeError as exc:
-        print(f"mua-nbv replay: {exc}", file=sys.stderr)
-        return 1
-    with session:
+    settings = settings_from_args(args)
+    check_id(args.target_id, "target id", allow_wildcard=False)
+    rows, skipped = read_rows(args.file)
+    with stop_on_signals() as stop, open_session(settings) as session:
         stats = replay(
             session,
             settings.keys,

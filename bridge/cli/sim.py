@@ -45,21 +45,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import sys
     from pathlib import Path
 
-    from bridge.cli.planner import load_system_tables
+    from bridge.cli.launcher import SIM_TABLES, load_tables
     from bridge.errors import BridgeError
     from bridge.nodes.session import settings_from_args
     from bridge.tools.sim_node import SimNodeOptions, run_sim
+    from sim.settings import system_config_from_mapping
 
-    try:
-        settings = settings_from_args(args)
-        config, _ = load_system_tables(args.config)
-    except (BridgeError, ValueError, OSError) as exc:  # config and settings errors are all ValueErrors
-        print(f"mua-nbv sim: {exc}", file=sys.stderr)
-        return 2
+    settings = settings_from_args(args)
+    data = load_tables(args.config)
+    config = system_config_from_mapping({k: v for k, v in data.items() if k in SIM_TABLES})
     options = SimNodeOptions(
         seed=args.seed,
         episode_id=args.episode_id,
@@ -77,14 +74,9 @@ def run(args: argparse.Namespace) -> int:
         f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
         flush=True,
     )
-
-    def _on_sigterm(signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt  # unwind: sessions close, nothing half-written is reported as done
-
-    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         result, net = run_sim(settings, config, options, Path(args.out) if args.out else None, progress)
-    except BridgeError as exc:
+    except BridgeError as exc:  # the episode started and a service failed it: exit 1, not a usage error
         print(f"[sim] failed: {exc}", file=sys.stderr, flush=True)
         return 1
     degraded = sum(1 for p in net["plans"] if p["degraded"])

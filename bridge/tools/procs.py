@@ -15,7 +15,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -172,23 +171,3 @@ def wait_for_log(proc: ServiceProcess, needle: str, timeout_s: float, poll_s: fl
             return needle in proc.log_text()
         time.sleep(poll_s)
     return False
-
-
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """An event set by SIGINT / SIGTERM while the block runs (a service loop polls it and exits cleanly).
-
-    The previous handlers are restored afterwards. Must be used from the main thread.
-    """
-    stop = threading.Event()
-
-    def _handler(signum: int, _frame: object) -> None:
-        log.info("signal %d: stopping", signum)
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield stop
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)

@@ -47,6 +47,7 @@ def _wait_alive(session: Any, node_id: str, timeout_s: float = 20.0) -> None:
     raise AssertionError("estimator process never declared its liveliness token")
 
 
+@pytest.mark.system  # runs the command line in a child process
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_estimator_process_serves_and_shuts_down_cleanly(endpoint: str, sig: signal.Signals) -> None:
     proc = _spawn(
@@ -74,6 +75,7 @@ def test_estimator_process_serves_and_shuts_down_cleanly(endpoint: str, sig: sig
             proc.communicate()
 
 
+@pytest.mark.system  # runs the command line in a child process
 def test_estimator_cli_rejects_bad_config_in_one_line(tmp_path: Path) -> None:
     cfg = tmp_path / "e.toml"
     cfg.write_text("[estimator]\nq_c = 0.01\nwindoww = 5\n")
@@ -148,6 +150,7 @@ def test_replay_feeds_the_estimator_every_row(endpoint: str, tmp_path: Path) -> 
         running.stop()
 
 
+@pytest.mark.system  # runs the command line in a child process
 def test_replay_cli_fast_cdr(endpoint: str, tmp_path: Path) -> None:
     f = tmp_path / "track.csv"
     f.write_text("t,x,y\n" + "".join(f"{k}.0,{k}.5,0.25\n" for k in range(10)) + "1,2\n")
@@ -194,6 +197,7 @@ def test_bench_quick_returns_rows_for_every_stage() -> None:
     assert any("shared memory off" in note for note in result["notes"])
 
 
+@pytest.mark.system  # runs the command line in a child process
 def test_estimator_cli_reports_a_busy_endpoint_in_one_line(endpoint: str) -> None:
     with open_session(ZenohSettings(listen=(endpoint,))):
         out = subprocess.run(
@@ -203,6 +207,7 @@ def test_estimator_cli_reports_a_busy_endpoint_in_one_line(endpoint: str) -> Non
             text=True,
             timeout=60,
         )
-    assert out.returncode == 1
+    errors = [ln for ln in out.stderr.splitlines() if ln.startswith("mua-nbv estimator:")]
+    assert out.returncode == 2 and len(errors) == 1, out.stderr
     assert "cannot open a zenoh peer session" in out.stderr and "Address already in use" in out.stderr
     assert "Traceback" not in out.stderr

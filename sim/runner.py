@@ -1,0 +1,102 @@
+"""Run an experiment preset end to end: config layers, the run grid, the workers, the report folder.
+
+What ``mua-nbv experiment`` does, as a library call: ``run_preset(ExperimentRequest(...))``. Config
+layers, later wins: the preset's base, the user's TOML tables (an ``[experiment]`` table replaces the
+preset's grid, see ``sim.experiments.customize``), then the request's flags.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim.errors import SimConfigError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExperimentRequest:
+    """One experiment run. ``None`` leaves the preset's (or the config file's) value."""
+
+    preset: str
+    tables: Mapping[str, Any] = field(default_factory=dict)  # user TOML tables (sim and [experiment])
+    seeds: int | None = None
+    iterations: int | None = None
+    target: str | None = None
+    trajectory: str | None = None
+    methods: Sequence[str] | None = None
+    out: Path | None = None  # default: reports/<preset>
+    workers: int = 2
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class ExperimentOutcome:
+    """Where the report went, how many runs there were, and which of them failed."""
+
+    out: Path
+    runs: int
+    failures: list[Any]
+
+    @property
+    def table_path(self) -> Path:
+        return self.out / "table.md"
+
+
+def _flag_tables(req: ExperimentRequest) -> dict[str, dict[str, Any]]:
+    flags: dict[str, dict[str, Any]] = {}
+    if req.iterations is not None:
+        flags.setdefault("episode", {})["iterations"] = req.iterations
+    if req.target is not None:
+        flags.setdefault("sim", {})["target"] = req.target
+    if req.trajectory is not None:
+        flags.setdefault("trajectory", {})["kind"] = req.trajectory
+    return flags
+
+
+def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = None) -> ExperimentOutcome:
+    """Run every episode of the request and write its report folder (``sim.report.write_report``).
+
+    ``announce`` gets one line (runs, workers, folder) once the grid is known, before any run starts.
+
+    A bad preset, table, method or target is a one-line ``SimError``/``ConfigFileError`` before any
+    worker starts; a run that fails while running is recorded in the outcome and the report.
+    """
+    from sim.experiments import PRESETS, FailedRun, base_config, customize, plan_runs, run_experiment
+    from sim.meshes import resolve_target
+    from sim.report import write_report
+
+    exp = PRESETS.get(req.preset)
+    if exp is None:
+        raise SimConfigError(f"unknown preset {req.preset!r} (known: {', '.join(PRESETS)})")
+    user = {k: v for k, v in req.tables.items()}
+    if "experiment" in user:
+        exp = customize(exp, user.pop("experiment"))
+    for table, values in _flag_tables(req).items():
+        user[table] = {**user.get(table, {}), **values}
+    base = base_config(exp, user)
+    methods = list(req.methods) if req.methods else None
+    runs = plan_runs(exp, base, seeds=req.seeds, methods=methods)
+    for target in sorted({str(r.config["sim"]["target"]) for r in runs}):
+        resolve_target(target)  # a bad target is one line now, not a failure in every run
+    out = req.out or Path("reports") / exp.name
+    (announce or log.info)(f"{exp.name}: {len(runs)} runs on {req.workers} worker(s) -> {out}")
+    outcomes = run_experiment(runs, workers=req.workers, progress=req.progress)
+    failures = [r for r in outcomes if isinstance(r, FailedRun)]
+    results = [r for r in outcomes if not isinstance(r, FailedRun)]
+    write_report(
+        out,
+        results,
+        base,
+        experiment={
+            **exp.describe(),
+            "seeds": len({r.seed for r in runs}),
+            "methods": list(methods or exp.methods),
+        },
+        failures=failures,
+    )
+    return ExperimentOutcome(out=out, runs=len(runs), failures=failures)
