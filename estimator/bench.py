@@ -1,7 +1,7 @@
 """Estimator latency: one ``update`` (which includes the 4x4 marginal covariance) per backend, and one
 ``predict``; p50 / p99 over >= 1,000 steady-state updates (``quick``: 50).
 
-Run with ``mua-nbv bench estimator``. Targets (issue 2): isam2 p50 <= 0.5 ms, batch p50 <= 1 ms.
+Run with ``mua-nbv bench estimator``. Targets: isam2 p50 <= 0.5 ms, batch p50 <= 1 ms.
 """
 
 from __future__ import annotations

@@ -2,9 +2,10 @@
 
 Per state k: a Point2 key ``X(k)`` (position) and a 2-vector key ``V(k)`` (velocity). The first state
 gets priors on both (position at the first measurement, zero velocity); every new state is linked to
-the previous one by a ``WnoaMotionFactorPoint2`` in the same update (pitfalls.md: the incremental
-smoother is fragile with keys lacking factors). A measurement is a ``PriorFactorPoint2`` on ``X(k)``
-(isotropic sigma, or a full 2x2 covariance), optionally wrapped in a Huber / Cauchy robust loss.
+the previous one by a ``WnoaMotionFactorPoint2`` in the same update (the incremental smoother is
+fragile with keys that have no factor yet, and with prior-only variables). A measurement is a
+``PriorFactorPoint2`` on ``X(k)`` (isotropic sigma, or a full 2x2 covariance), optionally wrapped in a
+Huber / Cauchy robust loss.
 
 Window: the smoothers marginalize keys whose timestamp is older than ``newest - lag``. We give each
 key its state *index* k as timestamp (not its time in seconds) and ``lag = window - 1``, so exactly

@@ -1,6 +1,6 @@
 """``kalman`` backend: a numpy Kalman filter over ALL measurements — the exact reference.
 
-Choice (documented in the brief and pitfalls.md): a fixed-lag smoother marginalizes dropped states
+Choice: a fixed-lag smoother marginalizes dropped states
 into a prior, so its latest-state marginal equals the Kalman filter over the full history (~1e-14),
 not a filter re-run on the last ``window`` measurements alone (which differs by ~3e-3). This backend
 is therefore the full-history filter; ``window`` is accepted for a uniform interface and unused.

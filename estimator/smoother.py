@@ -88,7 +88,7 @@ def _check_number(name: str, value: object, *, allow_zero: bool = False) -> None
 
 @dataclass(frozen=True)
 class SmootherConfig:
-    """Estimator settings (defaults follow the paper, design.md §4).
+    """Estimator settings (defaults follow the paper: window L = 10, sigma 0.10 m).
 
     ``window`` is the number of states kept (L measurement times); older ones are marginalized into a
     prior. ``robust`` wraps every measurement in a Huber or Cauchy loss with parameter ``robust_k``

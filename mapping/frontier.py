@@ -9,14 +9,8 @@ Two rules:
 
 Voxels outside the grid count as unknown, so the grid border never creates frontier by itself.
 
-Measured (issue 3): ``"boundary"`` gives the higher completeness, so it is the default. Closed loop,
-bunny, ``cv_random`` with q_c = 0.010, sigma = 0.10 m, 10 seeds, final Comp (true object frame),
-mean ± std: mc40 69.2 ± 5.5 % (boundary) vs 58.9 ± 7.0 % (free_occupied); mean policy 66.0 ± 5.0 %
-vs 59.9 ± 7.4 %. After one episode (seed 0) the narrow rule leaves 68 frontier voxels against 2,417
-occupied ones, so the score is dominated by the occupied penalty and stops seeking new surface; the
-boundary rule keeps 1,890, of which 1,576 lie above z = 0.95 m, out of sight of a level camera at
-0.3 m (the rule still wins in closed loop with them counted). Reproduce with
-``mua-nbv experiment --preset paper-process-noise --config configs/frontier-rule.toml``.
+``"boundary"`` is the default because it gives the higher completeness in closed loop: see
+``docs/frontier-rule.md`` and ``results/frontier-rule/``.
 """
 
 from __future__ import annotations

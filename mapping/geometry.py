@@ -1,6 +1,6 @@
 """Rigid transforms (4x4 homogeneous, ``T_a_b`` maps coordinates in frame b into frame a).
 
-Frames follow design.md §3: world z up; robot base x forward, z up; camera optical z forward,
+Frames (``docs/frames.md``): world z up; robot base x forward, z up; camera optical z forward,
 x right, y down; the object frame has its origin at the planar object position and x along the heading.
 """
 

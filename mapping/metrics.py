@@ -1,4 +1,4 @@
-"""Voxelized surface completeness (paper, "Experimental Goals and Metrics"; design.md §4).
+"""Voxelized surface completeness (paper, "Experimental Goals and Metrics").
 
 Both clouds are binned on one grid anchored at the origin of the frame they are expressed in: a point
 p falls in voxel ``floor(p / resolution)`` (integer keys, per axis). Consequences of that anchoring:
@@ -10,7 +10,7 @@ p falls in voxel ``floor(p / resolution)`` (integer keys, per axis). Consequence
   boundary: a flat layer lying at height h inside its voxel layer survives a normal shift of
   -h < delta < resolution - h and is lost entirely beyond; a shift within the layer's own plane by less
   than one voxel loses at most the voxels at the patch border. ~0.1 m of registration error is several
-  3 cm voxels, which is why completeness in an estimated object frame is much lower (pitfalls.md).
+  3 cm voxels, which is why completeness in an estimated object frame is much lower.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ Viewpoint Generation").
 Ellipse: the predicted position covariance is rotated into the heading frame of the predicted object,
 its diagonal gives sigma_par / sigma_perp, semi-axes a = r_off + kappa*sigma_par, b = r_off +
 kappa*sigma_perp, azimuths phi_i = 2*pi*(i-1)/I. Ring: radius r_off + kappa*sqrt(lambda_max) of the
-position covariance. Every candidate yaw points at the predicted centre.
+position covariance. Every candidate yaw points at the predicted centre. Under isotropic noise the two
+coincide exactly (``docs/ring-vs-ellipse.md``).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Gaussian mixtures of 3-D voxel centres with a dedicated numpy EM and BIC model selection.
 
-Why not scikit-learn: a BIC sweep with ``GaussianMixture`` costs seconds per set (pitfalls.md); this EM
-does the same iterations (k-means++ / Lloyd initialisation, full covariances, ``reg_covar`` added to
-every covariance, mean log-likelihood tolerance) several times faster. Details that matter:
+Why not scikit-learn: a BIC sweep with ``GaussianMixture`` costs seconds per set; this EM does the
+same iterations (k-means++ / Lloyd initialisation, full covariances, ``reg_covar`` added to every
+covariance, mean log-likelihood tolerance) several times faster. Details that matter:
 
 * ``reg_covar`` defaults to the quantization variance voxel²/12: with a smaller floor components
   collapse onto single voxel planes and BIC swings between seeds.

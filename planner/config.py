@@ -1,4 +1,4 @@
-"""Typed planner configuration (defaults of design.md §4) and the policy names (design.md §5).
+"""Typed planner configuration (defaults follow the paper) and the policy names (``planner.policies``).
 
 ``PlannerConfig`` is a frozen dataclass with every default in code; a TOML ``[planner]`` table
 overrides only what differs (``mua_config.from_mapping``). Validation runs once, in ``__post_init__``,
@@ -44,7 +44,8 @@ class PlannerConfig:
 
     Clustering: GMM k is chosen by BIC within ``[k_min_*, k_max_*]`` (capped by the number of points);
     BIC differences below ``bic_tie_tol`` count as ties and go to the smaller k. ``reg_covar_m2`` of
-    None means the quantization variance voxel²/12 of the map resolution (pitfalls.md). Sets larger
+    None means the quantization variance voxel²/12 of the map resolution (a smaller floor lets
+    components collapse onto single voxel planes, and BIC then swings between seeds). Sets larger
     than ``max_cluster_points`` are sub-sampled deterministically (seeded by ``seed``).
     ``min_speed_mps`` of None keeps each belief's own low-speed heading threshold.
     """

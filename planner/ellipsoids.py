@@ -8,7 +8,7 @@ S = A^-1 (the scorer projects S, the raster reference tests A).
   once; converged clusters stop moving. Wolfe-Atwood away steps cut the iterations ~4x.
 * Stopping rule (Todd & Yildirim): max_i q_i^T X^-1 q_i <= (1 + tol)(d + 1), which bounds the volume
   by (1 + tol)^(d/2) of the optimum. Afterwards the ellipsoid is scaled so it contains every point exactly.
-* Flat clusters: 5-15% of frontier clusters lie in one voxel plane (pitfalls.md), where the MVEE is
+* Flat clusters: 5-15% of frontier clusters lie in one voxel plane (measured), where the MVEE is
   singular. Such clusters are thickened by duplicating their points half a voxel to each side along
   every direction with (almost) no spread; then each semi-axis is floored at half a voxel, so an
   ellipsoid is never thinner than the voxel it stands for.

@@ -6,7 +6,7 @@ default, which keeps R isotropic and the random draws exactly those of the isotr
 Options model an imperfect external tracker: each measurement is dropped with probability
 ``dropout_prob`` (the estimator then predicts through the gap), and a delay ``delay_s`` makes the
 measurement available at planning time t describe the object at ``t - delay_s`` (it is stamped with that
-source time, design.md §3).
+source time, ``docs/frames.md``).
 """
 
 from __future__ import annotations

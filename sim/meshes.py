@@ -1,6 +1,6 @@
 """Target meshes: resolve a name or path, stand the mesh upright, normalise its size, put it on the ground.
 
-The normalised mesh is expressed in the **object frame** (design.md §3): origin at the planar centre of
+The normalised mesh is expressed in the **object frame** (``docs/frames.md``): origin at the planar centre of
 its bounding box on the ground (z = 0 is the lowest vertex), x forward, z up. The same vertices are
 handed to pybullet (rendering) and to open3d (tests, ground truth checks), so both see one geometry.
 

@@ -1,6 +1,6 @@
 """Depth rendering math for pybullet's TinyRenderer: view and projection matrices, depth linearisation.
 
-TinyRenderer conventions measured on this machine (pitfalls.md): a symmetric frustum puts the principal
+TinyRenderer conventions, measured: a symmetric frustum puts the principal
 point at pixel (W/2, H/2 - 1) in (column, row) index coordinates; matrices are column-major; the camera
 is an OpenGL camera (x right, y up, looking along -z), i.e. the optical frame with y and z flipped. A
 principal point elsewhere is obtained by shifting the frustum (``projection_matrix``).

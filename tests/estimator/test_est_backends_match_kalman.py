@@ -1,4 +1,4 @@
-"""Every GTSAM backend's latest belief equals the full-history Kalman filter (pitfalls.md: ~1e-14).
+"""Every GTSAM backend's latest belief equals the full-history Kalman filter (to ~1e-14).
 
 Random sequences with irregular Δt, repeated timestamps (two sources), per-measurement sigma or full
 anisotropic 2x2 covariance, and random windows: the fixed-lag smoothers marginalize dropped states into

@@ -1,4 +1,4 @@
-"""The lead's WNOA motion model and Belief, against closed forms and statistics (paper Sec. GP predictor)."""
+"""The WNOA motion model and Belief, against closed forms and statistics (paper Sec. GP predictor)."""
 
 from __future__ import annotations
 
