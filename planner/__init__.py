@@ -7,7 +7,7 @@ from planner.config import PlannerConfig, Policy
 from planner.errors import ConfigError, InvalidInputError, PlannerError
 from planner.planner import Candidate, Planner, PlanResult, object_pose
 from planner.policies import POLICIES, PolicySpec, policy_names
-from planner.proxy import VoxelSets
+from planner.proxy import EllipsoidProxy, MapView, VoxelSets
 from planner.request import PlanRequest
 from planner.session import PlanningSession
 
@@ -15,7 +15,9 @@ __all__ = [
     "POLICIES",
     "Candidate",
     "ConfigError",
+    "EllipsoidProxy",
     "InvalidInputError",
+    "MapView",
     "PlanRequest",
     "PlanResult",
     "Planner",

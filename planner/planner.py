@@ -129,7 +129,7 @@ class Planner:
 
     def plan(
         self,
-        voxel_map: MapView,
+        voxel_map: MapView | VoxelSets,
         current: Belief,
         predicted: Belief,
         robot_pose: tuple[float, float, float],
@@ -141,48 +141,27 @@ class Planner:
     ) -> PlanResult:
         """Choose the viewpoint to execute at the time of ``predicted`` (see the module docstring).
 
+        ``voxel_map`` is a map (``MapView``) or its ``VoxelSets`` (the same computation);
         ``robot_pose`` (x_m, y_m, yaw_rad), ``limits`` (v_max_mps, omega_max_radps), ``dt`` (s);
         ``rng_seed`` seeds the Monte Carlo samples and the random policy (None: ``config.seed``);
         ``policy`` overrides ``config.policy``. Bad input raises ``InvalidInputError`` / ``ConfigError``
         (both ``PlannerError``) and leaves the planner unchanged.
         """
-        return self.plan_sets(
-            VoxelSets.from_map(voxel_map),
-            current,
-            predicted,
-            robot_pose,
-            limits,
-            dt,
-            rng_seed=rng_seed,
-            policy=policy,
-        )
-
-    def plan_sets(
-        self,
-        sets: VoxelSets,
-        current: Belief,
-        predicted: Belief,
-        robot_pose: tuple[float, float, float],
-        limits: tuple[float, float],
-        dt: float,
-        *,
-        rng_seed: int | None = None,
-        policy: Policy | str | None = None,
-    ) -> PlanResult:
-        """``plan`` on voxel centre sets instead of a map (the same computation)."""
+        sets = voxel_map if isinstance(voxel_map, VoxelSets) else VoxelSets.from_map(voxel_map)
         cfg = self.config
         pol = Policy.parse(policy if policy is not None else cfg.policy)
         pose, v_max, w_max, dt_s = _check_step(robot_pose, limits, dt)
         _check_belief(current, "current")
         _check_belief(predicted, "predicted")
         _check_seed(rng_seed)
-        if not isinstance(sets, VoxelSets):
-            raise InvalidInputError(f"expected VoxelSets, got {type(sets).__name__}")
         spec = policy_spec(pol)
         basis = self._with_threshold(current if spec.basis == "current" else predicted)
         rng = np.random.default_rng(cfg.seed if rng_seed is None else int(rng_seed))
         with single_threaded_blas():
             return self._plan(sets, basis, spec, pose, (v_max, w_max), dt_s, rng)
+
+    #: ``plan`` on voxel centre sets instead of a map (``plan`` accepts either).
+    plan_sets = plan
 
     def _with_threshold(self, belief: Belief) -> Belief:
         return belief.with_min_speed(self.config.min_speed_mps)
