@@ -1,5 +1,6 @@
-"""design.md §2: the cores never import zenoh, pybullet, bridge or sim; only bridge imports zenoh,
-only sim imports pybullet. Each package is imported with all its modules in a fresh interpreter."""
+"""The dependency rule: the cores never import zenoh, pybullet, bridge or sim; only bridge imports
+zenoh, only sim imports pybullet; the wire, the services and the port clients carry no simulator (a
+service deployed on a robot needs only the cores). Each import runs in a fresh interpreter."""
 
 from __future__ import annotations
 
@@ -17,19 +18,39 @@ FORBIDDEN = {
     "mapping": {"zenoh", "pybullet", "bridge", "sim", "estimator", "planner"},
     "planner": {"zenoh", "pybullet", "bridge", "sim"},
     "sim": {"zenoh", "bridge"},
+    "mua_config": {"zenoh", "pybullet", "bridge", "sim", "estimator", "mapping", "planner", "numpy"},
+}
+
+#: Modules of bridge that must run without the simulator, and what else each must not load.
+NO_SIMULATOR = {"sim", "pybullet"}
+SERVICE_FORBIDDEN = {
+    "bridge.wire": NO_SIMULATOR,
+    "bridge.nodes.estimator": NO_SIMULATOR | {"planner", "gtsam"},  # the smoother backend loads lazily
+    "bridge.nodes.planner": NO_SIMULATOR,
+    "bridge.clients": NO_SIMULATOR,
 }
 
 
-def _modules_loaded_by(package: str) -> set[str]:
-    names = [package] + [
-        f"{package}.{m.name}"
-        for m in pkgutil.walk_packages([str(ROOT / package)])
-        if not m.name.startswith("_")
+def _package_modules(package: str) -> list[str]:
+    path = ROOT.joinpath(*package.split("."))
+    if not path.is_dir():
+        return [package]
+    return [package] + [
+        f"{package}.{m.name}" for m in pkgutil.walk_packages([str(path)]) if not m.name.startswith("_")
     ]
+
+
+def _modules_loaded_by(package: str) -> set[str]:
+    return _loaded_after(_package_modules(package))
+
+
+def _loaded_after(names: list[str], then: str = "") -> set[str]:
+    """Top-level names in ``sys.modules`` after importing ``names`` (and running ``then``)."""
     code = (
         "import importlib, json, sys\n"
         f"for n in {names!r}:\n"
         "    importlib.import_module(n)\n"
+        f"{then}\n"
         "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
@@ -53,3 +74,25 @@ def test_planner_does_not_pull_in_gtsam() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+@pytest.mark.parametrize("module", sorted(SERVICE_FORBIDDEN))
+def test_wire_services_and_clients_carry_no_simulator(module: str) -> None:
+    loaded = _loaded_after(_package_modules(module))
+    assert not loaded & SERVICE_FORBIDDEN[module], (
+        f"{module} pulls in {sorted(loaded & SERVICE_FORBIDDEN[module])}"
+    )
+
+
+@pytest.mark.parametrize(
+    ("command", "forbidden"), [("estimator", NO_SIMULATOR | {"planner"}), ("planner", NO_SIMULATOR)]
+)
+def test_service_commands_load_no_simulator(command: str, forbidden: set[str]) -> None:
+    """What ``mua-nbv <service>`` imports before its node runs: the parser, the command, its config."""
+    then = (
+        "from bridge.cli import parse_args\n"
+        f"_, args = parse_args([{command!r}])\n"
+        f"import bridge.cli.{command} as c, bridge.cli.launcher, bridge.nodes.{command}, bridge.nodes.session"
+    )
+    loaded = _loaded_after(["bridge.cli"], then)
+    assert not loaded & forbidden, f"mua-nbv {command} pulls in {sorted(loaded & forbidden)}"

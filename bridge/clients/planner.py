@@ -22,8 +22,8 @@ from bridge.wire.keys import Keys
 if TYPE_CHECKING:
     import zenoh
 
-    from planner import PlanResult
-    from sim.ports import DepthFrame, PlanRequest
+    from mapping import DepthFrame
+    from planner import PlanRequest, PlanResult
 
 log = logging.getLogger(__name__)
 

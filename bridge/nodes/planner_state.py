@@ -18,8 +18,8 @@ if TYPE_CHECKING:
     import zenoh
 
     from estimator.belief import Belief
-    from planner import PlanningSession, PlanResult
-    from sim.ports import DepthFrame, PlanRequest
+    from mapping import DepthFrame
+    from planner import PlanningSession, PlanRequest, PlanResult
 
 #: Beliefs kept per target (the stream and query answers); enough for a few episodes' frames.
 _BELIEFS_PER_TARGET = 256

@@ -106,14 +106,14 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
 
 def settings_from_mapping(table: dict[str, Any], where: str = "zenoh") -> ZenohSettings:
     """``ZenohSettings`` from a ``[zenoh]`` table (strict: unknown keys and bad types are one-line errors)."""
-    from sim.config import from_mapping
+    from mua_config import from_mapping
 
     return from_mapping(ZenohSettings, table, where)
 
 
 def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
     """Defaults, then the ``[zenoh]`` table of ``--zenoh-config``, then explicit flags."""
-    from sim.config import ConfigFileError, load_toml
+    from mua_config import ConfigFileError, load_toml
 
     settings = ZenohSettings()
     path = getattr(args, "zenoh_config", None)

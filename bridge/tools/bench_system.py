@@ -36,9 +36,9 @@ STAGES = ("plan(tracking)", "plan(mc)", "frame+plan(tracking)")
 
 def _frame(t_s: float, seq: int) -> Any:
     """A depth frame of a flat 0.6 m square 1.7 m in front of the camera (what the map fuses is not timed)."""
+    from mapping import DepthFrame
     from mapping.camera import Camera
     from mapping.geometry import planar_T
-    from sim.ports import DepthFrame
 
     cam = Camera()
     depth = np.zeros((cam.height, cam.width), dtype=np.float32)
@@ -60,7 +60,7 @@ def client_main(argv: list[str]) -> int:
     from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
     from bridge.nodes.session import ZenohSettings, open_session
     from bridge.tools.sim_node import wait_for_services
-    from sim.ports import PlanRequest
+    from planner import PlanRequest
 
     settings = ZenohSettings(connect=tuple(args.connect), prefix=args.prefix)
     samples: dict[str, list[float]] = {s: [] for s in STAGES}

@@ -26,8 +26,8 @@ from bridge.nodes.presence import Presence
 from bridge.nodes.session import ZenohSettings, open_session
 
 if TYPE_CHECKING:
-    from planner import PlanResult
-    from sim.ports import DepthFrame, PlanRequest
+    from mapping import DepthFrame
+    from planner import PlanRequest, PlanResult
     from sim.settings import SystemConfig
 
 log = logging.getLogger(__name__)

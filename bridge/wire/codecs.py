@@ -61,7 +61,7 @@ from bridge.wire.plans import (
     encode_plan_request,
 )
 from estimator.belief import Belief
-from sim.ports import DepthFrame
+from mapping.frame import DepthFrame
 
 __all__ = [
     "MAX_DEPTH_BYTES",

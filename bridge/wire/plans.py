@@ -31,22 +31,12 @@ from bridge.wire.fields import (
     parse_float_or_special,
 )
 from bridge.wire.keys import check_id
-from sim.ports import PlanRequest
 
 if TYPE_CHECKING:
-    from planner import Candidate, PlanResult
+    from planner import Candidate, PlanRequest, PlanResult
 
 MAX_PLAN_REPLY_BYTES = 4 * 1024 * 1024
 MAX_CANDIDATES = 4096
-_DEFAULT_POLICIES = ("mc", "mean", "nonpredictive", "tracking", "random")
-
-
-def _policy_names() -> tuple[str, ...]:
-    try:
-        from planner import Policy
-    except ImportError:  # planner not importable (yet): the design.md §5 list
-        return _DEFAULT_POLICIES
-    return tuple(p.value for p in Policy)
 
 
 # ---------------------------------------------------------------------------------------------- request
@@ -73,6 +63,8 @@ def encode_plan_request(req: PlanRequest, episode_id: str) -> bytes:
 
 def decode_plan_request(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> tuple[PlanRequest, str]:
     """``(PlanRequest, episode_id)``; ``dt_s > 0``, limits ``>= 0``, seed in [0, 2^64), known policy/null."""
+    from planner import PlanRequest, policy_names  # the planner core owns the request and the policies
+
     obj = load_json_object(payload, max_bytes)
     check_version(obj, "plan request")
     check_kind(obj, "plan_request")
@@ -93,7 +85,7 @@ def decode_plan_request(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> tup
         raise CodecError("bad_value", "limits must be non-negative")
     policy = obj["policy"]
     if policy is not None:
-        names = _policy_names()
+        names = policy_names()
         if as_str(policy, "policy", 32) not in names:
             raise CodecError("bad_value", f"policy {policy!r} is not one of {list(names)}")
     req = PlanRequest(

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 from bridge_helpers import BeliefStream, position_publisher, put_position, query
+from bridge_nodes import RunningNode, start_node
 from bridge_strategies import same_bits
-from conftest import RunningNode, start_node
 
 from bridge.wire import codecs
 from bridge.wire.codecs import PositionMsg

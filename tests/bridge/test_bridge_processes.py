@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 from bridge_helpers import BeliefStream, position_publisher, put_position
+from bridge_nodes import start_node
 from bridge_strategies import same_bits
-from conftest import start_node
 
 from bridge.nodes.session import ZenohSettings, open_session
 from bridge.tools.replay import parse_lines, read_rows, replay
