@@ -4,7 +4,7 @@
 # Build from the repository root:  docker build -f docker/Dockerfile -t mua-nbv .
 FROM python:3.11-slim-bookworm
 
-# open3d-cpu needs these four at import time (pitfalls.md); iproute2 only for the netns tests.
+# open3d-cpu links these four and fails to import without them; iproute2 only for the netns tests.
 RUN apt-get update \
  && apt-get install -y --no-install-recommends libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 \
  && rm -rf /var/lib/apt/lists/*

@@ -1,6 +1,6 @@
 """The estimator service: one fixed-lag smoother per target id, fed over Zenoh.
 
-Wire (design.md §6): subscribes ``{prefix}/v1/target/*/position``; after every accepted measurement
+Wire (docs/wire.md): subscribes ``{prefix}/v1/target/*/position``; after every accepted measurement
 publishes ``.../belief`` (current + one-step predictive belief, ``predict_dt_s`` ahead) and the ROS 2
 ``.../odom`` mirror; answers ``.../belief/at?t=<s>`` (the belief at that time; without ``t`` the latest
 one); declares the liveliness token ``{prefix}/v1/alive/estimator/{node_id}``; publishes JSON status

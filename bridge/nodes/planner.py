@@ -1,6 +1,6 @@
 """``mua-nbv planner``: the planner service.
 
-Inputs (design.md §6): depth frames on ``robot/*/depth``, beliefs on ``target/*/belief``, plan queries
+Inputs (docs/wire.md): depth frames on ``robot/*/depth``, beliefs on ``target/*/belief``, plan queries
 on ``robot/*/plan``, and the estimator's liveliness token. One ``PlanningSession`` per robot id (a new
 id is a fresh map; the simulator uses a fresh id per episode).
 
@@ -12,9 +12,12 @@ independent of network timing.
 
 Each frame is fused in the object frame estimated at the frame's time: the belief with exactly that
 ``t`` from the belief stream, else a ``belief/at?t=`` query; while neither is available the frame
-waits (bounded). When the estimator is lost (liveliness) plans are answered from the last belief
-propagated to the planning / execution time, flagged ``degraded`` with the reason; when it is back
-the node returns to normal by itself.
+waits (bounded). A plan asks ``belief/at`` for the planning and the execution time. Those queries
+never block the loop (``bridge.nodes.belief_queries``): their answers come back through the same
+queue, and the frame or plan waiting for one goes ahead when it arrives, or degraded at its timeout.
+When the estimator is lost (liveliness) plans are answered from the last belief propagated to the
+planning / execution time, flagged ``degraded`` with the reason; when it is back the node returns to
+normal by itself.
 """
 
 from __future__ import annotations
@@ -27,24 +30,22 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from bridge.errors import BridgeError, CodecError
+from bridge.errors import CodecError
+from bridge.nodes.belief_queries import BeliefQueries, Replies
 from bridge.nodes.counters import Counters
+from bridge.nodes.planner_plans import PlanHandling
 from bridge.nodes.planner_state import (
     BeliefCache,
     PendingFrame,
     PendingPlan,
     PlannerNodeConfig,
     RobotState,
-    mark_degraded,
-    parse_frames_attachment,
 )
-from bridge.nodes.presence import error_text
 from bridge.nodes.session import ZenohSettings, open_session
 
 if TYPE_CHECKING:
     import zenoh
 
-    from estimator.belief import Belief
     from mapping import MapConfig
     from planner import PlannerConfig
 
@@ -53,12 +54,12 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class _Event:
-    kind: str  # "depth" | "belief" | "plan" | "alive"
+    kind: str  # "depth" | "belief" | "plan" | "alive" | "belief_at"
     item: Any
     t_rx: float = field(default_factory=time.monotonic)
 
 
-class PlannerNode:
+class PlannerNode(PlanHandling):
     """The planner service. ``run(stop_event)`` blocks until the event is set."""
 
     def __init__(
@@ -87,6 +88,12 @@ class PlannerNode:
         self._pending_plans: list[PendingPlan] = []
         self._session: zenoh.Session | None = None
         self._status_due = False
+        self._queries = BeliefQueries(
+            self.keys, self.cfg.belief_query_timeout_s, self.counters, self._on_query_done
+        )
+
+    def _on_query_done(self, qid: int, replies: Replies) -> None:  # zenoh thread: hand over only
+        self._events.put(_Event("belief_at", (qid, replies)))
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def run(self, stop_event: threading.Event) -> None:
@@ -171,10 +178,6 @@ class PlannerNode:
         }
         return self.counters.to_json(estimator_alive=self.estimator_alive, robots=robots)
 
-    @property
-    def estimator_alive(self) -> bool:
-        return bool(self._estimators)
-
     # -- dispatch (all in the loop thread) -------------------------------------------------------------
     def _dispatch(self, ev: _Event) -> None:
         try:
@@ -186,18 +189,13 @@ class PlannerNode:
                 self._on_plan(ev)
             elif ev.kind == "alive":
                 self._on_alive(ev)
+            elif ev.kind == "belief_at":
+                self._queries.on_done(*ev.item)
         except Exception as exc:  # one bad input must never stop the service
             self.counters.incr(f"{ev.kind}.internal_error")
             log.exception("planner: unexpected error handling a %s input: %s", ev.kind, exc)
             if ev.kind == "plan":
                 self._reply_error(ev.item, f"internal error: {type(exc).__name__}: {exc}")
-
-    def _reject(self, kind: str, exc: CodecError | BridgeError) -> None:
-        reason = getattr(exc, "reason", "bad_input")
-        self.counters.reject(reason, prefix=f"{kind}.")
-        # One line per rejection, but only the first few at warning level (a flood must not flood logs).
-        level = logging.WARNING if self.counters[f"{kind}.rejected"] <= 5 else logging.DEBUG
-        log.log(level, "planner: rejected %s payload: %s", kind, exc)
 
     def _on_depth(self, ev: _Event) -> None:
         from bridge.wire.codecs import decode_depth
@@ -260,54 +258,25 @@ class PlannerNode:
             level = logging.WARNING if self.counters["estimator_lost"] else logging.INFO
             log.log(level, "planner: estimator available (%s)", key)
 
-    def _on_plan(self, ev: _Event) -> None:
-        from bridge.wire.codecs import decode_plan_request
-
-        query = ev.item
-        self.counters.incr("plan.queries")
-        try:
-            robot_id = self.keys.parse_robot(str(query.key_expr))
-            payload = query.payload
-            if payload is None:
-                raise CodecError("empty", "plan query without a payload")
-            request, episode_id = decode_plan_request(payload.to_bytes())
-            frames_expected = parse_frames_attachment(query.attachment)
-        except CodecError as exc:
-            self._reject("plan", exc)
-            self._reply_error(query, f"bad plan request: {exc}")
-            return
-        self._pending_plans.append(
-            PendingPlan(
-                query=query,
-                robot_id=robot_id,
-                request=request,
-                episode_id=episode_id,
-                frames_expected=frames_expected,
-                t_rx=ev.t_rx,
-            )
-        )
-
     # -- pending work ----------------------------------------------------------------------------------
     def _service_pending(self) -> None:
         now = time.monotonic()
         for robot_id, robot in list(self._robots.items()):
             self._advance_frames(robot_id, robot, now)
         still: list[PendingPlan] = []
+        waiting: set[str] = set()  # robots with an earlier plan still waiting: plans answer in order
         for p in self._pending_plans:
             robot = self._robot(p.robot_id)
-            waited = now - p.t_rx
-            if p.frames_expected is not None and robot.frames_handled < p.frames_expected:
-                if waited < self.cfg.plan_frames_wait_s:
-                    still.append(p)
-                    continue
-                self.counters.incr("plan.frames_missing")
-                log.warning(
-                    "planner: robot %s plan went ahead with %d of %d announced frames",
-                    p.robot_id,
-                    robot.frames_handled,
-                    p.frames_expected,
-                )
-            self._answer_plan(p, robot)
+            if p.robot_id in waiting or not self._frames_ready(p, robot, now):
+                waiting.add(p.robot_id)
+                still.append(p)
+                continue
+            beliefs = self._plan_beliefs(p)
+            if beliefs is None:  # the estimator's answers are on their way
+                waiting.add(p.robot_id)
+                still.append(p)
+                continue
+            self._answer_plan(p, robot, *beliefs)
         self._pending_plans = still
 
     def _advance_frames(self, robot_id: str, robot: RobotState, now: float) -> None:
@@ -325,11 +294,20 @@ class PlannerNode:
             belief = self._beliefs.exact(target_id, t)
             if belief is not None:
                 self.counters.incr("depth.belief_from_stream")
+                self._queries.forget(pf.query)
+                pf.query = None
             predicted = False
             too_old = False
-            if belief is None and self.estimator_alive and now >= pf.next_query:
+            if belief is None and pf.query is None and self.estimator_alive and now >= pf.next_query:
+                assert self._session is not None
                 pf.next_query = now + self.cfg.belief_retry_s
-                belief, err = self._query_belief(target_id, t)
+                pf.query = self._queries.ask(self._session, target_id, t)
+            if belief is None and pf.query is not None:
+                answer = self._queries.result(pf.query)
+                if answer is None:
+                    return  # the estimator's answer is on its way; later frames wait behind this one
+                pf.query = None
+                belief, err = answer
                 # The estimator has moved past this time (e.g. frames sent again to a restarted planner):
                 # waiting cannot bring a belief for it.
                 too_old = "time_order" in err
@@ -352,7 +330,7 @@ class PlannerNode:
             robot.pending.pop(0)
             robot.frames_handled += 1
             try:
-                robot.session.integrate(pf.frame.depth_m, pf.frame.K, pf.frame.T_world_cam, belief)
+                robot.session.integrate_frame(pf.frame, belief)
             except Exception as exc:  # a frame the map rejects must not stop the service
                 self.counters.incr("depth.fuse_failed")
                 log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, t, exc)
@@ -360,56 +338,7 @@ class PlannerNode:
             robot.frames_fused += 1
             self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
 
-    def _answer_plan(self, p: PendingPlan, robot: RobotState) -> None:
-        from bridge.wire.codecs import encode_plan_reply
-
-        req = p.request
-        target_id = self._target_of(p.robot_id)
-        t_exec = req.t_s + req.dt_s
-        reason = ""
-        current = predicted = None
-        if self.estimator_alive:
-            current, err1 = self._query_belief(target_id, req.t_s)
-            predicted, err2 = self._query_belief(target_id, t_exec) if current is not None else (None, "")
-            if current is None or predicted is None:
-                reason = f"belief query failed ({err1 or err2})"
-        else:
-            reason = "estimator lost"
-        if current is None or predicted is None:
-            current = self._beliefs.predicted_to(target_id, req.t_s)
-            predicted = self._beliefs.predicted_to(target_id, t_exec)
-            if current is None or predicted is None:
-                self.counters.incr("plan.no_belief")
-                self._reply_error(
-                    p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})"
-                )
-                return
-        try:
-            result = robot.session.plan(
-                current,
-                predicted,
-                req.robot_pose,
-                req.limits,
-                req.dt_s,
-                rng_seed=req.rng_seed,
-                policy=req.policy,
-            )
-        except Exception as exc:  # a request the planner rejects gets an error reply
-            self.counters.incr("plan.failed")
-            log.warning("planner: robot %s plan failed: %s: %s", p.robot_id, type(exc).__name__, exc)
-            self._reply_error(p.query, f"plan failed: {type(exc).__name__}: {exc}")
-            return
-        if reason:
-            result = mark_degraded(result, reason)
-            self.counters.incr("plan.degraded")
-        self.counters.incr("plan.answered")
-        with p.query as q:
-            q.reply(q.key_expr, encode_plan_reply(result))
-
     # -- helpers ---------------------------------------------------------------------------------------
-    def _target_of(self, robot_id: str) -> str:
-        return self.cfg.target_id or robot_id
-
     def _robot(self, robot_id: str) -> RobotState:
         robot = self._robots.get(robot_id)
         if robot is None:
@@ -425,36 +354,3 @@ class PlannerNode:
         else:
             self._robots.move_to_end(robot_id)
         return robot
-
-    def _query_belief(self, target_id: str, t_s: float) -> tuple[Belief | None, str]:
-        """Ask the estimator for the belief at ``t_s``; ``(belief, "")`` or ``(None, reason)``.
-
-        Never cached: the belief at a time changes when a measurement at or before it arrives."""
-        from bridge.wire.codecs import decode_belief_single
-
-        assert self._session is not None
-        selector = f"{self.keys.belief_at(target_id)}?t={t_s!r}"
-        reason = "no reply"
-        try:
-            for reply in self._session.get(selector, timeout=self.cfg.belief_query_timeout_s):
-                if reply.ok is not None:
-                    belief = decode_belief_single(reply.ok.payload.to_bytes())
-                    self.counters.incr("belief.queries_ok")
-                    return belief, ""
-                if reply.err is not None:
-                    reason = "estimator error: " + error_text(reply.err.payload.to_bytes())
-        except (CodecError, BridgeError) as exc:
-            reason = f"bad belief reply: {exc}"
-        self.counters.incr("belief.queries_failed")
-        log.info("planner: belief of %s at t=%r unavailable: %s", target_id, t_s, reason)
-        return None, reason
-
-    def _reply_error(self, query: zenoh.Query, reason: str) -> None:
-        from bridge.wire.codecs import encode_plan_error
-
-        self.counters.incr("plan.errors_sent")
-        try:
-            with query as q:
-                q.reply_err(encode_plan_error(reason))
-        except Exception as exc:  # the querier may be gone; nothing else to do
-            log.debug("planner: could not send an error reply: %s", exc)

@@ -60,6 +60,7 @@ class PendingFrame:
     frame: DepthFrame
     t_rx: float
     next_query: float = 0.0
+    query: int | None = None  # the belief/at query in flight for this frame
 
 
 @dataclass
@@ -70,6 +71,8 @@ class PendingPlan:
     episode_id: str
     frames_expected: int | None
     t_rx: float
+    queries: tuple[int, ...] = ()  # belief/at at t_s and at t_exec_s, once asked
+    answers: list[Any] = field(default_factory=lambda: [None, None])  # their answers as they arrive
 
 
 @dataclass

@@ -1,10 +1,11 @@
 """Zenoh settings: one frozen dataclass, one helper that turns CLI flags / a ``[zenoh]`` TOML table into it,
 and one function that turns it into a ``zenoh.Config``.
 
-Defaults follow pitfalls.md: multicast scouting off (explicit endpoints only), shared memory off (it
-silently carries large payloads between processes on one host, which hides TCP behaviour), a 1 s lease
-and a 100–500 ms connect backoff so a restarted peer is found again within ~0.3 s and a dead one is
-noticed within about a second. Precedence: defaults < ``--zenoh-config`` file < explicit CLI flags.
+Defaults (zenoh 1.10, measured on loopback): multicast scouting off (explicit endpoints only), shared
+memory off (it silently carries large payloads between processes on one host, which hides TCP
+behaviour), a 1 s lease and a 100–500 ms connect backoff so a restarted peer is found again within
+~0.3 s and a dead one is noticed within about a second.
+Precedence: defaults < ``--zenoh-config`` file < explicit CLI flags.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 
 @dataclass(frozen=True)
 class ZenohSettings:
-    """Middleware settings, kept apart from algorithm parameters (style.md lesson 4)."""
+    """Middleware settings, kept apart from algorithm parameters (these change per deployment)."""
 
     mode: str = "peer"
     listen: tuple[str, ...] = ()

@@ -1,4 +1,4 @@
-"""Versioned wire codecs of the v1 contract (design.md §6): pure ``encode_*`` / ``decode_*`` pairs.
+"""Versioned wire codecs of the v1 contract (docs/wire.md): pure ``encode_*`` / ``decode_*`` pairs.
 
 Every decoder validates strictly and raises only ``CodecError`` (with a ``reason`` slug); floats
 round-trip bit-exactly (JSON via repr floats, binary via little-endian float64). Size limits are keyword

@@ -1,4 +1,4 @@
-"""Key expressions of the v1 wire contract (design.md §6), under a configurable prefix.
+"""Key expressions of the v1 wire contract (docs/wire.md), under a configurable prefix.
 
 Every id is one key chunk (no ``/`` and no wildcard characters) or exactly ``"*"`` for the wildcard
 variant used by subscribers, e.g. ``Keys().position("*") == "mua/v1/target/*/position"``.

@@ -1,0 +1,171 @@
+"""The plan side of the planner service: plan queries in, replies out (a part of ``PlannerNode``).
+
+A plan waits, in order per robot, until its announced frames are handled and the estimator's
+``belief/at`` answers for the planning and the execution time are in (``bridge.nodes.belief_queries``);
+then it is planned on the robot's map and answered, degraded (with the reason) when the estimator is
+lost or did not answer in time. Everything here runs in the node's loop thread.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import TYPE_CHECKING, Any
+
+from bridge.errors import BridgeError, CodecError
+from bridge.nodes.planner_state import PendingPlan, RobotState, mark_degraded, parse_frames_attachment
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from bridge.nodes.belief_queries import BeliefQueries
+    from bridge.nodes.counters import Counters
+    from bridge.nodes.planner_state import BeliefCache, PlannerNodeConfig
+    from bridge.wire.keys import Keys
+    from estimator.belief import Belief
+
+log = logging.getLogger("bridge.nodes.planner")
+
+
+class PlanHandling:
+    """Plan handling of ``PlannerNode``; the node owns the state declared here."""
+
+    keys: Keys
+    cfg: PlannerNodeConfig
+    counters: Counters
+    _queries: BeliefQueries
+    _beliefs: BeliefCache
+    _estimators: set[str]
+    _pending_plans: list[PendingPlan]
+    _session: zenoh.Session | None
+
+    @property
+    def estimator_alive(self) -> bool:
+        return bool(self._estimators)
+
+    def _target_of(self, robot_id: str) -> str:
+        return self.cfg.target_id or robot_id
+
+    def _reject(self, kind: str, exc: CodecError | BridgeError) -> None:
+        reason = getattr(exc, "reason", "bad_input")
+        self.counters.reject(reason, prefix=f"{kind}.")
+        # One line per rejection, but only the first few at warning level (a flood must not flood logs).
+        level = logging.WARNING if self.counters[f"{kind}.rejected"] <= 5 else logging.DEBUG
+        log.log(level, "planner: rejected %s payload: %s", kind, exc)
+
+    def _on_plan(self, ev: Any) -> None:
+        from bridge.wire.codecs import decode_plan_request
+
+        query = ev.item
+        self.counters.incr("plan.queries")
+        try:
+            robot_id = self.keys.parse_robot(str(query.key_expr))
+            payload = query.payload
+            if payload is None:
+                raise CodecError("empty", "plan query without a payload")
+            request, episode_id = decode_plan_request(payload.to_bytes())
+            frames_expected = parse_frames_attachment(query.attachment)
+        except CodecError as exc:
+            self._reject("plan", exc)
+            self._reply_error(query, f"bad plan request: {exc}")
+            return
+        self._pending_plans.append(
+            PendingPlan(
+                query=query,
+                robot_id=robot_id,
+                request=request,
+                episode_id=episode_id,
+                frames_expected=frames_expected,
+                t_rx=ev.t_rx,
+            )
+        )
+
+    def _frames_ready(self, p: PendingPlan, robot: RobotState, now: float) -> bool:
+        """The plan may go ahead: its announced frames are handled (or their wait is over), and no
+        frame of its robot is waiting for a belief answer already asked for."""
+        if any(pf.query is not None for pf in robot.pending):
+            return False
+        if p.frames_expected is None or robot.frames_handled >= p.frames_expected:
+            return True
+        if now - p.t_rx < self.cfg.plan_frames_wait_s:
+            return False
+        self.counters.incr("plan.frames_missing")
+        log.warning(
+            "planner: robot %s plan went ahead with %d of %d announced frames",
+            p.robot_id,
+            robot.frames_handled,
+            p.frames_expected,
+        )
+        return True
+
+    def _plan_beliefs(self, p: PendingPlan) -> tuple[Belief | None, Belief | None, str] | None:
+        """``(current, predicted, degraded reason)`` from the estimator, None while awaited."""
+        req = p.request
+        if not self.estimator_alive:
+            for qid in p.queries:
+                self._queries.forget(qid)
+            return None, None, "estimator lost"
+        if not p.queries:
+            assert self._session is not None
+            target_id = self._target_of(p.robot_id)
+            p.queries = (
+                self._queries.ask(self._session, target_id, req.t_s),
+                self._queries.ask(self._session, target_id, req.t_exec_s),
+            )
+        for k, qid in enumerate(p.queries):
+            if p.answers[k] is None:
+                p.answers[k] = self._queries.result(qid)
+        if p.answers[0] is None:
+            return None
+        current, err1 = p.answers[0]
+        if current is None:
+            self._queries.forget(p.queries[1])
+            return None, None, f"belief query failed ({err1})"
+        if p.answers[1] is None:
+            return None
+        predicted, err2 = p.answers[1]
+        return current, predicted, "" if predicted is not None else f"belief query failed ({err2})"
+
+    def _answer_plan(
+        self,
+        p: PendingPlan,
+        robot: RobotState,
+        current: Belief | None,
+        predicted: Belief | None,
+        reason: str,
+    ) -> None:
+        from bridge.wire.codecs import encode_plan_reply
+
+        req = p.request
+        target_id = self._target_of(p.robot_id)
+        if current is None or predicted is None:
+            current = self._beliefs.predicted_to(target_id, req.t_s)
+            predicted = self._beliefs.predicted_to(target_id, req.t_exec_s)
+            if current is None or predicted is None:
+                self.counters.incr("plan.no_belief")
+                self._reply_error(
+                    p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})"
+                )
+                return
+        try:
+            result = robot.session.plan(req, current, predicted)
+        except Exception as exc:  # a request the planner rejects gets an error reply
+            self.counters.incr("plan.failed")
+            log.warning("planner: robot %s plan failed: %s: %s", p.robot_id, type(exc).__name__, exc)
+            self._reply_error(p.query, f"plan failed: {type(exc).__name__}: {exc}")
+            return
+        if reason:
+            result = mark_degraded(result, reason)
+            self.counters.incr("plan.degraded")
+        self.counters.incr("plan.answered")
+        with p.query as q:
+            q.reply(q.key_expr, encode_plan_reply(result))
+
+    def _reply_error(self, query: zenoh.Query, reason: str) -> None:
+        from bridge.wire.codecs import encode_plan_error
+
+        self.counters.incr("plan.errors_sent")
+        try:
+            with query as q:
+                q.reply_err(encode_plan_error(reason))
+        except Exception as exc:  # the querier may be gone; nothing else to do
+            log.debug("planner: could not send an error reply: %s", exc)
