@@ -12,7 +12,7 @@ from bridge.nodes.planner_state import PlannerNodeConfig
 from bridge.nodes.session import ZenohSettings, settings_from_mapping
 from mapping import Camera
 from mapping.geometry import invert_T, planar_T
-from sim.config import from_mapping, load_toml, to_dict
+from mua_config import from_mapping, load_toml, to_dict
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict
 
 ROOT = Path(__file__).resolve().parents[1]
