@@ -70,16 +70,19 @@ def error_text(payload: bytes) -> str:
         return payload.decode("utf-8", "replace")[:200]
 
 
-def wait_matched(publisher: zenoh.Publisher, timeout_s: float) -> bool:
-    """Wait until a subscriber matches ``publisher`` (True) or ``timeout_s`` passes (False)."""
+def wait_matched(publisher: Any, timeout_s: float, stop: threading.Event | None = None) -> bool:
+    """Wait until a subscriber matches ``publisher`` (True), or ``timeout_s`` passes or ``stop`` is set
+    (False). Samples put before a match are lost, so a source waits for this before its first one."""
 
     def matched() -> bool:
-        status: Any = publisher.matching_status  # a MatchingStatus (typed as bool in the stubs)
-        return bool(getattr(status, "matching", status))
+        # ``matching_status`` is a MatchingStatus object (always truthy); its ``matching`` is the answer.
+        return bool(publisher.matching_status.matching)
 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if matched():
             return True
+        if stop is not None and stop.is_set():
+            return False
         time.sleep(0.01)
     return matched()

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.errors import BridgeError
+from bridge.nodes.presence import wait_matched
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 
@@ -128,16 +129,6 @@ def read_rows(path: str | Path) -> tuple[list[Row], list[Skipped]]:
             return parse_lines(fh)
     except OSError as exc:
         raise BridgeError(f"{p}: cannot read ({exc.strerror})") from None
-
-
-def wait_matched(publisher: Any, timeout_s: float, stop: threading.Event | None = None) -> bool:
-    """Wait until some subscriber matches ``publisher`` (samples put before that are lost)."""
-    deadline = time.monotonic() + timeout_s
-    while not publisher.matching_status:
-        if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def replay(
