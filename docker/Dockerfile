@@ -12,6 +12,7 @@ RUN apt-get update \
 ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /opt/mua-nbv
 COPY pyproject.toml constraints.txt README.md ./
+COPY mua_config ./mua_config
 COPY estimator ./estimator
 COPY mapping ./mapping
 COPY planner ./planner

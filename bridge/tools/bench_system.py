@@ -10,7 +10,7 @@ processes, shared memory off, peers with explicit endpoints):
   waits until that frame is fused: frame transport + fusion + the plan above.
 
 With ``ip netns`` permitted, the same stages run with estimator, planner and client in three network
-namespaces joined by veth pairs on a bridge (``bridge.tools.procs.NetnsLan``), i.e. over a real link.
+namespaces joined by veth pairs on a bridge (``bridge.tools.netns.NetnsLan``), i.e. over a real link.
 The client is ``python -m bridge.tools.bench_system client ...`` and prints its samples as JSON.
 """
 

@@ -37,6 +37,13 @@ class Services:
         self.procs.append(p)
         return p.start()
 
+    def start_sim(
+        self, connect: tuple[str, ...], config: str | Path, *extra: str, prefix: tuple[str, ...] = ()
+    ) -> ServiceProcess:
+        """``mua-nbv sim --connect EP ... --config FILE *extra`` (the simulator as a service client)."""
+        args = [a for ep in connect for a in ("--connect", ep)]
+        return self.start("sim", "sim", *args, "--config", str(config), *extra, prefix=prefix)
+
     def stop_all(self) -> None:
         for p in reversed(self.procs):
             p.stop(5.0)

@@ -29,22 +29,8 @@ def _start_stack(services, endpoints, out: Path, *sim_extra: str):  # type: igno
     est = services.start("estimator", *est_args)
     plan = services.start("planner", *plan_args)
     # Paced like a robot executing one viewpoint per 1.5 s, so the restart happens mid-episode.
-    sim = services.start(
-        "sim",
-        "sim",
-        "--connect",
-        e_ep,
-        "--connect",
-        p_ep,
-        "--config",
-        cfg,
-        "--seed",
-        "3",
-        "--out",
-        str(out),
-        "--step-period-s",
-        "1.5",
-        *sim_extra,
+    sim = services.start_sim(
+        (e_ep, p_ep), cfg, "--seed", "3", "--out", str(out), "--step-period-s", "1.5", *sim_extra
     )
     return est, plan, sim, est_args, plan_args
 
@@ -118,19 +104,8 @@ def test_plan_query_without_any_planner_fails_clearly(services, endpoints, tmp_p
     """No planner ever: the simulator gives up after its retries with a one-line reason and exit code 1."""
     e_ep = endpoints["estimator"]
     services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
-    sim = services.start(
-        "sim",
-        "sim",
-        "--connect",
-        e_ep,
-        "--connect",
-        endpoints["planner"],
-        "--config",
-        str(FAST_CONFIG),
-        "--wait-services-s",
-        "2",
-        "--out",
-        str(tmp_path / "out"),
+    sim = services.start_sim(
+        (e_ep, endpoints["planner"]), FAST_CONFIG, "--wait-services-s", "2", "--out", str(tmp_path / "out")
     )
     assert sim.wait(60) == 1, sim.log_text(3000)
     assert "no planner alive" in sim.log_text()

@@ -47,20 +47,8 @@ def test_episode_across_three_network_namespaces(lan: NetnsLan, services, tmp_pa
         prefix=tuple(lan.exec_prefix(1)),
     )
     out = tmp_path / "out"
-    sim = services.start(
-        "sim",
-        "sim",
-        "--connect",
-        e_ep,
-        "--connect",
-        p_ep,
-        "--config",
-        cfg,
-        "--seed",
-        "5",
-        "--out",
-        str(out),
-        prefix=tuple(lan.exec_prefix(2)),
+    sim = services.start_sim(
+        (e_ep, p_ep), cfg, "--seed", "5", "--out", str(out), prefix=tuple(lan.exec_prefix(2))
     )
     assert sim.wait(100) == 0, sim.log_text(4000)
     assert all(p.running() for p in services.procs[:2])
