@@ -64,23 +64,11 @@ class PlanningSession:
         """``integrate`` of a ``mapping.DepthFrame`` (taken at the time of ``belief``)."""
         return self.integrate(frame.depth_m, frame.K, frame.T_world_cam, belief)
 
-    def plan(
-        self,
-        request: PlanRequest | Belief,
-        current: Belief,
-        predicted: Any = None,
-        *args: Any,
-        **kwargs: Any,
-    ) -> PlanResult:
+    def plan(self, request: PlanRequest, current: Belief, predicted: Belief) -> PlanResult:
         """The viewpoint for ``request`` on this session's map; ``current`` is the belief at
-        ``request.t_s``, ``predicted`` the belief at ``request.t_exec_s``.
-
-        Also accepts the older ``plan(current, predicted, robot_pose, limits, dt, *, rng_seed, policy)``.
-        """
-        if not isinstance(request, PlanRequest):  # older positional form
-            return self.planner.plan(self.voxel_map, request, current, *(predicted, *args), **kwargs)
-        if predicted is None or args or kwargs:
-            raise TypeError("plan(request, current, predicted) takes exactly three arguments")
+        ``request.t_s``, ``predicted`` the belief at ``request.t_exec_s``."""
+        if not isinstance(request, PlanRequest):
+            raise InvalidInputError(f"expected a planner.PlanRequest, got {type(request).__name__}")
         return self.planner.plan(
             self.voxel_map,
             current,

@@ -55,8 +55,8 @@ def test_session_fuses_in_the_estimated_object_frame_and_plans(scene: object) ->
     assert result.best_index == direct.best_index and result.expected_score == direct.expected_score
     scores = [[c.score for c in r.candidates] for r in (result, direct)]
     assert np.array_equal(scores[0], scores[1], equal_nan=True)
-    with pytest.raises(TypeError, match="three arguments"):
-        session.plan(request, belief)
+    with pytest.raises(InvalidInputError, match="PlanRequest"):
+        session.plan(belief, belief, predicted)  # type: ignore[arg-type]
     session.reset()
     assert session.voxel_map.centers(Label.OCCUPIED).shape[0] == 0
 
