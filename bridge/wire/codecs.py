@@ -11,7 +11,7 @@ Payloads (every JSON object carries ``"v": 1``; unknown fields are rejected):
   (``[xx, xy, yy]``, m^2, a positive definite 2x2 measurement covariance that overrides sigma),
   ``"seq"`` (int >= 0), ``"frame"`` (default ``"world"``); ``"v"`` may be omitted by third-party sources.
   ``application/cdr;geometry_msgs/msg/PointStamped``: ROS 2 CDR (stamp -> t, point.x/y, header.frame_id;
-  it has no covariance).
+  it has no covariance); with no encoding (``zenoh/bytes``, what zenoh-bridge-ros2dds puts) the CDR header.
 - belief: ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}``, each
   belief ``{"t", "mean": [4], "cov": [[4] x 4], "q_c", "prev_heading_rad", "min_speed_mps", "backend"}``.
 - belief/at reply: ``{"v", "kind": "belief", <belief fields>}``; refusals are ``reply_err`` payloads
@@ -98,6 +98,9 @@ POSITION_CDR_ENCODING = f"application/cdr;{ros_msgs.POINT_STAMPED}"
 BELIEF_ENCODING = "application/json"
 ODOM_ENCODING = f"application/cdr;{ros_msgs.ODOMETRY}"
 DEPTH_ENCODING = "application/octet-stream;mua/depth/v1"
+#: what a sample without an encoding reports; the CDR encapsulation header (big / little endian) tells
+_NO_ENCODING = ("", "zenoh/bytes", "application/octet-stream")
+_CDR_HEADERS = (b"\x00\x00\x00\x00", b"\x00\x01\x00\x00")
 
 
 # ---------------------------------------------------------------------------------------------- position
@@ -177,6 +180,11 @@ def decode_position(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BY
     ``{"t", "x", "y"}``; when present it must be 1.
     """
     enc = str(encoding)
+    if enc.split(";")[0] in _NO_ENCODING:  # zenoh-bridge-ros2dds puts raw CDR and sets no encoding
+        head = bytes(payload[:4]) if isinstance(payload, bytes | bytearray | memoryview) else b""
+        if head not in _CDR_HEADERS:
+            raise CodecError("bad_encoding", f"position encoded {enc!r:.40} is not CDR (header {head!r})")
+        enc = POSITION_CDR_ENCODING
     if enc.startswith("application/cdr"):
         data = as_bytes(payload, max_bytes)
         t, x, y, z, frame = ros_msgs.decode_point_stamped(data)
