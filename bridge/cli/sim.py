@@ -16,6 +16,7 @@ DESCRIPTION = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
+    from bridge.viewer import add_viewer_argument
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
@@ -41,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         help="minimum wall time between planning steps (0: as fast as possible)",
     )
+    add_viewer_argument(parser)
     add_zenoh_arguments(parser)
 
 
@@ -52,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from bridge.errors import BridgeError
     from bridge.nodes.session import settings_from_args
     from bridge.tools.sim_node import SimNodeOptions, run_sim
+    from bridge.viewer import ViewerSpec, make_viewer
     from sim.settings import system_config_from_mapping
 
     settings = settings_from_args(args)
@@ -74,11 +77,16 @@ def run(args: argparse.Namespace) -> int:
         f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
         flush=True,
     )
+    viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
     try:
-        result, net = run_sim(settings, config, options, Path(args.out) if args.out else None, progress)
+        result, net = run_sim(
+            settings, config, options, Path(args.out) if args.out else None, progress, viewer
+        )
     except BridgeError as exc:  # the episode started and a service failed it: exit 1, not a usage error
         print(f"[sim] failed: {exc}", file=sys.stderr, flush=True)
         return 1
+    finally:
+        viewer.close()
     degraded = sum(1 for p in net["plans"] if p["degraded"])
     retried = sum(1 for p in net["plans"] if p["attempts"] > 1)
     print(

@@ -91,15 +91,21 @@ def run_sim(
     options: SimNodeOptions,
     out_dir: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    viewer: Any = None,
 ) -> tuple[Any, dict[str, Any]]:
-    """One episode through Zenoh; writes the report to ``out_dir`` when given.
+    """One episode through Zenoh; writes the report to ``out_dir`` when given; ``viewer`` (a
+    ``bridge.viewer`` object, default off) draws it.
 
     Returns ``(EpisodeResult, network_log)``; ``network_log`` has every plan query's attempts, degraded
     flag and latency, and how many beliefs the estimator port answered locally while it was lost.
     """
+    from bridge.viewer import NullViewer
+    from bridge.viewer.episode_view import ViewedEstimator, ViewedPlanner, log_episode
     from sim.episode import run_episode
 
-    episode_id = options.episode_id or f"ep{options.seed}-{uuid.uuid4().hex[:8]}"
+    view = viewer if viewer is not None else NullViewer()
+    # a valid ROS 2 name token too ([A-Za-z_][A-Za-z0-9_]*), so the keys map to ROS topics
+    episode_id = options.episode_id or f"ep{options.seed}_{uuid.uuid4().hex[:8]}"
     with open_session(settings) as session:
         wait_for_services(session, settings, options.wait_services_s)
         est = ZenohEstimatorPort(session, settings.keys, episode_id, timeout_s=options.estimator_timeout_s)
@@ -107,10 +113,14 @@ def run_sim(
             session, settings.keys, episode_id, timeout_s=options.plan_timeout_s, retries=options.plan_retries
         )
         planner_port: Any = _PacedPlanner(plan, options.step_period_s) if options.step_period_s > 0 else plan
+        est_view = ViewedEstimator(est, view)
+        size = (config.camera.width, config.camera.height)
+        plan_view = ViewedPlanner(planner_port, view, est_view, config.map, config.planner, size)
         try:
             result = run_episode(
-                config, est, planner_port, seed=options.seed, episode_id=episode_id, progress=progress
+                config, est_view, plan_view, seed=options.seed, episode_id=episode_id, progress=progress
             )
+            log_episode(view, result, _surface_points(config))
         finally:
             est.close()
             plan.close()
@@ -123,6 +133,17 @@ def run_sim(
     if out_dir is not None:
         write_outputs(Path(out_dir), result, config, network_log)
     return result, network_log
+
+
+def _surface_points(config: SystemConfig) -> Any:
+    """The target's mesh vertices (object frame) for the view; None if the mesh cannot be loaded."""
+    from sim.meshes import load_target
+
+    try:
+        return load_target(config.sim.target, config.sim.object_size_m, config.sim.up_axis).vertices
+    except Exception as exc:  # the view is optional; the episode already ran with this mesh
+        log.warning("viewer: no target mesh for the view: %s", exc)
+        return None
 
 
 def write_outputs(out_dir: Path, result: Any, config: SystemConfig, network_log: dict[str, Any]) -> None:
