@@ -38,7 +38,7 @@ ERROR_BASES: tuple[tuple[str, str], ...] = (
 #: ``sim.settings.SystemConfig`` (a test keeps the two equal); listed here so that a service can check
 #: a file without importing the simulator.
 SIM_TABLES = ("sim", "episode", "trajectory", "measurement", "camera", "estimator", "map", "planner")
-SERVICE_TABLES = ("planner_node", "zenoh")
+SERVICE_TABLES = ("planner_node", "zenoh", "ros")
 EXPERIMENT_TABLES = ("experiment",)
 KNOWN_TABLES = (*SIM_TABLES, *SERVICE_TABLES, *EXPERIMENT_TABLES)
 

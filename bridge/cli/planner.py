@@ -24,6 +24,7 @@ DESCRIPTION = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
+    from bridge.viewer import add_viewer_argument
     from planner import policy_names
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
@@ -36,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy", default=None, choices=policy_names(), help="default policy (default: [planner] policy)"
     )
+    add_viewer_argument(parser)
     add_zenoh_arguments(parser)
 
 
@@ -74,16 +76,22 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from bridge.cli.launcher import load_tables, stop_on_signals
+    from bridge.nodes.plan_outputs import PlanOutputs
     from bridge.nodes.planner import PlannerNode
     from bridge.nodes.session import settings_from_args
+    from bridge.viewer import ViewerSpec, make_viewer
+    from bridge.wire.ros_keys import ros_config
 
     settings = settings_from_args(args)
-    map_cfg, planner_cfg, node_cfg = planner_configs(load_tables(args.config), args.config)
+    data = load_tables(args.config)
+    map_cfg, planner_cfg, node_cfg = planner_configs(data, args.config)
     if args.target_id is not None:
         node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
     if args.policy is not None:
         planner_cfg = dataclasses.replace(planner_cfg, policy=args.policy)
     node = PlannerNode(settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id)
+    viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
+    node.outputs = PlanOutputs(settings.keys, ros_config(data, args.config), viewer, args.node_id)
     print(
         f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
         f"prefix={settings.prefix} policy={planner_cfg.policy.value}",
@@ -92,5 +100,8 @@ def run(args: argparse.Namespace) -> int:
     )
     with stop_on_signals() as stop:
         logging.getLogger(__name__).info("planner %s starting", args.node_id)
-        node.run(stop)
+        try:
+            node.run(stop)
+        finally:
+            viewer.close()
     return 0

@@ -26,9 +26,19 @@ if TYPE_CHECKING:
 log = logging.getLogger("bridge.nodes.planner")
 
 
-class PlanHandling:
-    """Plan handling of ``PlannerNode``; the node owns the state declared here."""
+class _NoOutputs:
+    def on_plan(self, *args: Any) -> None:
+        pass
 
+
+class PlanHandling:
+    """Plan handling of ``PlannerNode``; the node owns the state declared here.
+
+    ``outputs.on_plan(session, plan, robot, current, predicted, result)`` runs after every answered
+    plan (``bridge.nodes.plan_outputs.PlanOutputs``: the chosen view, the map, the plan log, a viewer).
+    """
+
+    outputs: Any = _NoOutputs()
     keys: Keys
     cfg: PlannerNodeConfig
     counters: Counters
@@ -159,6 +169,7 @@ class PlanHandling:
         self.counters.incr("plan.answered")
         with p.query as q:
             q.reply(q.key_expr, encode_plan_reply(result))
+        self.outputs.on_plan(self._session, p, robot, current, predicted, result)
 
     def _reply_error(self, query: zenoh.Query, reason: str) -> None:
         from bridge.wire.codecs import encode_plan_error

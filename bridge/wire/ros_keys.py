@@ -19,6 +19,7 @@ import hashlib
 import re
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 from bridge.errors import CodecError
 
@@ -88,6 +89,14 @@ class RosConfig:
             check_ros_token(chunk, "ros.namespace chunk")
         if not self.map_period_s >= 0.0:
             raise ValueError(f"ros.map_period_s must be >= 0, got {self.map_period_s!r}")
+
+
+def ros_config(tables: dict[str, Any], path: Any = None) -> RosConfig:
+    """The ``[ros]`` table of a shared config file (defaults without one); a bad key is one line."""
+    from mua_config import from_mapping
+
+    where = f"{path}: " if path else ""
+    return from_mapping(RosConfig, tables.get("ros", {}), f"{where}ros")
 
 
 class RosKeys:
