@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "planner": "bridge.cli.planner",
     "sim": "bridge.cli.sim",
     "replay": "bridge.cli.replay",
+    "record": "bridge.cli.record",
     "experiment": "bridge.cli.experiment",
     "bench": "bridge.cli.bench",
 }

@@ -32,6 +32,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         help="minimum wall time per planning step, to watch the loop in robot time (0: as fast as possible)",
     )
+    parser.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        default=None,
+        help="record the session as ROS 2 MCAP (in the simulator)",
+    )
+    parser.add_argument(
+        "--viewer",
+        nargs="+",
+        metavar="MODE",
+        help="the simulator's live 3-D view (rerun): spawn | connect ADDR | save FILE.rrd",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,6 +51,11 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bridge.tools.demo import DemoConfig, run_demo
+    from bridge.viewer import ViewerSpec
+
+    sim_args = ["--step-period-s", repr(args.step_period_s)] if args.step_period_s > 0 else []
+    sim_args += ViewerSpec.parse(args.viewer).as_args()
+    sim_args += ["--record", args.record] if args.record else []
 
     cfg = DemoConfig(
         out_dir=Path(args.out),
@@ -48,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         config_path=Path(args.config) if args.config else None,
         verbose=args.verbose,
         prefix=args.prefix,
-        extra_sim_args=("--step-period-s", repr(args.step_period_s)) if args.step_period_s > 0 else (),
+        extra_sim_args=tuple(sim_args),
     )
     print(
         f"mua-nbv demo: estimator, planner and simulator over Zenoh on {args.host}; report in {args.out}",

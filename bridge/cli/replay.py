@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
-HELP = "replay a CSV of positions (t, x, y[, sigma]) as a drone-like source over Zenoh"
+HELP = "replay a CSV of positions (t, x, y[, sigma]) like a drone, or a recorded session (FILE.mcap)"
 DESCRIPTION = (
     "Publish the rows of FILE.csv (columns t, x, y and optionally sigma; an optional header line names "
     "them; '#' starts a comment) on <prefix>/v1/target/<id>/position, as JSON or ROS 2 CDR PointStamped. "
     "Malformed lines are skipped and reported at the end. "
-    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7447"
+    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7447. "
+    "FILE.mcap (from `mua-nbv record` or `sim --record`): its positions, depth frames and plan queries go "
+    "back in log-time order (--rate: realtime, fast or a factor), each plan reply compared with the "
+    "recorded choice; exit 1 if any differs."
 )
 
 
@@ -34,7 +38,9 @@ def parse_rate(text: str) -> float | None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
 
-    p.add_argument("file", metavar="FILE.csv", help="rows t, x, y[, sigma] (s, m, m, m)")
+    p.add_argument(
+        "file", metavar="FILE.csv|FILE.mcap", help="rows t, x, y[, sigma] (s, m, m, m), or a recording"
+    )
     p.add_argument("--target-id", default="replay", help="target id in the position key")
     p.add_argument(
         "--rate",
@@ -64,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     from bridge.wire.keys import check_id
 
     settings = settings_from_args(args)
+    if str(args.file).endswith(".mcap"):
+        return _run_mcap(args, settings)
     check_id(args.target_id, "target id", allow_wildcard=False)
     rows, skipped = read_rows(args.file)
     with stop_on_signals() as stop, open_session(settings) as session:
@@ -90,3 +98,44 @@ def run(args: argparse.Namespace) -> int:
     if len(skipped) > 20:
         print(f"  ... and {len(skipped) - 20} more", file=sys.stderr)
     return 0 if stats.published or not rows else 1
+
+
+def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
+    import sys
+    from pathlib import Path
+
+    from bridge.cli.launcher import stop_on_signals
+    from bridge.nodes.session import open_session
+    from bridge.tools.replay_mcap import replay_mcap
+    from mua_config import ConfigFileError
+
+    if not Path(args.file).is_file():
+        raise ConfigFileError(f"{args.file}: no such file")
+    with stop_on_signals() as stop, open_session(settings) as session:
+        if args.wait_subscriber > 0:
+            from bridge.nodes.presence import Presence
+
+            for node in ("estimator", "planner"):
+                presence = Presence(session, settings.keys, node)
+                try:
+                    presence.wait_alive(args.wait_subscriber)
+                finally:
+                    presence.close()
+        stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop)
+    same = sum(p.same for p in stats.plans)
+    print(
+        f"replay {args.file}: {stats.positions} positions, {stats.frames} depth frames, "
+        f"{len(stats.plans)} plans "
+        f"({same} same as recorded) in {stats.wall_s:.2f} s; {stats.beliefs_missed} beliefs not seen, "
+        f"{stats.skipped} messages skipped",
+        file=sys.stderr,
+    )
+    for p in stats.plans:
+        if not p.same:
+            print(
+                f"  robot {p.robot_id} iteration {p.iteration}: "
+                f"recorded {p.recorded_index} {p.recorded_pose}, "
+                f"replayed {p.replayed_index} {p.replayed_pose} {p.error}",
+                file=sys.stderr,
+            )
+    return 0 if same == len(stats.plans) else 1

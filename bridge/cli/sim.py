@@ -42,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         help="minimum wall time between planning steps (0: as fast as possible)",
     )
+    parser.add_argument(
+        "--record", metavar="FILE.mcap", default=None, help="record the session as ROS 2 MCAP (see `record`)"
+    )
     add_viewer_argument(parser)
     add_zenoh_arguments(parser)
 
@@ -68,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         plan_retries=args.plan_retries,
         wait_services_s=args.wait_services_s,
         step_period_s=args.step_period_s,
+        record_path=args.record,
     )
 
     def progress(k: int, total: int) -> None:

@@ -46,6 +46,7 @@ class SimNodeOptions:
     plan_retries: int = 3
     wait_services_s: float = 30.0
     step_period_s: float = 0.0
+    record_path: str | None = None  # an MCAP file: the session recorded from this participant
 
 
 class _PacedPlanner:
@@ -113,6 +114,7 @@ def run_sim(
             session, settings.keys, episode_id, timeout_s=options.plan_timeout_s, retries=options.plan_retries
         )
         planner_port: Any = _PacedPlanner(plan, options.step_period_s) if options.step_period_s > 0 else plan
+        recorder = _Recorder(session, settings, options.record_path) if options.record_path else None
         est_view = ViewedEstimator(est, view)
         size = (config.camera.width, config.camera.height)
         plan_view = ViewedPlanner(planner_port, view, est_view, config.map, config.planner, size)
@@ -122,6 +124,8 @@ def run_sim(
             )
             log_episode(view, result, _surface_points(config))
         finally:
+            if recorder is not None:
+                recorder.stop()
             est.close()
             plan.close()
         network_log = {
@@ -133,6 +137,29 @@ def run_sim(
     if out_dir is not None:
         write_outputs(Path(out_dir), result, config, network_log)
     return result, network_log
+
+
+class _Recorder:
+    """``bridge.tools.record`` on the simulator's own session (it is linked to both services)."""
+
+    def __init__(self, session: Any, settings: ZenohSettings, path: str) -> None:
+        import threading
+
+        from bridge.tools.record import record
+
+        self._stop = threading.Event()
+        ready = threading.Event()
+        self._thread = threading.Thread(
+            target=record, args=(session, settings.keys, path, self._stop, ready), daemon=True
+        )
+        self._thread.start()
+        ready.wait(5.0)
+        time.sleep(0.2)  # the services learn of the subscriber before the first measurement
+
+    def stop(self) -> None:
+        time.sleep(0.3)  # the planner's outputs of the last plan are on their way
+        self._stop.set()
+        self._thread.join(10.0)
 
 
 def _surface_points(config: SystemConfig) -> Any:
