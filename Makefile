@@ -21,8 +21,9 @@ test: setup
 	@$(BIN)/python -m pytest -q -p no:cacheprovider $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests: failing"; fi; exit $$rc
 
+# also a rerun recording (session.rrd, no window) and a ROS 2 MCAP of the session (session.mcap)
 demo: setup
-	$(BIN)/mua-nbv demo --out $(OUT)
+	$(BIN)/mua-nbv demo --out $(OUT) --viewer save $(OUT)/session.rrd --record $(OUT)/session.mcap
 
 lint: setup
 	$(BIN)/ruff check mua_config estimator mapping planner bridge sim tests
