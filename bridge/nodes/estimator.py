@@ -28,7 +28,7 @@ import numpy as np
 
 from bridge.errors import CodecError
 from bridge.nodes.counters import Counters
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 from estimator import (
@@ -197,6 +197,7 @@ class EstimatorNode:
             backend=self.smoother_config.backend,
             targets=sorted(self._target_ids),
             wire_version=codecs.WIRE_VERSION,
+            listen=listening(session) if (session := getattr(self, "_session", None)) is not None else [],
         )
 
     # ------------------------------------------------------------------ measurements

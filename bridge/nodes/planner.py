@@ -41,7 +41,7 @@ from bridge.nodes.planner_state import (
     PlannerNodeConfig,
     RobotState,
 )
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.nodes.session import ZenohSettings, listening, open_session
 
 if TYPE_CHECKING:
     import zenoh
@@ -176,7 +176,8 @@ class PlannerNode(PlanHandling):
             }
             for rid, r in self._robots.items()
         }
-        return self.counters.to_json(estimator_alive=self.estimator_alive, robots=robots)
+        listen = listening(self._session) if self._session is not None else []
+        return self.counters.to_json(estimator_alive=self.estimator_alive, robots=robots, listen=listen)
 
     # -- dispatch (all in the loop thread) -------------------------------------------------------------
     def _dispatch(self, ev: _Event) -> None:

@@ -1,11 +1,20 @@
-"""Zenoh settings: one frozen dataclass, one helper that turns CLI flags / a ``[zenoh]`` TOML table into it,
-and one function that turns it into a ``zenoh.Config``.
+"""Zenoh settings: one frozen dataclass, one helper that turns CLI flags (and a ``--zenoh-config`` file)
+into it, and one function that turns it into a ``zenoh.Config``.
 
-Defaults (zenoh 1.10, measured on loopback): multicast scouting off (explicit endpoints only), shared
-memory off (it silently carries large payloads between processes on one host, which hides TCP
-behaviour), a 1 s lease and a 100–500 ms connect backoff so a restarted peer is found again within
-~0.3 s and a dead one is noticed within about a second.
-Precedence: defaults < ``--zenoh-config`` file < explicit CLI flags.
+Defaults (zenoh 1.10, measured on loopback): multicast scouting and gossip off (a peer talks only to the
+endpoints it is given), shared memory off (it silently carries large payloads between processes on one
+host, which hides TCP behaviour), a 1 s lease and a 100-500 ms connect backoff so a restarted peer is found
+again within ~0.3 s and a dead one is noticed within about a second. A session with no listen endpoint
+listens nowhere (zenoh's own default is every interface on a random port).
+
+``--zenoh-config FILE.json5`` is zenoh's own configuration format (TLS, mTLS, access control, router or
+client mode); a ``.toml`` file is read as a ``[zenoh]`` table of ``ZenohSettings`` fields instead.
+Precedence: zenoh's defaults < ours < the file < explicit CLI flags. Ours apply to a setting only where
+the file leaves zenoh's default (docs/security.md).
+
+A listen endpoint with port 0 is bound by the session itself; ``open_session`` learns the port it got
+(from the session's admin space), logs ``listening on ...`` and, with ``ready_file`` set, writes
+``{"zid", "listen", "pid"}`` there, so callers never pick a port for a service.
 """
 
 from __future__ import annotations
@@ -13,8 +22,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import re
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError, SessionError, SettingsError
@@ -24,25 +35,36 @@ if TYPE_CHECKING:
     import zenoh
 
 log = logging.getLogger(__name__)
+# The one line a service writes once it listens, visible at the default (WARNING) level of the CLI.
+listen_log = logging.getLogger("bridge.listening")
+listen_log.setLevel(logging.INFO)
 
-MODES = ("peer", "client")
+MODES = ("peer", "client", "router")
 # proto/address, e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream//tmp/sock
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
+_PORT_ZERO = re.compile(r":0(?:#.*)?$")
 
 
 @dataclass(frozen=True)
 class ZenohSettings:
-    """Middleware settings, kept apart from algorithm parameters (these change per deployment)."""
+    """Middleware settings, kept apart from algorithm parameters (these change per deployment).
+
+    ``zenoh_config`` is the path of a zenoh JSON5 configuration (``""``: none); ``ready_file`` the path
+    where an opened session writes the endpoints it listens on (``""``: none).
+    """
 
     mode: str = "peer"
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
+    gossip: bool = False
     shared_memory: bool = False
     lease_ms: int = 1000
     retry_period_init_ms: int = 100
     retry_period_max_ms: int = 500
     prefix: str = "mua"
+    zenoh_config: str = ""
+    ready_file: str = ""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -54,7 +76,7 @@ class ZenohSettings:
                 raise SettingsError(
                     f"zenoh endpoint {ep!r} is not of the form proto/address, e.g. tcp/127.0.0.1:7447"
                 )
-        if self.mode == "client" and not self.connect:
+        if self.mode == "client" and not self.connect and not self.zenoh_config:
             raise SettingsError("zenoh client mode needs at least one --connect endpoint (a router or peer)")
         for name in ("lease_ms", "retry_period_init_ms", "retry_period_max_ms"):
             value = getattr(self, name)
@@ -84,7 +106,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="EP",
         default=argparse.SUPPRESS,
-        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447; port 0: any free port, reported once bound "
+        "(repeatable; without it the process listens nowhere)",
     )
     g.add_argument(
         "--connect",
@@ -99,9 +122,16 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--prefix", default=argparse.SUPPRESS, help="key-expression prefix (default: mua)")
     g.add_argument(
         "--zenoh-config",
-        metavar="FILE.toml",
+        metavar="FILE.json5",
         default=argparse.SUPPRESS,
-        help="TOML file with a [zenoh] table of ZenohSettings fields; flags override it",
+        help="zenoh's own configuration (TLS, mTLS, access control, modes; see docs/security.md), or a "
+        "TOML file with a [zenoh] table of our settings; flags override it",
+    )
+    g.add_argument(
+        "--ready-file",
+        metavar="PATH",
+        default=argparse.SUPPRESS,
+        help="once the session is open, write {zid, listen, pid} as JSON here (the ports actually bound)",
     )
 
 
@@ -112,24 +142,39 @@ def settings_from_mapping(table: dict[str, Any], where: str = "zenoh") -> ZenohS
     return from_mapping(ZenohSettings, table, where)
 
 
+def load_zenoh_file(path: str | Path) -> zenoh.Config:
+    """``zenoh.Config.from_file``, with a refusal as a one-line ``SettingsError`` naming the file."""
+    import zenoh
+
+    if not Path(path).is_file():
+        raise SettingsError(f"--zenoh-config {path}: no such file")
+    try:
+        return zenoh.Config.from_file(str(path))
+    except (zenoh.ZError, ValueError) as exc:
+        raise SettingsError(f"--zenoh-config {path}: {_human(exc)}") from None
+
+
 def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
-    """Defaults, then the ``[zenoh]`` table of ``--zenoh-config``, then explicit flags."""
+    """Defaults, then ``--zenoh-config`` (a ``[zenoh]`` TOML table, or zenoh's JSON5), then explicit flags."""
     from mua_config import ConfigFileError, load_toml
 
     settings = ZenohSettings()
     path = getattr(args, "zenoh_config", None)
-    if path:
+    if path and Path(path).suffix == ".toml":
         data = load_toml(path)
         table = data.get("zenoh")
         if not isinstance(table, dict):
             raise ConfigFileError(f"{path}: no [zenoh] table")
         settings = settings_from_mapping(table, f"{path}: zenoh")
+    elif path:
+        file_mode = json.loads(load_zenoh_file(path).get_json("mode"))
+        settings = ZenohSettings(mode=file_mode or "peer", zenoh_config=str(path))
     overrides: dict[str, Any] = {}
     for name in ("listen", "connect"):
         value = getattr(args, name, None)
         if value:
             overrides[name] = tuple(value)
-    for name in ("mode", "prefix"):
+    for name in ("mode", "prefix", "ready_file"):
         value = getattr(args, name, None)
         if value is not None:
             overrides[name] = value
@@ -140,29 +185,88 @@ def settings_from_args(args: argparse.Namespace) -> ZenohSettings:
 
 
 def to_zenoh_config(s: ZenohSettings) -> zenoh.Config:
-    """A ``zenoh.Config`` carrying exactly these settings (an empty ``listen`` keeps zenoh's default)."""
+    """A ``zenoh.Config``: zenoh's defaults, ours where the file (if any) leaves zenoh's, then the flags."""
     import zenoh
 
-    c = zenoh.Config()
+    c = load_zenoh_file(s.zenoh_config) if s.zenoh_config else zenoh.Config()
+    pristine = zenoh.Config()
+
+    def ours(key: str, value: Any) -> None:
+        if c.get_json(key) == pristine.get_json(key):
+            c.insert_json5(key, json.dumps(value))
+
     c.insert_json5("mode", json.dumps(s.mode))
+    # Listen only where told: zenoh's default is every interface on a random port.
     if s.listen:
         c.insert_json5("listen/endpoints", json.dumps(list(s.listen)))
+    else:
+        ours("listen/endpoints", [])
     if s.connect:
         c.insert_json5("connect/endpoints", json.dumps(list(s.connect)))
-    c.insert_json5("scouting/multicast/enabled", json.dumps(s.multicast_scouting))
-    c.insert_json5("transport/shared_memory/enabled", json.dumps(s.shared_memory))
-    c.insert_json5("transport/link/tx/lease", json.dumps(s.lease_ms))
+    ours("scouting/multicast/enabled", s.multicast_scouting)
+    # Gossip makes peers connect to peers they were never told about.
+    ours("scouting/gossip/enabled", s.gossip)
+    ours("transport/shared_memory/enabled", s.shared_memory)
+    ours("transport/link/tx/lease", s.lease_ms)
     retry = {
         "period_init_ms": s.retry_period_init_ms,
         "period_max_ms": s.retry_period_max_ms,
         "period_increase_factor": 2.0,
     }
-    c.insert_json5("connect/retry", json.dumps(retry))
+    ours("connect/retry", retry)
     # A peer whose connect target is not up yet keeps redialling in the background instead of failing
-    # to open: services may start in any order.
+    # to open: services may start in any order. A listen endpoint that cannot be bound fails the open.
     if s.mode == "peer":
-        c.insert_json5("connect/exit_on_failure", "false")
+        ours("connect/exit_on_failure", False)
+    ours("listen/exit_on_failure", True)
+    if any(_PORT_ZERO.search(ep) for ep in _listen_endpoints(c)):
+        # The port the OS gave is read back from the session's admin space (read-only).
+        ours("adminspace/enabled", True)
     return c
+
+
+def _listen_endpoints(c: zenoh.Config) -> list[str]:
+    value = json.loads(c.get_json("listen/endpoints"))
+    if isinstance(value, dict):  # per-mode form {"router": [...], "peer": [...], "client": [...]}
+        mode = json.loads(c.get_json("mode")) or "peer"
+        value = value.get(mode, [])
+    return [str(ep) for ep in value]
+
+
+def _human(exc: BaseException) -> str:
+    # zenoh appends the Rust source location after " at /"; keep the human part on one line.
+    return str(exc).split(" at /", 1)[0].replace("\n", " ").strip()
+
+
+_LISTENING: dict[str, list[str]] = {}
+
+
+def listening(session: zenoh.Session) -> list[str]:
+    """The endpoints ``session`` (opened by ``open_session``) listens on, with the ports actually bound."""
+    return list(_LISTENING.get(str(session.zid()), []))
+
+
+def _bound_endpoints(session: zenoh.Session, requested: list[str]) -> list[str]:
+    if not any(_PORT_ZERO.search(ep) for ep in requested):
+        return requested
+    zid = str(session.zid())
+    for reply in session.get(f"@/{zid}/*", timeout=5.0):
+        if reply.ok is None:
+            continue
+        try:
+            doc = json.loads(reply.ok.payload.to_bytes())
+        except ValueError:  # other admin-space entries are not JSON
+            continue
+        if isinstance(doc, dict) and isinstance(doc.get("locators"), list):
+            return [str(loc) for loc in doc["locators"]]
+    raise SessionError(f"zenoh session {zid}: could not read back the ports it bound for {requested}")
+
+
+def _write_ready_file(path: str, zid: str, endpoints: list[str]) -> None:
+    target = Path(path)
+    tmp = target.with_name(target.name + ".tmp")
+    tmp.write_text(json.dumps({"zid": zid, "listen": endpoints, "pid": os.getpid()}))
+    tmp.replace(target)  # atomic: a reader sees the whole file or none
 
 
 def open_session(s: ZenohSettings) -> zenoh.Session:
@@ -172,14 +276,26 @@ def open_session(s: ZenohSettings) -> zenoh.Session:
     """
     import zenoh
 
-    if not s.listen and not s.connect and not s.multicast_scouting:
+    config = to_zenoh_config(s)
+    requested = _listen_endpoints(config)
+    if not requested and not s.connect and not s.multicast_scouting and not s.zenoh_config:
         log.warning("zenoh session with no --listen/--connect endpoint and scouting off reaches nobody")
     try:
-        return zenoh.open(to_zenoh_config(s))
+        session = zenoh.open(config)
     except zenoh.ZError as exc:
-        # zenoh appends the Rust source location after " at /"; keep the human part on one line.
-        reason = str(exc).split(" at /", 1)[0].replace("\n", " ").strip()
         raise SessionError(
-            f"cannot open a zenoh {s.mode} session (listen={list(s.listen)}, "
-            f"connect={list(s.connect)}): {reason}"
+            f"cannot open a zenoh {s.mode} session (listen={requested}, connect={list(s.connect)}): "
+            f"{_human(exc)}"
         ) from None
+    try:
+        endpoints = _bound_endpoints(session, requested)
+        zid = str(session.zid())
+        _LISTENING[zid] = endpoints
+        if endpoints:
+            listen_log.info("zenoh session %s listening on %s", zid, " ".join(endpoints))
+        if s.ready_file:
+            _write_ready_file(s.ready_file, zid, endpoints)
+    except BaseException:
+        session.close()
+        raise
+    return session

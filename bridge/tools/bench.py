@@ -16,29 +16,22 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
-import signal
-import socket
 import struct
-import subprocess
-import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.nodes.session import ZenohSettings, listening, open_session
+from bridge.tools.procs import ServiceProcess, bridge_command, running
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 
 _STAMP = struct.Struct("<q")
-
-
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def latency_row(stage: str, samples_ms: list[float], **extra: Any) -> dict[str, Any]:
@@ -179,31 +172,30 @@ def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
 def run(quick: bool = False) -> dict[str, Any]:
     """p50/p99 of every stage; an estimator process is started and stopped here."""
     n, warmup = (20, 3) if quick else (1000, 20)
-    est_ep, own_ep = _free_endpoint(), _free_endpoint()
     keys = Keys()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bridge", "estimator", "--listen", est_ep, "--node-id", "bench"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
     rows = []
-    try:
-        with open_session(ZenohSettings(listen=(own_ep,), connect=(est_ep,))) as session:
-            _wait(
-                lambda: bool(list(session.liveliness().get(keys.alive("estimator", "bench"), timeout=1.0))),
-                30.0,
-                "the estimator process",
-            )
-            ctx = Context(session=session, listen_endpoint=own_ep, keys=keys, n=n, warmup=warmup)
-            rows = [stage(ctx) for stage in STAGES]
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
+    with tempfile.TemporaryDirectory(prefix="mua-bench-") as tmp:
+        # The estimator binds a free port itself and reports it; so does this process's session.
+        proc = ServiceProcess(
+            "estimator",
+            bridge_command("estimator", "--listen", "tcp/127.0.0.1:0", "--node-id", "bench"),
+            Path(tmp) / "estimator.log",
+            ready_file=Path(tmp) / "estimator.ready",
+        )
+        with running(proc, stop_timeout_s=15.0):
+            est_ep = proc.wait_ready(30.0)[0]
+            settings = ZenohSettings(listen=("tcp/127.0.0.1:0",), connect=(est_ep,))
+            with open_session(settings) as session:
+                _wait(
+                    lambda: bool(
+                        list(session.liveliness().get(keys.alive("estimator", "bench"), timeout=1.0))
+                    ),
+                    30.0,
+                    "the estimator process",
+                )
+                own_ep = listening(session)[0]
+                ctx = Context(session=session, listen_endpoint=own_ep, keys=keys, n=n, warmup=warmup)
+                rows = [stage(ctx) for stage in STAGES]
     return {
         "name": "bridge",
         "rows": rows,

@@ -29,7 +29,7 @@ import numpy as np
 
 from bridge.tools.bench import latency_row
 from bridge.tools.netns import NetnsLan, netns_unavailable_reason
-from bridge.tools.procs import ServiceProcess, bridge_command, free_tcp_port
+from bridge.tools.procs import ServiceProcess, bridge_command
 
 STAGES = ("plan(tracking)", "plan(mc)", "frame+plan(tracking)")
 
@@ -104,24 +104,34 @@ def client_main(argv: list[str]) -> int:
 
 def _measure(n: int, warmup: int, lan: NetnsLan | None, workdir: Path) -> dict[str, list[float]]:
     host = [lan.address(i) for i in range(3)] if lan else ["127.0.0.1"] * 3
-    e_ep, p_ep = (
-        f"tcp/{host[0]}:{free_tcp_port() if not lan else 7447}",
-        f"tcp/{host[1]}:{free_tcp_port() if not lan else 7448}",
-    )
     prefix = f"muabench{int(time.time() * 1000) % 10**9}"
     pre = [tuple(lan.exec_prefix(i)) if lan else () for i in range(3)]
     est = ServiceProcess(
         "estimator",
-        bridge_command("estimator", "--listen", e_ep, "--prefix", prefix),
+        bridge_command("estimator", "--listen", f"tcp/{host[0]}:0", "--prefix", prefix),
         workdir / "estimator.log",
         prefix=pre[0],
+        ready_file=workdir / "estimator.ready",
     )
-    pln = ServiceProcess(
-        "planner",
-        bridge_command("planner", "--listen", p_ep, "--connect", e_ep, "--prefix", prefix),
-        workdir / "planner.log",
-        prefix=pre[1],
-    )
+    pln: ServiceProcess | None = None
+    try:
+        # Each service binds a free port itself and reports it (the namespaces share this filesystem).
+        est.start()
+        e_ep = est.wait_ready(30.0)[0]
+        pln = ServiceProcess(
+            "planner",
+            bridge_command("planner", "--listen", f"tcp/{host[1]}:0", "--connect", e_ep, "--prefix", prefix),
+            workdir / "planner.log",
+            prefix=pre[1],
+            ready_file=workdir / "planner.ready",
+        )
+        pln.start()
+        p_ep = pln.wait_ready(30.0)[0]
+    except BaseException:
+        for proc in (pln, est):
+            if proc is not None:
+                proc.stop()
+        raise
     client = ServiceProcess(
         "client",
         [
@@ -144,8 +154,6 @@ def _measure(n: int, warmup: int, lan: NetnsLan | None, workdir: Path) -> dict[s
         workdir / "client.log",
     )
     try:
-        est.start()
-        pln.start()
         client.start()
         rc = client.wait(600)
         if rc != 0:

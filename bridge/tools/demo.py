@@ -1,11 +1,14 @@
 """The distributed demo (what ``make demo`` runs): estimator, planner and simulator as three processes.
 
-All three talk over Zenoh on loopback with explicit endpoints on free ports, multicast scouting and
-shared memory off. Topology (a full mesh of peers, no router):
+All three talk over Zenoh on loopback with explicit endpoints, multicast scouting, gossip and shared
+memory off. Topology (a full mesh of peers, no router):
 
-    estimator  listens on E
-    planner    listens on P, connects to E
-    simulator  connects to E and P
+    estimator  listens on E (port 0: it binds a free port and reports it in its ready file)
+    planner    listens on P (the same way), connects to E
+    simulator  connects to E and P, listens nowhere
+
+Each service is started only once the one before it has reported its endpoint, so no port is ever
+chosen by anyone but the service that binds it.
 
 The simulator runs one episode and writes the report folder; its progress lines are relayed to the
 terminal. Every process started here is stopped on the way out: after success, failure, timeout or
@@ -14,13 +17,14 @@ Ctrl-C.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from bridge.tools.procs import ServiceProcess, bridge_command, free_tcp_port, running, tcp_endpoint
+from bridge.tools.procs import ServiceProcess, ServiceStartError, bridge_command, running, tcp_endpoint
 
 log = logging.getLogger(__name__)
 
@@ -46,34 +50,52 @@ class DemoOutcome:
     logs: dict[str, Path] = field(default_factory=dict)
 
 
-def service_commands(cfg: DemoConfig, est_port: int, plan_port: int) -> dict[str, list[str]]:
-    """The three command lines (``python -m bridge ...``) with their endpoints."""
-    e_ep, p_ep = tcp_endpoint(cfg.host, est_port), tcp_endpoint(cfg.host, plan_port)
-    common: list[str] = ["--prefix", cfg.prefix]
+def _common(cfg: DemoConfig) -> tuple[list[str], list[str]]:
     verb = ["-" + "v" * cfg.verbose] if cfg.verbose else []
     conf = ["--config", str(cfg.config_path)] if cfg.config_path else []
+    return verb, ["--prefix", cfg.prefix, *conf]
+
+
+def estimator_command(cfg: DemoConfig) -> list[str]:
+    """``python -m bridge estimator`` listening on a port it picks itself."""
+    verb, common = _common(cfg)
+    return bridge_command(*verb, "estimator", "--listen", tcp_endpoint(cfg.host, 0), *common)
+
+
+def planner_command(cfg: DemoConfig, e_ep: str) -> list[str]:
+    """``python -m bridge planner`` listening on a port it picks itself, connected to the estimator."""
+    verb, common = _common(cfg)
+    return bridge_command(*verb, "planner", "--listen", tcp_endpoint(cfg.host, 0), "--connect", e_ep, *common)
+
+
+def sim_command(cfg: DemoConfig, e_ep: str, p_ep: str) -> list[str]:
+    """``python -m bridge sim`` connected to both services (it listens nowhere)."""
+    verb, common = _common(cfg)
     sim_extra = list(cfg.extra_sim_args)
     if cfg.episode_id:
         sim_extra += ["--episode-id", cfg.episode_id]
-    return {
-        "estimator": bridge_command(*verb, "estimator", "--listen", e_ep, *common, *conf),
-        "planner": bridge_command(*verb, "planner", "--listen", p_ep, "--connect", e_ep, *common, *conf),
-        "sim": bridge_command(
-            *verb,
-            "sim",
-            "--connect",
-            e_ep,
-            "--connect",
-            p_ep,
-            *common,
-            *conf,
-            "--seed",
-            str(cfg.seed),
-            "--out",
-            str(cfg.out_dir),
-            *sim_extra,
-        ),
-    }
+    return bridge_command(
+        *verb,
+        "sim",
+        "--connect",
+        e_ep,
+        "--connect",
+        p_ep,
+        *common,
+        "--seed",
+        str(cfg.seed),
+        "--out",
+        str(cfg.out_dir),
+        *sim_extra,
+    )
+
+
+def _start_service(proc: ServiceProcess, stack: contextlib.ExitStack, timeout_s: float) -> str:
+    stack.enter_context(running(proc))
+    endpoints = proc.wait_ready(timeout_s)
+    if not endpoints:
+        raise ServiceStartError(f"{proc.name} reported no listen endpoint; its log:\n{proc.log_text(2000)}")
+    return endpoints[0]
 
 
 def run_demo(cfg: DemoConfig, echo: Callable[[str], None] | None = None) -> DemoOutcome:
@@ -81,38 +103,44 @@ def run_demo(cfg: DemoConfig, echo: Callable[[str], None] | None = None) -> Demo
     out = Path(cfg.out_dir)
     logs_dir = out / "logs"
     logs_dir.mkdir(parents=True, exist_ok=True)
-    est_port = free_tcp_port(cfg.host)
-    plan_port = free_tcp_port(cfg.host)
-    while plan_port == est_port:
-        plan_port = free_tcp_port(cfg.host)
-    cmds = service_commands(cfg, est_port, plan_port)
-    procs = {name: ServiceProcess(name, argv, logs_dir / f"{name}.log") for name, argv in cmds.items()}
-    for p in procs.values():
-        p.log_path.unlink(missing_ok=True)
-    paths = {name: p.log_path for name, p in procs.items()}
+    names = ("estimator", "planner", "sim")
+    paths = {name: logs_dir / f"{name}.log" for name in names}
+    for path in paths.values():
+        path.unlink(missing_ok=True)
     t0 = time.monotonic()
-    with running(procs["estimator"], procs["planner"]), running(procs["sim"]):
-        relay = _LogRelay(procs["sim"].log_path, echo)
+    with contextlib.ExitStack() as stack:
+        est = ServiceProcess(
+            "estimator", estimator_command(cfg), paths["estimator"], ready_file=logs_dir / "estimator.ready"
+        )
+        try:
+            e_ep = _start_service(est, stack, cfg.timeout_s)
+            plan = ServiceProcess(
+                "planner", planner_command(cfg, e_ep), paths["planner"], ready_file=logs_dir / "planner.ready"
+            )
+            p_ep = _start_service(plan, stack, cfg.timeout_s)
+        except ServiceStartError as exc:
+            return DemoOutcome(1, str(exc), time.monotonic() - t0, paths)
+        sim = ServiceProcess("sim", sim_command(cfg, e_ep, p_ep), paths["sim"])
+        stack.enter_context(running(sim))
+        relay = _LogRelay(sim.log_path, echo)
         while True:
             relay.poll()
-            rc = procs["sim"].returncode()
+            rc = sim.returncode()
             if rc is not None:
                 relay.poll()
                 break
-            for name in ("estimator", "planner"):
-                if not procs[name].running():
-                    code = procs[name].returncode()
-                    msg = f"{name} exited early (code {code}):\n{procs[name].log_text(2000)}"
+            for service in (est, plan):
+                if not service.running():
+                    code = service.returncode()
+                    msg = f"{service.name} exited early (code {code}):\n{service.log_text(2000)}"
                     return DemoOutcome(1, msg, time.monotonic() - t0, paths)
             if time.monotonic() - t0 > cfg.timeout_s:
-                msg = f"simulator did not finish within {cfg.timeout_s:.0f} s:\n{procs['sim'].log_text(2000)}"
+                msg = f"simulator did not finish within {cfg.timeout_s:.0f} s:\n{sim.log_text(2000)}"
                 return DemoOutcome(1, msg, time.monotonic() - t0, paths)
             time.sleep(0.1)
     elapsed = time.monotonic() - t0
     if rc != 0:
-        return DemoOutcome(
-            rc, f"simulator failed (code {rc}):\n{procs['sim'].log_text(3000)}", elapsed, paths
-        )
+        return DemoOutcome(rc, f"simulator failed (code {rc}):\n{sim.log_text(3000)}", elapsed, paths)
     return DemoOutcome(0, f"report written to {out} in {elapsed:.1f} s", elapsed, paths)
 
 

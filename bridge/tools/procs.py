@@ -4,30 +4,31 @@ Children are real subprocesses started with ``exec`` (never a fork of a process 
 session, which does not survive fork). Each child gets its own process group so a stop (or a Ctrl-C in
 the parent's terminal) is delivered exactly once, by us: SIGTERM first (the nodes shut down cleanly),
 SIGKILL if it does not exit in time. Output goes to a log file per child so a failure can be shown.
+
+Nobody picks a port for a service: a service is started with ``--listen tcp/HOST:0 --ready-file F``,
+binds a free port itself and writes what it got to ``F``; ``wait_ready`` reads it (or fails at once
+with the service's log when it exits first).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 log = logging.getLogger(__name__)
 
 
-def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free on ``host`` a moment ago (the OS picks it; small reuse race)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+class ServiceStartError(RuntimeError):
+    """A service exited, or did not report its endpoints in time; the message carries its log tail."""
 
 
 def tcp_endpoint(host: str, port: int) -> str:
@@ -56,9 +57,14 @@ class ServiceProcess:
         prefix: Sequence[str] = (),
         env: dict[str, str] | None = None,
         cwd: Path | None = None,
+        ready_file: Path | None = None,
     ) -> None:
         self.name = name
         self.argv = [*prefix, *argv]
+        self.ready_file = None if ready_file is None else Path(ready_file)
+        if self.ready_file is not None:
+            self.argv += ["--ready-file", str(self.ready_file)]
+        self.endpoints: list[str] = []
         self.log_path = Path(log_path)
         self.env = env
         self.cwd = cwd
@@ -71,6 +77,9 @@ class ServiceProcess:
             raise RuntimeError(f"{self.name} is already running (pid {self.pid})")
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._close_log()
+        if self.ready_file is not None:
+            self.ready_file.unlink(missing_ok=True)  # a restart reports afresh
+        self.endpoints = []
         self._log_file = open(self.log_path, "ab")  # owned until stop()
         env = dict(os.environ if self.env is None else self.env)
         # Unbuffered so the log shows progress lines as they happen (tests read them).
@@ -105,6 +114,39 @@ class ServiceProcess:
             return self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             return None
+
+    def wait_ready(self, timeout_s: float = 30.0, poll_s: float = 0.05) -> list[str]:
+        """The endpoints the service reports it listens on (its ``--ready-file``), once it has written them.
+
+        Raises ``ServiceStartError`` with the service's log tail as soon as it exits, or at the timeout.
+        """
+        if self.ready_file is None:
+            raise ValueError(f"{self.name} was started without a ready file")
+        deadline = time.monotonic() + timeout_s
+        while True:
+            doc = self._read_ready()
+            if doc is not None:
+                self.endpoints = [str(ep) for ep in doc.get("listen", [])]
+                return list(self.endpoints)
+            if not self.running():
+                raise ServiceStartError(
+                    f"{self.name} exited with code {self.returncode()} before it was ready; its log:\n"
+                    f"{self.log_text(3000)}"
+                )
+            if time.monotonic() >= deadline:
+                raise ServiceStartError(
+                    f"{self.name} did not report its endpoints within {timeout_s:.0f} s; its log:\n"
+                    f"{self.log_text(3000)}"
+                )
+            time.sleep(poll_s)
+
+    def _read_ready(self) -> dict[str, Any] | None:
+        assert self.ready_file is not None
+        try:
+            doc = json.loads(self.ready_file.read_text())
+        except (FileNotFoundError, ValueError):
+            return None
+        return doc if isinstance(doc, dict) else None
 
     def kill9(self) -> None:
         """SIGKILL the child (a crash, for fault tests) and reap it."""

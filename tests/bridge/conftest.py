@@ -1,7 +1,12 @@
-"""Fixtures of the bridge tests: a free loopback port per test, real Zenoh sessions, a running estimator."""
+"""Fixtures of the bridge tests: a private endpoint per test, real Zenoh sessions, a running estimator.
+
+The endpoint is a Unix socket in a directory of this test only: nothing else can take it between the
+moment a test names it and the moment a node binds it (a TCP port picked in advance could be).
+"""
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Iterator
 from typing import Any
 
@@ -9,12 +14,13 @@ import pytest
 from bridge_nodes import RunningNode, start_node
 
 from bridge.nodes.session import ZenohSettings, open_session
-from bridge.tools.procs import free_tcp_port, tcp_endpoint
 
 
 @pytest.fixture
-def endpoint() -> str:
-    return tcp_endpoint("127.0.0.1", free_tcp_port())
+def endpoint() -> Iterator[str]:
+    # A short directory under /tmp: a socket path must stay under 108 bytes.
+    with tempfile.TemporaryDirectory(prefix="muaz") as d:
+        yield f"unixsock-stream/{d}/zenoh.sock"
 
 
 @pytest.fixture

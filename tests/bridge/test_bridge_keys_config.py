@@ -119,7 +119,7 @@ def test_toml_table_then_flags(tmp_path: Path) -> None:
     [
         ('[zenoh]\nlisten_on = ["tcp/1.2.3.4:1"]\n', "zenoh.listen_on: unknown key"),
         ("[zenoh]\nlease_ms = 'long'\n", "lease_ms"),
-        ('[zenoh]\nmode = "router"\n', "mode"),
+        ('[zenoh]\nmode = "ship"\n', "mode"),
         ("[other]\nx = 1\n", "no [zenoh] table"),
     ],
 )
@@ -134,7 +134,7 @@ def test_bad_toml_is_one_line_naming_the_key(tmp_path: Path, toml: str, needle: 
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"mode": "router"},
+        {"mode": "ship"},
         {"listen": ("127.0.0.1:7447",)},
         {"mode": "client"},
         {"lease_ms": 0},

@@ -16,7 +16,7 @@ from bridge_helpers import BeliefStream, position_publisher, put_position
 from bridge_nodes import start_node
 from bridge_strategies import same_bits
 
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.tools.replay import parse_lines, read_rows, replay
 from bridge.wire.codecs import PositionMsg
 from bridge.wire.keys import Keys
@@ -198,8 +198,9 @@ def test_bench_quick_returns_rows_for_every_stage() -> None:
 
 
 @pytest.mark.system  # runs the command line in a child process
-def test_estimator_cli_reports_a_busy_endpoint_in_one_line(endpoint: str) -> None:
-    with open_session(ZenohSettings(listen=(endpoint,))):
+def test_estimator_cli_reports_a_busy_endpoint_in_one_line() -> None:
+    with open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",))) as holder:
+        (endpoint,) = listening(holder)  # a TCP port held by this session
         out = subprocess.run(
             [sys.executable, "-m", "bridge", "estimator", "--listen", endpoint],
             cwd=ROOT,

@@ -1,8 +1,11 @@
-"""Fixtures of the system tests: real service processes on free loopback ports, always stopped.
+"""Fixtures of the system tests: real service processes on loopback, always stopped.
 
+A service is started listening on port 0 with a ready file: it binds a free port itself and reports it
+(``Services.start_service`` returns once the service has reported its endpoint and its liveliness token
+is visible, or fails with the service's log). Nobody else picks a port, so none can be taken in between.
 Every process started through ``services`` is stopped in the fixture's teardown (SIGTERM, then
-SIGKILL), whatever the test did. A test-side Zenoh session (``probe``) watches liveliness tokens and
-status counters of the services.
+SIGKILL), whatever the test did, and a failing test's report carries the tail of every service's log.
+A test-side Zenoh session (``probe``) watches liveliness tokens and status counters of the services.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import Any
 import pytest
 
 from bridge.nodes.session import ZenohSettings, open_session
-from bridge.tools.procs import ServiceProcess, bridge_command, free_tcp_port, tcp_endpoint
+from bridge.tools.procs import ServiceProcess, ServiceStartError, bridge_command
 
 
 @dataclass
@@ -30,12 +33,68 @@ class Services:
     prefix: str
     procs: list[ServiceProcess] = field(default_factory=list)
 
-    def start(self, name: str, *args: str, prefix: tuple[str, ...] = ()) -> ServiceProcess:
+    def start(
+        self, name: str, *args: str, prefix: tuple[str, ...] = (), ready_file: Path | None = None
+    ) -> ServiceProcess:
+        """Start ``python -m bridge *args --prefix P`` (no waiting; see ``start_service``)."""
         p = ServiceProcess(
-            name, bridge_command(*args, "--prefix", self.prefix), self.log_dir / f"{name}.log", prefix=prefix
+            name,
+            bridge_command(*args, "--prefix", self.prefix),
+            self.log_dir / f"{name}.log",
+            prefix=prefix,
+            ready_file=ready_file,
         )
         self.procs.append(p)
         return p.start()
+
+    def start_service(
+        self,
+        name: str,
+        *args: str,
+        listen: str = "tcp/127.0.0.1:0",
+        prefix: tuple[str, ...] = (),
+        timeout_s: float = 30.0,
+    ) -> ServiceProcess:
+        """Start a service (``args[0]`` is the command) listening on ``listen`` and wait until it is alive.
+
+        Port 0 (the default) lets the service bind a free port; ``proc.endpoints`` is what it reports.
+        Raises ``ServiceStartError`` with the service's log if it exits or does not come up in time.
+        """
+        ready = self.log_dir / f"{name}.ready"
+        p = self.start(name, *args, "--listen", listen, prefix=prefix, ready_file=ready)
+        endpoints = p.wait_ready(timeout_s)
+        if not endpoints:
+            raise ServiceStartError(f"{name} reported no endpoint; its log:\n{p.log_text(3000)}")
+        if not prefix:  # inside a namespace the test side cannot reach it directly
+            self._wait_alive(p, args[0], endpoints[0], timeout_s)
+        return p
+
+    def _wait_alive(self, p: ServiceProcess, node: str, endpoint: str, timeout_s: float) -> None:
+        settings = ZenohSettings(connect=(endpoint,), prefix=self.prefix)
+        with open_session(settings) as session:
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                for reply in session.liveliness().get(settings.keys.alive(node, "*"), timeout=1.0):
+                    if reply.ok is not None:
+                        return
+                if not p.running():
+                    break
+                time.sleep(0.1)
+        raise ServiceStartError(
+            f"{p.name} (code {p.returncode()}) never declared its liveliness token on {endpoint}; its log:\n"
+            f"{p.log_text(3000)}"
+        )
+
+    def log_tails(self, chars: int = 2500) -> str:
+        """The tail of every service log of this test, one block per process."""
+        blocks, seen = [], set()
+        for p in reversed(self.procs):  # a restarted service appends to the same log: show it once
+            if p.log_path in seen:
+                continue
+            seen.add(p.log_path)
+            state = "running" if p.running() else f"exited {p.returncode()}"
+            blocks.append(f"----- {p.name} ({state}): {p.log_path}\n{p.log_text(chars)}")
+        return "\n".join(reversed(blocks))
 
     def start_sim(
         self, connect: tuple[str, ...], config: str | Path, *extra: str, prefix: tuple[str, ...] = ()
@@ -64,13 +123,14 @@ def services(tmp_path: Path, prefix: str) -> Iterator[Services]:
         s.stop_all()
 
 
-@pytest.fixture
-def endpoints() -> dict[str, str]:
-    """Free loopback endpoints for the estimator and the planner."""
-    e, p = free_tcp_port(), free_tcp_port()
-    while p == e:
-        p = free_tcp_port()
-    return {"estimator": tcp_endpoint("127.0.0.1", e), "planner": tcp_endpoint("127.0.0.1", p)}
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """A failing system test's report carries the tail of every service log it started."""
+    outcome = yield
+    report = outcome.get_result()
+    services = getattr(item, "funcargs", {}).get("services")
+    if report.failed and isinstance(services, Services) and services.procs:
+        report.sections.append(("service logs (tails)", services.log_tails()))
 
 
 class Probe:

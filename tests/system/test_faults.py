@@ -21,13 +21,14 @@ pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 ITERATIONS = 8  # faults.toml
 
 
-def _start_stack(services, endpoints, out: Path, *sim_extra: str):  # type: ignore[no-untyped-def]
-    e_ep, p_ep = endpoints["estimator"], endpoints["planner"]
+def _start_stack(services, out: Path, *sim_extra: str):  # type: ignore[no-untyped-def]
     cfg = str(FAULTS_CONFIG)
-    est_args = ("estimator", "--listen", e_ep, "--node-id", "e0", "--config", cfg)
-    plan_args = ("planner", "--listen", p_ep, "--connect", e_ep, "--node-id", "p0", "--config", cfg)
-    est = services.start("estimator", *est_args)
-    plan = services.start("planner", *plan_args)
+    est_args = ("estimator", "--node-id", "e0", "--config", cfg)
+    est = services.start_service("estimator", *est_args)
+    e_ep = est.endpoints[0]
+    plan_args = ("planner", "--connect", e_ep, "--node-id", "p0", "--config", cfg)
+    plan = services.start_service("planner", *plan_args)
+    p_ep = plan.endpoints[0]
     # Paced like a robot executing one viewpoint per 1.5 s, so the restart happens mid-episode.
     sim = services.start_sim(
         (e_ep, p_ep), cfg, "--seed", "3", "--out", str(out), "--step-period-s", "1.5", *sim_extra
@@ -35,12 +36,10 @@ def _start_stack(services, endpoints, out: Path, *sim_extra: str):  # type: igno
     return est, plan, sim, est_args, plan_args
 
 
-def test_estimator_killed_and_restarted_mid_episode(
-    services, endpoints, probe_factory, tmp_path: Path
-) -> None:
+def test_estimator_killed_and_restarted_mid_episode(services, probe_factory, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    est, plan, sim, est_args, _ = _start_stack(services, endpoints, out)
-    probe = probe_factory([endpoints["estimator"], endpoints["planner"]])
+    est, plan, sim, est_args, _ = _start_stack(services, out)
+    probe = probe_factory([est.endpoints[0], plan.endpoints[0]])
     assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 60), sim.log_text(3000)
 
     est.kill9()
@@ -53,8 +52,8 @@ def test_estimator_killed_and_restarted_mid_episode(
     )
     assert not degraded["estimator_alive"]
 
-    services.procs.remove(est)
-    services.start("estimator", *est_args)  # same endpoint: planner and simulator redial it
+    # Same endpoint (the port it had bound): planner and simulator redial it.
+    services.start_service("estimator", *est_args, listen=est.endpoints[0])
     back = probe.status("planner", "p0", timeout_s=10.0, until=lambda s: s["estimator_alive"])
     assert back["counters"]["estimator_up"] == 2
 
@@ -71,19 +70,16 @@ def test_estimator_killed_and_restarted_mid_episode(
     assert plan.running(), "the planner must survive the estimator's crash"
 
 
-def test_planner_killed_and_restarted_mid_episode(services, endpoints, probe_factory, tmp_path: Path) -> None:
+def test_planner_killed_and_restarted_mid_episode(services, probe_factory, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    est, plan, sim, _, plan_args = _start_stack(
-        services, endpoints, out, "--plan-timeout-s", "3", "--plan-retries", "6"
-    )
-    probe = probe_factory([endpoints["estimator"], endpoints["planner"]])
+    est, plan, sim, _, plan_args = _start_stack(services, out, "--plan-timeout-s", "3", "--plan-retries", "6")
+    probe = probe_factory([est.endpoints[0], plan.endpoints[0]])
     assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 60), sim.log_text(3000)
 
     plan.kill9()
     assert wait_for_log(sim, "(attempt 1 of 7)", 20), sim.log_text(3000)  # the query failed, clearly logged
     assert sim.running()  # ... and is being retried, not given up
-    services.procs.remove(plan)
-    services.start("planner", *plan_args)
+    services.start_service("planner", *plan_args, listen=plan.endpoints[0])
     assert probe.wait_alive("planner", 20)
 
     assert sim.wait(90) == 0, sim.log_text(4000)
@@ -100,13 +96,10 @@ def test_planner_killed_and_restarted_mid_episode(services, endpoints, probe_fac
     assert status["counters"]["plan.answered"] == ITERATIONS - 2  # the restarted planner answered the rest
 
 
-def test_plan_query_without_any_planner_fails_clearly(services, endpoints, tmp_path: Path) -> None:
+def test_plan_query_without_any_planner_fails_clearly(services, tmp_path: Path) -> None:
     """No planner ever: the simulator gives up after its retries with a one-line reason and exit code 1."""
-    e_ep = endpoints["estimator"]
-    services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
-    sim = services.start_sim(
-        (e_ep, endpoints["planner"]), FAST_CONFIG, "--wait-services-s", "2", "--out", str(tmp_path / "out")
-    )
+    e_ep = services.start_service("estimator", "estimator", "--node-id", "e0").endpoints[0]
+    sim = services.start_sim((e_ep,), FAST_CONFIG, "--wait-services-s", "2", "--out", str(tmp_path / "out"))
     assert sim.wait(60) == 1, sim.log_text(3000)
     assert "no planner alive" in sim.log_text()
     assert not (tmp_path / "out" / "results.json").exists()

@@ -22,12 +22,11 @@ pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 N_PER_KEY = 1000
 
 
-def test_planner_survives_malformed_input_and_still_plans_correctly(
-    services, endpoints, probe_factory
-) -> None:
-    e_ep, p_ep = endpoints["estimator"], endpoints["planner"]
-    est = services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
-    plan = services.start("planner", "planner", "--listen", p_ep, "--connect", e_ep, "--node-id", "p0")
+def test_planner_survives_malformed_input_and_still_plans_correctly(services, probe_factory) -> None:
+    est = services.start_service("estimator", "estimator", "--node-id", "e0")
+    e_ep = est.endpoints[0]
+    plan = services.start_service("planner", "planner", "--connect", e_ep, "--node-id", "p0")
+    p_ep = plan.endpoints[0]
     probe = probe_factory([e_ep, p_ep])
     assert probe.wait_alive("estimator"), est.log_text(2000)
     assert probe.wait_alive("planner"), plan.log_text(2000)

@@ -19,10 +19,9 @@ from sim.ports import PlanRequest
 pytestmark = [pytest.mark.system, pytest.mark.timeout(90)]
 
 
-def test_frame_waits_for_its_belief_then_is_fused(services, endpoints, probe_factory) -> None:
-    e_ep, p_ep = endpoints["estimator"], endpoints["planner"]
-    services.start("estimator", "estimator", "--listen", e_ep, "--node-id", "e0")
-    services.start("planner", "planner", "--listen", p_ep, "--connect", e_ep, "--node-id", "p0")
+def test_frame_waits_for_its_belief_then_is_fused(services, probe_factory) -> None:
+    e_ep = services.start_service("estimator", "estimator", "--node-id", "e0").endpoints[0]
+    p_ep = services.start_service("planner", "planner", "--connect", e_ep, "--node-id", "p0").endpoints[0]
     probe = probe_factory([e_ep, p_ep])
     assert probe.wait_alive("estimator") and probe.wait_alive("planner")
     est = ZenohEstimatorPort(probe.session, probe.keys, "late", timeout_s=5.0)
