@@ -67,6 +67,16 @@ class McapReplayStats:
         return bool(self.plans) and all(p.same for p in self.plans)
 
 
+def rebase(topic: str, keys: Keys) -> str:
+    """The key of a recorded topic under this session's prefix (a recording may use another prefix)."""
+    chunks = topic.strip("/").split("/")
+    try:
+        i = chunks.index("v1")
+    except ValueError:
+        raise CodecError("bad_key", f"topic {topic!r} is not one of our keys (no v1 chunk)") from None
+    return "/".join([keys.root, *chunks[i + 1 :]])
+
+
 def _input_stamp(topic: str, schema: str, data: bytes) -> float | None:
     """Source time of an input message (position or depth part); None for anything else."""
     if topic.endswith("/position") or topic.rpartition("/")[2] in _DEPTH_PARTS:
@@ -164,7 +174,7 @@ def replay_mcap(
                     stop.wait(wait)
                 elif wait > 0:
                     time.sleep(wait)
-            key = topic.lstrip("/")
+            key = rebase(topic, keys)
             try:
                 _replay_one(
                     session, keys, key, data, parts, frames, beliefs, belief_wait_s, plan_timeout_s, stats
