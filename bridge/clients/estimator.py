@@ -3,12 +3,15 @@
 The episode loop cannot tell it from the in-process port: same calls, same results (bit-exact floats
 on the wire). What only a network has is handled here:
 
-- the publisher waits until the service's subscriber is matched before its first sample, so nothing
-  sent while the service is still starting is lost;
+- measurements go out through an advanced publisher (``bridge.clients.position_source``) whose cache
+  holds the whole episode (up to ``cache_max_samples``), each with its ``seq``; the publisher waits
+  until the service's subscriber is matched before its first sample;
 - ``update`` waits for the belief with exactly the measurement's ``t`` on the belief stream (timeout,
   clear error). While the estimator is lost (liveliness) it answers from the last belief predicted to
-  ``t`` and logs it; when an estimator (re)appears, every measurement of the episode is sent again in
-  order, so a restarted estimator rebuilds the track.
+  ``t`` and logs it; when an estimator (re)appears it fetches the episode from the publisher's cache
+  (its history for late joiners) and rebuilds the track, and the port waits for that rebuild (the
+  belief of the last measurement) before it goes on. Nothing is sent twice: the estimator would
+  refuse a repeated ``seq`` as a duplicate.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import BridgeError, CodecError, EstimatorTimeoutError
-from bridge.nodes.presence import Presence, error_text, wait_matched
+from bridge.nodes.presence import Presence, error_text
 from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:
@@ -56,12 +59,14 @@ class ZenohEstimatorPort:
         *,
         match_timeout_s: float = 10.0,
         sigma_m: float | None = None,
+        cache_max_samples: int = 10_000,
     ) -> None:
         self.session = session
         self.keys = keys
         self.timeout_s = timeout_s
         self.match_timeout_s = match_timeout_s
         self.sigma_m = sigma_m
+        self.cache_max_samples = cache_max_samples
         self.presence = Presence(session, keys, "estimator")
         self.fallbacks = 0  # beliefs answered locally while the estimator was lost
         self._ep: _Episode | None = None
@@ -69,15 +74,15 @@ class ZenohEstimatorPort:
 
     def start_episode(self, episode_id: str) -> None:
         self._close_episode()
-        import zenoh
-
+        from bridge.clients.position_source import PositionSource
         from bridge.wire.codecs import POSITION_JSON_ENCODING
 
-        # BLOCK: a measurement must never be dropped on a full queue (the default drops).
-        pub = self.session.declare_publisher(
+        # The source blocks on congestion (never drops) and caches the episode for a restarted estimator.
+        pub = PositionSource(
+            self.session,
             self.keys.position(episode_id),
             encoding=POSITION_JSON_ENCODING,
-            congestion_control=zenoh.CongestionControl.BLOCK,
+            cache_max_samples=self.cache_max_samples,
         )
         ep = _Episode(
             target_id=episode_id, publisher=pub, subscriber=None, generation=self.presence.generation
@@ -115,14 +120,10 @@ class ZenohEstimatorPort:
         ep.seq += 1
         ep.measurements.append((float(t_s), payload))
         if not self.presence.alive:
+            ep.publisher.put(payload)  # into the cache: a restarted estimator fetches it
             return self._fallback(ep, t_s, "estimator lost")
         if ep.generation != self.presence.generation:
-            belief = self._resync(ep)  # sends this measurement too
-            if belief is not None:
-                return belief
-            if not self.presence.alive:
-                return self._fallback(ep, t_s, "estimator lost while resending")
-            raise EstimatorTimeoutError(f"no belief for target {ep.target_id} at t={t_s!r} after resending")
+            self._await_rebuild(ep, upto=len(ep.measurements) - 1)
         return self._send(ep, [payload], float(t_s))
 
     def belief_at(self, t_s: float) -> Belief:
@@ -132,7 +133,7 @@ class ZenohEstimatorPort:
         reason = "estimator lost"
         if self.presence.alive:
             if ep.generation != self.presence.generation and ep.measurements:
-                self._resync(ep)
+                self._await_rebuild(ep, upto=len(ep.measurements))
             reason = "no reply"
             selector = f"{self.keys.belief_at(ep.target_id)}?t={float(t_s)!r}"
             for reply in self.session.get(selector, timeout=self.timeout_s):
@@ -156,7 +157,7 @@ class ZenohEstimatorPort:
 
     def _send(self, ep: _Episode, payloads: list[bytes], t_s: float) -> Belief:
         """Publish measurements and wait for the belief with ``t == t_s``."""
-        if not wait_matched(ep.publisher, self.match_timeout_s):
+        if not ep.publisher.wait_matched(self.match_timeout_s):
             raise EstimatorTimeoutError(
                 f"no estimator subscribes to {self.keys.position(ep.target_id)} "
                 f"after {self.match_timeout_s:.1f} s"
@@ -174,25 +175,25 @@ class ZenohEstimatorPort:
         ep.last = belief
         return belief
 
-    def _resync(self, ep: _Episode) -> Belief | None:
-        """A (re)started estimator: send every measurement of the episode so it rebuilds the track.
-
-        Returns the belief of the last one, or None if none came (an estimator that already had
-        them rejects them all as out of order)."""
-        log.warning(
-            "estimator (re)appeared: sending the %d measurements of %s again",
-            len(ep.measurements),
-            ep.target_id,
-        )
+    def _await_rebuild(self, ep: _Episode, upto: int) -> None:
+        """A (re)started estimator fetches the first ``upto`` measurements of the episode from the
+        publisher's cache; wait (bounded) for the belief of the last of them, so the next answer comes
+        from the rebuilt track. Gives up quietly at the timeout (the estimator then starts afresh)."""
         ep.generation = self.presence.generation
-        if not wait_matched(ep.publisher, self.match_timeout_s):
-            return None
-        for _, p in ep.measurements:
-            ep.publisher.put(p)
-        belief = self._wait_belief(ep, ep.measurements[-1][0])
+        if upto <= 0:
+            return
+        log.warning(
+            "estimator (re)appeared: waiting for it to rebuild %s from the %d cached measurement(s)",
+            ep.target_id,
+            upto,
+        )
+        if not ep.publisher.wait_matched(self.match_timeout_s):
+            return
+        belief = self._wait_belief(ep, ep.measurements[upto - 1][0])
         if belief is not None:
             ep.last = belief
-        return belief
+        else:
+            log.warning("estimator port: no rebuilt belief of %s within %.1f s", ep.target_id, self.timeout_s)
 
     def _wait_belief(self, ep: _Episode, t_s: float) -> Belief | None:
         from bridge.wire.codecs import decode_belief
@@ -228,5 +229,5 @@ class ZenohEstimatorPort:
     def _close_episode(self) -> None:
         if self._ep is not None:
             self._ep.subscriber.undeclare()
-            self._ep.publisher.undeclare()
+            self._ep.publisher.close()
             self._ep = None

@@ -1,78 +1,49 @@
 """The estimator service: one fixed-lag smoother per target id, fed over Zenoh.
 
-Wire (docs/wire.md): subscribes ``{prefix}/v1/target/*/position``; after every accepted measurement
+Wire (docs/wire.md): subscribes ``{prefix}/v1/target/*/position`` with zenoh's advanced subscriber
+(history for late joiners, recovery by heartbeat, subscriber detection), so a fix the link lost while
+this process was frozen or restarting is fetched from the source's cache; after every accepted fix
 publishes ``.../belief`` (current + one-step predictive belief, ``predict_dt_s`` ahead) and the ROS 2
-``.../odom`` mirror; answers ``.../belief/at?t=<s>`` (the belief at that time; without ``t`` the latest
-one); declares the liveliness token ``{prefix}/v1/alive/estimator/{node_id}``; publishes JSON status
-counters on ``{prefix}/v1/status/estimator/{node_id}`` every ``status_period_s``.
+``.../odom`` mirror; answers ``.../belief/at?t=<s>``; declares the liveliness token
+``{prefix}/v1/alive/estimator/{node_id}``; publishes JSON status counters (totals and per target) on
+``{prefix}/v1/status/estimator/{node_id}`` every ``status_period_s``.
 
-Callbacks only hand samples and queries to a queue; all work happens in ``run``'s loop, one item at a
-time, so the smoothers are touched by one thread only. A rejected input (bad payload, bad key, wrong
-frame, time going backwards) is one log line with its reason plus a counter, never a crash, and it leaves
-every smoother unchanged. A new target id gets a fresh smoother on its first *valid* measurement (the
-simulator uses a fresh id per episode); beyond ``max_targets`` the least recently updated is forgotten.
+Callbacks only hand samples and queries to a bounded inbox (``estimator_inbox``); all work happens in
+``run``'s loop, one item at a time, so the smoothers are touched by one thread only. Each fix is a
+transaction (``estimator_fixes``): a refused one is a counter plus a rate-limited log line and leaves
+every smoother unchanged. Counters: ``received``, ``accepted``, ``rejected.<reason>``, ``missed`` (seq
+numbers a source skipped and never delivered), ``missed_transport`` (what zenoh reported no cache could
+supply), ``dropped_oldest`` (displaced under overload), ``track_restart``, ``targets_evicted`` (the
+README lists every reason).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import queue
 import threading
 import time
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from bridge.errors import CodecError
 from bridge.nodes.counters import Counters
+from bridge.nodes.estimator_checks import chi2_threshold
+from bridge.nodes.estimator_fixes import FixProcessor, FixRules, estimator_reason
+from bridge.nodes.estimator_inbox import Inbox, Position
+from bridge.nodes.estimator_queries import answer, parse_time_parameter
+from bridge.nodes.estimator_tracks import Policy, TargetCounters, TrackBook
+from bridge.nodes.log_limit import RateLimitedLog
 from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
-from estimator import (
-    EstimatorError,
-    InvalidMeasurementError,
-    NotInitializedError,
-    Smoother,
-    SmootherConfig,
-    TimeOrderError,
-    make_smoother,
-)
-from estimator.belief import Belief
+from estimator import SmootherConfig
+
+__all__ = ["NODE", "EstimatorNode", "estimator_reason", "parse_time_parameter"]
 
 log = logging.getLogger(__name__)
 
 NODE = "estimator"
-_ESTIMATOR_REASONS: tuple[tuple[type[EstimatorError], str], ...] = (
-    (TimeOrderError, "time_order"),
-    (InvalidMeasurementError, "invalid_measurement"),
-    (NotInitializedError, "not_initialized"),
-)
-
-
-def estimator_reason(exc: EstimatorError) -> str:
-    """Counter slug of an estimator rejection."""
-    for cls, reason in _ESTIMATOR_REASONS:
-        if isinstance(exc, cls):
-            return reason
-    return "estimator_error"
-
-
-@dataclass
-class _Target:
-    smoother: Smoother
-    publisher_belief: Any
-    publisher_odom: Any
-    seq: int = 0
-
-
-@dataclass(frozen=True)
-class _Position:
-    key: str
-    payload: bytes | None  # None: larger than the limit, not copied
-    encoding: str
 
 
 @dataclass
@@ -80,7 +51,8 @@ class EstimatorNode:
     """The service; ``run(stop_event)`` blocks until the event is set (use it in a thread or a process).
 
     ``ready`` is set once every subscriber, queryable and token is declared; ``counters`` can be read
-    from any thread.
+    from any thread. ``gate_p`` None turns the outlier gate off; ``history`` False subscribes without
+    asking sources for their caches (a plain subscriber's behaviour, for comparison benchmarks).
     """
 
     settings: ZenohSettings
@@ -90,49 +62,113 @@ class EstimatorNode:
     status_period_s: float = 1.0
     max_targets: int = 256
     frame: str = "world"
-    queue_size: int = 10_000
+    queue_size: int = 2000  # queued fixes; the oldest is displaced beyond it
+    max_queued_queries: int = 256
+    max_time_jump_s: float = 60.0
+    restart_after: int = 3
+    min_sigma_m: float = 1e-4
+    gate_p: float | None = 0.9999
+    track_timeout_s: float = 30.0
+    max_predict_s: float = 3600.0
+    history: bool = True
+    log_period_s: float = 10.0
+    log_burst: int = 5
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.predict_dt_s) and self.predict_dt_s >= 0.0):
-            raise ValueError(f"predict_dt_s must be finite and >= 0, got {self.predict_dt_s!r}")
-        if not (self.status_period_s > 0.0 and self.max_targets >= 1):
-            raise ValueError("status_period_s must be > 0 and max_targets >= 1")
+        finite_pos = {
+            "predict_dt_s": (self.predict_dt_s, True),
+            "status_period_s": (self.status_period_s, False),
+            "max_time_jump_s": (self.max_time_jump_s, False),
+            "min_sigma_m": (self.min_sigma_m, False),
+            "track_timeout_s": (self.track_timeout_s, True),
+            "max_predict_s": (self.max_predict_s, False),
+            "log_period_s": (self.log_period_s, False),
+        }
+        for name, (value, zero_ok) in finite_pos.items():
+            if not (
+                isinstance(value, int | float)
+                and math.isfinite(value)
+                and (value > 0 or (zero_ok and value == 0))
+            ):
+                raise ValueError(f"{name} must be finite and {'>=' if zero_ok else '>'} 0, got {value!r}")
+        for name in ("max_targets", "queue_size", "max_queued_queries", "restart_after", "log_burst"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+        gate = None if self.gate_p is None else chi2_threshold(self.gate_p)  # validates 0 < p < 1
         self.keys = Keys(self.settings.prefix)
         self.keys.alive(NODE, self.node_id)  # validates node_id as a key chunk
         self.counters = Counters(NODE, self.node_id)
+        self.per_target = TargetCounters(2 * self.max_targets)
         self.ready = threading.Event()
-        self._inbox: queue.Queue[_Position | Any] = queue.Queue(maxsize=self.queue_size)
-        self._targets: OrderedDict[str, _Target] = OrderedDict()
-        self._target_ids: tuple[str, ...] = ()  # immutable snapshot for readers on other threads
+        self._inbox = Inbox(self.queue_size, self.max_queued_queries)
+        self._rlog = RateLimitedLog(log, self.log_period_s, self.log_burst)
+        self._tracks = TrackBook(self.max_targets, self.track_timeout_s)
+        cfg = self.smoother_config
+        policy = Policy(
+            max_time_jump_s=float(self.max_time_jump_s),
+            gate=gate,
+            restart_after=self.restart_after,
+            q_c=float(cfg.q_c),
+            init_pos_var=float(cfg.init_pos_var),
+            init_vel_var=float(cfg.init_vel_var),
+        )
+        self._rules = FixRules(self.frame, float(self.predict_dt_s), float(self.min_sigma_m), policy)
 
     # ------------------------------------------------------------------ callbacks: hand over only
     def _on_position(self, sample: Any) -> None:
         # An oversized payload is not copied here: the loop rejects the None stand-in as too large.
         oversized = len(sample.payload) > codecs.MAX_JSON_BYTES
         payload = None if oversized else sample.payload.to_bytes()
-        self._enqueue(_Position(str(sample.key_expr), payload, str(sample.encoding)))
+        info = sample.source_info
+        source = None if info is None else f"{info.source_id.zid}/{info.source_id.eid}"
+        self._inbox.put_fix(Position(str(sample.key_expr), payload, str(sample.encoding), source))
 
     def _on_query(self, query: Any) -> None:
-        self._enqueue(query)
+        if not self._inbox.put_query(query):
+            self.counters.reject("overloaded", prefix="queries_")
+            with query:  # finalized here: the querier gets the refusal now, not at its timeout
+                query.reply_err(codecs.encode_error("overloaded: too many belief/at queries queued"))
 
-    def _enqueue(self, item: Any) -> None:
-        try:
-            self._inbox.put_nowait(item)
-        except queue.Full:
-            self.counters.incr("dropped_overflow")
-            if isinstance(item, _Position):
-                return
-            item.drop()
+    def _on_miss(self, miss: Any) -> None:
+        self.counters.incr("missed_transport", int(miss.nb))
+        self._rlog.warning(
+            "missed_transport",
+            "estimator: %d fix(es) of source %s lost for good (no cache could supply them)",
+            int(miss.nb),
+            miss.source,
+        )
 
     # ------------------------------------------------------------------ the loop we own
     def run(self, stop_event: threading.Event) -> None:
         """Open a session, declare everything, process inputs until ``stop_event`` is set, close."""
+        import zenoh.ext as zext
+
         with open_session(self.settings) as session:
             self._session = session
-            sub = session.declare_subscriber(self.keys.position("*"), self._on_position)
+            history = zext.HistoryConfig(detect_late_publishers=True) if self.history else None
+            recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if self.history else None
+            sub = zext.declare_advanced_subscriber(
+                session,
+                self.keys.position("*"),
+                self._on_position,
+                history=history,
+                recovery=recovery,
+                subscriber_detection=True,
+            )
+            miss_listener = sub.sample_miss_listener(self._on_miss)
             qbl = session.declare_queryable(self.keys.belief_at("*"), self._on_query)
             token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
             status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
+            fixes = FixProcessor(
+                self.keys,
+                self.smoother_config,
+                self._rules,
+                self._tracks,
+                self.counters,
+                self.per_target,
+                self._rlog,
+                session.declare_publisher,
+            )
             log.info(
                 "estimator %s ready: backend=%s q_c=%g meas_sigma=%g window=%d, listening on %s",
                 self.node_id,
@@ -143,187 +179,94 @@ class EstimatorNode:
                 self.keys.position("*"),
             )
             self.ready.set()
-            next_status = time.monotonic()
             try:
-                while not stop_event.is_set():
-                    now = time.monotonic()
-                    if now >= next_status:
-                        status_pub.put(self.status_json(), encoding="application/json")
-                        next_status = now + self.status_period_s
-                    try:
-                        item = self._inbox.get(timeout=min(0.05, max(0.0, next_status - now)))
-                    except queue.Empty:
-                        continue
-                    self._handle(item)
+                self._loop(stop_event, fixes, status_pub)
             finally:
                 self.ready.clear()
-                # Stop the inflow first, then finalize what is still queued (queriers get no reply).
-                token.undeclare()
+                # Safe order: the miss listener and the subscriber (no more inflow), the queryable and
+                # the token, then the publishers; the session closes last (leaving the with block).
+                miss_listener.undeclare()
                 sub.undeclare()
                 qbl.undeclare()
-                for q in self._drain():
-                    if not isinstance(q, _Position):
-                        q.drop()
-                for t in self._targets.values():
-                    t.publisher_belief.undeclare()
-                    t.publisher_odom.undeclare()
-                self._targets.clear()
-                self._target_ids = ()
+                token.undeclare()
+                queries, n_fixes = self._inbox.drain()
+                for q in queries:
+                    with q:
+                        q.reply_err(codecs.encode_error("shutting_down: the estimator is stopping"))
+                fixes.close()
                 status_pub.undeclare()
-                log.info("estimator %s stopped: %s", self.node_id, self.counters.as_dict())
+                self._rlog.flush()
+                log.info(
+                    "estimator %s stopped (%d queued fixes left): %s",
+                    self.node_id,
+                    n_fixes,
+                    self.counters.as_dict(),
+                )
 
-    def _drain(self) -> list[Any]:
-        items = []
-        while True:
+    def _loop(self, stop_event: threading.Event, fixes: FixProcessor, status_pub: Any) -> None:
+        next_status = time.monotonic()
+        while not stop_event.is_set():
+            now = time.monotonic()
+            if now >= next_status:
+                undecoded = self._inbox.take_undecoded()
+                if undecoded:
+                    self.counters.incr("received", undecoded)
+                    self.counters.incr("dropped_undecoded", undecoded)
+                status_pub.put(self.status_json(), encoding="application/json")
+                next_status = now + self.status_period_s
+            got = self._inbox.get(timeout_s=min(0.05, max(0.0, next_status - now)))
+            if got is None:
+                continue
+            kind, item = got
+            # Broad catch: whatever one input does, the service keeps serving the others.
             try:
-                items.append(self._inbox.get_nowait())
-            except queue.Empty:
-                return items
-
-    def _handle(self, item: Any) -> None:
-        # Broad catch: whatever one input does, the service keeps serving the others.
-        try:
-            if isinstance(item, _Position):
-                self._handle_position(item)
-            else:
-                self._handle_query(item)
-        except Exception:
-            self.counters.incr("internal_error")
-            log.exception("estimator: unexpected error handling an input")
+                if kind == "fix":
+                    fixes.handle(item)
+                elif kind == "displaced":
+                    fixes.bookkeep(item)
+                else:
+                    self._handle_query(item)
+            except Exception as exc:
+                self.counters.incr("internal_error")
+                self._rlog.warning(
+                    "internal_error",
+                    "estimator: unexpected %s handling a %s: %s",
+                    type(exc).__name__,
+                    kind,
+                    " ".join(str(exc).split())[:200],
+                )
+                log.debug("estimator: traceback of the internal error", exc_info=True)
 
     def status_json(self) -> bytes:
-        """The status payload: counters plus the targets currently tracked."""
+        """The status payload: counters, the targets tracked, and counts per recently active target."""
+        session = getattr(self, "_session", None)
         return self.counters.to_json(
             backend=self.smoother_config.backend,
-            targets=sorted(self._target_ids),
+            targets=sorted(self._tracks.ids),
             wire_version=codecs.WIRE_VERSION,
-            listen=listening(session) if (session := getattr(self, "_session", None)) is not None else [],
+            per_target=self.per_target.snapshot(),
+            queued=len(self._inbox),
+            listen=listening(session) if session is not None else [],
         )
-
-    # ------------------------------------------------------------------ measurements
-    def _reject(self, key: str, reason: str, message: str) -> None:
-        self.counters.reject(reason)
-        log.warning("estimator: rejected position on %s (%s): %s", key, reason, message)
-
-    def _handle_position(self, item: _Position) -> None:
-        self.counters.incr("received")
-        try:
-            target_id = self.keys.parse_target(item.key)
-            if item.payload is None:
-                raise CodecError("too_large", f"payload exceeds the limit of {codecs.MAX_JSON_BYTES} bytes")
-            msg = codecs.decode_position(item.payload, item.encoding)
-        except CodecError as exc:
-            self._reject(item.key, exc.reason, str(exc).removeprefix(f"{exc.reason}: "))
-            return
-        if msg.frame != self.frame:
-            self._reject(
-                item.key, "wrong_frame", f"frame {msg.frame!r}, this estimator works in {self.frame!r}"
-            )
-            return
-        target = self._targets.get(target_id)
-        fresh = target is None
-        smoother = make_smoother(self.smoother_config) if target is None else target.smoother
-        try:
-            current = smoother.update(msg.t, np.array([msg.x, msg.y]), sigma=msg.sigma, cov=msg.cov_matrix())
-            predicted = smoother.predict(current.t + self.predict_dt_s)
-        except EstimatorError as exc:
-            self._reject(item.key, estimator_reason(exc), str(exc))
-            return
-        except RuntimeError as exc:
-            # A numerical failure inside GTSAM may leave that smoother inconsistent: forget the target.
-            self.counters.incr("internal_error")
-            log.error(
-                "estimator: target %s smoother failed (%s); it restarts at its next measurement",
-                target_id,
-                exc,
-            )
-            self._forget(target_id)
-            return
-        if target is None:
-            target = self._new_target(target_id, smoother)
-        self._targets.move_to_end(target_id)
-        target.seq += 1
-        self.counters.incr("accepted")
-        belief = codecs.BeliefMsg(
-            current=current,
-            predicted=predicted,
-            seq=target.seq,
-            backend=smoother.backend,
-            target_id=target_id,
-        )
-        target.publisher_belief.put(codecs.encode_belief(belief), encoding=codecs.BELIEF_ENCODING)
-        target.publisher_odom.put(
-            codecs.encode_odometry_cdr(current, frame_id=self.frame), encoding=codecs.ODOM_ENCODING
-        )
-        if fresh:
-            log.info("estimator: tracking new target %s (t=%r)", target_id, current.t)
-
-    def _new_target(self, target_id: str, smoother: Smoother) -> _Target:
-        while len(self._targets) >= self.max_targets:
-            old = next(iter(self._targets))
-            log.info("estimator: forgetting least recently updated target %s", old)
-            self._forget(old)
-            self.counters.incr("targets_evicted")
-        target = _Target(
-            smoother=smoother,
-            publisher_belief=self._session.declare_publisher(self.keys.belief(target_id)),
-            publisher_odom=self._session.declare_publisher(self.keys.odom(target_id)),
-        )
-        self._targets[target_id] = target
-        self._target_ids = tuple(self._targets)
-        self.counters.incr("targets_created")
-        return target
-
-    def _forget(self, target_id: str) -> None:
-        target = self._targets.pop(target_id, None)
-        self._target_ids = tuple(self._targets)
-        if target is not None:
-            target.publisher_belief.undeclare()
-            target.publisher_odom.undeclare()
 
     # ------------------------------------------------------------------ belief/at queries
     def _handle_query(self, query: Any) -> None:
         self.counters.incr("queries")
-        try:
-            belief = self._answer(str(query.key_expr), query.parameters)
-        except CodecError as exc:
-            self.counters.reject(exc.reason, prefix="queries_")
-            log.warning("estimator: belief/at query %s rejected: %s", query.selector, exc)
-            query.reply_err(codecs.encode_error(str(exc)), encoding="application/json")
-        else:
-            query.reply(
-                str(query.key_expr), codecs.encode_belief_single(belief), encoding=codecs.BELIEF_ENCODING
-            )
+        with query:  # finalize now, or the querier waits for its timeout
+            try:
+                belief = answer(
+                    self.keys, self._tracks, str(query.key_expr), query.parameters, self.max_predict_s
+                )
+                payload = codecs.encode_belief_single(belief)
+            except CodecError as exc:
+                self.counters.reject(exc.reason, prefix="queries_")
+                self._rlog.warning(
+                    f"queries_{exc.reason}",
+                    "estimator: belief/at query %.160s rejected: %s",
+                    query.selector,
+                    exc,
+                )
+                query.reply_err(codecs.encode_error(str(exc)), encoding="application/json")
+                return
+            query.reply(str(query.key_expr), payload, encoding=codecs.BELIEF_ENCODING)
             self.counters.incr("queries_ok")
-        finally:
-            query.drop()  # finalize now, or the querier waits for its timeout
-
-    def _answer(self, key: str, parameters: Any) -> Belief:
-        target_id = self.keys.parse_target(key)
-        if key != self.keys.belief_at(target_id):
-            raise CodecError("bad_key", f"{key!r} is not a belief/at key")
-        target = self._targets.get(target_id)
-        if target is None or target.smoother.latest is None:
-            raise CodecError("unknown_target", f"no belief of target {target_id!r}")
-        raw = parameters.get("t")
-        if raw is None:
-            return target.smoother.latest
-        t = parse_time_parameter(raw)
-        try:
-            return target.smoother.predict(t)
-        except TimeOrderError as exc:
-            raise CodecError("time_order", str(exc)) from None
-
-
-def parse_time_parameter(raw: str) -> float:
-    """The ``t`` query parameter as a finite float (decimal or exponent notation, as ``repr`` writes)."""
-    text = str(raw).strip()
-    if len(text) > 64:
-        raise CodecError("bad_parameter", "t is too long")
-    try:
-        t = float(text)
-    except ValueError:
-        raise CodecError("bad_parameter", f"t={text!r} is not a number") from None
-    if not math.isfinite(t):
-        raise CodecError("bad_parameter", f"t={text!r} is not finite")
-    return t

@@ -36,7 +36,7 @@ class Inbox:
             raise ValueError("inbox bounds must be >= 1")
         self.max_fixes = max_fixes
         self.max_queries = max_queries
-        self.max_displaced = 4 * max_fixes if max_displaced is None else max_displaced
+        self.max_displaced = 16 * max_fixes if max_displaced is None else max_displaced
         self._fixes: deque[Position] = deque()
         self._displaced: deque[Position] = deque()
         self._queries: deque[Any] = deque()

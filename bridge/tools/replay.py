@@ -4,15 +4,21 @@
 number, NaN/inf, sigma <= 0, time going backwards) is skipped with its line number and reason, and the
 caller reports them at the end. An optional header line names the columns (``t,x,y[,sigma]`` in any
 order); ``#`` starts a comment. ``replay`` publishes the rows as JSON (or ROS 2 CDR PointStamped) at the
-source's pace (``rate=1``), a multiple of it, or as fast as possible (``rate=None``); it blocks on
-congestion rather than dropping, so a fast replay still delivers every row.
+source's pace (``rate=1``), a multiple of it, or as fast as possible (``rate=None``) through an
+advanced publisher (``bridge.clients.position_source``: a cache of at least 10 s of rows, heartbeat miss
+detection), blocking on congestion rather than dropping. It waits (bounded) for a subscriber first,
+and afterwards reads the estimators' status counters for its target until they have received every row
+(bounded), keeping its cache available meanwhile, so the report says what the estimator accepted and
+rejected, not only what was sent.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import math
+import queue
 import threading
 import time
 from collections.abc import Iterable
@@ -20,8 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bridge.clients.position_source import PositionSource, cache_samples
 from bridge.errors import BridgeError
-from bridge.nodes.presence import wait_matched
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 
@@ -49,14 +55,41 @@ class Skipped:
     reason: str
 
 
+@dataclass(frozen=True)
+class EstimatorAck:
+    """What one estimator reports for the replayed target (its status counters)."""
+
+    node_id: str
+    received: int
+    accepted: int
+    rejected: dict[str, int]
+    dropped: int = 0
+
+
 @dataclass
 class ReplayStats:
-    """What a replay did: rows published, lines skipped (with reasons), wall time."""
+    """What a replay did: rows published, lines skipped (with reasons), wall time, and what each
+    estimator that reported on the target received, accepted and rejected."""
 
     published: int = 0
     skipped: list[Skipped] = field(default_factory=list)
     wall_s: float = 0.0
     stopped_early: bool = False
+    estimators: list[EstimatorAck] = field(default_factory=list)
+
+    def estimator_lines(self) -> list[str]:
+        """One line per estimator, or a warning that none reported."""
+        if not self.estimators:
+            return ["no estimator reported on this target (is one running and reachable?)"]
+        out = []
+        for a in self.estimators:
+            why = ", ".join(f"{k} {v}" for k, v in sorted(a.rejected.items()))
+            out.append(
+                f"estimator {a.node_id}: received {a.received}, accepted {a.accepted}, rejected "
+                f"{sum(a.rejected.values())}{f' ({why})' if why else ''}"
+                f"{f', dropped under overload {a.dropped}' if a.dropped else ''}"
+            )
+        return out
 
 
 def _float(text: str, name: str) -> float:
@@ -131,6 +164,13 @@ def read_rows(path: str | Path) -> tuple[list[Row], list[Skipped]]:
         raise BridgeError(f"{p}: cannot read ({exc.strerror})") from None
 
 
+def source_rate_hz(rows: list[Row], rate: float | None) -> float | None:
+    """Rows per second of wall time at this replay rate (None: unpaced or unknown)."""
+    if rate is None or len(rows) < 2 or rows[-1].t <= rows[0].t:
+        return None
+    return (len(rows) - 1) / (rows[-1].t - rows[0].t) * rate
+
+
 def replay(
     session: Any,
     keys: Keys,
@@ -141,23 +181,31 @@ def replay(
     cdr: bool = False,
     frame: str = "world",
     wait_subscriber_s: float = 5.0,
+    ack_timeout_s: float = 10.0,
     stop: threading.Event | None = None,
 ) -> ReplayStats:
-    """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor."""
-    import zenoh
+    """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor.
 
+    Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received."""
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
     encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
     encode = codecs.encode_position_cdr if cdr else codecs.encode_position
-    pub = session.declare_publisher(
-        keys.position(target_id), encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK
+    statuses: queue.Queue[bytes] = queue.Queue()
+    status_sub = session.declare_subscriber(
+        keys.status("estimator", "*"), lambda s: statuses.put(s.payload.to_bytes())
+    )
+    source = PositionSource(
+        session,
+        keys.position(target_id),
+        encoding=encoding,
+        cache_max_samples=max(cache_samples(source_rate_hz(rows, rate)), min(len(rows), 200_000)),
     )
     stats = ReplayStats()
     try:
-        if wait_subscriber_s > 0 and not wait_matched(pub, wait_subscriber_s, stop):
+        if wait_subscriber_s > 0 and not source.wait_matched(wait_subscriber_s, stop):
             log.warning(
-                "replay: no subscriber on %s after %.1f s; publishing anyway",
+                "replay: no subscriber on %s after %.1f s; publishing anyway (a late one gets the cache)",
                 keys.position(target_id),
                 wait_subscriber_s,
             )
@@ -173,11 +221,49 @@ def replay(
                     if stop is not None and stop.is_set():
                         break
                     time.sleep(min(wait, 0.1))
-            pub.put(
+            source.put(
                 encode(codecs.PositionMsg(t=row.t, x=row.x, y=row.y, sigma=row.sigma, seq=seq, frame=frame))
             )
             stats.published += 1
         stats.wall_s = time.monotonic() - t_wall0
+        if ack_timeout_s > 0 and stats.published:
+            stats.estimators = _acks(statuses, target_id, stats.published, ack_timeout_s, stop)
     finally:
-        pub.undeclare()
+        source.close()
+        status_sub.undeclare()
     return stats
+
+
+def _acks(
+    statuses: queue.Queue[bytes],
+    target_id: str,
+    published: int,
+    timeout_s: float,
+    stop: threading.Event | None,
+) -> list[EstimatorAck]:
+    """The latest counters of every estimator reporting on ``target_id``, once each has received
+    ``published`` fixes for it (or at the timeout)."""
+    acks: dict[str, EstimatorAck] = {}
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0 and not (stop is not None and stop.is_set()):
+        if acks and all(a.received >= published for a in acks.values()):
+            break
+        try:
+            doc = json.loads(statuses.get(timeout=min(left, 0.2)))
+            counts = doc["per_target"][target_id]
+            node_id = str(doc["node_id"])
+        except queue.Empty:
+            continue
+        except (ValueError, KeyError, TypeError):
+            continue  # another target's status, or an estimator without per-target counts
+        rejected = {
+            k.removeprefix("rejected."): int(v) for k, v in counts.items() if k.startswith("rejected.")
+        }
+        acks[node_id] = EstimatorAck(
+            node_id=node_id,
+            received=int(counts.get("received", 0)),
+            accepted=int(counts.get("accepted", 0)),
+            rejected=rejected,
+            dropped=int(counts.get("dropped_oldest", 0)),
+        )
+    return [acks[k] for k in sorted(acks)]

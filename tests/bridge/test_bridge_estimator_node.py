@@ -16,6 +16,7 @@ from bridge_helpers import BeliefStream, position_publisher, put_position, query
 from bridge_nodes import RunningNode, start_node
 from bridge_strategies import same_bits
 
+import estimator as estimator_pkg
 from bridge.wire import codecs
 from bridge.wire.codecs import PositionMsg
 from bridge.wire.keys import Keys
@@ -23,6 +24,8 @@ from estimator import Smoother, SmootherConfig, make_smoother
 from estimator.belief import Belief
 
 KEYS = Keys()
+#: The smoother inserts a late fix inside its window at its own time (else it refuses it as time_order).
+IN_WINDOW_INSERTION = hasattr(estimator_pkg, "TooOldError")
 
 
 def assert_same(a: Belief, b: Belief) -> None:
@@ -219,9 +222,13 @@ def test_time_going_backwards_is_rejected_and_counted(estimator: RunningNode, cl
         msg = PositionMsg(t=t, x=0.5 * t, y=0.0)
         put_position(pub, msg)
         assert_same(beliefs.next().current, apply(direct, msg)[0])
-    put_position(pub, PositionMsg(t=1.5, x=9.0, y=9.0))
-    beliefs.assert_empty()
-    assert estimator.node.counters.rejected_by_reason() == {"time_order": 1}
+    late = PositionMsg(t=1.5, x=0.76, y=0.01)
+    put_position(pub, late)
+    if IN_WINDOW_INSERTION:  # inserted at its own time: the belief at the latest time changes
+        assert_same(beliefs.next().current, apply(direct, late)[0])
+    else:
+        beliefs.assert_empty()
+        assert estimator.node.counters.rejected_by_reason() == {"time_order": 1}
     # Same time again = a second measurement of the latest state (two sources): accepted.
     for msg in (PositionMsg(t=2.0, x=1.02, y=0.01), PositionMsg(t=3.0, x=1.5, y=0.0)):
         put_position(pub, msg)
@@ -340,17 +347,21 @@ def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: s
             second.stop()
 
 
-def test_least_recently_updated_target_is_forgotten_beyond_max_targets(endpoint: str) -> None:
+def test_the_least_recently_active_idle_target_is_forgotten_beyond_max_targets(endpoint: str) -> None:
+    import time
+
     from bridge.nodes.session import ZenohSettings, open_session
 
-    running = start_node(endpoint, max_targets=2)
+    running = start_node(endpoint, max_targets=2, track_timeout_s=0.3)
     try:
         with open_session(ZenohSettings(connect=(endpoint,))) as session:
             beliefs = BeliefStream(session, KEYS)
-            for i, tid in enumerate(("e1", "e2", "e1", "e3")):  # e2 is the least recently updated at e3
-                pub = position_publisher(session, KEYS, tid)
-                put_position(pub, PositionMsg(t=float(i), x=0.0, y=0.0))
-                beliefs.next()
+            pubs = {tid: position_publisher(session, KEYS, tid) for tid in ("e1", "e2", "e3")}
+            for i, tid in enumerate(("e1", "e2", "e1", "e3")):  # e2 is idle at e3, e1 is not
+                if i == 2:
+                    time.sleep(0.5)
+                put_position(pubs[tid], PositionMsg(t=float(i), x=0.0, y=0.0))
+                assert beliefs.next().target_id == tid
             status = json.loads(running.node.status_json())
             assert status["targets"] == ["e1", "e3"] and status["counters"]["targets_evicted"] == 1
             [(ok, payload)] = query(session, f"{KEYS.belief_at('e2')}?t=10")
