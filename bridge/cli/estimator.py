@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from estimator import SmootherConfig
@@ -55,7 +55,63 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--node-id", default="0", help="id in the liveliness and status keys")
     p.add_argument("--status-period", type=float, default=1.0, help="seconds between status publications")
     p.add_argument("--frame", default="world", help="the only frame id accepted in measurements")
+    g = p.add_argument_group("field limits (README: rejection reasons and counters)")
+    g.add_argument(
+        "--max-time-jump",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="refuse a fix more than S seconds from its track's latest (time_jump)",
+    )
+    g.add_argument(
+        "--restart-after",
+        type=int,
+        default=3,
+        metavar="N",
+        help="N consistent refused fixes in a row (jumps or outliers) restart the track",
+    )
+    g.add_argument(
+        "--gate-p",
+        type=_gate_p,
+        default=0.9999,
+        metavar="P|off",
+        help="chi-square innovation gate probability on 2 dof (outlier), or off",
+    )
+    g.add_argument(
+        "--min-sigma",
+        type=float,
+        default=1e-4,
+        metavar="M",
+        help="refuse a fix whose sigma or covariance claims less than M metres (sigma_floor)",
+    )
+    g.add_argument(
+        "--queue-size",
+        type=int,
+        default=2000,
+        metavar="N",
+        help="queued fixes; beyond it the oldest is dropped, never the newest",
+    )
+    g.add_argument("--max-targets", type=int, default=256, metavar="N", help="tracked targets")
+    g.add_argument(
+        "--track-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="a track is idle (and may be evicted for a new target) after S s without a fix",
+    )
     add_zenoh_arguments(p)
+
+
+def _gate_p(text: str) -> float | None:
+    if text == "off":
+        return None
+    try:
+        p = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"gate probability must be in (0, 1) or off, got {text!r}") from None
+    if not 0.0 < p < 1.0:
+        raise argparse.ArgumentTypeError(f"gate probability must be in (0, 1) or off, got {text!r}")
+    return p
 
 
 def smoother_config_from_args(args: argparse.Namespace) -> SmootherConfig:
@@ -79,14 +135,12 @@ def run(args: argparse.Namespace) -> int:
 
     settings = settings_from_args(args)
     smoother_config = smoother_config_from_args(args)
-    node = EstimatorNode(
-        settings,
-        smoother_config,
-        args.node_id,
-        predict_dt_s=args.predict_dt,
-        status_period_s=args.status_period,
-        frame=args.frame,
-    )
+    try:
+        node = _node(EstimatorNode, settings, smoother_config, args)
+    except ValueError as exc:
+        from bridge.errors import SettingsError
+
+        raise SettingsError(str(exc)) from None
     print(
         f"estimator {args.node_id}: backend={smoother_config.backend} listen={list(settings.listen)} "
         f"connect={list(settings.connect)} prefix={settings.prefix}",
@@ -97,3 +151,21 @@ def run(args: argparse.Namespace) -> int:
         log.info("estimator %s starting", args.node_id)
         node.run(stop)
     return 0
+
+
+def _node(cls: Any, settings: Any, smoother_config: Any, args: argparse.Namespace) -> Any:
+    return cls(
+        settings,
+        smoother_config,
+        args.node_id,
+        predict_dt_s=args.predict_dt,
+        status_period_s=args.status_period,
+        frame=args.frame,
+        max_time_jump_s=args.max_time_jump,
+        restart_after=args.restart_after,
+        gate_p=args.gate_p,
+        min_sigma_m=args.min_sigma,
+        queue_size=args.queue_size,
+        max_targets=args.max_targets,
+        track_timeout_s=args.track_timeout,
+    )
