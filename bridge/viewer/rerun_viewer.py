@@ -74,6 +74,20 @@ def ellipsoid_axes(shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return half, np.array(quats).reshape(-1, 4)
 
 
+def _layout() -> Any:
+    """The scene large (following the estimated object), completeness and the depth image beside it."""
+    import rerun.blueprint as rrb
+
+    scene = rrb.Spatial3DView(
+        origin="world", name="scene", eye_controls=rrb.EyeControls3D(tracking_entity="world/estimate")
+    )
+    side = rrb.Vertical(
+        rrb.TimeSeriesView(origin="metrics", name="completeness (%)"),
+        rrb.Spatial2DView(origin="world/camera", name="depth camera"),
+    )
+    return rrb.Blueprint(rrb.Horizontal(scene, side, column_shares=[3, 1]), collapse_panels=True)
+
+
 class RerunViewer:
     """Logs an episode to rerun (see the module docstring for what goes where)."""
 
@@ -91,6 +105,7 @@ class RerunViewer:
         elif spec.kind == "spawn":
             self.rec.spawn()
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.rec.send_blueprint(_layout())
         log.info("viewer: rerun %s %s", spec.kind, spec.target)
 
     def step(self, k: int, t_s: float) -> None:
