@@ -1,7 +1,7 @@
-"""A PNG of a saved rerun recording, made headless (no display): ``python scripts/rrd_screenshot.py IN.rrd OUT.png``.
+"""A PNG of a saved rerun recording, made headless: ``python scripts/rrd_screenshot.py IN.rrd OUT.png``.
 
-Needs the ``viewer`` extra and a Vulkan software renderer (Debian: ``apt-get install -y mesa-vulkan-drivers``).
-The viewer is bound to loopback and closed afterwards; the time cursor goes to the last planning step.
+Needs the ``viewer`` extra and a Vulkan software renderer (Debian: ``apt-get install mesa-vulkan-drivers``).
+The viewer is bound to loopback and closed afterwards; ``--step K`` puts the time cursor on step K.
 """
 
 from __future__ import annotations
