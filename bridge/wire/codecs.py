@@ -322,6 +322,9 @@ def encode_odometry_cdr(b: Belief, frame_id: str = "world", child_frame_id: str 
 _DEPTH_MAGIC = b"MUAD"
 _DEPTH_HEADER = struct.Struct("<4sHHIIqd9d16d")
 MAX_DEPTH_SIDE = 8192
+#: focal lengths (px) a pinhole camera can have: below 1 px or past 1e5 px (a 2 degree view at 8192 px)
+#: a K is a corrupted one, which would spread a frame's rays over the whole map
+FOCAL_RANGE_PX = (1.0, 1e5)
 
 
 def encode_depth(frame: DepthFrame) -> bytes:
@@ -350,8 +353,10 @@ def encode_depth(frame: DepthFrame) -> bytes:
 
 
 def decode_depth(payload: Any, *, max_bytes: int = MAX_DEPTH_BYTES) -> DepthFrame:
-    """Inverse of ``encode_depth``: checks sizes, a finite pinhole ``K`` and a rigid ``T_world_cam``.
+    """Inverse of ``encode_depth``: checks sizes, a plausible pinhole ``K`` (focal lengths within
+    ``FOCAL_RANGE_PX``, |skew| <= fx, principal point inside the image) and a rigid ``T_world_cam``.
 
+    A payload longer than ``max_bytes`` is refused from its length, before it is copied.
     Depth pixels may be 0, NaN or inf (no return) but never negative.
     """
     data = as_bytes(payload, max_bytes)
@@ -378,14 +383,16 @@ def decode_depth(payload: Any, *, max_bytes: int = MAX_DEPTH_BYTES) -> DepthFram
     T = np.array(rest[9:], dtype=float).reshape(4, 4)
     if not (np.all(np.isfinite(K)) and np.all(np.isfinite(T))):
         raise CodecError("non_finite", "K or T_world_cam is not finite")
-    if not (
-        K[0, 0] > 0
-        and K[1, 1] > 0
-        and np.array_equal(K[2], [0.0, 0.0, 1.0])
-        and K[1, 0] == 0
-        and np.all(np.abs(K) < 1e9)
-    ):
+    if not (np.array_equal(K[2], [0.0, 0.0, 1.0]) and K[1, 0] == 0):
         raise CodecError("bad_value", "K is not a pinhole intrinsic matrix")
+    fx, skew, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
+    lo, hi = FOCAL_RANGE_PX
+    if not (lo <= fx <= hi and lo <= fy <= hi and abs(skew) <= fx):
+        raise CodecError(
+            "bad_value", f"K focal lengths fx={fx:.6g}, fy={fy:.6g} (skew {skew:.6g}) not in {lo:g}..{hi:g}"
+        )
+    if not (0.0 <= cx <= w and 0.0 <= cy <= h):
+        raise CodecError("bad_value", f"K principal point ({cx:.6g}, {cy:.6g}) outside the {w}x{h} image")
     R = T[:3, :3]
     if (
         np.max(np.abs(R)) > 1.0 + 1e-6  # a rotation's entries are within [-1, 1]; also keeps R @ R.T finite

@@ -34,7 +34,12 @@ def _strict_float(text: str) -> float:
 
 
 def as_bytes(payload: Any, max_bytes: int) -> bytes:
-    """``payload`` as ``bytes`` (accepts bytes-like and ``zenoh.ZBytes``), bounded by ``max_bytes``."""
+    """``payload`` as ``bytes`` (accepts bytes-like and ``zenoh.ZBytes``), bounded by ``max_bytes``.
+
+    The length is checked before anything is copied (a ``ZBytes`` knows its length)."""
+    size = len(payload) if hasattr(payload, "__len__") and not isinstance(payload, str) else None
+    if size is not None and size > max_bytes:
+        raise CodecError("too_large", f"payload of {size} bytes exceeds the limit of {max_bytes}")
     if isinstance(payload, bytes | bytearray | memoryview):
         data = bytes(payload)
     elif hasattr(payload, "to_bytes") and not isinstance(payload, int | bool):

@@ -101,8 +101,8 @@ def depth_frames(draw: st.DrawFn) -> DepthFrame:
     fx, fy = draw(st.floats(1.0, 2000.0)), draw(st.floats(1.0, 2000.0))
     K = np.array(
         [
-            [fx, draw(st.floats(-1.0, 1.0)), draw(st.floats(0.0, 2000.0))],
-            [0.0, fy, draw(st.floats(0.0, 2000.0))],
+            [fx, draw(st.floats(-1.0, 1.0)), draw(st.floats(0.0, float(w)))],  # principal point in the image
+            [0.0, fy, draw(st.floats(0.0, float(h)))],
             [0.0, 0.0, 1.0],
         ]
     )

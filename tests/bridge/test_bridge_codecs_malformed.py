@@ -78,7 +78,7 @@ def _valid_payloads() -> dict[str, list[bytes]]:
         frame = DepthFrame(
             t_s=t,
             depth_m=rng.uniform(0, 3, (3 + i, 5)).astype(np.float32),
-            K=np.array([[277.19, 0, 160.0], [0, 277.19, 119.0], [0, 0, 1]]),
+            K=np.array([[277.19, 0, 2.5], [0, 277.19, 1.5], [0, 0, 1]]),
             T_world_cam=np.eye(4),
             seq=i,
         )

@@ -44,8 +44,9 @@ def _must_fail(decode, payload: bytes) -> bytes:  # type: ignore[no-untyped-def]
 
 def bad_depth_payloads(rng: np.random.Generator, n: int) -> list[bytes]:
     frame = synthetic_frame(1.0, (0.0, 0.0))
+    K_small = np.diag([0.1, 0.1, 1.0]) @ frame.K  # the same camera at a tenth of the resolution
     small = DepthFrame(
-        t_s=1.0, depth_m=frame.depth_m[::10, ::10].copy(), K=frame.K, T_world_cam=frame.T_world_cam
+        t_s=1.0, depth_m=frame.depth_m[::10, ::10].copy(), K=K_small, T_world_cam=frame.T_world_cam
     )
     base = bytearray(codecs.encode_depth(small))
     h = _HEADER.size
