@@ -1,0 +1,147 @@
+"""The depth side of the planner service (a part of ``PlannerNode``): frames out of the bounded
+per-robot inbox (``bridge.nodes.planner_inbox``), decoded one at a time, fused one per pass of the loop
+with robots taken in turn; the robots' maps.
+
+Everything here runs in the node's loop thread.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict
+from typing import TYPE_CHECKING, Any
+
+from bridge.errors import CodecError
+from bridge.nodes.planner_plans import PlanHandling
+from bridge.nodes.planner_state import PendingFrame, RobotState
+
+if TYPE_CHECKING:
+    from mapping import MapConfig
+    from planner import PlannerConfig
+
+log = logging.getLogger("bridge.nodes.planner")
+
+#: belief/at errors after which a frame stops waiting for its belief
+_HOPELESS = ("time_order", "too_old", "bad_parameter")
+
+
+class FrameHandling(PlanHandling):
+    """Frame handling of ``PlannerNode``; the node owns the state declared here."""
+
+    map_config: MapConfig
+    planner_config: PlannerConfig
+    _robots: OrderedDict[str, RobotState]
+    _turn: int
+
+    def _take_frame(self, robot_id: str, robot: RobotState) -> bool:
+        """Decode the oldest waiting frame of ``robot_id`` into ``robot.pending``; False when none waits."""
+        from bridge.wire.codecs import decode_depth
+
+        while (qf := self._inbox.take(robot_id)) is not None:
+            try:
+                frame = decode_depth(qf.payload, max_bytes=self.cfg.max_depth_bytes)
+            except CodecError as exc:
+                robot.frames_handled += 1
+                self._reject("depth", exc)
+                continue
+            self.counters.incr("depth.received")  # a valid frame (as the other inputs count them)
+            robot.pending.append(PendingFrame(frame=frame, t_rx=qf.t_rx, index=qf.index))
+            return True
+        return False
+
+    def _fuse_one(self, now: float) -> bool:
+        """Fuse one frame of the next robot (after the last one served) that has one ready."""
+        for robot_id in self._inbox.robots_waiting():
+            if robot_id not in self._robots:
+                self._new_robot(robot_id)
+        ids = [rid for rid, r in self._robots.items() if r.pending or self._inbox.waiting(rid)]
+        if not ids:
+            return False
+        start = self._turn % len(ids)
+        for k in range(len(ids)):
+            robot_id = ids[(start + k) % len(ids)]
+            if self._advance_frames(robot_id, self._robots[robot_id], now):
+                self._turn = start + k + 1
+                return True
+        return False
+
+    def _advance_frames(self, robot_id: str, robot: RobotState, now: float) -> bool:
+        """Fuse the robot's next frame (True when one was fused); a frame whose belief is not available
+        yet blocks later ones.
+
+        The belief at the frame's time: the stream's (exact ``t``), else the estimator's answer to
+        ``belief/at?t=`` (what an in-process planner gets), else the last known belief predicted to
+        that time (counted as ``depth.fused_predicted``). With no belief at all the frame waits,
+        asking again every ``belief_retry_s``, and is dropped after ``frame_wait_s``.
+        """
+        target_id = self._target_of(robot_id)
+        while robot.pending or self._take_frame(robot_id, robot):
+            pf = robot.pending[0]
+            t = pf.frame.t_s
+            belief = self._beliefs.exact(target_id, t)
+            if belief is not None:
+                self.counters.incr("depth.belief_from_stream")
+                self._queries.forget(pf.query)
+                pf.query = None
+            predicted = False
+            too_old = False
+            if belief is None and pf.query is None and self.estimator_alive and now >= pf.next_query:
+                assert self._session is not None
+                pf.next_query = now + self.cfg.belief_retry_s
+                pf.query = self._queries.ask(self._session, target_id, t)
+            if belief is None and pf.query is not None:
+                answer = self._queries.result(pf.query)
+                if answer is None:
+                    return False  # the estimator's answer is on its way; later frames wait behind this one
+                pf.query = None
+                belief, err = answer
+                # The estimator has moved past this time (e.g. frames sent again to a restarted planner)
+                # or refuses the time itself: waiting cannot bring a belief for it.
+                too_old = any(reason in err for reason in _HOPELESS)
+            if belief is None:
+                belief = self._beliefs.predicted_to(target_id, t)
+                predicted = belief is not None
+            if belief is None:
+                if now - pf.t_rx < self.cfg.frame_wait_s and not too_old:
+                    return False
+                robot.pending.pop(0)
+                robot.frames_handled += 1
+                self.counters.incr("depth.dropped_no_belief")
+                log.warning(
+                    "planner: robot %s frame t=%r dropped: no belief of target %s at that time",
+                    robot_id,
+                    t,
+                    target_id,
+                )
+                continue
+            robot.pending.pop(0)
+            robot.frames_handled += 1
+            try:
+                robot.session.integrate_frame(pf.frame, belief)
+            except Exception as exc:  # a frame the map rejects must not stop the service
+                self.counters.incr("depth.fuse_failed")
+                log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, t, exc)
+                return True  # the attempt cost a fusion
+            robot.frames_fused += 1
+            self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
+            return True
+        return False
+
+    def _new_robot(self, robot_id: str) -> RobotState:
+        """A fresh map for a robot whose first frame the inbox admitted (the inbox bounds their number)."""
+        robot = RobotState(session=self._planning_session())
+        self._robots[robot_id] = robot
+        self.counters.incr("robots_created")
+        log.info("planner: new robot %s (fresh map)", robot_id)
+        return robot
+
+    def _scratch_robot(self, robot_id: str) -> RobotState:
+        """An empty map, not kept: a plan for a robot that sent no frame is planned on it."""
+        self.counters.incr("plan.unknown_robot")
+        log.debug("planner: plan for robot %s, which sent no frame: planned on an empty map", robot_id)
+        return RobotState(session=self._planning_session())
+
+    def _planning_session(self) -> Any:
+        from planner import PlanningSession
+
+        return PlanningSession(self.map_config, self.planner_config)
