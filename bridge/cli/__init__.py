@@ -24,8 +24,10 @@ COMMANDS: dict[str, str] = {
     "sim": "bridge.cli.sim",
     "replay": "bridge.cli.replay",
     "record": "bridge.cli.record",
+    "ros": "bridge.cli.ros",
     "experiment": "bridge.cli.experiment",
     "bench": "bridge.cli.bench",
+    "certs": "bridge.cli.certs",
 }
 
 _VERBOSE_HELP = "more logging (-v info, -vv debug)"
