@@ -93,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         f"line(s){' (stopped early)' if stats.stopped_early else ''}",
         file=sys.stderr,
     )
+    for line in stats.estimator_lines():
+        print(f"  {line}", file=sys.stderr)
     for s in skipped[:20]:
         print(f"  line {s.line}: {s.reason}", file=sys.stderr)
     if len(skipped) > 20:

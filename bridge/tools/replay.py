@@ -245,9 +245,12 @@ def _acks(
     ``published`` fixes for it (or at the timeout)."""
     acks: dict[str, EstimatorAck] = {}
     deadline = time.monotonic() + timeout_s
+    changed = time.monotonic()
     while (left := deadline - time.monotonic()) > 0 and not (stop is not None and stop.is_set()):
         if acks and all(a.received >= published for a in acks.values()):
             break
+        if acks and time.monotonic() - changed > 2.5:
+            break  # the counts stopped moving (e.g. a restarted estimator that never saw the first rows)
         try:
             doc = json.loads(statuses.get(timeout=min(left, 0.2)))
             counts = doc["per_target"][target_id]
@@ -259,6 +262,7 @@ def _acks(
         rejected = {
             k.removeprefix("rejected."): int(v) for k, v in counts.items() if k.startswith("rejected.")
         }
+        before = acks.get(node_id)
         acks[node_id] = EstimatorAck(
             node_id=node_id,
             received=int(counts.get("received", 0)),
@@ -266,4 +270,6 @@ def _acks(
             rejected=rejected,
             dropped=int(counts.get("dropped_oldest", 0)),
         )
+        if acks[node_id] != before:
+            changed = time.monotonic()
     return [acks[k] for k in sorted(acks)]
