@@ -10,6 +10,7 @@ import numpy as np
 
 from bridge.nodes.planner_state import PlannerNodeConfig
 from bridge.nodes.session import ZenohSettings, settings_from_mapping
+from bridge.wire.ros_keys import RosConfig
 from mapping import Camera
 from mapping.geometry import invert_T, planar_T
 from mua_config import from_mapping, load_toml, to_dict
@@ -27,7 +28,8 @@ def _keys(data: dict, prefix: str = "") -> set[str]:
 
 def test_defaults_file_is_complete_and_equals_the_code_defaults() -> None:
     data = load_toml(ROOT / "configs" / "defaults.toml")
-    node, zenoh = data.pop("planner_node"), data.pop("zenoh")
+    node, zenoh, ros = data.pop("planner_node"), data.pop("zenoh"), data.pop("ros")
+    assert from_mapping(RosConfig, ros, "ros") == RosConfig()
     assert system_config_from_mapping(data) == SystemConfig()
     assert from_mapping(PlannerNodeConfig, node, "planner_node") == PlannerNodeConfig()
     assert settings_from_mapping(zenoh) == ZenohSettings()
