@@ -29,6 +29,7 @@ TARGETS: dict[str, str] = {
     "loop": "sim.bench_loop",
     "bridge": "bridge.tools.bench",
     "bridge-system": "bridge.tools.bench_system",
+    "estimator-load": "bridge.tools.bench_estimator",
 }
 
 

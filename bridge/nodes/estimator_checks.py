@@ -75,8 +75,10 @@ def _propagate(mean: np.ndarray, cov: np.ndarray, dt: float, q_c: float) -> tupl
     phi = np.eye(4)
     phi[0, 2] = phi[1, 3] = dt
     a = abs(dt)
-    i2 = np.eye(2) * q_c
-    Q = np.block([[a**3 / 3.0 * i2, a**2 / 2.0 * i2], [a**2 / 2.0 * i2, a * i2]])
+    Q = np.zeros((4, 4))  # Q(|dt|) of the WNOA prior, written out (np.block is slow at this size)
+    Q[0, 0] = Q[1, 1] = a**3 / 3.0 * q_c
+    Q[0, 2] = Q[2, 0] = Q[1, 3] = Q[3, 1] = a**2 / 2.0 * q_c
+    Q[2, 2] = Q[3, 3] = a * q_c
     P = phi @ cov @ phi.T + Q
     return phi @ mean, 0.5 * (P + P.T)
 
