@@ -18,12 +18,14 @@ COPY mapping ./mapping
 COPY planner ./planner
 COPY bridge ./bridge
 COPY sim ./sim
+# The base dependencies are everything a command needs (reports' matplotlib, record's mcap); the
+# viewer extra (rerun) is left out of the image: --viewer connect ADDR needs no local viewer anyway.
 RUN pip install -c constraints.txt . \
  && useradd --create-home --uid 1000 mua
 USER mua
 WORKDIR /home/mua
 
-# Zenoh default port; each service is given its own with --listen.
-EXPOSE 7447/tcp
+# The ports the compose file gives the estimator and the planner (each service is told with --listen).
+EXPOSE 7447/tcp 7448/tcp
 ENTRYPOINT ["mua-nbv"]
 CMD ["--help"]
