@@ -4,11 +4,17 @@ Inputs (docs/wire.md): depth frames on ``robot/*/depth``, beliefs on ``target/*/
 on ``robot/*/plan``, and the estimator's liveliness token. One ``PlanningSession`` per robot id (a new
 id is a fresh map; the simulator uses a fresh id per episode).
 
-Zenoh callbacks only put what they receive on one queue; a single loop owned by ``run`` does all the
-work, in arrival order, so frames are fused in the order they were sent and a plan sees every frame
-published before it. The plan query's attachment ``frames=<n>`` says how many frames the client sent
-for this robot; the plan waits (bounded) until that many were handled, which makes the result
-independent of network timing.
+Zenoh callbacks only hand over what they receive; a single loop owned by ``run`` does all the work.
+Depth frames go to a bounded queue per robot (``bridge.nodes.planner_inbox``: a payload over
+``max_depth_bytes`` is refused from its length, and past the per-robot bound the oldest waiting frame
+is dropped, ``depth.dropped_stale``); every other input goes to one event queue, bounded for the inputs
+peers send (beliefs, plan queries: ``events.dropped_overflow``, a plan is answered with an error).
+Each pass of the loop reads the events, answers every plan that is due, then fuses at most one frame,
+taking robots in turn: a flood from one robot delays another robot's plan by one fusion at most.
+Each robot's frames are fused in the order they were sent. The plan query's attachment ``frames=<n>``
+says how many frames the client sent for this robot; the plan waits (bounded) until frames 1..n are
+handled, which makes the result independent of network timing; those frames are the last the bound
+drops (see ``planner_inbox``).
 
 Each frame is fused in the object frame estimated at the frame's time: the belief with exactly that
 ``t`` from the belief stream, else a ``belief/at?t=`` query; while neither is available the frame
@@ -33,10 +39,10 @@ from typing import TYPE_CHECKING, Any
 from bridge.errors import CodecError
 from bridge.nodes.belief_queries import BeliefQueries, Replies
 from bridge.nodes.counters import Counters
-from bridge.nodes.planner_plans import PlanHandling
+from bridge.nodes.planner_frames import FrameHandling
+from bridge.nodes.planner_inbox import FrameInbox
 from bridge.nodes.planner_state import (
     BeliefCache,
-    PendingFrame,
     PendingPlan,
     PlannerNodeConfig,
     RobotState,
@@ -54,12 +60,12 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class _Event:
-    kind: str  # "depth" | "belief" | "plan" | "alive" | "belief_at"
+    kind: str  # "wake" | "belief" | "plan" | "alive" | "belief_at"
     item: Any
     t_rx: float = field(default_factory=time.monotonic)
 
 
-class PlannerNode(PlanHandling):
+class PlannerNode(FrameHandling):
     """The planner service. ``run(stop_event)`` blocks until the event is set."""
 
     def __init__(
@@ -82,6 +88,16 @@ class PlannerNode(PlanHandling):
         self.keys.alive("planner", node_id)  # a node id that is not one key chunk fails here, not in run()
         self.counters = Counters("planner", node_id)
         self._events: queue.Queue[_Event] = queue.Queue()
+        self._inbox = FrameInbox(
+            self.counters,
+            max_bytes=self.cfg.max_depth_bytes,
+            per_robot=self.cfg.max_pending_frames,
+            per_robot_bytes=self.cfg.max_pending_bytes,
+            total_bytes=self.cfg.max_queued_bytes,
+            max_robots=self.cfg.max_robots,
+            idle_s=self.cfg.robot_idle_s,
+        )
+        self._turn = 0  # round-robin position over robots with frames
         self._robots: OrderedDict[str, RobotState] = OrderedDict()
         self._beliefs = BeliefCache()
         self._estimators: set[str] = set()
@@ -95,6 +111,29 @@ class PlannerNode(PlanHandling):
     def _on_query_done(self, qid: int, replies: Replies) -> None:  # zenoh thread: hand over only
         self._events.put(_Event("belief_at", (qid, replies)))
 
+    # -- zenoh threads: hand over, bounded -----------------------------------------------------------
+    def _on_depth_sample(self, sample: Any) -> None:
+        try:
+            robot_id = self.keys.parse_robot(str(sample.key_expr))
+        except CodecError as exc:
+            self._reject("depth", exc)
+            return
+        if self._inbox.offer(robot_id, sample.payload):
+            self._wake()
+
+    def _wake(self) -> None:
+        if self._events.empty():  # the loop may be waiting on the queue: frames are work too
+            self._events.put(_Event("wake", None))
+
+    def _offer_event(self, ev: _Event) -> None:
+        """A peer's belief or plan query, unless the event queue is full (then refused and counted)."""
+        if self._events.qsize() < self.cfg.max_events:
+            self._events.put(ev)
+            return
+        self.counters.incr("events.dropped_overflow")
+        if ev.kind == "plan":
+            self._reply_error(ev.item, "planner overloaded: too many inputs waiting")
+
     # -- lifecycle -----------------------------------------------------------------------------------
     def run(self, stop_event: threading.Event) -> None:
         k = self.keys
@@ -102,13 +141,13 @@ class PlannerNode(PlanHandling):
             self._session = session
             put = self._events.put
             subs = [
-                session.declare_subscriber(k.depth("*"), lambda s: put(_Event("depth", s))),
-                session.declare_subscriber(k.belief("*"), lambda s: put(_Event("belief", s))),
+                session.declare_subscriber(k.depth("*"), self._on_depth_sample),
+                session.declare_subscriber(k.belief("*"), lambda s: self._offer_event(_Event("belief", s))),
                 session.liveliness().declare_subscriber(
                     k.alive("estimator", "*"), lambda s: put(_Event("alive", s)), history=True
                 ),
             ]
-            queryable = session.declare_queryable(k.plan("*"), lambda q: put(_Event("plan", q)))
+            queryable = session.declare_queryable(k.plan("*"), lambda q: self._offer_event(_Event("plan", q)))
             self._await_estimator(stop_event)
             token = session.liveliness().declare_token(k.alive("planner", self.node_id))
             status_pub = session.declare_publisher(k.status("planner", self.node_id))
@@ -116,12 +155,7 @@ class PlannerNode(PlanHandling):
             next_status = 0.0
             try:
                 while not stop_event.is_set():
-                    try:
-                        ev = self._events.get(timeout=0.05)
-                    except queue.Empty:
-                        ev = None
-                    if ev is not None:
-                        self._dispatch(ev)
+                    self._read_events(timeout_s=0.0 if self._inbox.robots_waiting() else 0.05)
                     self._service_pending()
                     now = time.monotonic()
                     if now >= next_status or self._status_due:
@@ -146,6 +180,20 @@ class PlannerNode(PlanHandling):
                     s.undeclare()
                 self._session = None
         log.info("planner %s stopped: %s", self.node_id, self.counters.as_dict())
+
+    def _read_events(self, timeout_s: float) -> None:
+        """Handle the waiting events (at most ``cfg.max_events`` per pass), waiting ``timeout_s`` for one."""
+        try:
+            ev = self._events.get(timeout=timeout_s) if timeout_s > 0 else self._events.get_nowait()
+        except queue.Empty:
+            return
+        for _ in range(self.cfg.max_events):
+            self._dispatch(ev)
+            try:
+                ev = self._events.get_nowait()
+            except queue.Empty:
+                return
+        self._dispatch(ev)
 
     def _await_estimator(self, stop_event: threading.Event) -> None:
         """Before announcing ourselves, give the estimator's token ``startup_wait_s`` to arrive.
@@ -172,7 +220,7 @@ class PlannerNode(PlanHandling):
             rid: {
                 "frames_fused": r.frames_fused,
                 "frames_handled": r.frames_handled,
-                "pending": len(r.pending),
+                "pending": len(r.pending) + self._inbox.waiting(rid),
             }
             for rid, r in self._robots.items()
         }
@@ -182,8 +230,8 @@ class PlannerNode(PlanHandling):
     # -- dispatch (all in the loop thread) -------------------------------------------------------------
     def _dispatch(self, ev: _Event) -> None:
         try:
-            if ev.kind == "depth":
-                self._on_depth(ev)
+            if ev.kind == "wake":
+                pass
             elif ev.kind == "belief":
                 self._on_belief(ev)
             elif ev.kind == "plan":
@@ -197,30 +245,6 @@ class PlannerNode(PlanHandling):
             log.exception("planner: unexpected error handling a %s input: %s", ev.kind, exc)
             if ev.kind == "plan":
                 self._reply_error(ev.item, f"internal error: {type(exc).__name__}: {exc}")
-
-    def _on_depth(self, ev: _Event) -> None:
-        from bridge.wire.codecs import decode_depth
-
-        sample = ev.item
-        try:
-            robot_id = self.keys.parse_robot(str(sample.key_expr))
-            frame = decode_depth(sample.payload.to_bytes())
-        except CodecError as exc:
-            self._reject("depth", exc)
-            return
-        self.counters.incr("depth.received")
-        robot = self._robot(robot_id)
-        if len(robot.pending) >= self.cfg.max_pending_frames:
-            dropped = robot.pending.pop(0)
-            robot.frames_handled += 1
-            self.counters.incr("depth.dropped_overflow")
-            log.warning(
-                "planner: robot %s has %d frames waiting; dropped the oldest (t=%r)",
-                robot_id,
-                self.cfg.max_pending_frames,
-                dropped.frame.t_s,
-            )
-        robot.pending.append(PendingFrame(frame=frame, t_rx=ev.t_rx))
 
     def _on_belief(self, ev: _Event) -> None:
         from bridge.wire.codecs import decode_belief
@@ -261,13 +285,22 @@ class PlannerNode(PlanHandling):
 
     # -- pending work ----------------------------------------------------------------------------------
     def _service_pending(self) -> None:
-        now = time.monotonic()
-        for robot_id, robot in list(self._robots.items()):
-            self._advance_frames(robot_id, robot, now)
+        """Plans first (every one that is due), then at most one fusion, robots taken in turn."""
+        for robot_id in self._inbox.pop_evicted():
+            self._robots.pop(robot_id, None)
+        for robot_id, robot in self._robots.items():
+            robot.frames_handled += self._inbox.pop_dropped(robot_id)
+            if robot.pending:
+                self._inbox.touch(robot_id)  # a frame waiting for its belief: the robot is not idle
+        self._answer_due_plans(time.monotonic())
+        self._fuse_one(time.monotonic())
+
+    def _answer_due_plans(self, now: float) -> None:
         still: list[PendingPlan] = []
         waiting: set[str] = set()  # robots with an earlier plan still waiting: plans answer in order
         for p in self._pending_plans:
-            robot = self._robot(p.robot_id)
+            robot = self._robots.get(p.robot_id)  # a plan never creates a map
+            self._inbox.touch(p.robot_id)
             if p.robot_id in waiting or not self._frames_ready(p, robot, now):
                 waiting.add(p.robot_id)
                 still.append(p)
@@ -277,81 +310,7 @@ class PlannerNode(PlanHandling):
                 waiting.add(p.robot_id)
                 still.append(p)
                 continue
+            if robot is None:
+                robot = self._scratch_robot(p.robot_id)
             self._answer_plan(p, robot, *beliefs)
         self._pending_plans = still
-
-    def _advance_frames(self, robot_id: str, robot: RobotState, now: float) -> None:
-        """Fuse waiting frames in order; a frame whose belief is not available yet blocks later ones.
-
-        The belief at the frame's time: the stream's (exact ``t``), else the estimator's answer to
-        ``belief/at?t=`` (what an in-process planner gets), else the last known belief predicted to
-        that time (counted as ``depth.fused_predicted``). With no belief at all the frame waits,
-        asking again every ``belief_retry_s``, and is dropped after ``frame_wait_s``.
-        """
-        target_id = self._target_of(robot_id)
-        while robot.pending:
-            pf = robot.pending[0]
-            t = pf.frame.t_s
-            belief = self._beliefs.exact(target_id, t)
-            if belief is not None:
-                self.counters.incr("depth.belief_from_stream")
-                self._queries.forget(pf.query)
-                pf.query = None
-            predicted = False
-            too_old = False
-            if belief is None and pf.query is None and self.estimator_alive and now >= pf.next_query:
-                assert self._session is not None
-                pf.next_query = now + self.cfg.belief_retry_s
-                pf.query = self._queries.ask(self._session, target_id, t)
-            if belief is None and pf.query is not None:
-                answer = self._queries.result(pf.query)
-                if answer is None:
-                    return  # the estimator's answer is on its way; later frames wait behind this one
-                pf.query = None
-                belief, err = answer
-                # The estimator has moved past this time (e.g. frames sent again to a restarted planner):
-                # waiting cannot bring a belief for it.
-                too_old = "time_order" in err
-            if belief is None:
-                belief = self._beliefs.predicted_to(target_id, t)
-                predicted = belief is not None
-            if belief is None:
-                if now - pf.t_rx < self.cfg.frame_wait_s and not too_old:
-                    return
-                robot.pending.pop(0)
-                robot.frames_handled += 1
-                self.counters.incr("depth.dropped_no_belief")
-                log.warning(
-                    "planner: robot %s frame t=%r dropped: no belief of target %s at that time",
-                    robot_id,
-                    t,
-                    target_id,
-                )
-                continue
-            robot.pending.pop(0)
-            robot.frames_handled += 1
-            try:
-                robot.session.integrate_frame(pf.frame, belief)
-            except Exception as exc:  # a frame the map rejects must not stop the service
-                self.counters.incr("depth.fuse_failed")
-                log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, t, exc)
-                continue
-            robot.frames_fused += 1
-            self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
-
-    # -- helpers ---------------------------------------------------------------------------------------
-    def _robot(self, robot_id: str) -> RobotState:
-        robot = self._robots.get(robot_id)
-        if robot is None:
-            from planner import PlanningSession
-
-            robot = RobotState(session=PlanningSession(self.map_config, self.planner_config))
-            self._robots[robot_id] = robot
-            self.counters.incr("robots_created")
-            log.info("planner: new robot %s (fresh map)", robot_id)
-            while len(self._robots) > self.cfg.max_robots:
-                old, _ = self._robots.popitem(last=False)
-                log.info("planner: forgot robot %s (least recently used)", old)
-        else:
-            self._robots.move_to_end(robot_id)
-        return robot

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 
     from bridge.nodes.belief_queries import BeliefQueries
     from bridge.nodes.counters import Counters
+    from bridge.nodes.planner_inbox import FrameInbox
     from bridge.nodes.planner_state import BeliefCache, PlannerNodeConfig
     from bridge.wire.keys import Keys
     from estimator.belief import Belief
@@ -44,6 +45,7 @@ class PlanHandling:
     counters: Counters
     _queries: BeliefQueries
     _beliefs: BeliefCache
+    _inbox: FrameInbox
     _estimators: set[str]
     _pending_plans: list[PendingPlan]
     _session: zenoh.Session | None
@@ -89,20 +91,26 @@ class PlanHandling:
             )
         )
 
-    def _frames_ready(self, p: PendingPlan, robot: RobotState, now: float) -> bool:
-        """The plan may go ahead: its announced frames are handled (or their wait is over), and no
-        frame of its robot is waiting for a belief answer already asked for."""
-        if any(pf.query is not None for pf in robot.pending):
+    def _frames_ready(self, p: PendingPlan, robot: RobotState | None, now: float) -> bool:
+        """The plan may go ahead: its announced frames 1..n are handled (or their wait is over), and no
+        frame of its robot is waiting for a belief answer already asked for. ``robot`` is None while
+        the robot has no map (no frame of it admitted yet)."""
+        if robot is not None and any(pf.query is not None for pf in robot.pending):
             return False
-        if p.frames_expected is None or robot.frames_handled >= p.frames_expected:
+        if p.frames_expected is None:
+            return True
+        self._inbox.protect(p.robot_id, p.frames_expected)  # the bound drops other frames first
+        held = robot.pending[0].index if robot is not None and robot.pending else None
+        handled = self._inbox.handled_through(p.robot_id, held)
+        if handled >= p.frames_expected:
             return True
         if now - p.t_rx < self.cfg.plan_frames_wait_s:
             return False
         self.counters.incr("plan.frames_missing")
         log.warning(
-            "planner: robot %s plan went ahead with %d of %d announced frames",
+            "planner: robot %s plan went ahead with frames 1..%d of %d announced handled",
             p.robot_id,
-            robot.frames_handled,
+            handled,
             p.frames_expected,
         )
         return True

@@ -59,6 +59,7 @@ class BeliefCache:
 class PendingFrame:
     frame: DepthFrame
     t_rx: float
+    index: int = 0  # the frame's number for its robot (1, 2, ... in arrival order)
     next_query: float = 0.0
     query: int | None = None  # the belief/at query in flight for this frame
 
@@ -78,7 +79,7 @@ class PendingPlan:
 @dataclass
 class RobotState:
     session: PlanningSession
-    pending: list[PendingFrame] = field(default_factory=list)
+    pending: list[PendingFrame] = field(default_factory=list)  # decoded, waiting for a belief (one at most)
     frames_handled: int = 0  # fused, or dropped with a counted reason
     frames_fused: int = 0
 
@@ -112,8 +113,13 @@ class PlannerNodeConfig:
     belief_retry_s: float = 0.5  # a frame with no belief at all asks again this often ...
     frame_wait_s: float = 5.0  # ... and is dropped after this long
     plan_frames_wait_s: float = 3.0  # how long a plan waits for announced frames
-    max_robots: int = 4  # sessions kept (least recently used dropped first)
-    max_pending_frames: int = 64
+    max_robots: int = 16  # maps kept; a new robot replaces one idle for robot_idle_s, never an active one
+    robot_idle_s: float = 10.0
+    max_pending_frames: int = 32  # frames waiting per robot (past that the oldest waiting is dropped) ...
+    max_pending_bytes: int = 32 * 1024 * 1024  # ... and their bytes
+    max_queued_bytes: int = 96 * 1024 * 1024  # frames waiting over every robot
+    max_depth_bytes: int = 16 * 1024 * 1024  # a larger depth payload is refused from its length
+    max_events: int = 1024  # beliefs and plan queries waiting (past that refused, counted)
     status_period_s: float = 1.0
     startup_wait_s: float = 3.0  # wait this long for the estimator's token before announcing ours
 
@@ -130,11 +136,19 @@ class PlannerNodeConfig:
             "plan_frames_wait_s",
             "status_period_s",
             "startup_wait_s",
+            "robot_idle_s",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise SettingsError(f"{name}: expected a number > 0, got {value!r}")
-        for name in ("max_robots", "max_pending_frames"):
+        for name in (
+            "max_robots",
+            "max_pending_frames",
+            "max_pending_bytes",
+            "max_queued_bytes",
+            "max_depth_bytes",
+            "max_events",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise SettingsError(f"{name}: expected an integer >= 1, got {value!r}")

@@ -64,12 +64,16 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(services, pr
         "p0",
         timeout_s=10.0,
         until=lambda s: (
-            s["counters"].get("depth.rejected", 0) >= N_PER_KEY
+            # A flood from one robot beyond its bounded queue loses its oldest frames before decoding.
+            s["counters"].get("depth.rejected", 0) + s["counters"].get("depth.dropped_stale", 0) >= N_PER_KEY
             and s["counters"].get("belief.rejected", 0) >= N_PER_KEY
         ),
     )
     c = status["counters"]
-    assert c["depth.rejected"] == N_PER_KEY and c.get("depth.received", 0) == 0
+    assert (
+        c["depth.rejected"] + c.get("depth.dropped_stale", 0) == N_PER_KEY and c.get("depth.received", 0) == 0
+    )
+    assert c["depth.rejected"] >= 32  # at least the queue's worth was decoded and refused
     assert c["belief.rejected"] == N_PER_KEY and c.get("belief.received", 0) == 0
     assert c["plan.rejected"] == N_PER_KEY and c["plan.queries"] == N_PER_KEY
     assert c.get("plan.answered", 0) == 0 and not any(k.endswith("internal_error") for k in c)
@@ -107,7 +111,9 @@ def test_planner_survives_malformed_input_and_still_plans_correctly(services, pr
     assert np.array_equal(got_scores, [c.score for c in want.candidates], equal_nan=True)
     assert got.expected_score == want.expected_score
     after = probe.status("planner", "p0", until=lambda s: s["counters"].get("plan.answered", 0) >= 1)
-    assert after["counters"]["depth.fused"] == 1 and after["counters"]["depth.rejected"] == N_PER_KEY
+    assert (
+        after["counters"]["depth.fused"] == 1 and after["counters"]["depth.rejected"] == c["depth.rejected"]
+    )
     est_port.close()
     plan_port.close()
     json.dumps(after)  # the status is plain JSON
