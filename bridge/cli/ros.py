@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config with a [ros] table")
-    parser.add_argument("--mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode")
+    parser.add_argument("--ros-mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode")
     parser.add_argument("--node-id", default="ros0", help="id of this gateway (its publisher GIDs)")
     add_zenoh_arguments(parser)
 
@@ -36,10 +36,10 @@ def run(args: argparse.Namespace) -> int:
 
     settings = settings_from_args(args)
     ros = ros_config(load_tables(args.config), args.config)
-    if args.mode is not None:
-        ros = dataclasses.replace(ros, mode=args.mode)
+    if args.ros_mode is not None:
+        ros = dataclasses.replace(ros, mode=args.ros_mode)
     if ros.mode == "off":
-        raise ConfigFileError("ros: mode is off; give --mode ros2dds|rmw_zenoh or [ros] mode in --config")
+        raise ConfigFileError("ros: mode is off; give --ros-mode ros2dds|rmw_zenoh or [ros] mode in --config")
     print(
         f"ros gateway {args.node_id}: mode={ros.mode} prefix={settings.prefix}", file=sys.stderr, flush=True
     )
