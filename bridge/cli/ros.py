@@ -18,7 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config with a [ros] table")
-    parser.add_argument("--ros-mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode")
+    parser.add_argument(
+        "--ros-mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode"
+    )
     parser.add_argument("--node-id", default="ros0", help="id of this gateway (its publisher GIDs)")
     add_zenoh_arguments(parser)
 
