@@ -275,3 +275,65 @@ def test_overload_displaces_the_oldest_fixes_never_the_newest(endpoint: str) -> 
     finally:
         release.set()
         running.stop()
+
+
+def test_a_failure_after_the_checks_publishes_nothing_and_keeps_the_track(
+    estimator: RunningNode, client: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An output that cannot be encoded (injected here) after the smoother moved: one line, a counter, no
+    belief for that fix, and the track is rebuilt from its recent fixes instead of being forgotten."""
+    import bridge.nodes.estimator_fixes as fixes_mod
+
+    real = codecs.encode_odometry_cdr
+
+    def flaky(b: Any, frame_id: str = "world") -> bytes:
+        if b.t == 0.5:
+            raise RuntimeError("injected encoding failure")
+        return real(b, frame_id=frame_id)
+
+    monkeypatch.setattr(fixes_mod.codecs, "encode_odometry_cdr", flaky)
+    beliefs, pub = BeliefStream(client, KEYS), position_publisher(client, KEYS, "txn")
+    msgs = walk(12)
+    for msg in msgs:
+        put_position(pub, msg)
+    got = [beliefs.next() for _ in range(11)]
+    beliefs.assert_empty()
+    assert [b.current.t for b in got] == [m.t for m in msgs if m.t != 0.5]
+    assert [b.seq for b in got] == list(range(1, 12))  # the track was never forgotten
+    rebuilt = make_smoother(SmootherConfig())
+    for m in msgs:
+        if m.t != 0.5:
+            expect = feed(rebuilt, m)
+    assert np.allclose(got[-1].current.mean, expect.mean, atol=1e-9)  # the failed fix left no trace
+    c = estimator.node.counters
+    assert c["internal_error"] == 1 and c["track_rebuilt"] == 1 and c["accepted"] == 11
+
+
+IN_WINDOW = hasattr(__import__("estimator"), "TooOldError")
+needs_insertion = pytest.mark.skipif(
+    not IN_WINDOW, reason="the smoother has no in-window insertion yet (estimator.TooOldError absent)"
+)
+
+
+@needs_insertion
+def test_a_late_fix_is_inserted_at_its_own_time_and_a_too_old_one_counted(
+    estimator: RunningNode, client: Any
+) -> None:
+    beliefs, pub = BeliefStream(client, KEYS), position_publisher(client, KEYS, "ooo")
+    msgs = walk(30)
+    order = [m for m in msgs if m.seq != 25] + [msgs[25]]  # seq 25 arrives after 29 (a recovered fix)
+    for m in order:
+        put_position(pub, m)
+    got = [beliefs.next() for _ in range(30)]
+    in_order = make_smoother(SmootherConfig())
+    for m in msgs:
+        expect = feed(in_order, m)
+    assert got[-1].current.t == expect.t
+    assert np.allclose(got[-1].current.mean, expect.mean, atol=1e-9)
+    assert np.allclose(got[-1].current.cov, expect.cov, atol=1e-9)
+    put_position(
+        pub, PositionMsg(t=msgs[2].t + 0.01, x=msgs[2].x, y=msgs[2].y, seq=30)
+    )  # out of the window
+    beliefs.assert_empty()
+    c = estimator.node.counters
+    assert c.rejected_by_reason() == {"too_old": 1} and c["late_filled"] == 1 and c["missed"] == 0
