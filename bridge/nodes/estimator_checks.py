@@ -90,25 +90,51 @@ class Innovation:
 
 
 def innovation(mean: np.ndarray, cov: np.ndarray, t_belief: float, q_c: float, fix: Fix) -> Innovation:
-    """The fix against a belief ``(mean (4,), cov (4, 4))`` at ``t_belief``."""
-    m, P = _propagate(
-        np.asarray(mean, dtype=float)[:4], np.asarray(cov, dtype=float)[:4, :4], fix.t - t_belief, q_c
-    )
-    S = P[:2, :2] + fix.R
-    nu = fix.z - m[:2]
-    det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+    """The fix against a belief ``(mean (4,), cov (4, 4))`` at ``t_belief``.
+
+    Written out in floats (2x2 blocks): it runs for every fix, and numpy's per-call overhead on 4x4
+    arrays would cost more than the arithmetic."""
+    px, py, vx, vy = (float(v) for v in np.asarray(mean, dtype=float)[:4])
+    C = np.asarray(cov, dtype=float)[:4, :4].tolist()
+    dt = fix.t - t_belief
+    a = abs(dt)
+    q3, q2, q1 = a**3 / 3.0 * q_c, a**2 / 2.0 * q_c, a * q_c
+    # P = Phi C Phi^T + Q(|dt|): position block pp, cross block pv (rows x, y; columns vx, vy), velocity vv
+    pp = [
+        [
+            C[r][c] + dt * (C[r][c + 2] + C[r + 2][c]) + dt * dt * C[r + 2][c + 2] + (q3 if r == c else 0.0)
+            for c in range(2)
+        ]
+        for r in range(2)
+    ]
+    pv = [[C[r][c + 2] + dt * C[r + 2][c + 2] + (q2 if r == c else 0.0) for c in range(2)] for r in range(2)]
+    vv = [[C[r + 2][c + 2] + (q1 if r == c else 0.0) for c in range(2)] for r in range(2)]
+    R = fix.R.tolist()
+    s00, s01, s10, s11 = pp[0][0] + R[0][0], pp[0][1] + R[0][1], pp[1][0] + R[1][0], pp[1][1] + R[1][1]
+    det = s00 * s11 - s01 * s10
     if not (math.isfinite(det) and det > 0.0):
         return Innovation(d2=math.inf, posterior_ok=False)
-    S_inv = np.array([[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / det
-    d2 = float(nu @ S_inv @ nu)
-    K = P[:, :2] @ S_inv
-    post_mean = m + K @ nu
-    post_cov = P - K @ S @ K.T
-    ok = bool(
-        np.all(np.isfinite(post_mean))
-        and np.all(np.isfinite(post_cov))
-        and np.max(np.abs(post_mean[:2])) <= MAX_ABS_COORD_M
-        and np.all(np.diag(post_cov) >= 0.0)
+    i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+    n0, n1 = float(fix.z[0]) - (px + dt * vx), float(fix.z[1]) - (py + dt * vy)
+    w0, w1 = i00 * n0 + i01 * n1, i10 * n0 + i11 * n1  # S^-1 nu
+    d2 = n0 * w0 + n1 * w1
+    # Posterior mean m + P H^T S^-1 nu and the diagonal of P - P H^T S^-1 H P (the dry run of the update)
+    post = [
+        px + dt * vx + pp[0][0] * w0 + pp[0][1] * w1,
+        py + dt * vy + pp[1][0] * w0 + pp[1][1] * w1,
+        vx + pv[0][0] * w0 + pv[1][0] * w1,
+        vy + pv[0][1] * w0 + pv[1][1] * w1,
+    ]
+    cols = [(pp[0][0], pp[1][0]), (pp[0][1], pp[1][1]), (pv[0][0], pv[1][0]), (pv[0][1], pv[1][1])]
+    prior_diag = [pp[0][0], pp[1][1], vv[0][0], vv[1][1]]
+    diag = [
+        d - (h0 * (i00 * h0 + i01 * h1) + h1 * (i10 * h0 + i11 * h1))
+        for d, (h0, h1) in zip(prior_diag, cols, strict=True)
+    ]
+    ok = (
+        all(math.isfinite(v) for v in (*post, *diag))
+        and max(abs(post[0]), abs(post[1])) <= MAX_ABS_COORD_M
+        and min(diag) >= -1e-9 * max(1.0, max(prior_diag))
     )
     return Innovation(d2=d2 if math.isfinite(d2) else math.inf, posterior_ok=ok)
 

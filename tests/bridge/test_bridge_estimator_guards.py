@@ -123,3 +123,19 @@ def test_rate_limited_log_bounds_lines_per_reason(caplog: pytest.LogCaptureFixtu
     assert logged == 6
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 8 and "(4997 more bad rejections were not logged)" in lines
+
+
+def test_innovation_written_in_floats_equals_the_matrix_form() -> None:
+    from bridge.nodes.estimator_checks import _propagate
+
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        A = rng.normal(size=(4, 4))
+        C, m = A @ A.T + 0.01 * np.eye(4), rng.normal(size=4)
+        dt, q = float(rng.uniform(-3, 3)), float(rng.uniform(0.001, 0.1))
+        f = Fix(t=10.0 + dt, z=rng.normal(size=2), R=np.diag(rng.uniform(0.01, 1.0, 2)))
+        mp, P = _propagate(m, C, dt, q)
+        nu = f.z - mp[:2]
+        d2 = float(nu @ np.linalg.solve(P[:2, :2] + f.R, nu))
+        got = innovation(m, C, 10.0, q, f)
+        assert math.isclose(got.d2, d2, rel_tol=1e-10, abs_tol=1e-12) and got.posterior_ok
