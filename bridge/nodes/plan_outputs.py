@@ -74,6 +74,8 @@ class PlanOutputs:
         if self.ros_keys is None or msgtype is None:
             return
         ros_key = self.ros_keys.publication(key, msgtype)
+        if ros_key == key:  # zenoh-bridge-ros2dds without a namespace: our key already is the topic
+            return
         attachment = None
         if self.ros_keys.needs_attachment:
             self._seq += 1
