@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -108,6 +109,66 @@ def heading_variance(mean: np.ndarray, cov: np.ndarray, min_speed_mps: float) ->
 
 def encode_odometry(belief: Any, frame_id: str = "world", child_frame_id: str = "object") -> bytes:
     """CDR ``nav_msgs/msg/Odometry`` mirror of a ``Belief`` (see the module docstring for the layout)."""
+    mean, cov = belief.mean, belief.cov
+    yaw = belief.heading_rad
+    var_yaw, cov_p_yaw = heading_variance(mean, cov, belief.min_speed_mps)
+    pose_cov = np.zeros((6, 6))
+    pose_cov[:2, :2] = cov[:2, :2]
+    pose_cov[:2, 5] = pose_cov[5, :2] = cov_p_yaw
+    pose_cov[5, 5] = var_yaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s], [s, c]])  # world <- object (planar)
+    v_obj = R.T @ mean[2:]
+    twist_cov = np.zeros((6, 6))
+    twist_cov[:2, :2] = R.T @ cov[2:, 2:] @ R
+    twist_cov[5, 5] = UNMODELLED_VAR
+    sec, nsec = stamp_from_seconds(belief.t)
+    return _cdr_odometry(
+        sec,
+        nsec,
+        frame_id,
+        child_frame_id,
+        (float(mean[0]), float(mean[1]), 0.0, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)),
+        pose_cov.reshape(36),
+        (float(v_obj[0]), float(v_obj[1]), 0.0, 0.0, 0.0, 0.0),
+        twist_cov.reshape(36),
+    )
+
+
+def _cdr_string(buf: bytearray, text: str) -> None:
+    buf.extend(b"\0" * (-(len(buf) - 4) % 4))
+    data = text.encode("utf-8") + b"\0"
+    buf.extend(struct.pack("<I", len(data)))
+    buf.extend(data)
+
+
+def _cdr_odometry(
+    sec: int,
+    nsec: int,
+    frame_id: str,
+    child_frame_id: str,
+    pose7: tuple[float, ...],
+    pose_cov: np.ndarray,
+    twist6: tuple[float, ...],
+    twist_cov: np.ndarray,
+) -> bytes:
+    """``nav_msgs/msg/Odometry`` as little-endian CDR, packed by hand: the message layout is fixed, and
+    the generic serializer cost more than the rest of an estimator update (``encode_odometry_rosbags``
+    is the reference it is tested against)."""
+    buf = bytearray(b"\x00\x01\x00\x00")  # CDR little-endian encapsulation; alignment counts after it
+    buf.extend(struct.pack("<iI", sec, nsec))
+    _cdr_string(buf, frame_id)
+    _cdr_string(buf, child_frame_id)
+    buf.extend(b"\0" * (-(len(buf) - 4) % 8))
+    buf.extend(struct.pack("<7d", *pose7))
+    buf.extend(np.ascontiguousarray(pose_cov, dtype="<f8").tobytes())
+    buf.extend(struct.pack("<6d", *twist6))
+    buf.extend(np.ascontiguousarray(twist_cov, dtype="<f8").tobytes())
+    return bytes(buf)
+
+
+def encode_odometry_rosbags(belief: Any, frame_id: str = "world", child_frame_id: str = "object") -> bytes:
+    """The same message through the rosbags serializer (the reference of ``encode_odometry``)."""
     ts = typestore()
     T = ts.types
     mean, cov = belief.mean, belief.cov
@@ -118,7 +179,7 @@ def encode_odometry(belief: Any, frame_id: str = "world", child_frame_id: str = 
     pose_cov[:2, 5] = pose_cov[5, :2] = cov_p_yaw
     pose_cov[5, 5] = var_yaw
     c, s = math.cos(yaw), math.sin(yaw)
-    R = np.array([[c, -s], [s, c]])  # world <- object (planar)
+    R = np.array([[c, -s], [s, c]])
     v_obj = R.T @ mean[2:]
     twist_cov = np.zeros((6, 6))
     twist_cov[:2, :2] = R.T @ cov[2:, 2:] @ R
