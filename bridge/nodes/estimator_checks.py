@@ -56,7 +56,8 @@ def measurement_cov(sigma: float | None, cov: np.ndarray | None, default_sigma: 
 
 def check_noise_floor(R: np.ndarray, min_sigma_m: float) -> None:
     """``CodecError("sigma_floor")`` when the smallest standard deviation of ``R`` is below the floor."""
-    smallest = float(np.linalg.eigvalsh(R)[0])
+    a, b, c = float(R[0, 0]), 0.5 * float(R[0, 1] + R[1, 0]), float(R[1, 1])
+    smallest = 0.5 * (a + c) - math.hypot(0.5 * (a - c), b)  # the smaller eigenvalue, closed form
     if not smallest >= min_sigma_m * min_sigma_m:
         shown = math.sqrt(smallest) if smallest > 0 else smallest
         raise CodecError(
