@@ -145,6 +145,8 @@ def test_replay_feeds_the_estimator_every_row(endpoint: str, tmp_path: Path) -> 
                 got = beliefs.next()
                 assert same_bits(got.current.mean, direct.update(row.t, np.array([row.x, row.y])).mean)
             assert stats.published == 40
+            # ... and it says what the estimator made of them (its status counters for the target)
+            assert [(a.received, a.accepted, a.rejected) for a in stats.estimators] == [(40, 40, {})]
             assert wall >= 7.8 / 4.0 - 0.05  # paced: never faster than the source at 4x (a lower bound only)
     finally:
         running.stop()
@@ -181,6 +183,7 @@ def test_replay_cli_fast_cdr(endpoint: str, tmp_path: Path) -> None:
             assert out.returncode == 0, out.stderr
             assert "published 10 of 10 rows" in out.stderr and "skipped 1 malformed" in out.stderr
             assert "line 12: expected 3 fields, got 2" in out.stderr
+            assert "estimator test: received 10, accepted 10, rejected 0" in out.stderr, out.stderr
             got = [beliefs.next() for _ in range(10)]
             assert [g.current.t for g in got] == [float(k) for k in range(10)]
     finally:
