@@ -6,8 +6,8 @@ tracks at ``rate`` Hz each through the advanced publishers the real sources use,
 beliefs, and times each fix from its put to the belief carrying its time (one clock: the generator's).
 The estimator's CPU time and RSS come from ``/proc``; its own counters say what it dropped or missed.
 
-Rows: ``10 targets x 100 Hz`` for 60 s (``--quick``: 10 s), then a ramp of total rates for the
-overload point: the first rate whose p99 fix-to-belief latency passes 100 ms. The generator shares the
+Rows: ``10 targets x 100 Hz`` for 60 s (``--quick``: 10 s), then a ramp of rates (10 s each) for the
+overload point: the first total rate whose p99 fix-to-belief latency passes 100 ms. The generator shares the
 machine (2 cores here) with the service, so its own load is part of every number.
 """
 
@@ -28,6 +28,7 @@ from bridge.tools.bench import latency_row
 from bridge.tools.procs import ServiceProcess, bridge_command
 
 OVERLOAD_MS = 100.0
+RAMP_HZ = (20.0, 40.0, 60.0, 80.0, 100.0, 150.0, 200.0, 300.0)  # per target, 10 targets
 
 
 def gen_main(argv: list[str]) -> int:
@@ -193,7 +194,7 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    duration, ramp_s = (10.0, 5.0) if quick else (60.0, 15.0)
+    duration, ramp_s = (10.0, 4.0) if quick else (60.0, 10.0)
     rows: list[dict[str, Any]] = []
     notes = [
         "fix-to-belief latency: from the generator's put to its receipt of the belief with that fix's time",
@@ -203,7 +204,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="mua-bench-estimator-") as tmp:
         rows.append(_one(Path(tmp), 10, 100.0, duration))
         overload = None
-        for rate in (150.0, 200.0, 300.0, 400.0, 600.0):
+        for rate in RAMP_HZ:
             row = _one(Path(tmp), 10, rate, ramp_s)
             rows.append(row)
             if row["p99_ms"] > OVERLOAD_MS:
@@ -212,7 +213,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     notes.append(
         f"overload point: p99 passed {OVERLOAD_MS:g} ms at {overload:g} fixes/s"
         if overload is not None
-        else f"overload point: not reached up to {10 * 600:g} fixes/s"
+        else f"overload point: not reached up to {10 * RAMP_HZ[-1]:g} fixes/s"
     )
     return {"name": "estimator-load", "rows": rows, "notes": notes}
 
