@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import tempfile
 import time
@@ -101,8 +102,6 @@ def gen_main(argv: list[str]) -> int:
 
 def _proc_stats(pid: int) -> tuple[float, float, float]:
     """(CPU seconds user+system, RSS MB, peak RSS MB) of a process."""
-    import os
-
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     cpu = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
     status = Path(f"/proc/{pid}/status").read_text()
@@ -144,6 +143,7 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
     )
     est.start()
     gen = None
+    load1 = os.getloadavg()[0]  # the machine is shared: what else ran matters
     try:
         endpoint = est.wait_ready(30.0)[0]
         cpu0, _, _ = _proc_stats(est.pid)  # type: ignore[arg-type]
@@ -179,6 +179,7 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
         est.stop()
     counters = status.get("counters", {})
     lat = out["latency_ms"] or [math.nan]
+    extra = {"p90_ms": round(float(np.percentile(lat, 90)), 3), "load1": round(load1, 2)}
     return latency_row(
         f"{targets} targets x {rate:g} Hz ({targets * rate:g} fixes/s, {duration:g} s)",
         lat,
@@ -190,6 +191,8 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
         dropped_oldest=int(counters.get("dropped_oldest", 0)),
         missed=int(counters.get("missed", 0)),
         rejected=int(counters.get("rejected", 0)),
+        beliefs_per_s=round(out["beliefs"] / max(out["wall_s"], 1e-9), 1),
+        **extra,
     )
 
 
@@ -203,25 +206,28 @@ def run(quick: bool = False) -> dict[str, Any]:
     ]
     with tempfile.TemporaryDirectory(prefix="mua-bench-estimator-") as tmp:
         rows.append(_one(Path(tmp), 10, 100.0, duration))
-        overload = None
+        overload = saturated = None
         for rate in RAMP_HZ:
             row = _one(Path(tmp), 10, rate, ramp_s)
             rows.append(row)
-            if row["p99_ms"] > OVERLOAD_MS:
+            if overload is None and row["p99_ms"] > OVERLOAD_MS:
                 overload = 10 * rate
+            if saturated is None and row["dropped_oldest"] > 0:
+                saturated = 10 * rate
+            if saturated is not None and rate >= 2 * saturated / 10:
                 break
     notes.append(
         f"overload point: p99 passed {OVERLOAD_MS:g} ms at {overload:g} fixes/s"
         if overload is not None
         else f"overload point: not reached up to {10 * RAMP_HZ[-1]:g} fixes/s"
     )
+    if saturated is not None:
+        notes.append(f"saturation: the queue first dropped its oldest fixes at {saturated:g} fixes/s")
     return {"name": "estimator-load", "rows": rows, "notes": notes}
 
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "gen":
         sys.exit(gen_main(sys.argv[2:]))
-    print(
-        "usage: python -m bridge.tools.bench_estimator gen ... (or: mua-nbv bench estimator-load)"
-    )
+    print("usage: python -m bridge.tools.bench_estimator gen ... (or: mua-nbv bench estimator-load)")
     sys.exit(2)
