@@ -102,6 +102,11 @@ class BeliefQueries:
             self._in_flight.pop(qid, None)
             self._answers.pop(qid, None)
 
+    def age(self, qid: int, now: float) -> float | None:
+        """Seconds since query ``qid`` was asked, None once it is answered or forgotten."""
+        entry = self._in_flight.get(qid)
+        return None if entry is None else now - (entry[2] - self.timeout_s - _GRACE_S)
+
     @property
     def in_flight(self) -> int:
         return len(self._in_flight)

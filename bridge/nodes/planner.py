@@ -28,6 +28,7 @@ normal by itself.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import threading
@@ -79,11 +80,17 @@ class PlannerNode(FrameHandling):
         from mapping import MapConfig
         from planner import PlannerConfig
 
+        cfg = node_config or PlannerNodeConfig()
+        if settings.max_message_bytes == 0:
+            # zenoh keeps the memory of a reassembled message (a 400 MB payload stayed resident after it
+            # was refused): over twice the depth limit the transport drops it unassembled, uncounted;
+            # between the limit and that, the length check refuses it (depth.rejected.too_large).
+            settings = dataclasses.replace(settings, max_message_bytes=2 * cfg.max_depth_bytes + 1024 * 1024)
         self.settings = settings
         self.keys = settings.keys
         self.map_config = map_config or MapConfig()
         self.planner_config = planner_config or PlannerConfig()
-        self.cfg = node_config or PlannerNodeConfig()
+        self.cfg = cfg
         self.node_id = node_id
         self.keys.alive("planner", node_id)  # a node id that is not one key chunk fails here, not in run()
         self.counters = Counters("planner", node_id)
@@ -155,7 +162,7 @@ class PlannerNode(FrameHandling):
             next_status = 0.0
             try:
                 while not stop_event.is_set():
-                    self._read_events(timeout_s=0.0 if self._inbox.robots_waiting() else 0.05)
+                    self._read_events(timeout_s=self._loop_timeout())
                     self._service_pending()
                     now = time.monotonic()
                     if now >= next_status or self._status_due:

@@ -8,6 +8,7 @@ Everything here runs in the node's loop thread.
 from __future__ import annotations
 
 import logging
+import time
 from collections import OrderedDict
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +24,9 @@ log = logging.getLogger("bridge.nodes.planner")
 
 #: belief/at errors after which a frame stops waiting for its belief
 _HOPELESS = ("time_order", "too_old", "bad_parameter")
+#: a plan whose belief/at answers are in flight holds fusion back this long at most: the answers take
+#: about a millisecond, a fusion tens of them (the plan would wait for the whole fusion)
+PLAN_HOLD_S = 0.05
 
 
 class FrameHandling(PlanHandling):
@@ -32,6 +36,7 @@ class FrameHandling(PlanHandling):
     planner_config: PlannerConfig
     _robots: OrderedDict[str, RobotState]
     _turn: int
+    _fused_last_pass: bool = False
 
     def _take_frame(self, robot_id: str, robot: RobotState) -> bool:
         """Decode the oldest waiting frame of ``robot_id`` into ``robot.pending``; False when none waits."""
@@ -49,8 +54,29 @@ class FrameHandling(PlanHandling):
             return True
         return False
 
+    def _plan_answer_near(self, now: float) -> bool:
+        """A plan only waits for belief/at answers asked less than ``PLAN_HOLD_S`` ago."""
+        for p in self._pending_plans:
+            for qid in p.queries:
+                age = self._queries.age(qid, now)
+                if age is not None and age < PLAN_HOLD_S:
+                    return True
+        return False
+
+    def _loop_timeout(self) -> float:
+        """How long the loop may wait for an event: a short wait while a plan's answers are near, none
+        after a pass that fused a frame (more may be ready), else 50 ms (a frame blocked on its belief
+        is woken by the answer's event, a new frame by its own)."""
+        if self._plan_answer_near(time.monotonic()):
+            return 0.002
+        return 0.0 if self._fused_last_pass else 0.05
+
     def _fuse_one(self, now: float) -> bool:
-        """Fuse one frame of the next robot (after the last one served) that has one ready."""
+        """Fuse one frame of the next robot (after the last one served) that has one ready, unless a
+        plan's answer is near (plans go before frames)."""
+        self._fused_last_pass = False
+        if self._plan_answer_near(now):
+            return False
         for robot_id in self._inbox.robots_waiting():
             if robot_id not in self._robots:
                 self._new_robot(robot_id)
@@ -62,6 +88,7 @@ class FrameHandling(PlanHandling):
             robot_id = ids[(start + k) % len(ids)]
             if self._advance_frames(robot_id, self._robots[robot_id], now):
                 self._turn = start + k + 1
+                self._fused_last_pass = True
                 return True
         return False
 

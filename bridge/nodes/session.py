@@ -50,7 +50,9 @@ class ZenohSettings:
     """Middleware settings, kept apart from algorithm parameters (these change per deployment).
 
     ``zenoh_config`` is the path of a zenoh JSON5 configuration (``""``: none); ``ready_file`` the path
-    where an opened session writes the endpoints it listens on (``""``: none).
+    where an opened session writes the endpoints it listens on (``""``: none). ``max_message_bytes``
+    bounds a message the session reassembles (0: zenoh's default, 1 GiB): a larger one is dropped by
+    the transport before it is held in memory, and the link stays up.
     """
 
     mode: str = "peer"
@@ -65,6 +67,7 @@ class ZenohSettings:
     prefix: str = "mua"
     zenoh_config: str = ""
     ready_file: str = ""
+    max_message_bytes: int = 0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -78,6 +81,14 @@ class ZenohSettings:
                 )
         if self.mode == "client" and not self.connect and not self.zenoh_config:
             raise SettingsError("zenoh client mode needs at least one --connect endpoint (a router or peer)")
+        if (
+            isinstance(self.max_message_bytes, bool)
+            or not isinstance(self.max_message_bytes, int)
+            or (self.max_message_bytes < 0)
+        ):
+            raise SettingsError(
+                f"zenoh max_message_bytes must be an integer >= 0, got {self.max_message_bytes!r}"
+            )
         for name in ("lease_ms", "retry_period_init_ms", "retry_period_max_ms"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
@@ -208,6 +219,8 @@ def to_zenoh_config(s: ZenohSettings) -> zenoh.Config:
     ours("scouting/gossip/enabled", s.gossip)
     ours("transport/shared_memory/enabled", s.shared_memory)
     ours("transport/link/tx/lease", s.lease_ms)
+    if s.max_message_bytes:
+        ours("transport/link/rx/max_message_size", s.max_message_bytes)
     retry = {
         "period_init_ms": s.retry_period_init_ms,
         "period_max_ms": s.retry_period_max_ms,
