@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "ros": "bridge.cli.ros",
     "experiment": "bridge.cli.experiment",
     "bench": "bridge.cli.bench",
+    "certs": "bridge.cli.certs",
 }
 
 _VERBOSE_HELP = "more logging (-v info, -vv debug)"

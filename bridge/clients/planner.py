@@ -6,6 +6,9 @@ episode's frames are sent again: the ones the estimator can still place in the o
 latest time) are fused, older ones are dropped by the planner (counted), so a restarted planner's map
 starts again from the most recent frame. The plan query's attachment ``frames=<n>`` (frames sent this
 episode) lets the planner fuse all of them before it plans.
+
+Only a reply from the planner this port is bound to counts, and only within the limits it sent
+(``bridge.clients.plan_checks``): others are refused, counted (``refused``) and the query retried.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from bridge.clients.plan_checks import PlannerBinding, out_of_reach
 from bridge.errors import BridgeError, CodecError, PlanRemoteError, PlanTimeoutError
 from bridge.nodes.presence import Presence, wait_matched
 from bridge.wire.keys import Keys
@@ -52,6 +56,7 @@ class ZenohPlannerPort:
         *,
         retry_backoff_s: float = 0.5,
         match_timeout_s: float = 10.0,
+        planner_node_id: str | None = None,
     ) -> None:
         if retries < 0 or timeout_s <= 0:
             raise BridgeError(
@@ -64,6 +69,9 @@ class ZenohPlannerPort:
         self.retry_backoff_s = retry_backoff_s
         self.match_timeout_s = match_timeout_s
         self.presence = Presence(session, keys, "planner")
+        # The planner replies are trusted from (its zid, from its status); None: the first one seen.
+        self.binding = PlannerBinding(session, keys, planner_node_id)
+        self.refused = {"foreign": 0, "out_of_reach": 0}
         self.log: list[PlanAttempt] = []
         self.robot_id = robot_id
         self._publisher: Any = None
@@ -114,6 +122,12 @@ class ZenohPlannerPort:
             result_payload, err_payload = self._query(payload)
             if result_payload is not None:
                 result = decode_plan_reply(result_payload)
+                why = out_of_reach(result, request)
+                if why is not None:
+                    self.refused["out_of_reach"] += 1
+                    reason = f"reply refused: {why} and not flagged degraded"
+                    result_payload = None
+            if result_payload is not None:
                 self.log.append(
                     PlanAttempt(
                         request.iteration,
@@ -132,7 +146,7 @@ class ZenohPlannerPort:
                     reason = "query error: " + err_payload.decode("utf-8", "replace")[:120]
                 else:
                     raise PlanRemoteError(remote_reason)  # the planner refused this request: no retry
-            else:
+            elif not reason.startswith("reply refused"):
                 reason = "no planner answered"
             log.warning(
                 "plan query %s (iteration %d) failed within %.1f s: %s (attempt %d of %d)",
@@ -157,6 +171,7 @@ class ZenohPlannerPort:
             self._publisher.undeclare()
             self._publisher = None
         self.presence.close()
+        self.binding.close()
 
     def _query(self, payload: bytes) -> tuple[bytes | None, bytes | None]:
         """``(reply payload, None)``, ``(None, error payload)`` or ``(None, None)`` when nobody answered."""
@@ -165,14 +180,49 @@ class ZenohPlannerPort:
         self._sync_frames()  # a restarted planner gets the frames before the query that counts them
         # The attachment says how many frames were sent, so the planner fuses all of them first.
         attachment = f"frames={len(self._frames)}".encode()
+        zid = self.binding.wait(min(self.timeout_s, 3.0))
+        if zid is None:
+            log.warning("plan client: no planner status seen yet, so no planner to trust")
+            return None, None
+        import zenoh
+
+        # Every queryable answers and nothing is merged: the bound planner's reply is picked by its zid.
+        others: list[Any] = []
         for reply in self.session.get(
-            self.keys.plan(self.robot_id), payload=payload, attachment=attachment, timeout=self.timeout_s
+            self.keys.plan(self.robot_id),
+            payload=payload,
+            attachment=attachment,
+            timeout=self.timeout_s,
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
         ):
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes(), None
-            if reply.err is not None:
-                return None, reply.err.payload.to_bytes()
+            if _replier(reply) == zid:
+                self._ignore(others, zid)
+                return _payloads(reply)
+            others.append(reply)
+        if not others:
+            return None, None
+        # None from the bound session: if our planner restarted, its first status may still be on its way.
+        new_zid = self.binding.wait_change(zid, min(self.timeout_s, 2.0))
+        for reply in others:
+            if new_zid is not None and _replier(reply) == new_zid:
+                self._ignore([r for r in others if r is not reply], new_zid)
+                return _payloads(reply)
+        self._ignore(others, new_zid or zid)
         return None, None
+
+    def _ignore(self, replies: list[Any], zid: str) -> None:
+        """Count and log replies from sessions other than the bound planner's."""
+        if not replies:
+            return
+        self.refused["foreign"] += len(replies)
+        log.warning(
+            "plan client: ignored %d reply(ies) from sessions %s (bound to planner %s, session %s)",
+            len(replies),
+            sorted({str(_replier(r)) for r in replies}),
+            self.binding.node_id,
+            zid,
+        )
 
     def _sync_frames(self) -> bool:
         """If a planner (re)appeared since the frames were sent, send every frame of the episode to it.
@@ -190,3 +240,16 @@ class ZenohPlannerPort:
         for p in self._frames:
             self._publisher.put(p)
         return True
+
+
+def _replier(reply: Any) -> str | None:
+    rid = reply.replier_id
+    return None if rid is None else str(rid.zid)
+
+
+def _payloads(reply: Any) -> tuple[bytes | None, bytes | None]:
+    if reply.ok is not None:
+        return reply.ok.payload.to_bytes(), None
+    if reply.err is not None:
+        return None, reply.err.payload.to_bytes()
+    return None, None

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 from bridge.errors import CodecError
 from bridge.nodes.belief_queries import BeliefQueries, Replies
 from bridge.nodes.counters import Counters
+from bridge.nodes.estimator_watch import EstimatorWatch
 from bridge.nodes.planner_frames import FrameHandling
 from bridge.nodes.planner_inbox import FrameInbox
 from bridge.nodes.planner_state import (
@@ -107,7 +108,7 @@ class PlannerNode(FrameHandling):
         self._turn = 0  # round-robin position over robots with frames
         self._robots: OrderedDict[str, RobotState] = OrderedDict()
         self._beliefs = BeliefCache()
-        self._estimators: set[str] = set()
+        self._watch = EstimatorWatch(self.cfg.estimator_silence_s)
         self._pending_plans: list[PendingPlan] = []
         self._session: zenoh.Session | None = None
         self._status_due = False
@@ -153,6 +154,10 @@ class PlannerNode(FrameHandling):
                 session.liveliness().declare_subscriber(
                     k.alive("estimator", "*"), lambda s: put(_Event("alive", s)), history=True
                 ),
+                # The estimator's status (every second) proves it is running, beyond its token.
+                session.declare_subscriber(
+                    k.status("estimator", "*"), lambda s: put(_Event("estimator_status", s))
+                ),
             ]
             queryable = session.declare_queryable(k.plan("*"), lambda q: self._offer_event(_Event("plan", q)))
             self._await_estimator(stop_event)
@@ -163,6 +168,7 @@ class PlannerNode(FrameHandling):
             try:
                 while not stop_event.is_set():
                     self._read_events(timeout_s=self._loop_timeout())
+                    self._check_estimator()
                     self._service_pending()
                     now = time.monotonic()
                     if now >= next_status or self._status_due:
@@ -214,6 +220,7 @@ class PlannerNode(FrameHandling):
                 self._dispatch(self._events.get(timeout=0.05))
             except queue.Empty:
                 pass
+            self._check_estimator()
         if not self.estimator_alive:
             log.warning(
                 "planner %s: no estimator after %.1f s; starting anyway (plans degraded until one appears)",
@@ -231,8 +238,12 @@ class PlannerNode(FrameHandling):
             }
             for rid, r in self._robots.items()
         }
-        listen = listening(self._session) if self._session is not None else []
-        return self.counters.to_json(estimator_alive=self.estimator_alive, robots=robots, listen=listen)
+        session = self._session
+        listen = listening(session) if session is not None else []
+        zid = str(session.zid()) if session is not None else ""  # what plan clients bind to
+        return self.counters.to_json(
+            estimator_alive=self.estimator_alive, robots=robots, listen=listen, zid=zid
+        )
 
     # -- dispatch (all in the loop thread) -------------------------------------------------------------
     def _dispatch(self, ev: _Event) -> None:
@@ -245,6 +256,9 @@ class PlannerNode(FrameHandling):
                 self._on_plan(ev)
             elif ev.kind == "alive":
                 self._on_alive(ev)
+            elif ev.kind == "estimator_status":
+                self._watch.evidence(ev.t_rx)
+                self._check_estimator()
             elif ev.kind == "belief_at":
                 self._queries.on_done(*ev.item)
         except Exception as exc:  # one bad input must never stop the service
@@ -270,25 +284,30 @@ class PlannerNode(FrameHandling):
             return
         self.counters.incr("belief.received")
         self._beliefs.add(target_id, msg.current)
+        self._watch.evidence(ev.t_rx)
 
     def _on_alive(self, ev: _Event) -> None:
         import zenoh
 
-        key = str(ev.item.key_expr)
-        was_alive = self.estimator_alive
-        if ev.item.kind == zenoh.SampleKind.DELETE:
-            self._estimators.discard(key)
-        else:
-            self._estimators.add(key)
-        if was_alive != self.estimator_alive:
-            self._status_due = True  # peers see the change now, not at the next period
-        if was_alive and not self.estimator_alive:
+        self._watch.token(str(ev.item.key_expr), present=ev.item.kind != zenoh.SampleKind.DELETE)
+        self._check_estimator()
+
+    def _check_estimator(self) -> None:
+        """Count and log a change of the estimator's state (token plus recent traffic)."""
+        now = time.monotonic()
+        change = self._watch.update(now)
+        if change is None:
+            return
+        self._status_due = True  # peers see the change now, not at the next period
+        if change == "lost":
             self.counters.incr("estimator_lost")
-            log.warning("planner: estimator lost (%s); plans are degraded until it is back", key)
-        elif not was_alive and self.estimator_alive:
+            log.warning(
+                "planner: estimator lost (%s); plans are degraded until it is back", self._watch.why_not(now)
+            )
+        else:
             self.counters.incr("estimator_up")
             level = logging.WARNING if self.counters["estimator_lost"] else logging.INFO
-            log.log(level, "planner: estimator available (%s)", key)
+            log.log(level, "planner: estimator available (%s)", ", ".join(sorted(self._watch.tokens)))
 
     # -- pending work ----------------------------------------------------------------------------------
     def _service_pending(self) -> None:

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 
     from bridge.nodes.belief_queries import BeliefQueries
     from bridge.nodes.counters import Counters
+    from bridge.nodes.estimator_watch import EstimatorWatch
     from bridge.nodes.planner_inbox import FrameInbox
     from bridge.nodes.planner_state import BeliefCache, PlannerNodeConfig
     from bridge.wire.keys import Keys
@@ -46,13 +47,14 @@ class PlanHandling:
     _queries: BeliefQueries
     _beliefs: BeliefCache
     _inbox: FrameInbox
-    _estimators: set[str]
+    _watch: EstimatorWatch
     _pending_plans: list[PendingPlan]
     _session: zenoh.Session | None
 
     @property
     def estimator_alive(self) -> bool:
-        return bool(self._estimators)
+        """A token and recent traffic from the estimator (``EstimatorWatch``)."""
+        return self._watch.alive
 
     def _target_of(self, robot_id: str) -> str:
         return self.cfg.target_id or robot_id

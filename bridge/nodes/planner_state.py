@@ -122,6 +122,7 @@ class PlannerNodeConfig:
     max_events: int = 1024  # beliefs and plan queries waiting (past that refused, counted)
     status_period_s: float = 1.0
     startup_wait_s: float = 3.0  # wait this long for the estimator's token before announcing ours
+    estimator_silence_s: float = 3.0  # a token with nothing else from the estimator this long: lost
 
     def __post_init__(self) -> None:
         from bridge.errors import SettingsError
@@ -136,6 +137,7 @@ class PlannerNodeConfig:
             "plan_frames_wait_s",
             "status_period_s",
             "startup_wait_s",
+            "estimator_silence_s",
             "robot_idle_s",
         ):
             value = getattr(self, name)

@@ -167,3 +167,74 @@ def test_counters_are_consistent_under_threads() -> None:
     assert snap["counters"]["received"] == 8000 and snap["counters"]["rejected"] == 8000
     assert c.rejected_by_reason() == {"non_finite": 4000, "bad_type": 4000}
     assert snap["node"] == "estimator" and snap["extra"] == 1
+
+
+def test_a_peer_listens_only_where_told_and_gossip_is_off() -> None:
+    c = to_zenoh_config(ZenohSettings(connect=("tcp/127.0.0.1:7002",)))
+    assert json.loads(c.get_json("listen/endpoints")) == []
+    assert json.loads(c.get_json("scouting/gossip/enabled")) is False
+    assert json.loads(c.get_json("adminspace/enabled")) is False
+    # Port 0: the session reads the port it got back from its (read-only) admin space.
+    c0 = to_zenoh_config(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
+    assert json.loads(c0.get_json("adminspace/enabled")) is True
+
+
+ZENOH_JSON5 = """{
+  // zenoh's own format: comments, unquoted keys, trailing commas
+  mode: "client",
+  connect: { endpoints: ["tls/10.0.0.9:7447"], },
+  scouting: { gossip: { enabled: true } },
+  transport: {
+    link: {
+      tx: { lease: 4000 },
+      tls: { root_ca_certificate: "/etc/mua/ca.pem", enable_mtls: true },
+    },
+  },
+  access_control: { enabled: true, default_permission: "deny", rules: [], subjects: [], policies: [] },
+}
+"""
+
+
+def test_zenoh_json5_file_then_flags(tmp_path: Path) -> None:
+    f = tmp_path / "z.json5"
+    f.write_text(ZENOH_JSON5)
+    s = settings_from_args(_args(["--zenoh-config", str(f)]))
+    assert s.mode == "client" and s.zenoh_config == str(f) and s.connect == ()
+    c = to_zenoh_config(s)
+    assert json.loads(c.get_json("connect/endpoints")) == ["tls/10.0.0.9:7447"]  # the file's
+    assert json.loads(c.get_json("scouting/gossip/enabled")) is True  # configured: kept
+    assert json.loads(c.get_json("transport/link/tx/lease")) == 4000
+    assert json.loads(c.get_json("transport/link/tls/enable_mtls")) is True
+    assert json.loads(c.get_json("access_control/default_permission")) == "deny"
+    assert json.loads(c.get_json("scouting/multicast/enabled")) is False  # not in the file: ours
+    assert json.loads(c.get_json("transport/shared_memory/enabled")) is False
+    flags = [
+        "--zenoh-config",
+        str(f),
+        "--connect",
+        "tls/10.0.0.2:7447",
+        "--mode",
+        "peer",
+        "--listen",
+        "tls/0.0.0.0:7447",
+    ]
+    s2 = settings_from_args(_args(flags))
+    c2 = to_zenoh_config(s2)
+    assert json.loads(c2.get_json("mode")) == "peer"
+    assert json.loads(c2.get_json("connect/endpoints")) == ["tls/10.0.0.2:7447"]
+    assert json.loads(c2.get_json("listen/endpoints")) == ["tls/0.0.0.0:7447"]
+    assert json.loads(c2.get_json("transport/link/tx/lease")) == 4000  # untouched by the flags
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [("{ mode: 'peer', listen_on: [] }", "listen_on"), ("{ mode: ", "z.json5"), ("{ mode: 'ship' }", "ship")],
+)
+def test_bad_zenoh_json5_is_one_line_naming_the_file(tmp_path: Path, text: str, needle: str) -> None:
+    f = tmp_path / "z.json5"
+    f.write_text(text)
+    with pytest.raises(SettingsError) as e:
+        to_zenoh_config(settings_from_args(_args(["--zenoh-config", str(f)])))
+    assert needle in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(SettingsError, match="no such file"):
+        settings_from_args(_args(["--zenoh-config", str(tmp_path / "missing.json5")]))

@@ -37,14 +37,26 @@ def _publish_belief(pub: Any, target_id: str, t_s: float, seq: int) -> None:
 
 class _SilentEstimator:
     """Declares an estimator's liveliness token and ``belief/at`` queryable, and holds every query
-    without answering it until ``release()`` (as a busy or half-dead estimator would)."""
+    without answering it until ``release()`` (as a busy or half-dead estimator would). It publishes its
+    status like the real one, so the planner counts it alive (a token alone does not)."""
 
     def __init__(self, session: Any, keys: Any) -> None:
         self.held: queue.Queue[Any] = queue.Queue()
         self.token = session.liveliness().declare_token(keys.alive("estimator", "slow"))
         self.queryable = session.declare_queryable(keys.belief_at("*"), self.held.put)
+        self._status = session.declare_publisher(keys.status("estimator", "slow"))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._publish_status, daemon=True)
+        self._thread.start()
+
+    def _publish_status(self) -> None:
+        while not self._stop.wait(0.2):
+            self._status.put(b'{"node": "estimator", "node_id": "slow", "counters": {}}')
 
     def release(self) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        self._status.undeclare()
         while True:
             try:
                 q = self.held.get_nowait()

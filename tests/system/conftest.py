@@ -54,11 +54,13 @@ class Services:
         listen: str = "tcp/127.0.0.1:0",
         prefix: tuple[str, ...] = (),
         timeout_s: float = 30.0,
+        probe_config: str = "",
     ) -> ServiceProcess:
         """Start a service (``args[0]`` is the command) listening on ``listen`` and wait until it is alive.
 
         Port 0 (the default) lets the service bind a free port; ``proc.endpoints`` is what it reports.
         Raises ``ServiceStartError`` with the service's log if it exits or does not come up in time.
+        ``probe_config`` is the zenoh configuration (e.g. a certificate) the liveliness check connects with.
         """
         ready = self.log_dir / f"{name}.ready"
         p = self.start(name, *args, "--listen", listen, prefix=prefix, ready_file=ready)
@@ -66,11 +68,14 @@ class Services:
         if not endpoints:
             raise ServiceStartError(f"{name} reported no endpoint; its log:\n{p.log_text(3000)}")
         if not prefix:  # inside a namespace the test side cannot reach it directly
-            self._wait_alive(p, args[0], endpoints[0], timeout_s)
+            node = next(a for a in args if not a.startswith("-"))  # the command (after any -v)
+            self._wait_alive(p, node, endpoints[0], timeout_s, probe_config)
         return p
 
-    def _wait_alive(self, p: ServiceProcess, node: str, endpoint: str, timeout_s: float) -> None:
-        settings = ZenohSettings(connect=(endpoint,), prefix=self.prefix)
+    def _wait_alive(
+        self, p: ServiceProcess, node: str, endpoint: str, timeout_s: float, zenoh_config: str = ""
+    ) -> None:
+        settings = ZenohSettings(connect=(endpoint,), prefix=self.prefix, zenoh_config=zenoh_config)
         with open_session(settings) as session:
             deadline = time.monotonic() + timeout_s
             while time.monotonic() < deadline:
@@ -176,11 +181,11 @@ class Probe:
 
 
 @pytest.fixture
-def probe_factory(prefix: str) -> Iterator[Callable[[list[str]], Probe]]:
+def probe_factory(prefix: str) -> Iterator[Callable[..., Probe]]:
     sessions: list[Any] = []
 
-    def make(connect: list[str]) -> Probe:
-        settings = ZenohSettings(connect=tuple(connect), prefix=prefix)
+    def make(connect: list[str], zenoh_config: str = "") -> Probe:
+        settings = ZenohSettings(connect=tuple(connect), prefix=prefix, zenoh_config=zenoh_config)
         session = open_session(settings)
         sessions.append(session)
         return Probe(session, settings)
