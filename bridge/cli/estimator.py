@@ -87,7 +87,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--queue-size",
         type=int,
-        default=2000,
+        default=1000,
         metavar="N",
         help="queued fixes; beyond it the oldest is dropped, never the newest",
     )

@@ -62,7 +62,7 @@ class EstimatorNode:
     status_period_s: float = 1.0
     max_targets: int = 256
     frame: str = "world"
-    queue_size: int = 2000  # queued fixes; the oldest is displaced beyond it
+    queue_size: int = 1000  # queued fixes (~1 s at the saturation rate); the oldest is displaced beyond it
     max_queued_queries: int = 256
     max_time_jump_s: float = 60.0
     restart_after: int = 3
