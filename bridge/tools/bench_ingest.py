@@ -184,10 +184,16 @@ def run(quick: bool = False) -> dict[str, Any]:
     n, warmup = (5, 1) if quick else (200, 5)
     with tempfile.TemporaryDirectory(prefix="mua-bench-ingest-") as tmp:
         samples, stats = _measure(n, warmup, Path(tmp))
-    same = latency_row("plan(mc) idle, same map", samples["idle"])
-    idle = latency_row("plan(mc) idle, new frame before each", samples["idle_new_frame"])
-    busy = latency_row("plan(mc) ingesting 30fps 640x480", samples["ingesting"], **stats)
+    p90 = {k: float(np.percentile(v, 90)) for k, v in samples.items()}
+    same = latency_row("plan(mc) idle, same map", samples["idle"], p90_ms=p90["idle"])
+    idle = latency_row(
+        "plan(mc) idle, new frame before each", samples["idle_new_frame"], p90_ms=p90["idle_new_frame"]
+    )
+    busy = latency_row(
+        "plan(mc) ingesting 30fps 640x480", samples["ingesting"], p90_ms=p90["ingesting"], **stats
+    )
     busy["p99_vs_idle"] = round(busy["p99_ms"] / idle["p99_ms"], 2)
+    busy["p90_vs_idle"] = round(busy["p90_ms"] / idle["p90_ms"], 2)
     notes = [
         "estimator and planner are real processes, this process is the robot; loopback, shared memory off",
         "plans carry no frames= count: each is due at once and goes ahead of queued frames; one frame is "
