@@ -146,19 +146,30 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
     s.track("calm")
     vga = Camera(width=640, height=480, fx=554.38, fy=554.38, cx=320.0, cy=239.0)
     payload = codecs.encode_depth(_frame(2.0, 1.0, 0, cam=vga))
-    pub = s.session.declare_publisher(s.keys.depth("flood"), congestion_control=zenoh.CongestionControl.BLOCK)
+    block = zenoh.CongestionControl.BLOCK
+    pub = s.session.declare_publisher(s.keys.depth("flood"), congestion_control=block)
+    calm_pub = s.session.declare_publisher(s.keys.depth("calm"), congestion_control=block)
     time.sleep(0.3)
-    calm = ZenohPlannerPort(s.session, s.keys, "calm", timeout_s=30.0, retries=0)
     n_flood = 150
     for _ in range(n_flood):  # ~1.2 MB each, far faster than they can be fused
         pub.put(payload)
     fused_before = s.node._robots["flood"].frames_fused if "flood" in s.node._robots else 0
     backlog = s.node._inbox.waiting("flood")
     assert backlog >= 24, backlog  # the flood is queued: in arrival order the calm robot waits for it all
-    calm.integrate(_frame(2.0, 1.0, 0))
-    result = calm.plan(_request())  # frames=1: waits for its frame, behind at most a fusion per turn
+    # The calm robot's frame and plan query straight on the wire (no client-side waiting to blur it).
+    replies: queue.Queue[Any] = queue.Queue()
+    calm_pub.put(codecs.encode_depth(_frame(2.0, 1.0, 0)))
+    s.session.get(
+        s.keys.plan("calm"),
+        replies.put,
+        payload=codecs.encode_plan_request(_request(), "calm"),
+        attachment=b"frames=1",  # waits for its frame, behind at most a fusion per turn
+        timeout=30.0,
+    )
+    reply = replies.get(timeout=30.0)
     fused_at_answer = s.node._robots["flood"].frames_fused
-    assert not result.degraded and s.robot("calm") == {"fused": 1, "handled": 1}
+    assert reply.ok is not None and not codecs.decode_plan_reply(reply.ok.payload.to_bytes()).degraded
+    assert s.robot("calm") == {"fused": 1, "handled": 1}
     # Robots taken in turn: the calm robot's frame goes in after one flood frame at most and its plan
     # as soon as it is due (plans come before frames); in between the loop keeps fusing flood frames
     # while the plan's two belief/at answers travel, one per pass. Far fewer than the backlog.
@@ -167,7 +178,6 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
     _until(lambda: c["depth.dropped_stale"] + c["depth.fused"] == n_flood + 1, 60.0, "the flood handled")
     assert c["depth.dropped_stale"] > 0 and s.robot("flood")["handled"] == n_flood  # type: ignore[index]
     assert s.node._inbox.nbytes == 0
-    calm.close()
 
 
 def test_a_plan_keeps_the_frames_it_announced_through_a_burst(stack_factory: Callable[..., _Stack]) -> None:
