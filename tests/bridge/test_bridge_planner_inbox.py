@@ -122,3 +122,42 @@ def test_memory_held_is_bounded_under_a_flood(n_robots: int) -> None:
         inbox.offer(f"r{i % n_robots}", b"x" * 100)
         assert inbox.nbytes <= min(2000, 1000 * n_robots)
     assert c["depth.dropped_stale"] == 3000 - inbox.nbytes // 100
+
+
+def test_the_event_queue_refuses_peer_inputs_past_its_bound() -> None:
+    from bridge.nodes.planner import PlannerNode, _Event
+    from bridge.nodes.planner_state import PlannerNodeConfig
+    from bridge.nodes.session import ZenohSettings
+
+    node = PlannerNode(ZenohSettings(), node_config=PlannerNodeConfig(max_events=8))
+    for _ in range(13):
+        node._offer_event(_Event("belief", object()))
+    assert node._events.qsize() == 8 and node.counters["events.dropped_overflow"] == 5
+    node._on_query_done(0, [])  # the node's own query answers are never refused
+    assert node._events.qsize() == 9
+    # The planner's session drops a message over twice the depth limit before reassembling it.
+    assert node.settings.max_message_bytes == 2 * node.cfg.max_depth_bytes + 1024 * 1024
+
+
+@pytest.mark.parametrize(
+    "field",
+    ["max_pending_bytes", "max_queued_bytes", "max_depth_bytes", "max_events", "robot_idle_s"],
+)
+def test_planner_node_bounds_are_validated(field: str) -> None:
+    from bridge.errors import SettingsError
+    from bridge.nodes.planner_state import PlannerNodeConfig
+
+    with pytest.raises(SettingsError, match=field):
+        PlannerNodeConfig(**{field: 0})  # type: ignore[arg-type]
+
+
+def test_zenoh_max_message_bytes_reaches_the_config() -> None:
+    import json
+
+    from bridge.errors import SettingsError
+    from bridge.nodes.session import ZenohSettings, to_zenoh_config
+
+    c = to_zenoh_config(ZenohSettings(max_message_bytes=33 * 1024 * 1024))
+    assert json.loads(c.get_json("transport/link/rx/max_message_size")) == 33 * 1024 * 1024
+    with pytest.raises(SettingsError, match="max_message_bytes"):
+        ZenohSettings(max_message_bytes=-1)
