@@ -99,6 +99,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="a track is idle (and may be evicted for a new target) after S s without a fix",
     )
+    g.add_argument(
+        "--peer-wait",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="at start, wait up to S s for a first peer before subscribing, so that a restarted estimator's "
+        "history query reaches the sources' caches",
+    )
     add_zenoh_arguments(p)
 
 
@@ -168,4 +176,5 @@ def _node(cls: Any, settings: Any, smoother_config: Any, args: argparse.Namespac
         queue_size=args.queue_size,
         max_targets=args.max_targets,
         track_timeout_s=args.track_timeout,
+        peer_wait_s=args.peer_wait,
     )

@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from bridge.clients.position_source import MAX_CACHE_SAMPLES
 from bridge.errors import CodecError
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_checks import chi2_threshold
@@ -71,6 +72,7 @@ class EstimatorNode:
     track_timeout_s: float = 30.0
     max_predict_s: float = 3600.0
     history: bool = True
+    peer_wait_s: float = 0.0  # wait (bounded) for a first peer before subscribing: see ``run``
     log_period_s: float = 10.0
     log_burst: int = 5
 
@@ -83,6 +85,7 @@ class EstimatorNode:
             "track_timeout_s": (self.track_timeout_s, True),
             "max_predict_s": (self.max_predict_s, False),
             "log_period_s": (self.log_period_s, False),
+            "peer_wait_s": (self.peer_wait_s, True),
         }
         for name, (value, zero_ok) in finite_pos.items():
             if not (
@@ -145,7 +148,25 @@ class EstimatorNode:
 
         with open_session(self.settings) as session:
             self._session = session
-            history = zext.HistoryConfig(detect_late_publishers=True) if self.history else None
+            # A restarted estimator asks the sources for their caches when it subscribes, and zenoh holds
+            # live fixes back until that first query is answered. A source whose link comes up later is
+            # found by its liveliness token, but zenoh 1.10 then delivers the live fixes that arrive
+            # while its cache query is under way and drops the older cached ones. So wait (bounded) for
+            # the peers first: a source redials within 0.5 s, so the set counts as settled once
+            # unchanged for 0.6 s.
+            deadline, peers, since = time.monotonic() + self.peer_wait_s, "", time.monotonic()
+            while time.monotonic() < deadline and not stop_event.wait(0.02):
+                now_peers = ",".join(sorted(str(z) for z in session.info.peers_zid()))
+                if now_peers != peers:
+                    peers, since = now_peers, time.monotonic()
+                elif peers and time.monotonic() - since >= 0.6:
+                    break
+            # max_samples: without it a history query returns only each source's last sample.
+            history = (
+                zext.HistoryConfig(detect_late_publishers=True, max_samples=MAX_CACHE_SAMPLES)
+                if self.history
+                else None
+            )
             recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if self.history else None
             sub = zext.declare_advanced_subscriber(
                 session,

@@ -199,7 +199,7 @@ def replay(
         session,
         keys.position(target_id),
         encoding=encoding,
-        cache_max_samples=max(cache_samples(source_rate_hz(rows, rate)), min(len(rows), 200_000)),
+        cache_max_samples=cache_samples(source_rate_hz(rows, rate)),
     )
     stats = ReplayStats()
     try:

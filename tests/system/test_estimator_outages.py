@@ -119,13 +119,13 @@ def test_kill9_and_restart_rebuilds_the_track_from_the_cache(
 ) -> None:
     csv = tmp_path / "track.csv"
     _write_track(csv, seed=1)
-    args = ("estimator", "--node-id", "e0", "--status-period", "0.5")
+    args = ("estimator", "--node-id", "e0", "--status-period", "0.5", "--queue-size", "4000")
     est = services.start_service("estimator", *args)
     endpoint = est.endpoints[0]
     probe = probe_factory([endpoint])
     replay = _start_replay(services, csv, endpoint)
     try:
-        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1500)  # past the 10 s cache
+        killed_at = _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1500)  # past the 10 s cache
         est.kill9()
         services.procs.remove(est)
         services.start_service("estimator", *args, listen=endpoint)
@@ -136,13 +136,14 @@ def test_kill9_and_restart_rebuilds_the_track_from_the_cache(
         if replay.poll() is None:
             replay.kill()
     assert replay.returncode == 0, out
-    done = _drone_counts(
-        probe,
-        lambda c, s: c.get("accepted", 0) + c.get("rejected", 0) >= c.get("received", 0) and s["queued"] == 0,
-    )
+    k = killed_at["per_target"]["drone"]["received"]
+    done = _drone_counts(probe, lambda c, s: c.get("received", 0) >= N_ROWS - k and s["queued"] == 0)
     counts = done["per_target"]["drone"]
-    # The restarted estimator got the cache (the last >= 10 s, incl. its downtime), then the rest.
-    assert counts["accepted"] >= 1000 + (N_ROWS - 1500) and counts.get("rejected", 0) == 0, counts
+    # The restarted estimator got the cache (1000 fixes = the last 10 s before it came back, its downtime
+    # included), then the rest; without the cache it would have only the ~N_ROWS - k - 150 fixes after.
+    got_n = counts["received"]
+    assert 1000 + (N_ROWS - k) - 300 <= got_n <= 1000 + (N_ROWS - k), (counts, k)
+    assert counts["accepted"] == got_n and done["counters"].get("missed", 0) == 0, done
     assert "estimator e0: received" in out, out
     got, expect = _latest_belief(probe), _direct_belief(csv)
     assert got.t == expect.t
