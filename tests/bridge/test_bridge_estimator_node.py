@@ -274,6 +274,20 @@ def test_node_settings_are_validated() -> None:
         EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", predict_dt_s=float("nan"))
     with pytest.raises(ValueError):
         EstimatorNode(ZenohSettings(), SmootherConfig(), "bad/id")
+    bad: list[dict[str, Any]] = [
+        {"gate_p": 1.0},
+        {"gate_p": 0.0},
+        {"queue_size": 0},
+        {"max_time_jump_s": float("inf")},
+        {"min_sigma_m": 0.0},
+        {"restart_after": 0},
+        {"peer_wait_s": -1.0},
+        {"track_timeout_s": float("nan")},
+    ]
+    for kw in bad:
+        with pytest.raises(ValueError):
+            EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", **kw)
+    EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", gate_p=None)  # the gate may be off
 
 
 def test_kalman_backend_through_the_node(endpoint: str) -> None:
