@@ -134,7 +134,19 @@ class PlannerNode(FrameHandling):
             self._events.put(_Event("wake", None))
 
     def _offer_event(self, ev: _Event) -> None:
-        """A peer's belief or plan query, unless the event queue is full (then refused and counted)."""
+        """A peer's belief or plan query, unless it is over the JSON size limit or the event queue is
+        full (then refused and counted): what waits is at most ``max_events`` x ``MAX_JSON_BYTES``."""
+        from bridge.wire.fields import MAX_JSON_BYTES
+
+        payload = ev.item.payload
+        size = 0 if payload is None else len(payload)
+        if size > MAX_JSON_BYTES:
+            exc = CodecError("too_large", f"payload of {size} bytes exceeds the limit of {MAX_JSON_BYTES}")
+            self._reject(ev.kind, exc)
+            if ev.kind == "plan":
+                self.counters.incr("plan.queries")
+                self._reply_error(ev.item, f"bad plan request: {exc}")
+            return
         if self._events.qsize() < self.cfg.max_events:
             self._events.put(ev)
             return

@@ -129,10 +129,16 @@ def test_the_event_queue_refuses_peer_inputs_past_its_bound() -> None:
     from bridge.nodes.planner_state import PlannerNodeConfig
     from bridge.nodes.session import ZenohSettings
 
+    class Sample:  # what the belief subscriber hands over: only its payload's length is read here
+        def __init__(self, n: int) -> None:
+            self.payload = b"x" * n
+
     node = PlannerNode(ZenohSettings(), node_config=PlannerNodeConfig(max_events=8))
     for _ in range(13):
-        node._offer_event(_Event("belief", object()))
+        node._offer_event(_Event("belief", Sample(100)))
     assert node._events.qsize() == 8 and node.counters["events.dropped_overflow"] == 5
+    node._offer_event(_Event("belief", Sample(10 * 1024 * 1024)))  # over the JSON limit: refused at once
+    assert node.counters["belief.rejected.too_large"] == 1 and node._events.qsize() == 8
     node._on_query_done(0, [])  # the node's own query answers are never refused
     assert node._events.qsize() == 9
     # The planner's session drops a message over twice the depth limit before reassembling it.
