@@ -5,9 +5,10 @@ overrides) × seeds. Config layers, later wins: defaults → the preset's ``base
 command-line flags → the setting's overrides → the method's overrides. All methods of one seed share
 the trajectory and the measurement realisations (``sim.episode``).
 
-Runs go to a ``multiprocessing`` pool started with ``spawn`` (pybullet and Zenoh do not survive fork);
-each worker builds its own world and reads the ground truth from the disk cache that the parent fills
-first. Results come back in run order whatever the worker count, so the output is reproducible.
+Runs go to an executor (``sim.executors``: a ``spawn`` process pool, or a Dask cluster); each worker
+builds its own world and reads the ground truth from the disk cache that the parent fills first (or
+renders it, on a host without that cache). Results come back in run order whatever the executor or
+the worker count, so the output is reproducible.
 As with any ``spawn`` pool, a script that calls ``run_experiment`` must guard its entry point with
 ``if __name__ == "__main__":`` (the ``mua-nbv`` command does).
 """
@@ -16,12 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import multiprocessing as mp
-import os
 import re
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -338,23 +336,6 @@ def run_one_safely(spec: RunSpec) -> tuple[int, Any]:
         )
 
 
-@contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """Children inherit one-thread BLAS: two workers on two cores must not oversubscribe them."""
-    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {n: os.environ.get(n) for n in names}
-    for n in names:
-        os.environ.setdefault(n, "1")
-    try:
-        yield
-    finally:
-        for n, v in saved.items():
-            if v is None:
-                os.environ.pop(n, None)
-            else:
-                os.environ[n] = v
-
-
 def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:
     """Render and cache each distinct ground truth once, before the workers need it."""
     from sim.episode import make_scene
@@ -371,30 +352,31 @@ def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:
                 log.error("cannot prepare the scene of %s: %s", cfg.sim.target, exc)
 
 
-def run_experiment(runs: Sequence[RunSpec], *, workers: int = 2, progress: bool = True) -> list[Any]:
-    """Run ``runs`` over ``workers`` spawned processes (1: in this process); results in run order, each an
-    ``EpisodeResult`` or a ``FailedRun``."""
+def run_experiment(
+    runs: Sequence[RunSpec],
+    *,
+    workers: int = 2,
+    progress: bool = True,
+    executor: str = "local",
+    scheduler: str | None = None,
+) -> list[Any]:
+    """Run ``runs`` with ``executor`` (``local``: ``workers`` spawned processes, 1 = in this process;
+    ``dask``: on the cluster at ``scheduler``, or on a LocalCluster of ``workers`` processes); results in
+    run order, each an ``EpisodeResult`` or a ``FailedRun`` (see ``sim.executors``)."""
     from tqdm import tqdm
 
-    if workers < 1:
-        raise SimConfigError(f"workers: must be >= 1, got {workers}")
+    from sim.executors import ExecutorConfig, execute, in_run_order
+
+    config = ExecutorConfig(executor, scheduler, workers)
     prepare_ground_truth(runs)
-    position = {spec.index: i for i, spec in enumerate(runs)}
-    results: list[Any] = [None] * len(runs)
     bar = tqdm(total=len(runs), unit="run", disable=not progress, dynamic_ncols=True)
+
+    def tick(spec: RunSpec) -> None:
+        bar.set_postfix_str(f"{spec.method} {spec.setting}", refresh=False)
+        bar.update(1)
+
     try:
-        if workers == 1 or len(runs) == 1:
-            for spec in runs:
-                index, result = run_one_safely(spec)
-                results[position[index]] = result
-                bar.update(1)
-        else:
-            with _single_threaded_children(), mp.get_context("spawn").Pool(min(workers, len(runs))) as pool:
-                for index, result in pool.imap_unordered(run_one_safely, runs, chunksize=1):
-                    results[position[index]] = result
-                    spec = runs[position[index]]
-                    bar.set_postfix_str(f"{spec.method} {spec.setting}", refresh=False)
-                    bar.update(1)
+        results = execute(runs, config, tick=tick)
     finally:
         bar.close()
-    return results
+    return in_run_order(runs, results)

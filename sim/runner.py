@@ -30,7 +30,9 @@ class ExperimentRequest:
     trajectory: str | None = None
     methods: Sequence[str] | None = None
     out: Path | None = None  # default: reports/<preset>
-    workers: int = 2
+    workers: int | None = None  # default 2 (or the [experiment] table's)
+    executor: str | None = None  # local (default) or dask (see sim.executors)
+    scheduler: str | None = None  # dask: an existing scheduler's address; None starts a LocalCluster
     progress: bool = True
 
 
@@ -66,6 +68,7 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
     A bad preset, table, method or target is a one-line ``SimError``/``ConfigFileError`` before any
     worker starts; a run that fails while running is recorded in the outcome and the report.
     """
+    from sim.executors import ExecutorConfig, pop_executor_table
     from sim.experiments import PRESETS, FailedRun, base_config, customize, plan_runs, run_experiment
     from sim.meshes import resolve_target
     from sim.report import write_report
@@ -74,8 +77,16 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
     if exp is None:
         raise SimConfigError(f"unknown preset {req.preset!r} (known: {', '.join(PRESETS)})")
     user = {k: v for k, v in req.tables.items()}
-    if "experiment" in user:
-        exp = customize(exp, user.pop("experiment"))
+    grid = dict(user.pop("experiment", {}))
+    run_on = pop_executor_table(grid)  # executor, scheduler, workers; the request's flags override them
+    if grid:
+        exp = customize(exp, grid)
+    for key, flag in (("kind", req.executor), ("scheduler", req.scheduler), ("workers", req.workers)):
+        if flag is not None:
+            run_on[key] = flag
+    if run_on.get("scheduler") and "kind" not in run_on:
+        run_on["kind"] = "dask"
+    executor = ExecutorConfig(**run_on)
     for table, values in _flag_tables(req).items():
         user[table] = {**user.get(table, {}), **values}
     base = base_config(exp, user)
@@ -84,8 +95,15 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
     for target in sorted({str(r.config["sim"]["target"]) for r in runs}):
         resolve_target(target)  # a bad target is one line now, not a failure in every run
     out = req.out or Path("reports") / exp.name
-    (announce or log.info)(f"{exp.name}: {len(runs)} runs on {req.workers} worker(s) -> {out}")
-    outcomes = run_experiment(runs, workers=req.workers, progress=req.progress)
+    where = executor.scheduler or f"{executor.workers} worker(s)"
+    (announce or log.info)(f"{exp.name}: {len(runs)} runs, {executor.kind} executor on {where} -> {out}")
+    outcomes = run_experiment(
+        runs,
+        workers=executor.workers,
+        progress=req.progress,
+        executor=executor.kind,
+        scheduler=executor.scheduler,
+    )
     failures = [r for r in outcomes if isinstance(r, FailedRun)]
     results = [r for r in outcomes if not isinstance(r, FailedRun)]
     write_report(

@@ -17,7 +17,7 @@ def description() -> str:
     from sim.experiments import METHOD_NAMES, PRESETS
 
     return (
-        "Run an experiment preset over seeds and methods with spawned worker processes and write "
+        "Run an experiment preset over seeds and methods (local worker processes or a Dask cluster) and write "
         "results.json, completeness.png, table.md, PLY reconstructions and the effective config.toml "
         f"into --out. Presets: {', '.join(PRESETS)}. Methods: {', '.join(METHOD_NAMES)}. "
         "Example: mua-nbv experiment --preset smoke --out reports/smoke"
@@ -54,7 +54,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="TOML file overriding the preset's base config; an [experiment] table (methods, seeds, "
         "settings = [{label, overrides}]) replaces the preset's grid",
     )
-    p.add_argument("--workers", type=int, default=2, help="worker processes (1: run in this process)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes, local pool or dask LocalCluster (default: 2; 1 with local: this process)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default=None,
+        help="where episodes run: local process pool (default) or a Dask cluster",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        help="dask: address of an existing scheduler (tcp://HOST:8786); none: a LocalCluster here",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -74,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         methods=methods,
         out=args.out,
         workers=args.workers,
+        executor=args.executor,
+        scheduler=args.scheduler,
         progress=not args.no_progress,
     )
     outcome = run_preset(request, announce=lambda line: print(line, file=sys.stderr))
