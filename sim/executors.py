@@ -192,8 +192,8 @@ def run_dask(
             if fut.status == "finished":
                 index, result = fut.result()
             else:  # the task itself raised, or its workers kept dying (KilledWorker)
-                exc = fut.exception()
-                index, result = spec.index, failed(spec, f"{type(exc).__name__}: {exc}")
+                error = fut.exception()
+                index, result = spec.index, failed(spec, f"{type(error).__name__}: {error}")
             out[index] = result
             fut.release()  # a finished future kept alive would be recomputed if its worker goes
             tick(spec)

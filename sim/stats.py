@@ -62,7 +62,7 @@ def _t_interval(mean: float, std: float, n: int) -> tuple[float, float]:
     return mean - half, mean + half
 
 
-def summarize(values: Sequence[float]) -> Summary:
+def summarize(values: Sequence[float] | np.ndarray) -> Summary:
     """Summary of ``values`` (n >= 1; an empty sequence gives n = 0 and NaNs)."""
     a = np.asarray(values, dtype=float)
     n = int(a.size)
@@ -74,7 +74,7 @@ def summarize(values: Sequence[float]) -> Summary:
     return Summary(n, mean, std, lo, hi)
 
 
-def wilcoxon_p(diff: Sequence[float]) -> float:
+def wilcoxon_p(diff: Sequence[float] | np.ndarray) -> float:
     """Two-sided Wilcoxon signed-rank p-value of paired differences (zeros dropped, as scipy's default
     ``zero_method="wilcox"``); 1.0 when every difference is zero, NaN when n < 1."""
     from scipy import stats
