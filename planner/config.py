@@ -48,6 +48,7 @@ class PlannerConfig:
     components collapse onto single voxel planes, and BIC then swings between seeds). Sets larger
     than ``max_cluster_points`` are sub-sampled deterministically (seeded by ``seed``).
     ``min_speed_mps`` of None keeps each belief's own low-speed heading threshold.
+    ``visible_frontier_only`` scores only the frontier voxels some candidate's frustum can contain.
     """
 
     policy: Policy = Policy.MC
@@ -72,6 +73,8 @@ class PlannerConfig:
     em_tol: float = 1e-3
     mvee_tol: float = 1e-2
     max_cluster_points: int = 1500
+    #: drop frontier voxels outside every candidate's view-frustum height band (planner.visibility)
+    visible_frontier_only: bool = False
 
     def __post_init__(self) -> None:
         try:

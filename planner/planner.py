@@ -30,6 +30,7 @@ from planner.proxy import EllipsoidProxy, MapView, ProxyResult, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_scores
 from planner.threads import single_threaded_blas
+from planner.visibility import visible_frontier_mask
 
 
 @dataclass(frozen=True)
@@ -201,6 +202,8 @@ class Planner:
         proxy: ProxyResult | None = None
         samples = _Samples(np.zeros((0, 4, 4)), 0)
         if spec.scores:
+            if cfg.visible_frontier_only:
+                sets = _visible_sets(sets, xy, basis.position, cfg.camera)
             proxy = self._proxy.fit(sets)
             samples = self._samples(basis, spec, rng)
             scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
@@ -282,3 +285,12 @@ class Planner:
         T = camera_poses(np.array([[x, y]]), np.array([yaw]), self.config.camera.T_base_cam)
         score = float(self._expected(T, samples, proxy)[0]) if proxy is not None else math.nan
         return Candidate((x, y, yaw), T[0], True, score)
+
+
+def _visible_sets(sets: VoxelSets, xy: np.ndarray, center: np.ndarray, camera: Any) -> VoxelSets:
+    """``sets`` without the frontier voxels no candidate at ``xy`` (C, 2) around ``center`` can see."""
+    radii = np.hypot(xy[:, 0] - center[0], xy[:, 1] - center[1])
+    keep = visible_frontier_mask(
+        sets.frontier, camera, float(radii.min()), float(radii.max()), sets.resolution_m
+    )
+    return sets if keep.all() else VoxelSets(sets.frontier[keep], sets.occupied, sets.resolution_m)

@@ -10,7 +10,8 @@ Time line (Δt = ``episode.dt_s``, t_k = k·Δt)::
                completeness measured in the TRUE and in the ESTIMATED object frame          -> iteration k
 
 Every random stream derives from ``seed`` through ``np.random.SeedSequence([seed, stream, ...])``:
-trajectory, measurements, depth noise and one plan seed per iteration. The trajectory and the
+trajectory, measurements, depth noise, one plan seed per iteration and the scenario (start azimuth
+jitter, trajectory phase; used only when configured). The trajectory and the
 measurements do not depend on the method, so all methods see the same object motion and the same
 measurement realisations for one seed.
 """
@@ -39,7 +40,7 @@ from sim.world import World
 
 log = logging.getLogger(__name__)
 
-_STREAM_TRAJECTORY, _STREAM_MEASUREMENT, _STREAM_DEPTH, _STREAM_PLAN = 0, 1, 2, 3
+_STREAM_TRAJECTORY, _STREAM_MEASUREMENT, _STREAM_DEPTH, _STREAM_PLAN, _STREAM_SCENARIO = 0, 1, 2, 3, 4
 
 Progress = Callable[[int, int], None]
 
@@ -179,10 +180,13 @@ def _run(
     dt, K = ep.dt_s, ep.iterations
     res = cfg.map.resolution
     gt = voxel_centers(scene.gt_points, res)  # same voxels as the raw cloud, far fewer points
+    # Always two draws in this order, so switching one randomization on never moves the other.
+    azimuth_u, phase_u = _rng(seed, _STREAM_SCENARIO).uniform(size=2)
     traj = make_trajectory(
         cfg.trajectory,
         _rng(seed, _STREAM_TRAJECTORY),
         (-(ep.bootstrap_measurements + 2) * dt, (K + 2) * dt),
+        phase=float(phase_u) if cfg.trajectory.random_phase else 0.0,
     )
     meas = MeasurementSource(traj, cfg.measurement, _rng(seed, _STREAM_MEASUREMENT))
     depth_rng = _rng(seed, _STREAM_DEPTH)
@@ -214,7 +218,7 @@ def _run(
             report(m)
 
     x0, y0, _, _, yaw0 = traj.state(0.0)
-    a = yaw0 + math.radians(ep.start_azimuth_deg)
+    a = yaw0 + math.radians(ep.start_azimuth_deg + ep.start_azimuth_jitter_deg * (2.0 * azimuth_u - 1.0))
     d = cfg.start_distance_m
     robot = (x0 + d * math.cos(a), y0 + d * math.sin(a), float(wrap_angle(a + math.pi)))
 

@@ -39,12 +39,17 @@ def _method_names() -> tuple[str, ...]:
 
 
 #: Method names an experiment accepts: every planner policy, and NAME<N> (N samples) where it applies.
-METHOD_NAMES = _method_names()
+METHOD_NAMES = (*_method_names(), "any of them + -vis")
+#: a method name ending in this scores only the frontier some candidate can see (planner.visibility)
+VISIBLE_SUFFIX = "-vis"
 
 
 def method_overrides(name: str) -> dict[str, Any]:
     """Planner overrides of a method name: a policy name (``planner.policy_names()``), or e.g. mc10 /
-    mc20 / mc40 (N samples) for a policy that draws samples."""
+    mc20 / mc40 (N samples) for a policy that draws samples; ``NAME-vis`` is NAME with
+    ``visible_frontier_only = True``."""
+    if name.endswith(VISIBLE_SUFFIX) and len(name) > len(VISIBLE_SUFFIX):
+        return {**method_overrides(name[: -len(VISIBLE_SUFFIX)]), "visible_frontier_only": True}
     if name in POLICIES:
         return {"policy": name}
     match = re.fullmatch(r"([a-z]+)(\d+)", name)
@@ -89,98 +94,17 @@ class ExperimentConfig:
         }
 
 
-def _qc(q: float) -> dict[str, Any]:
-    return {"trajectory": {"q_c": q}, "estimator": {"q_c": q}}
+def __getattr__(name: str) -> Any:
+    if name == "PRESETS":  # defined in sim.presets, which builds on the classes above
+        from sim.presets import PRESETS
+
+        return PRESETS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _sigma(s: float) -> dict[str, Any]:
-    return {"measurement": {"sigma_m": s}, "estimator": {"meas_sigma": s}}
-
-
-_BASE = {
-    "trajectory": {"kind": "cv_random", "q_c": 0.010},
-    "estimator": {"q_c": 0.010, "meas_sigma": 0.10},
-    "measurement": {"sigma_m": 0.10},
-    "episode": {"iterations": 10},
-}
-
-PRESETS: dict[str, ExperimentConfig] = {
-    p.name: p
-    for p in (
-        ExperimentConfig(
-            "paper-process-noise",
-            "Fig. sim progress: three methods as the object's process noise grows",
-            ("mc40", "nonpredictive", "tracking"),
-            tuple(Setting(f"q_c={q:.3f}", _qc(q)) for q in (0.005, 0.010, 0.015)),
-            10,
-            _BASE,
-        ),
-        ExperimentConfig(
-            "paper-speed",
-            "Fig. speed: robot reach per step as a multiple of the object's step",
-            ("mc40",),
-            tuple(Setting(f"reach={r:g}x", {"episode": {"reach_factor": r}}) for r in (1, 1.5, 2, 3)),
-            10,
-            _BASE,
-        ),
-        ExperimentConfig(
-            "paper-mc-ablation",
-            "Fig. MC ablation: random, predicted mean, MC with N samples",
-            ("random", "mean", "mc10", "mc20", "mc40"),
-            (Setting("q_c=0.010"),),
-            10,
-            _BASE,
-        ),
-        ExperimentConfig(
-            "paper-candidate-geometry",
-            "Table ring vs ellipse: candidate geometry × scoring method",
-            ("random", "mean", "mc40"),
-            tuple(Setting(s, {"planner": {"candidate_shape": s}}) for s in ("ring", "ellipse")),
-            10,
-            _BASE,
-            paper={
-                "ring": {"random": (61.1, 8.2), "mean": (65.9, 9.1), "mc40": (69.4, 10.7)},
-                "ellipse": {"random": (64.8, 6.4), "mean": (67.1, 9.5), "mc40": (70.8, 8.7)},
-            },
-            notes=(
-                "With isotropic measurement noise (sigma^2 I), isotropic process noise (q_c I) and an "
-                "isotropic prior, the predictive position covariance is exactly c*I, so sigma_par = "
-                "sigma_perp = sqrt(lambda_max): the adaptive ellipse IS the ring and both rows coincide to "
-                "the last digit; an anisotropic covariance (a 2x2 measurement covariance) separates them.",
-            ),
-        ),
-        ExperimentConfig(
-            "aniso-candidate-geometry",
-            "Ring vs ellipse under anisotropic (along-track) measurement noise: sigma_along = 0.30 m",
-            ("mean", "mc40"),
-            tuple(Setting(s, {"planner": {"candidate_shape": s}}) for s in ("ring", "ellipse")),
-            10,
-            {**_BASE, "measurement": {"sigma_m": 0.10, "sigma_along_m": 0.30}},
-            notes=(
-                "Each fix has R = sigma^2 I + sigma_along^2 h h^T (sigma = 0.10 m, sigma_along = 0.30 m, h "
-                "the true heading) and the estimator is given that R per measurement (meas_sigma stays "
-                "0.10), so the predictive position covariance is elongated along the track and the adaptive "
-                "ellipse differs from the ring (paper-candidate-geometry is the isotropic, degenerate case).",
-            ),
-        ),
-        ExperimentConfig(
-            "paper-measurement-noise",
-            "Fig. real-world analogue: S-curve, three methods, growing sigma",
-            ("mc40", "nonpredictive", "tracking"),
-            tuple(Setting(f"sigma={s:.2f}", _sigma(s)) for s in (0.10, 0.15, 0.20)),
-            4,
-            {**_BASE, "trajectory": {"kind": "s_curve"}},
-        ),
-        ExperimentConfig(
-            "smoke",
-            "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
-            ("mc10", "tracking"),
-            (Setting("default"),),
-            2,
-            {**_BASE, "episode": {"iterations": 3}},
-        ),
-    )
-}
+def merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """``a`` with ``b`` merged in, recursively for nested tables (``b`` wins)."""
+    return _merge(a, b)
 
 
 def _merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:

@@ -9,18 +9,18 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sim import tables
 from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict, to_toml
 
 log = logging.getLogger(__name__)
 
-TIMING_KEYS = ("timing_ms", "planner_timing_ms", "plan_ms")
+TIMING_KEYS = ("timing_ms", "planner_timing_ms", "plan_ms", "plan_p50_ms")
 
 
 def strip_timing(record: Any) -> Any:
@@ -36,66 +36,29 @@ def _record(result: Any) -> dict[str, Any]:
     return dict(result) if isinstance(result, Mapping) else result.to_record()  # type: ignore[no-any-return]
 
 
-def _groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
-    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
-    for r in records:
-        groups.setdefault((str(r.get("setting", "default")), str(r.get("method", "run"))), []).append(r)
-    return groups
-
-
-def _ms(values: Sequence[float]) -> str:
-    a = np.asarray(values, dtype=float)
-    return f"{a.mean():.1f} ± {a.std():.1f}" if len(a) else "–"
-
-
 def summary_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (setting, method): mean and std of the final and mean-over-iterations completeness."""
-    rows = []
-    for (setting, method), rs in _groups(records).items():
-        plan = [v for r in rs for v in r.get("plan_ms", []) if v is not None]
-        rows.append(
-            {
-                "setting": setting,
-                "method": method,
-                "n": len(rs),
-                "final": [r["final_completeness"] for r in rs],
-                "mean": [r["mean_completeness"] for r in rs],
-                "final_est": [r["final_completeness_estimated"] for r in rs],
-                "mean_est": [r["mean_completeness_estimated"] for r in rs],
-                "plan_p50_ms": float(np.median(plan)) if plan else math.nan,
-            }
-        )
-    return rows
+    """One row per (setting, method) with a ``sim.stats.Summary`` per metric (see ``sim.tables``)."""
+    return tables.summary_rows(records)
 
 
 def markdown_table(
     records: Sequence[Mapping[str, Any]], paper: Mapping[str, Mapping[str, Any]] | None = None
 ) -> str:
-    """The paper-style table: completeness (%) mean ± std over seeds, true and estimated object frame."""
-    lines = [
-        "| setting | method | runs | final Comp (%) | mean Comp over iterations (%)"
-        " | final Comp, est. frame (%) | mean Comp, est. frame (%) | plan p50 (ms) | paper final (%) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for row in summary_rows(records):
-        ref = (paper or {}).get(row["setting"], {}).get(row["method"])
-        ref_s = f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "–"
-        lines.append(
-            f"| {row['setting']} | {row['method']} | {row['n']} | {_ms(row['final'])} | {_ms(row['mean'])} | "
-            f"{_ms(row['final_est'])} | {_ms(row['mean_est'])} | {row['plan_p50_ms']:.0f} | {ref_s} |"
-        )
-    return "\n".join(lines) + "\n"
+    """The paper-style table (mean ± sample std [95 % CI], n) followed by the paired comparisons."""
+    paired = tables.markdown_paired(records)
+    return tables.markdown_summary(records, paper) + (f"\n{paired}" if paired else "")
 
 
 def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    """Completeness vs iteration, mean ± std band per method; one column per setting, rows true/estimated."""
+    """Completeness vs iteration, mean ± sample std band per method; one column per setting, rows
+    true/estimated; written as ``path`` (PNG, 150 dpi) and as SVG beside it."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
-    groups = _groups(records)
+    groups = tables.groups(records)
     settings = list(dict.fromkeys(s for s, _ in groups))
     methods = list(dict.fromkeys(m for _, m in groups))
     fig, axes = plt.subplots(
@@ -113,9 +76,11 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
                     continue
                 curves = np.array([r[key] for r in rs], dtype=float)
                 k = np.arange(curves.shape[1])
-                mu, sd = curves.mean(axis=0), curves.std(axis=0)
+                mu = curves.mean(axis=0)
                 ax.plot(k, mu, color=colors(i), label=f"{method} (n={len(rs)})")
-                ax.fill_between(k, mu - sd, mu + sd, color=colors(i), alpha=0.2)
+                if len(rs) > 1:  # sample std band; one run has no spread to show
+                    sd = curves.std(axis=0, ddof=1)
+                    ax.fill_between(k, mu - sd, mu + sd, color=colors(i), alpha=0.2)
             ax.set_title(f"{setting} — {title}", fontsize=9)
             ax.set_xlabel("planning iteration")
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -124,7 +89,8 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
                 ax.set_ylabel("completeness (%)")
     axes[0][0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=150)
+    fig.savefig(path.with_suffix(".svg"))
     plt.close(fig)
     return path
 
@@ -164,7 +130,8 @@ def write_report(
     experiment: Mapping[str, Any] | None = None,
     failures: Sequence[Any] = (),
 ) -> dict[str, Path | list[Path]]:
-    """Write results.json, completeness.png, table.md, PLYs and config.toml into ``out_dir``.
+    """Write results.json, completeness.png/.svg, advantage.png/.svg (paired differences, when there is
+    a reference method to compare with), table.md, PLYs and config.toml into ``out_dir``.
 
     ``failures`` (``sim.experiments.FailedRun`` or their records) are listed in results.json ("failed")
     and under the table; they take no part in any statistic.
@@ -180,6 +147,8 @@ def write_report(
         "config": cfg_data,
         "runs": records,
         "failed": failed,
+        "summary": tables.to_records(tables.summary_rows(records)),
+        "paired": tables.to_records(tables.paired_rows(records)),
     }
     results_path, config_path, table_path = out / "results.json", out / "config.toml", out / "table.md"
     results_path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
@@ -201,6 +170,8 @@ def write_report(
     }
     if records:
         files["plot"] = plot_completeness(records, out / "completeness.png")
+        files["plot_svg"] = out / "completeness.svg"
+        files["advantage"] = tables.plot_advantage(records, out / "advantage.png")
     files["ply"] = write_plys(results, out)
     log.info("report written to %s", out)
     return files

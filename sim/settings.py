@@ -33,7 +33,9 @@ from sim.errors import SimConfigError
 from sim.measurements import MeasurementConfig
 from sim.trajectories import TrajectoryConfig
 
-SCHEMA_VERSION = 1
+#: version of results.json: bump it whenever a field is added, removed or changes meaning (a test holds
+#: the field list of every version: tests/sim/results_schema.json)
+SCHEMA_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,8 @@ class EpisodeConfig:
     ``v_max·Δt = reach_factor × (object displacement per step = trajectory.speed_mps·Δt)``; the default
     2.0 gives 1 m per step against the object's 0.5 m. ``omega_max·Δt = omega_max_deg_per_step`` (90°).
     The robot starts at ``start_distance_m`` (None: the planner's r_off) from the object's start, at
-    ``start_azimuth_deg`` from the object's heading (90° = on its left), facing it.
+    ``start_azimuth_deg`` from the object's heading (90° = on its left), facing it; with
+    ``start_azimuth_jitter_deg`` > 0 each seed shifts that azimuth uniformly within ± the jitter.
     """
 
     iterations: int = 10
@@ -79,6 +82,8 @@ class EpisodeConfig:
     omega_max_deg_per_step: float = 90.0
     start_distance_m: float | None = None
     start_azimuth_deg: float = 90.0
+    #: each episode adds a seeded uniform offset in [-jitter, +jitter] degrees to ``start_azimuth_deg``
+    start_azimuth_jitter_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -91,6 +96,9 @@ class EpisodeConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise SimConfigError(f"episode.{name}: must be > 0, got {value!r}")
+        jitter = self.start_azimuth_jitter_deg
+        if not (math.isfinite(jitter) and 0 <= jitter <= 180):
+            raise SimConfigError(f"episode.start_azimuth_jitter_deg: must be in [0, 180], got {jitter!r}")
         if self.start_distance_m is not None and not self.start_distance_m > 0:
             raise SimConfigError(f"episode.start_distance_m: must be > 0, got {self.start_distance_m!r}")
 

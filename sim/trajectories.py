@@ -3,7 +3,8 @@
 The object moves at a constant nominal speed ``speed_mps`` (0.5 m/s: 0.5 m per 1 s planning step)
 with its yaw tangent to the path. Geometric paths (``line``, ``circle``, ``figure8``, ``wiggle``,
 ``s_curve``) are parametrised by arc length, so the distance travelled per step is exactly ``speed_mps * dt``;
-they pass through the origin at t = 0 and extend naturally to negative times (bootstrap measurements).
+they pass through the origin at t = 0 (or, with ``random_phase``, through a seeded point of one period)
+and extend naturally to negative times (bootstrap measurements).
 ``cv_random`` is a seeded sample of the white-noise-on-acceleration prior with spectral density ``q_c``
 (the motion model the estimator assumes), with a weak pull back to the nominal speed and into a disc
 arena so that long episodes stay plausible.
@@ -38,6 +39,9 @@ class TrajectoryConfig:
     arena_radius_m: float = 6.0
     speed_gain: float = 0.5
     cv_dt_s: float = 0.05
+    #: geometric paths: start each episode at a point of the path drawn uniformly over one period from
+    #: the episode seed (False: every episode passes through the origin at t = 0)
+    random_phase: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in TRAJECTORY_KINDS:
@@ -79,19 +83,20 @@ class ArcLengthPath:
         speed_mps: float,
         t_range_s: tuple[float, float],
         du: float = 1e-3,
+        u0: float = 0.0,
     ) -> None:
         self.kind = kind
         self.speed_mps = speed_mps
         self._curve = curve
         s_lo, s_hi = speed_mps * t_range_s[0], speed_mps * t_range_s[1]
         # Grow the parameter table until it covers the arc-length range needed (|c'| is bounded below).
-        span = max(abs(s_lo), abs(s_hi), 1.0)
+        span = max(abs(s_lo), abs(s_hi), 1.0) + abs(u0)
         while True:
             u = np.arange(-span, span + du, du)
             _, d = curve(u)
             ds = np.hypot(d[:, 0], d[:, 1])
             s = np.concatenate([[0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * du)])
-            s -= np.interp(0.0, u, s)
+            s -= np.interp(u0, u, s)  # arc length 0 (t = 0) at parameter u0
             if s[0] <= s_lo and s[-1] >= s_hi:
                 break
             span *= 2.0
@@ -201,8 +206,12 @@ def make_trajectory(
     cfg: TrajectoryConfig,
     rng: np.random.Generator | None = None,
     t_range_s: tuple[float, float] = (-10.0, 60.0),
+    phase: float = 0.0,
 ) -> Trajectory:
-    """Build the configured trajectory, valid for times in ``t_range_s`` (cv_random needs ``rng``)."""
+    """Build the configured trajectory, valid for times in ``t_range_s`` (cv_random needs ``rng``).
+
+    ``phase`` in [0, 1): where on one period of a geometric path the object is at t = 0 (0: the
+    origin); ignored by ``line`` (no period) and ``cv_random`` (random by construction)."""
     if not t_range_s[0] < 0.0 < t_range_s[1]:
         raise SimConfigError(f"trajectory time range must contain 0, got {t_range_s}")
     v = cfg.speed_mps
@@ -217,4 +226,13 @@ def make_trajectory(
         "wiggle": _sine(0.5 * cfg.amplitude_m, cfg.wavelength_m / 3.0),
         "s_curve": _sine(cfg.amplitude_m, cfg.wavelength_m),
     }
-    return ArcLengthPath(cfg.kind, curves[cfg.kind], v, t_range_s)
+    periods = {
+        "line": 0.0,
+        "circle": 2.0 * math.pi * cfg.radius_m,
+        "figure8": 2.0 * math.pi * cfg.radius_m,
+        "wiggle": cfg.wavelength_m / 3.0,
+        "s_curve": cfg.wavelength_m,
+    }
+    if not 0.0 <= phase < 1.0:
+        raise SimConfigError(f"trajectory phase must be in [0, 1), got {phase!r}")
+    return ArcLengthPath(cfg.kind, curves[cfg.kind], v, t_range_s, u0=phase * periods[cfg.kind])

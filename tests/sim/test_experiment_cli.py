@@ -13,7 +13,7 @@ import numpy as np
 from mapping import read_points_ply
 from sim.experiments import RunSpec, run_one
 from sim.report import strip_timing
-from sim.settings import system_config_from_mapping
+from sim.settings import SCHEMA_VERSION, system_config_from_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,7 +44,7 @@ def test_smoke_preset_through_the_cli(tmp_path: Path) -> None:
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
     doc = json.loads((out / "results.json").read_text())
-    assert doc["schema_version"] == 1 and doc["experiment"]["name"] == "smoke"
+    assert doc["schema_version"] == SCHEMA_VERSION and doc["experiment"]["name"] == "smoke"
     runs = doc["runs"]
     assert [(r["method"], r["seed"]) for r in runs] == [
         ("mc10", 0),

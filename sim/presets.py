@@ -1,0 +1,172 @@
+"""The experiment presets: the paper's figures and tables, and the studies beyond them.
+
+Every preset randomizes what a real repeat would vary, from the episode seed (``_TRIAL``): the start
+azimuth of the robot (uniform over the circle), the phase of a geometric trajectory (where on one
+period of the S-curve the object is at t = 0; ``cv_random`` paths are random by construction), the
+position-fix noise and the depth noise (σ = 5 mm, per pixel). All methods of one seed share that
+scenario, so methods are compared paired by seed (``sim.stats``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sim.experiments import ExperimentConfig, Setting, merge
+
+
+def _qc(q: float) -> dict[str, Any]:
+    return {"trajectory": {"q_c": q}, "estimator": {"q_c": q}}
+
+
+def _sigma(s: float) -> dict[str, Any]:
+    return {"measurement": {"sigma_m": s}, "estimator": {"meas_sigma": s}}
+
+
+_TRIAL = {
+    "episode": {"start_azimuth_jitter_deg": 180.0},
+    "trajectory": {"random_phase": True},
+    "sim": {"depth_noise_sigma_m": 0.005},
+}
+
+_BASE = merge(
+    {
+        "trajectory": {"kind": "cv_random", "q_c": 0.010},
+        "estimator": {"q_c": 0.010, "meas_sigma": 0.10},
+        "measurement": {"sigma_m": 0.10},
+        "episode": {"iterations": 10},
+    },
+    _TRIAL,
+)
+_S_CURVE = merge(_BASE, {"trajectory": {"kind": "s_curve"}})
+#: the authors' real-world timing: a plan every 3 s and a 5-state smoother window; the object keeps
+#: 0.5 m per planning step (1/6 m/s), so the path and the reach per step are those of the Δt = 1 s preset
+_S_CURVE_REAL = merge(
+    _S_CURVE, {"episode": {"dt_s": 3.0}, "estimator": {"window": 5}, "trajectory": {"speed_mps": 0.5 / 3.0}}
+)
+_THREE = ("mc40", "nonpredictive", "tracking")
+
+PRESETS: dict[str, ExperimentConfig] = {
+    p.name: p
+    for p in (
+        ExperimentConfig(
+            "paper-process-noise",
+            "Fig. sim progress: three methods as the object's process noise grows",
+            _THREE,
+            tuple(Setting(f"q_c={q:.3f}", _qc(q)) for q in (0.005, 0.010, 0.015)),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "paper-speed",
+            "Fig. speed: robot reach per step as a multiple of the object's step",
+            ("mc40",),
+            tuple(Setting(f"reach={r:g}x", {"episode": {"reach_factor": r}}) for r in (1, 1.5, 2, 3)),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "paper-mc-ablation",
+            "Fig. MC ablation: random, predicted mean, MC with N samples",
+            ("random", "mean", "mc10", "mc20", "mc40"),
+            (Setting("q_c=0.010"),),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "paper-candidate-geometry",
+            "Table ring vs ellipse: candidate geometry × scoring method",
+            ("random", "mean", "mc40"),
+            tuple(Setting(s, {"planner": {"candidate_shape": s}}) for s in ("ring", "ellipse")),
+            10,
+            _BASE,
+            paper={
+                "ring": {"random": (61.1, 8.2), "mean": (65.9, 9.1), "mc40": (69.4, 10.7)},
+                "ellipse": {"random": (64.8, 6.4), "mean": (67.1, 9.5), "mc40": (70.8, 8.7)},
+            },
+            notes=(
+                "With isotropic measurement noise (sigma^2 I), isotropic process noise (q_c I) and an "
+                "isotropic prior, the predictive position covariance is exactly c*I, so sigma_par = "
+                "sigma_perp = sqrt(lambda_max): the adaptive ellipse IS the ring and both rows coincide to "
+                "the last digit; an anisotropic covariance (a 2x2 measurement covariance) separates them.",
+            ),
+        ),
+        ExperimentConfig(
+            "aniso-candidate-geometry",
+            "Ring vs ellipse under anisotropic (along-track) measurement noise: sigma_along = 0.30 m",
+            ("mean", "mc40"),
+            tuple(Setting(s, {"planner": {"candidate_shape": s}}) for s in ("ring", "ellipse")),
+            10,
+            merge(_BASE, {"measurement": {"sigma_along_m": 0.30}}),
+            notes=(
+                "Each fix has R = sigma^2 I + sigma_along^2 h h^T (sigma = 0.10 m, sigma_along = 0.30 m, h "
+                "the true heading) and the estimator is given that R per measurement (meas_sigma stays "
+                "0.10), so the predictive position covariance is elongated along the track and the adaptive "
+                "ellipse differs from the ring (paper-candidate-geometry is the isotropic, degenerate case).",
+            ),
+        ),
+        ExperimentConfig(
+            "paper-measurement-noise",
+            "Fig. real-world analogue: S-curve (seeded phase, start azimuth), three methods, growing sigma",
+            _THREE,
+            tuple(Setting(f"sigma={s:.2f}", _sigma(s)) for s in (0.10, 0.15, 0.20)),
+            10,
+            _S_CURVE,
+        ),
+        ExperimentConfig(
+            "paper-measurement-noise-real",
+            "paper-measurement-noise with the authors' real-world timing: dt = 3 s, smoother window L = 5",
+            _THREE,
+            tuple(Setting(f"sigma={s:.2f}", _sigma(s)) for s in (0.10, 0.15, 0.20)),
+            10,
+            _S_CURVE_REAL,
+            notes=(
+                "The object moves 0.5 m per planning step (1/6 m/s) as in paper-measurement-noise; what "
+                "changes is the time between plans (3 s: the predictive covariance grows with dt^3) and "
+                "the smoother window (5 states).",
+            ),
+        ),
+        ExperimentConfig(
+            "sensitivity-reach",
+            "Sensitivity: robot reach per step from 0.75x to 3x the object's step, three methods",
+            _THREE,
+            tuple(Setting(f"reach={r:g}x", {"episode": {"reach_factor": r}}) for r in (0.75, 1, 1.5, 2, 3)),
+            10,
+            _BASE,
+        ),
+        ExperimentConfig(
+            "sensitivity-offset",
+            "Sensitivity: candidate stand-off r_off from 1.2 m to 2.4 m, three methods",
+            _THREE,
+            tuple(Setting(f"r_off={r:.1f}", {"planner": {"r_off_m": r}}) for r in (1.2, 1.5, 1.7, 2.0, 2.4)),
+            10,
+            _BASE,
+            notes=("The robot starts at r_off from the object; the ground truth stays rendered at 1.7 m.",),
+        ),
+        ExperimentConfig(
+            "frontier-visibility",
+            "Visibility-aware frontier (-vis) against the paper's frontier, on the paper's settings",
+            ("mc40", "mc40-vis", "nonpredictive", "nonpredictive-vis"),
+            (
+                *(Setting(f"cv_random q_c={q:.3f}", _qc(q)) for q in (0.005, 0.010, 0.015)),
+                *(
+                    Setting(f"s_curve sigma={s:.2f}", merge(_sigma(s), {"trajectory": {"kind": "s_curve"}}))
+                    for s in (0.10, 0.15, 0.20)
+                ),
+            ),
+            10,
+            _BASE,
+            notes=(
+                "NAME-vis drops the frontier voxels outside every candidate's view-frustum height band "
+                "(planner.visibility); compare each -vis row with its NAME row, paired by seed.",
+            ),
+        ),
+        ExperimentConfig(
+            "smoke",
+            "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
+            ("mc10", "tracking"),
+            (Setting("default"),),
+            2,
+            merge(_BASE, {"episode": {"iterations": 3}}),
+        ),
+    )
+}

@@ -1,0 +1,183 @@
+"""Experiment statistics as tables and plots: per-group summaries and paired comparisons by seed.
+
+Groups are (setting, method). Summaries give mean, sample std (ddof = 1), n and the 95 % t interval.
+Paired rows compare, within one setting and on the seeds both have, the reference method (the
+paper's: ``mc40``, else ``mc``, else the first ``mcN``) with every other method (``reference -
+method``: positive = the reference is better), and every ``NAME-vis`` method with ``NAME``
+(``NAME-vis - NAME``: positive = the visibility-aware frontier is better), with the Wilcoxon
+signed-rank p-value.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.stats import Paired, Summary, format_paired, format_summary, paired, summarize
+
+METRICS = {
+    "final": "final_completeness",
+    "mean": "mean_completeness",
+    "final_est": "final_completeness_estimated",
+    "mean_est": "mean_completeness_estimated",
+}
+VIS = "-vis"
+
+
+def groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
+    out: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        out.setdefault((str(r.get("setting", "default")), str(r.get("method", "run"))), []).append(r)
+    return out
+
+
+def reference_method(methods: Sequence[str]) -> str | None:
+    """The paper's method among ``methods``: mc40, else mc, else the first mcN; None without one."""
+    for name in ("mc40", "mc"):
+        if name in methods:
+            return name
+    return next((m for m in methods if re.fullmatch(r"mc\d+", m)), None)
+
+
+def summary_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (setting, method): a ``Summary`` per metric and the plan time p50."""
+    rows = []
+    for (setting, method), rs in groups(records).items():
+        plan = [v for r in rs for v in r.get("plan_ms", []) if v is not None]
+        row: dict[str, Any] = {"setting": setting, "method": method, "n": len(rs)}
+        for key, field in METRICS.items():
+            row[key] = summarize([float(r[field]) for r in rs])
+        row["plan_p50_ms"] = float(np.median(plan)) if plan else math.nan
+        rows.append(row)
+    return rows
+
+
+def comparisons(methods: Sequence[str]) -> list[tuple[str, str]]:
+    """``(a, b)`` pairs to compare as ``a - b``: reference - other, and NAME-vis - NAME."""
+    ref = reference_method(methods)
+    pairs = [(ref, m) for m in methods if ref is not None and m not in (ref, ref + VIS)]
+    for m in methods:
+        base = m[: -len(VIS)] if m.endswith(VIS) else ""
+        if base in methods:
+            pairs.append((m, base))
+    return pairs
+
+
+def paired_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (setting, a, b): a ``Paired`` per metric (``a - b`` by seed)."""
+    by = groups(records)
+    settings = list(dict.fromkeys(s for s, _ in by))
+    methods = list(dict.fromkeys(m for _, m in by))
+    rows = []
+    for setting in settings:
+        for a, b in comparisons(methods):
+            ra, rb = by.get((setting, a)), by.get((setting, b))
+            if not ra or not rb:
+                continue
+            row: dict[str, Any] = {"setting": setting, "a": a, "b": b}
+            for key, field in METRICS.items():
+                row[key] = paired(
+                    {int(r["seed"]): float(r[field]) for r in ra},
+                    {int(r["seed"]): float(r[field]) for r in rb},
+                )
+            rows.append(row)
+    return rows
+
+
+def to_records(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """JSON-ready rows (``Summary``/``Paired`` as dicts, NaN as null)."""
+    out = []
+    for row in rows:
+        rec: dict[str, Any] = {}
+        for k, v in row.items():
+            if isinstance(v, Summary | Paired):
+                rec[k] = v.to_record()
+            elif isinstance(v, float) and not math.isfinite(v):
+                rec[k] = None
+            else:
+                rec[k] = v
+        out.append(rec)
+    return out
+
+
+def markdown_summary(
+    records: Sequence[Mapping[str, Any]], paper: Mapping[str, Mapping[str, Any]] | None = None
+) -> str:
+    """Completeness (%) per group: mean ± sample std [95 % CI], n; true and estimated object frame."""
+    lines = [
+        "| setting | method | n | final Comp (%) | mean Comp over iterations (%)"
+        " | final Comp, est. frame (%) | mean Comp, est. frame (%) | plan p50 (ms) | paper final (%) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in summary_rows(records):
+        ref = (paper or {}).get(row["setting"], {}).get(row["method"])
+        ref_s = f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "–"
+        cells = " | ".join(format_summary(row[k]) for k in METRICS)
+        plan = f"{row['plan_p50_ms']:.0f}" if math.isfinite(row["plan_p50_ms"]) else "–"
+        lines.append(f"| {row['setting']} | {row['method']} | {row['n']} | {cells} | {plan} | {ref_s} |")
+    return "\n".join(lines) + "\n"
+
+
+def markdown_paired(records: Sequence[Mapping[str, Any]]) -> str:
+    """Paired differences by seed: mean [95 % CI], Wilcoxon p, seeds better/worse; empty if none."""
+    rows = paired_rows(records)
+    if not rows:
+        return ""
+    lines = [
+        "Paired by seed, a − b in points: mean [95 % t CI], Wilcoxon signed-rank p (two-sided), "
+        "seeds where a is better / worse.",
+        "",
+        "| setting | a − b | n | final Comp | mean Comp over iterations | final Comp, est. frame"
+        " | mean Comp, est. frame |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        cells = " | ".join(format_paired(row[k]) for k in METRICS)
+        lines.append(f"| {row['setting']} | {row['a']} − {row['b']} | {row['final'].n} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_advantage(records: Sequence[Mapping[str, Any]], path: Path) -> list[Path]:
+    """The reference method's paired advantage over each other method per setting (final and mean
+    completeness, mean with its 95 % CI), as ``path`` (PNG) and the same name in SVG. Nothing is
+    written (empty list) without a reference method and another method."""
+    rows = paired_rows(records)
+    if not rows:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    settings = list(dict.fromkeys(r["setting"] for r in rows))
+    pairs = list(dict.fromkeys((r["a"], r["b"]) for r in rows))
+    x = np.arange(len(settings))
+    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.3 * len(settings) + 3.0) * 1.6, 4.0), squeeze=False)
+    width = 0.8 / max(len(pairs), 1)
+    for col, (key, title) in enumerate((("final", "final completeness"), ("mean", "mean over iterations"))):
+        ax = axes[0][col]
+        for i, (a, b) in enumerate(pairs):
+            sel = {r["setting"]: r[key] for r in rows if (r["a"], r["b"]) == (a, b)}
+            mu = np.array([sel[s].mean_diff if s in sel else np.nan for s in settings])
+            lo = np.array([sel[s].ci_low if s in sel else np.nan for s in settings])
+            hi = np.array([sel[s].ci_high if s in sel else np.nan for s in settings])
+            err = np.nan_to_num(np.vstack([mu - lo, hi - mu]))
+            xs = x + (i - (len(pairs) - 1) / 2) * width
+            ax.errorbar(xs, mu, yerr=err, fmt="o", capsize=3, label=f"{a} − {b}")
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        ax.set_xticks(x, settings, rotation=20, fontsize=8)
+        ax.set_ylabel("paired difference (points)")
+        ax.set_title(f"{title}: mean and 95 % CI over seeds", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    svg = path.with_suffix(".svg")
+    fig.savefig(path, dpi=150)
+    fig.savefig(svg)
+    plt.close(fig)
+    return [path, svg]
