@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
-# Run every paper preset with its full settings and keep the reports under results/.
+# Run every experiment preset with its full settings and keep the reports under results/.
+# Extra flags go to every run, e.g. `bash benchmarks/run_experiments.sh --executor dask --scheduler tcp://HOST:8786`.
 # Wall time of each preset is printed and stored beside its report (results/<preset>/wall_time.txt).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-presets=(paper-process-noise paper-mc-ablation paper-candidate-geometry paper-speed paper-measurement-noise aniso-candidate-geometry)
+presets=(paper-process-noise paper-mc-ablation paper-candidate-geometry paper-speed paper-measurement-noise
+  paper-measurement-noise-real aniso-candidate-geometry frontier-visibility sensitivity-reach sensitivity-offset)
 for p in "${presets[@]}"; do
   start=$(date +%s)
-  .venv/bin/mua-nbv experiment --preset "$p" --out "results/$p"
+  .venv/bin/mua-nbv experiment --preset "$p" --out "results/$p" "$@"
   end=$(date +%s)
   echo "$p: $((end - start)) s on $(nproc) cores" | tee "results/$p/wall_time.txt"
 done

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-HELP = "measure latencies (estimator, mapping, planner, bridge, loop, ingest) and print p50/p99 per stage"
+HELP = "measure latencies (estimator, mapping, planner, bridge, loop, ingest, experiment executors) per stage"
 DESCRIPTION = (
     "Run one benchmark target or all of them; prints a table per target with the machine it ran on "
     "and, with --out, writes one JSON file per target. Example: mua-nbv bench estimator"
@@ -31,6 +31,7 @@ TARGETS: dict[str, str] = {
     "bridge-system": "bridge.tools.bench_system",
     "planner-ingest": "bridge.tools.bench_ingest",
     "estimator-load": "bridge.tools.bench_estimator",
+    "experiment": "sim.bench_experiment",
 }
 
 

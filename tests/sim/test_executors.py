@@ -66,3 +66,18 @@ def test_executor_config_validation() -> None:
     for bad in ({"executor": "ray"}, {"workers": "2"}, {"scheduler": 5}):
         with pytest.raises(ConfigFileError, match="experiment"):
             pop_executor_table(dict(bad))
+
+
+def test_cli_refuses_a_bad_executor_in_one_line(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[experiment]\nexecutor = "ray"\n')
+    for extra in (["--config", str(bad)], ["--executor", "local", "--scheduler", "tcp://127.0.0.1:1"]):
+        cmd = [sys.executable, "-m", "bridge", "experiment", "--preset", "smoke", "--no-progress", *extra]
+        proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, proc.stderr[-1000:]
+        last = proc.stderr.strip().splitlines()[-1]
+        assert last.startswith("mua-nbv experiment:") and ("executor" in last or "scheduler" in last)

@@ -113,3 +113,11 @@ def test_paired_comparisons_are_by_seed_within_a_setting() -> None:
     assert rows["a"]["final"].mean_diff == pytest.approx(5.0) and rows["a"]["final"].n_better == 6
     assert rows["a"]["final"].p_wilcoxon == pytest.approx(2 / 2**6)
     assert rows["b"]["final"].mean_diff == 0.0 and rows["b"]["final"].p_wilcoxon == 1.0
+
+
+def test_run_experiments_script_runs_every_preset() -> None:
+    import re
+
+    script = (Path(__file__).resolve().parents[2] / "benchmarks" / "run_experiments.sh").read_text()
+    listed = set(re.findall(r"[a-z][a-z-]+", script.split("presets=(", 1)[1].split(")", 1)[0]))
+    assert listed == set(PRESETS) - {"smoke"}
