@@ -17,7 +17,7 @@ def description() -> str:
     from sim.experiments import METHOD_NAMES, PRESETS
 
     return (
-        "Run an experiment preset over seeds and methods (local worker processes or a Dask cluster) and write "
+        "Run an experiment preset over seeds and methods (local processes or a Dask cluster) and write "
         "results.json, completeness.png, table.md, PLY reconstructions and the effective config.toml "
         f"into --out. Presets: {', '.join(PRESETS)}. Methods: {', '.join(METHOD_NAMES)}. "
         "Example: mua-nbv experiment --preset smoke --out reports/smoke"

@@ -68,6 +68,7 @@ def test_executor_config_validation() -> None:
             pop_executor_table(dict(bad))
 
 
+@pytest.mark.system
 def test_cli_refuses_a_bad_executor_in_one_line(tmp_path: Path) -> None:
     import subprocess
     import sys
