@@ -1,9 +1,10 @@
 """Benchmark of the experiment executors (``mua-nbv bench experiment``): one preset through the local
 process pool and through a Dask LocalCluster with the same worker count, in one run.
 
-Reported: wall time of each (process or cluster start-up included), the Dask overhead per episode
-(wall-time difference / episodes) against the mean episode time, episodes per minute per core, and
-whether both gave identical results. The machine may be shared: the load average is recorded with
+Reported: wall time of each (process or cluster start-up included), the mean episode time measured
+inside the workers, the overhead per episode (wall time not spent in episodes), the Dask overhead
+beyond the local pool's against the mean episode time, episodes per minute per core, and whether
+both gave identical results. The machine may be shared: the load average is recorded with
 the numbers.
 """
 
@@ -43,25 +44,33 @@ def run(quick: bool = False) -> dict[str, Any]:
         strip_timing(r.to_record()) for r in ok["dask"]
     ]
     n = len(runs)
-    episode_ms = _episode_ms(ok["local"])
-    mean_episode_s = sum(episode_ms) / max(len(episode_ms), 1) / 1e3
-    overhead_s = (walls["dask"] - walls["local"]) / n
     cores = min(WORKERS, os.cpu_count() or WORKERS)
-    rows = [
-        {
-            "stage": f"{kind} ({WORKERS} workers)",
-            "wall_s": walls[kind],
-            "episodes": n,
-            "episodes_per_min_per_core": 60.0 * n / walls[kind] / cores,
-        }
-        for kind in ("local", "dask")
-    ]
+    rows: list[dict[str, Any]] = []
+    idle: dict[str, float] = {}
+    means: dict[str, float] = {}
+    for kind in ("local", "dask"):
+        episode_s = [ms / 1e3 for ms in _episode_ms(ok[kind])]
+        mean_s = means[kind] = sum(episode_s) / max(len(episode_s), 1)
+        # wall time not spent computing episodes, per episode: start-up, dispatch, results, idle workers
+        idle[kind] = (walls[kind] - sum(episode_s) / WORKERS) / n
+        rows.append(
+            {
+                "stage": f"{kind} ({WORKERS} workers)",
+                "wall_s": walls[kind],
+                "episodes": n,
+                "mean_episode_s": mean_s,
+                "overhead_per_episode_s": idle[kind],
+                "episodes_per_min_per_core": 60.0 * n / walls[kind] / cores,
+            }
+        )
+    mean_episode_s = means["local"]
+    extra = idle["dask"] - idle["local"]
     rows.append(
         {
-            "stage": "dask overhead per episode",
-            "wall_s": overhead_s,
+            "stage": "dask overhead per episode (vs local)",
+            "overhead_per_episode_s": extra,
             "episodes": n,
-            "fraction_of_episode": overhead_s / mean_episode_s if mean_episode_s > 0 else float("nan"),
+            "fraction_of_episode": extra / mean_episode_s if mean_episode_s > 0 else float("nan"),
         }
     )
     return {
@@ -70,11 +79,11 @@ def run(quick: bool = False) -> dict[str, Any]:
         "preset": name,
         "identical_results": identical,
         "failed_runs": failed,
-        "mean_episode_s": mean_episode_s,
         "notes": [
-            f"preset {name}: {n} episodes; wall times include starting the pool or the LocalCluster",
-            f"mean episode compute time {mean_episode_s:.2f} s (sum of stage timings, local run); "
+            f"preset {name}: {n} episodes; wall times include starting the pool or the LocalCluster; "
             f"identical results: {identical}",
-            "overhead = (dask wall - local wall) / episodes; negative means noise larger than the overhead",
+            "episode time = sum of its stage timings (in the worker); overhead per episode = (wall - "
+            "total episode time / workers) / episodes, so a machine that slows down during one run "
+            "raises that run's episode time, not its overhead",
         ],
     }
