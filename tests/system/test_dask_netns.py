@@ -11,8 +11,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from bridge.procs import NetnsLan, ServiceProcess, netns_unavailable_reason, wait_for_log
 
+from bridge.tools.netns import NetnsLan, netns_unavailable_reason
+from bridge.tools.procs import ServiceProcess, wait_for_log
 from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
 from sim.report import strip_timing
 
