@@ -54,6 +54,7 @@ class Measurement:
     cov: np.ndarray
 
 
+
 class MeasurementSource:
     """Draws measurements of ``trajectory`` with its own generator (one draw pattern per call, so that
     dropouts never shift the noise of later measurements)."""

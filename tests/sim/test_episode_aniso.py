@@ -36,15 +36,13 @@ class RecordingEstimator:
 
 
 def _cfg(cache: Path, sigma_along_m: float, shape: str) -> SystemConfig:
-    return system_config_from_mapping(
-        {
-            "sim": {"cache_dir": str(cache / "cache")},
-            "episode": {"iterations": 2},
-            "trajectory": {"kind": "circle"},
-            "measurement": {"sigma_along_m": sigma_along_m},
-            "planner": {"policy": "tracking", "candidate_shape": shape},
-        }
-    )
+    return system_config_from_mapping({
+        "sim": {"cache_dir": str(cache / "cache")},
+        "episode": {"iterations": 2},
+        "trajectory": {"kind": "circle"},
+        "measurement": {"sigma_along_m": sigma_along_m},
+        "planner": {"policy": "tracking", "candidate_shape": shape},
+    })
 
 
 def _run(cfg: SystemConfig, scene: Any) -> tuple[Any, RecordingEstimator]:
