@@ -49,9 +49,14 @@ def valid_depth_mask(depth: np.ndarray, max_range_m: float = np.inf) -> np.ndarr
         return np.isfinite(depth) & (depth > 0.0) & (depth <= max_range_m)
 
 
-def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float) -> np.ndarray:
-    v, u = np.nonzero(valid_depth_mask(depth, max_range_m))
-    z = depth[v, u]
+def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float, stride: int = 1) -> np.ndarray:
+    # stride > 1: only the centre pixel of every stride x stride block
+    first = stride // 2
+    sampled = depth[first::stride, first::stride] if stride > 1 else depth
+    v, u = np.nonzero(valid_depth_mask(sampled, max_range_m))
+    z = sampled[v, u]
+    if stride > 1:
+        v, u = v * stride + first, u * stride + first
     y = (v - K[1, 2]) / K[1, 1]
     x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
     return np.column_stack((x * z, y * z, z))
@@ -83,6 +88,97 @@ def _min_filter3(img: np.ndarray) -> np.ndarray:
         for du in range(3):
             np.minimum(out, p[dv : dv + h, du : du + w], out=out)
     return out
+
+
+def check_depth_f32(depth: np.ndarray) -> np.ndarray:
+    """``check_depth``, but returning float32 (H, W) without a float64 copy (the fusion hot path).
+
+    Accepts and refuses exactly what ``check_depth`` does.
+    """
+    depth = np.asarray(depth)
+    if (
+        depth.ndim != 2
+        or depth.shape[0] == 0
+        or depth.shape[1] == 0
+        or not np.issubdtype(depth.dtype, np.floating)
+    ):
+        return check_depth(depth).astype(np.float32)  # raises with the right message
+    with np.errstate(invalid="ignore"):
+        if np.any(depth < 0.0):  # rare: -inf (no return) is allowed, other negatives are not
+            check_depth(depth)
+    return depth.astype(np.float32, copy=False)
+
+
+#: Samples per voxel side at the far end of the range that the pooled path keeps (see ``pool_size``).
+POOL_SAMPLES_PER_VOXEL = 3.0
+
+
+def pool_size(K: np.ndarray, resolution: float, max_range_m: float) -> int:
+    """Pixel block size b of the pooled fusion path; 1 means the exact per-pixel path.
+
+    A voxel at ``max_range_m`` spans ``resolution * f / max_range_m`` pixels (f the smaller focal
+    length); b is that footprint over ``POOL_SAMPLES_PER_VOXEL``, so every voxel side still gets at
+    least three samples. With the default 3 cm voxels and 2.5 m range: 1 at 320x240 (exact), 2 at
+    640x480, 4 at 1280x720 (same field of view), i.e. a pooled image of about 320x240 at every size.
+    """
+    footprint = resolution * min(float(K[0, 0]), float(K[1, 1])) / max_range_m
+    return max(1, int(footprint / POOL_SAMPLES_PER_VOXEL))
+
+
+def _block_min(depth: np.ndarray, max_range_m: float, b: int) -> np.ndarray:
+    """Surface depth pooled over b x b pixel blocks (ceil(H / b), ceil(W / b)), float32: the minimum
+    return of each block, capped at ``max_range_m``, or ``max_range_m`` when the block has none.
+
+    The min runs on the float bits minus one, as uint32: for the non-negative floats that is the
+    float order, and 0 (like -0.0, -inf and NaN) becomes larger than every return, so no-return
+    pixels drop out without a masking pass. Whole-row slices first (contiguous), then columns on the
+    b-times smaller result.
+    """
+    h, w = depth.shape
+    ph, pw = -h % b, -w % b
+    if ph or pw:
+        depth = np.pad(depth, ((0, ph), (0, pw)), mode="edge")
+    bits = np.ascontiguousarray(depth, dtype=np.float32).view(np.uint32)
+    one = np.uint32(1)
+    rows = bits[0::b] - one
+    for i in range(1, b):
+        np.minimum(rows, bits[i::b] - one, out=rows)
+    out = rows[:, 0::b].copy()
+    for i in range(1, b):
+        np.minimum(out, rows[:, i::b], out=out)
+    pooled = (out + one).view(np.float32)
+    r = np.float32(max_range_m)
+    with np.errstate(invalid="ignore"):
+        return np.where(pooled > 0.0, np.fmin(pooled, r), r)
+
+
+def _pair_index(n_pixels: int, b: int) -> np.ndarray:
+    """Per pixel index p (n_pixels,): 2j when p - 1 and p + 1 (clipped) lie in block j, else 2j + 1
+    (they straddle blocks j and j + 1); indexes the output of ``_pair_min``."""
+    p = np.arange(n_pixels)
+    lo, hi = np.maximum(p - 1, 0) // b, np.minimum(p + 1, n_pixels - 1) // b
+    return 2 * lo + (hi > lo)
+
+
+def _pair_min(a: np.ndarray, axis: int) -> np.ndarray:
+    """Along ``axis`` (n -> 2n): entry 2j = a[j], entry 2j + 1 = min(a[j], a[j + 1]) (a[n] := a[n - 1])."""
+    a = np.moveaxis(a, axis, -1)
+    out = np.empty(a.shape[:-1] + (2 * a.shape[-1],), dtype=a.dtype)
+    out[..., 0::2] = a
+    out[..., 1:-1:2] = np.minimum(a[..., :-1], a[..., 1:])
+    out[..., -1] = a[..., -1]
+    return np.moveaxis(out, -1, axis)
+
+
+def _pooled_surface_at(
+    depth: np.ndarray, max_range_m: float, b: int, pu: np.ndarray, pv: np.ndarray
+) -> np.ndarray:
+    """Per pixel (pu, pv) (n,): the minimum pooled surface over the blocks covering its 3x3
+    neighbourhood (b >= 2, so at most 2 x 2 blocks): a superset of the exact path's 3x3 minimum, so
+    it never carves more. All 2 x 2 combinations are tabulated once; each voxel is one gather."""
+    h, w = depth.shape
+    table = np.ascontiguousarray(_pair_min(_pair_min(_block_min(depth, max_range_m, b), 0), 1))
+    return table.ravel()[_pair_index(h, b)[pv] * table.shape[1] + _pair_index(w, b)[pu]]
 
 
 @dataclass(frozen=True)
@@ -117,6 +213,7 @@ def frame_evidence(
     z_min_m: float,
     max_range_m: float,
     surface_margin_m: float,
+    pool: int | None = None,
 ) -> FrameEvidence:
     """Which voxels of a grid one (already checked) depth frame hits and which it sees through.
 
@@ -128,23 +225,25 @@ def frame_evidence(
     3x3 pixel neighbourhood, so a centre rounded onto the wrong side of a silhouette edge or a depth
     discontinuity is not carved. A voxel hit in this frame is never also a miss (hits win), which makes
     one frame's update to every voxel a single signed step. Indices are flat, C order of (i, j, k).
+
+    Cost independent of the image size: with a pixel block b = ``pool`` (None: ``pool_size``) above 1,
+    hits come from the centre pixel of every b x b block only (``points_*`` count those samples), and
+    the surface depth of a voxel is the minimum over the blocks covering its pixel's 3x3
+    neighbourhood (a superset of the exact neighbourhood: it never carves more). b = 1 is the exact
+    per-pixel rule; ``pool_size`` gives 1 at 320x240 with the default grid.
     """
     n_voxels = int(np.prod(shape))
-    valid = valid_depth_mask(depth, max_range_m)
+    b = pool_size(K, resolution, max_range_m) if pool is None else int(pool)
 
     # Hits: back-project returns into the object frame and bin them.
-    points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
+    points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m, b))
     idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
     inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
     hit_mask = np.zeros(n_voxels, dtype=bool)
     hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
 
     # Misses: project every voxel centre; compare with the (eroded) surface depth at its pixel.
-    surface = np.where(valid, depth, max_range_m)
-    with np.errstate(invalid="ignore"):
-        surface = np.where(np.isfinite(depth) & (depth > max_range_m), max_range_m, surface)
     h, w = depth.shape
-    surface_flat = _min_filter3(surface).astype(np.float32).ravel()
     P = K @ invert_T(T_obj_cam)[:3, :]  # (3, 4): [u z, v z, z] of an object-frame point
     axes = [(k + np.arange(n) + 0.5) * resolution for k, n in zip(origin_key, shape, strict=True)]
     z = _grid_field(P[2], axes)
@@ -154,8 +253,16 @@ def frame_evidence(
         # Pixel = round(u*), round(v*): in the image iff -0.5 <= u* < W - 0.5 (same for v*).
         in_img = (z > 1e-6) & (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
     cand = np.flatnonzero(in_img)
-    pix = (v[cand] + 0.5).astype(np.int64) * w + (u[cand] + 0.5).astype(np.int64)
-    miss = cand[z[cand] < surface_flat[pix] - np.float32(surface_margin_m)]
+    pu, pv = (u[cand] + 0.5).astype(np.int64), (v[cand] + 0.5).astype(np.int64)
+    if b == 1:
+        valid = valid_depth_mask(depth, max_range_m)
+        surface = np.where(valid, depth, max_range_m)
+        with np.errstate(invalid="ignore"):
+            surface = np.where(np.isfinite(depth) & (depth > max_range_m), max_range_m, surface)
+        surface_at = _min_filter3(surface).astype(np.float32).ravel()[pv * w + pu]
+    else:
+        surface_at = _pooled_surface_at(depth, max_range_m, b, pu, pv)
+    miss = cand[z[cand] < surface_at - np.float32(surface_margin_m)]
     miss = miss[~hit_mask[miss]]
     return FrameEvidence(
         hit=np.flatnonzero(hit_mask),

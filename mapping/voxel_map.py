@@ -29,7 +29,7 @@ import numpy as np
 
 from mapping.errors import InvalidInputError
 from mapping.frontier import FRONTIER_RULES, FrontierRule, frontier_mask
-from mapping.fusion import check_depth, check_intrinsics, frame_evidence
+from mapping.fusion import check_depth_f32, check_intrinsics, frame_evidence
 from mapping.geometry import check_rigid
 
 #: A grid larger than this is almost certainly a unit mistake (e.g. resolution in mm).
@@ -210,7 +210,7 @@ class VoxelMap:
         """
         # float32, as on the wire (bridge codec): an in-process caller with float64 depth and a remote
         # one with the decoded float32 frame fuse bit-identical maps.
-        depth = check_depth(depth).astype(np.float32)
+        depth = check_depth_f32(depth)
         K = check_intrinsics(K)
         T_obj_cam = check_rigid(T_obj_cam, "T_obj_cam")
         cfg = self.config
