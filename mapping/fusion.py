@@ -163,7 +163,7 @@ def _pair_index(n_pixels: int, b: int) -> np.ndarray:
 def _pair_min(a: np.ndarray, axis: int) -> np.ndarray:
     """Along ``axis`` (n -> 2n): entry 2j = a[j], entry 2j + 1 = min(a[j], a[j + 1]) (a[n] := a[n - 1])."""
     a = np.moveaxis(a, axis, -1)
-    out = np.empty(a.shape[:-1] + (2 * a.shape[-1],), dtype=a.dtype)
+    out = np.empty((*a.shape[:-1], 2 * a.shape[-1]), dtype=a.dtype)
     out[..., 0::2] = a
     out[..., 1:-1:2] = np.minimum(a[..., :-1], a[..., 1:])
     out[..., -1] = a[..., -1]
