@@ -65,7 +65,9 @@ def test_pooled_labels_match_the_exact_path(cam: Camera, monkeypatch: pytest.Mon
     for depth, T in views:
         pooled.integrate(depth, cam.K, T)
     exact_evidence = fusion.frame_evidence
-    monkeypatch.setattr("mapping.voxel_map.frame_evidence", lambda *a, **k: exact_evidence(*a, **k, pool=1))
+    monkeypatch.setattr(
+        "mapping.voxel_map.frame_evidence", lambda *a, **k: exact_evidence(*a, **{**k, "pool": 1})
+    )
     exact = VoxelMap()
     for depth, T in views:
         exact.integrate(depth, cam.K, T)
