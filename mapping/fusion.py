@@ -181,6 +181,44 @@ def _pooled_surface_at(
     return table.ravel()[_pair_index(h, b)[pv] * table.shape[1] + _pair_index(w, b)[pu]]
 
 
+def _sampled_hits(
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_obj_cam: np.ndarray,
+    stride: int,
+    origin_key: np.ndarray,
+    resolution: float,
+    shape: tuple[int, int, int],
+    z_min_m: float,
+    max_range_m: float,
+) -> tuple[np.ndarray, int, int]:
+    """Flat indices of the voxels holding the returns of every ``stride``-th pixel (block centres),
+    the returns used and sampled. float32 and separable: an object-frame point is z * (a[u] + b[v]) + t
+    per axis, with a and b tabulated once per image column and row."""
+    first = stride // 2
+    sampled = depth[first::stride, first::stride]
+    rows, cols = np.nonzero(valid_depth_mask(sampled, max_range_m))
+    z = sampled[rows, cols]
+    M = T_obj_cam[:3, :3] @ np.linalg.inv(K)  # object-frame ray of pixel (u, v): M @ (u, v, 1)
+    u = np.arange(first, depth.shape[1], stride)
+    v = np.arange(first, depth.shape[0], stride)
+    inv_res = 1.0 / resolution
+    keep = np.ones(z.shape[0], dtype=bool)
+    flat = np.zeros(z.shape[0], dtype=np.int64)
+    for axis in range(3):
+        a = ((M[axis, 0] * u + M[axis, 2]) * inv_res).astype(np.float32)
+        c = (M[axis, 1] * v * inv_res).astype(np.float32)
+        offset = T_obj_cam[axis, 3] * inv_res - origin_key[axis]
+        i = np.floor(z * (a[cols] + c[rows]) + np.float32(offset)).astype(np.int64)
+        keep &= (i >= 0) & (i < shape[axis])
+        flat = flat * shape[axis] + i
+    if z_min_m > origin_key[2] * resolution:  # returns below z_min are ground, never hits
+        zc = M[2, 0] * u + M[2, 2]
+        z_obj = z * (zc[cols] + M[2, 1] * v[rows]).astype(np.float32) + np.float32(T_obj_cam[2, 3])
+        keep &= z_obj >= z_min_m
+    return flat[keep], int(np.count_nonzero(keep)), int(z.shape[0])
+
+
 @dataclass(frozen=True)
 class FrameEvidence:
     """Flat voxel indices seen by one frame: ``hit`` (occupied evidence), ``miss`` (seen through)."""
@@ -227,7 +265,8 @@ def frame_evidence(
     one frame's update to every voxel a single signed step. Indices are flat, C order of (i, j, k).
 
     Cost independent of the image size: with a pixel block b = ``pool`` (None: ``pool_size``) above 1,
-    hits come from the centre pixel of every b x b block only (``points_*`` count those samples), and
+    hits come from every (b // 2)-th pixel in u and v only (``points_*`` count those samples; every
+    4th pixel lost ~15 % of the sliver hits at 720p, every 2nd keeps labels within 0.3 %), and
     the surface depth of a voxel is the minimum over the blocks covering its pixel's 3x3
     neighbourhood (a superset of the exact neighbourhood: it never carves more). b = 1 is the exact
     per-pixel rule; ``pool_size`` gives 1 at 320x240 with the default grid.
@@ -236,11 +275,18 @@ def frame_evidence(
     b = pool_size(K, resolution, max_range_m) if pool is None else int(pool)
 
     # Hits: back-project returns into the object frame and bin them.
-    points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m, b))
-    idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
-    inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
     hit_mask = np.zeros(n_voxels, dtype=bool)
-    hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
+    if b == 1:
+        points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
+        idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
+        inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
+        hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
+        n_used, n_total = int(np.count_nonzero(inside)), len(idx)
+    else:
+        hits, n_used, n_total = _sampled_hits(
+            depth, K, T_obj_cam, max(1, b // 2), origin_key, resolution, shape, z_min_m, max_range_m
+        )
+        hit_mask[hits] = True
 
     # Misses: project every voxel centre; compare with the (eroded) surface depth at its pixel.
     h, w = depth.shape
@@ -267,6 +313,6 @@ def frame_evidence(
     return FrameEvidence(
         hit=np.flatnonzero(hit_mask),
         miss=miss,
-        points_used=int(np.count_nonzero(inside)),
-        points_total=len(idx),
+        points_used=n_used,
+        points_total=n_total,
     )

@@ -76,7 +76,12 @@ def test_pooled_labels_match_the_exact_path(cam: Camera, monkeypatch: pytest.Mon
     differ = (a != b) & observed
     assert observed.sum() > 50_000
     assert differ.sum() <= 0.005 * observed.sum()
-    assert differ.sum() > 0  # the two rules are not secretly the same code path
+    # per frame the pooled rule carves a subset of what the exact one carves, and strictly less overall
+    carved_exact = [VoxelMap().integrate(d, cam.K, T).voxels_seen_through for d, T in views]
+    monkeypatch.undo()
+    carved_pooled = [VoxelMap().integrate(d, cam.K, T).voxels_seen_through for d, T in views]
+    assert all(p <= e for p, e in zip(carved_pooled, carved_exact, strict=True))
+    assert sum(carved_pooled) < sum(carved_exact)
 
 
 def naive_block_min(depth: np.ndarray, max_range_m: float, b: int) -> np.ndarray:
