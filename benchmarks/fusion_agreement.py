@@ -59,8 +59,8 @@ def main() -> None:
         frames_by_map.setdefault(id(self), []).append((np.array(depth), np.array(K), np.array(T)))
         return integrate(self, depth, K, T)
 
-    VoxelMap.integrate = recording  # type: ignore[method-assign]
-    rows = []
+    VoxelMap.integrate = recording  # type: ignore[method-assign,assignment]
+    rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as cache:
         for width, height in ((640, 480), (1280, 720)):
             cam = _camera(width, height)
@@ -90,7 +90,7 @@ def main() -> None:
                 )
                 print(json.dumps(rows[-1]))
     VoxelMap.integrate = integrate  # type: ignore[method-assign]
-    worst = max(r["differ_pct"] for r in rows)
+    worst = max(float(r["differ_pct"]) for r in rows)
     print(f"worst: {worst:.3f} % of observed voxels differ (target <= 0.5 %)")
 
 
