@@ -15,9 +15,8 @@ from typing import Any
 
 import numpy as np
 
-import mapping.voxel_map as voxel_map
 from mapping import Label, VoxelMap
-from mapping.fusion import frame_evidence, pool_size
+from mapping.fusion import pool_size
 from sim.episode import run_episode
 from sim.local import local_ports
 from sim.settings import system_config_from_mapping
@@ -36,15 +35,10 @@ def _camera(width: int, height: int) -> dict[str, Any]:
 
 
 def _replay(frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]], pool: int | None) -> np.ndarray:
-    original = voxel_map.frame_evidence
-    voxel_map.frame_evidence = lambda *a, **k: frame_evidence(*a, **{**k, "pool": pool})  # type: ignore[assignment]
-    try:
-        m = VoxelMap()
-        for depth, K, T in frames:
-            m.integrate(depth, K, T)
-        return m.labels.copy()
-    finally:
-        voxel_map.frame_evidence = original  # type: ignore[assignment]
+    m = VoxelMap()
+    for depth, K, T in frames:
+        m.integrate(depth, K, T, pool=pool)
+    return m.labels.copy()
 
 
 def main() -> None:
@@ -55,9 +49,9 @@ def main() -> None:
     frames_by_map: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
     integrate = VoxelMap.integrate
 
-    def recording(self: VoxelMap, depth: np.ndarray, K: np.ndarray, T: np.ndarray) -> Any:
+    def recording(self: VoxelMap, depth: np.ndarray, K: np.ndarray, T: np.ndarray, **kw: Any) -> Any:
         frames_by_map.setdefault(id(self), []).append((np.array(depth), np.array(K), np.array(T)))
-        return integrate(self, depth, K, T)
+        return integrate(self, depth, K, T, **kw)
 
     VoxelMap.integrate = recording  # type: ignore[method-assign,assignment]
     rows: list[dict[str, Any]] = []

@@ -1,12 +1,18 @@
-"""Mapping benchmark: fuse a 320x240 depth frame into the default grid, extract the frontier.
+"""Mapping benchmark: fuse 320x240, 640x480 and 1280x720 depth frames into the default grid, next to
+what a user would pick instead, timed in the same run; extract the frontier.
 
-Frames are ray cast with open3d (a 0.25 m sphere seen from 1.7 m, eight viewpoints around it), so the
-timed code sees real depth images; rendering itself is not part of the timed stages. Targets: fusion
-<= 10 ms, frontier <= 5 ms per call (p50).
+Frames are ray cast with open3d (a 0.25 m sphere seen from 1.7 m, eight viewpoints around it; the
+default field of view at every resolution), so the timed code sees real depth images; rendering is not
+timed. Each fusion row also times the exact per-pixel rule (``pool=1``), octomap's ``insertPointCloud``
+(``octomap-python``, the map of the paper's authors; only the insert is timed, back-projection is not)
+and open3d's TSDF ``VoxelBlockGrid`` (block coordinates + integrate; a surface band only, no free
+space), each when installed (``pip install -e .[bench]``), and how many labels the pooled and the exact
+rule disagree on after the eight views. Targets: fusion <= 10 ms, frontier <= 5 ms per call (p50).
 """
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections.abc import Callable
 from typing import Any
@@ -14,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from mapping.camera import Camera
-from mapping.fusion import depth_to_points
+from mapping.fusion import depth_to_points, pool_size
+from mapping.geometry import invert_T
 from mapping.metrics import completeness
 from mapping.voxel_map import Label, VoxelMap
 
@@ -64,9 +71,96 @@ def _time(fn: Callable[[int], Any], n: int) -> dict[str, float]:
     return {"p50_ms": float(np.percentile(samples, 50)), "p99_ms": float(np.percentile(samples, 99)), "n": n}
 
 
+RESOLUTIONS = ((320, 240), (640, 480), (1280, 720))
+
+
+def scaled_camera(width: int, height: int) -> Camera:
+    """The default camera's field of view at another resolution (TinyRenderer principal point)."""
+    s = width / Camera().width
+    f = Camera().fx * s
+    return Camera(width=width, height=height, fx=f, fy=f, cx=width / 2, cy=height / 2 - 1)
+
+
+def _octomap_insert(views: list[tuple[np.ndarray, np.ndarray]], cam: Camera, n: int) -> dict[str, float]:
+    import octomap  # type: ignore[import-not-found]  # lazy, optional (bench extra)
+
+    tree = octomap.OcTree(0.03)
+    clouds = [(depth_to_points(d, cam.K, T, cam.max_depth_m), T[:3, 3].copy()) for d, T in views]
+
+    def insert(i: int) -> None:
+        pts, origin = clouds[i % len(clouds)]
+        tree.insertPointCloud(pts, origin, maxrange=cam.max_depth_m)
+
+    return _time(insert, n)
+
+
+def _open3d_tsdf(views: list[tuple[np.ndarray, np.ndarray]], cam: Camera, n: int) -> dict[str, float]:
+    o3d: Any = importlib.import_module("open3d")  # lazy, and untyped on purpose (its stubs are partial)
+    o3c = o3d.core
+    grid = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight"),
+        attr_dtypes=(o3c.float32, o3c.float32),
+        attr_channels=((1), (1)),
+        voxel_size=0.03,
+        block_resolution=8,
+        block_count=20000,
+        device=o3c.Device("CPU:0"),
+    )
+    K = o3c.Tensor(cam.K, dtype=o3c.float64)
+    frames = [
+        (np.ascontiguousarray(d, dtype=np.float32), o3c.Tensor(invert_T(T), dtype=o3c.float64))
+        for d, T in views
+    ]
+
+    def integrate(i: int) -> None:
+        depth, extrinsic = frames[i % len(frames)]
+        image = o3d.t.geometry.Image(o3c.Tensor(depth))
+        blocks = grid.compute_unique_block_coordinates(image, K, extrinsic, 1.0, cam.max_depth_m)
+        grid.integrate(blocks, image, K, extrinsic, 1.0, cam.max_depth_m)
+
+    return _time(integrate, n)
+
+
+def _fusion_row(width: int, height: int, quick: bool, notes: list[str]) -> dict[str, Any]:
+    """Ours (default rule), the exact rule, octomap and open3d TSDF on the same 8 frames."""
+    n = 5 if quick else 200
+    cam = scaled_camera(width, height)
+    views = render_sphere_views(8, cam)
+    pools = {"pooled": None, "exact": 1}
+    timed: dict[str, dict[str, float]] = {}
+    labels: dict[str, np.ndarray] = {}
+    for name, pool in pools.items():
+        m = VoxelMap()
+        for depth, T in views:
+            m.integrate(depth, cam.K, T, pool=pool)
+        labels[name] = m.labels.copy()
+        timed[name] = _time(
+            lambda i, m=m, pool=pool: m.integrate(views[i % 8][0], cam.K, views[i % 8][1], pool=pool),  # type: ignore[misc]
+            n,
+        )
+    a, b = labels["exact"], labels["pooled"]
+    observed = (a != Label.UNKNOWN) | (b != Label.UNKNOWN)
+    row: dict[str, Any] = {
+        "stage": f"integrate {width}x{height}",
+        **timed["pooled"],
+        "pool": pool_size(cam.K, 0.03, VoxelMap().config.max_range_m),
+        "exact_p50_ms": timed["exact"]["p50_ms"],
+        "labels_differ_pct": 100.0 * float(((a != b) & observed).sum()) / max(int(observed.sum()), 1),
+    }
+    competitors = (("open3d_tsdf", _open3d_tsdf, n), ("octomap", _octomap_insert, 1 if quick else 5))
+    for name, fn, reps in competitors:
+        try:
+            row[f"{name}_p50_ms"] = fn(views, cam, reps)["p50_ms"]
+        except ImportError as exc:
+            notes.append(f"{name} skipped at {width}x{height}: {exc} (pip install -e .[bench])")
+    return row
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     """Time fusion, frontier extraction (both rules), label queries and completeness on the default grid."""
     n = 5 if quick else 200
+    notes: list[str] = []
+    rows = [_fusion_row(w, h, quick, notes) for w, h in RESOLUTIONS]
     cam = Camera()
     views = render_sphere_views(8, cam)
     m = VoxelMap()
@@ -74,11 +168,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         m.integrate(depth, cam.K, T)
     m_fo = m.with_frontier_rule("free_occupied")
 
-    rows = [
-        {
-            "stage": "integrate 320x240",
-            **_time(lambda i: m.integrate(views[i % 8][0], cam.K, views[i % 8][1]), n),
-        },
+    rows += [
         {"stage": "frontier (boundary)", **_time(lambda i: m.frontier(), n)},
         {"stage": "frontier (free_occupied)", **_time(lambda i: m_fo.frontier(), n)},
         {"stage": "centers(OCCUPIED)", **_time(lambda i: m.centers(Label.OCCUPIED), n)},
@@ -88,10 +178,16 @@ def run(quick: bool = False) -> dict[str, Any]:
     rows.append(
         {"stage": f"completeness ({len(gt)} gt points)", **_time(lambda i: completeness(rec, gt, 0.03), n)}
     )
+    by_res = {r["stage"].split()[-1]: r for r in rows[: len(RESOLUTIONS)]}
+    ratio = by_res["1280x720"]["p50_ms"] / by_res["320x240"]["p50_ms"]
     notes = [
         f"grid {m.shape} = {int(np.prod(m.shape))} voxels at {m.resolution} m; frames: open3d ray cast "
         f"of a {_SPHERE_RADIUS} m sphere from {_STANDOFF_M} m, 8 viewpoints cycled",
-        "targets: integrate <= 10 ms, frontier <= 5 ms (p50)",
+        "targets: integrate <= 10 ms, frontier <= 5 ms (p50); <= 5 ms at 640x480 and 1280x720, "
+        "1280x720 <= 1.5x 320x240, <= 2x open3d TSDF",
+        f"integrate 1280x720 / 320x240 = {ratio:.2f}; pool = pixel block of the pooled rule (1 = exact); "
+        "labels_differ_pct: pooled vs exact rule after 8 views, % of observed voxels",
+        *notes,
         f"after the run: occupied {m.count(Label.OCCUPIED)}, free {m.count(Label.FREE)}, "
         f"frontier {len(m.frontier())}",
     ]

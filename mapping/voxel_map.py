@@ -201,12 +201,15 @@ class VoxelMap:
         return m
 
     # ------------------------------------------------------------------ fusion
-    def integrate(self, depth: np.ndarray, K: np.ndarray, T_obj_cam: np.ndarray) -> IntegrateStats:
+    def integrate(
+        self, depth: np.ndarray, K: np.ndarray, T_obj_cam: np.ndarray, *, pool: int | None = None
+    ) -> IntegrateStats:
         """Fuse one depth frame (H, W) z-depth in m, intrinsics K (3, 3), optical pose T_obj_cam (4, 4).
 
         Depth is a float array (fused as float32); 0, NaN and inf mean no return (free space up to
         ``max_range_m``), and returns beyond ``max_range_m`` only carve. Bad input raises
-        ``InvalidInputError`` before anything changes.
+        ``InvalidInputError`` before anything changes. ``pool``: pixel block of the fusion rule
+        (``mapping.fusion.frame_evidence``); None picks it from the voxel footprint, 1 is exact.
         """
         # float32, as on the wire (bridge codec): an in-process caller with float64 depth and a remote
         # one with the decoded float32 frame fuse bit-identical maps.
@@ -224,6 +227,7 @@ class VoxelMap:
             cfg.z_min,
             cfg.max_range_m,
             cfg.surface_margin_vox * self.resolution,
+            pool,
         )
         touched = np.concatenate((ev.hit, ev.miss))
         before = self._labels[touched]

@@ -56,7 +56,7 @@ def test_random_box_at_720p_never_carved_and_hits_hug_the_surface(seed: int) -> 
 
 
 @pytest.mark.parametrize("cam", [CAM_VGA, CAM_720], ids=["640x480", "1280x720"])
-def test_pooled_labels_match_the_exact_path(cam: Camera, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_pooled_labels_match_the_exact_path(cam: Camera) -> None:
     """Eight ring views of a box: the pooled and the exact rule disagree on <= 0.5 % of observed voxels,
     and only where the pooled rule is the more cautious one (fewer hits, fewer carved voxels)."""
     mesh = box_mesh((0.4, 0.3, 0.5), (0.05, -0.02, 0.3))
@@ -64,21 +64,16 @@ def test_pooled_labels_match_the_exact_path(cam: Camera, monkeypatch: pytest.Mon
     pooled = VoxelMap()
     for depth, T in views:
         pooled.integrate(depth, cam.K, T)
-    exact_evidence = fusion.frame_evidence
-    monkeypatch.setattr(
-        "mapping.voxel_map.frame_evidence", lambda *a, **k: exact_evidence(*a, **{**k, "pool": 1})
-    )
     exact = VoxelMap()
     for depth, T in views:
-        exact.integrate(depth, cam.K, T)
+        exact.integrate(depth, cam.K, T, pool=1)
     a, b = exact.labels, pooled.labels
     observed = (a != Label.UNKNOWN) | (b != Label.UNKNOWN)
     differ = (a != b) & observed
     assert observed.sum() > 50_000
     assert differ.sum() <= 0.005 * observed.sum()
     # per frame the pooled rule carves a subset of what the exact one carves, and strictly less overall
-    carved_exact = [VoxelMap().integrate(d, cam.K, T).voxels_seen_through for d, T in views]
-    monkeypatch.undo()
+    carved_exact = [VoxelMap().integrate(d, cam.K, T, pool=1).voxels_seen_through for d, T in views]
     carved_pooled = [VoxelMap().integrate(d, cam.K, T).voxels_seen_through for d, T in views]
     assert all(p <= e for p, e in zip(carved_pooled, carved_exact, strict=True))
     assert sum(carved_pooled) < sum(carved_exact)
