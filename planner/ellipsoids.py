@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from planner import kernels
+
 log = logging.getLogger(__name__)
 
 _D = 3
@@ -82,32 +84,14 @@ _CORE_DIRS = np.array(
 )
 
 
-def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
-    """Khachiyan MVEE of each point set (n_c, 3) (full-dimensional). Returns centres (C, 3), A (C, 3, 3).
-
-    With lifted points q = [x, 1] and their 10 quadratic features F(q) (products q_a q_b), both the
-    moment matrix X = sum_p u_p q_p q_p^T and the distances M_p = q_p^T X^-1 q_p are batched
-    matrix-vector products over (C, P, 10); padded points have F = 0 and weight 0. Converged clusters
-    leave the batch.
-    """
-    C = len(sets)
-    P = max(s.shape[0] for s in sets)
-    F = np.zeros((C, P, len(_PAIRS4)))
-    u = np.zeros((C, P))
-    for c, s in enumerate(sets):
-        local = s - s.mean(axis=0)  # Khachiyan is affine invariant; centring helps the conditioning
-        q = np.concatenate([local, np.ones((s.shape[0], 1))], axis=1)
-        F[c, : s.shape[0]] = q[:, [a for a, _ in _PAIRS4]] * q[:, [b for _, b in _PAIRS4]]
-        proj = local @ _CORE_DIRS.T
-        core = np.unique(np.concatenate([proj.argmin(axis=0), proj.argmax(axis=0)]))
-        # most weight on the core set, a little spread over all points: the start must be full rank
-        # even when the core points are (nearly) coplanar
-        u[c, : s.shape[0]] = 0.1 / s.shape[0]
-        u[c, core] += 0.9 / core.size
-    live = np.arange(C)
+def _khachiyan(F: np.ndarray, u: np.ndarray, tol: float) -> None:
+    """In place: Khachiyan weights u (C, P) of clusters with features F (C, P, 10), all clusters at once
+    (the numpy fallback of ``kernels``)."""
+    C = F.shape[0]
+    # Working copies of the live clusters, compacted only when some converge (not every iteration).
+    live, Fl, ul = np.arange(C), F, u.copy()
+    rows = np.arange(C)
     for _ in range(_MAX_ITER):
-        Fl, ul = F[live], u[live]
-        rows = np.arange(live.size)
         X = np.matmul(ul[:, None, :], Fl)[:, 0, :][:, _SYM4]
         coef = np.linalg.inv(X).reshape(-1, (_D + 1) ** 2)[:, _FLAT4] * _TWICE
         M = np.matmul(Fl, coef[:, :, None])[:, :, 0]
@@ -132,8 +116,41 @@ def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, n
         ul[rows, j] += grow
         ul[rows, k] -= shrink
         np.maximum(ul, 0.0, out=ul)
-        u[live] = ul
-        live = live[active]
+        if not active.all():
+            u[live] = ul
+            live, Fl, ul = live[active], Fl[active], ul[active]
+            rows = np.arange(live.size)
+    u[live] = ul
+
+
+def mvee_batch(sets: list[np.ndarray], tol: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
+    """Khachiyan MVEE of each point set (n_c, 3) (full-dimensional). Returns centres (C, 3), A (C, 3, 3).
+
+    With lifted points q = [x, 1] and their 10 quadratic features F(q) (products q_a q_b), both the
+    moment matrix X = sum_p u_p q_p q_p^T and the distances M_p = q_p^T X^-1 q_p are batched
+    matrix-vector products over (C, P, 10); padded points have F = 0 and weight 0. Converged clusters
+    leave the batch.
+    """
+    C = len(sets)
+    P = max(s.shape[0] for s in sets)
+    F = np.zeros((C, P, len(_PAIRS4)))
+    u = np.zeros((C, P))
+    for c, s in enumerate(sets):
+        local = s - s.mean(axis=0)  # Khachiyan is affine invariant; centring helps the conditioning
+        q = np.concatenate([local, np.ones((s.shape[0], 1))], axis=1)
+        F[c, : s.shape[0]] = q[:, [a for a, _ in _PAIRS4]] * q[:, [b for _, b in _PAIRS4]]
+        proj = local @ _CORE_DIRS.T
+        core = np.unique(np.concatenate([proj.argmin(axis=0), proj.argmax(axis=0)]))
+        # most weight on the core set, a little spread over all points: the start must be full rank
+        # even when the core points are (nearly) coplanar
+        u[c, : s.shape[0]] = 0.1 / s.shape[0]
+        u[c, core] += 0.9 / core.size
+    compiled = kernels.get()
+    if compiled is not None:
+        n = np.array([s.shape[0] for s in sets], dtype=np.int64)
+        compiled["khachiyan"](F, u, n, float(tol), _MAX_ITER, _SYM4, _FLAT4, _TWICE)
+    else:
+        _khachiyan(F, u, tol)
     moments = np.matmul(u[:, None, :], F)[:, 0, :][:, _SYM4]  # [[E xx^T, E x], [E x^T, 1]] (centred)
     means = np.stack([s.mean(axis=0) for s in sets])
     centers = moments[:, :_D, _D]
@@ -156,6 +173,16 @@ def interior_voxels(points: np.ndarray, labels: np.ndarray, voxel_m: float) -> n
     ijk = np.round(rel).astype(np.int64) + 1
     on_grid = np.all(np.abs(rel + 1 - ijk) < 1e-6, axis=1)  # off-grid points are never dropped
     dims = ijk.max(axis=0) + 2
+    # Fast path: a dense grid of label + 1 per cell (~0.5 MB), exact when no two points share a cell.
+    cells = np.zeros(dims, dtype=np.int32)
+    cells[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = labels.astype(np.int32) + 1
+    if np.count_nonzero(cells) == points.shape[0] and labels.min() >= 0:
+        mine = labels.astype(np.int32) + 1
+        inner = np.zeros(points.shape[0], dtype=bool)
+        for e in np.eye(3, dtype=np.int64):
+            lo, hi = ijk - e, ijk + e
+            inner |= (cells[lo[:, 0], lo[:, 1], lo[:, 2]] == mine) & (cells[hi[:, 0], hi[:, 1], hi[:, 2]] == mine)
+        return inner & on_grid
     key = ((labels.astype(np.int64) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     table = np.sort(key)
 

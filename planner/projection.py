@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.camera import Camera
+from planner import kernels
 from planner.ellipsoids import Ellipsoids
 from planner.raster import ray_hit_counts
 
@@ -195,9 +196,28 @@ def project(T_cam_obj: np.ndarray, ell: Ellipsoids, cam: Camera, exact_clipping:
     ``BLOCK_PAIRS`` pairs so the ~30 temporaries per pair stay in cache (2x faster than one pass).
     """
     V = T_cam_obj.shape[0]
-    step = max(1, BLOCK_PAIRS // max(ell.count, 1))
-    parts = [_project_block(T_cam_obj[i : i + step], ell, cam, exact_clipping) for i in range(0, V, step)]
-    area, depth, behind, clipped, straddling = (np.concatenate([p[k] for p in parts]) for k in range(5))
+    compiled = kernels.get()
+    if compiled is not None:  # the same arithmetic, one compiled pass per pair
+        area, depth = np.empty((V, ell.count)), np.empty((V, ell.count))
+        behind, clipped, straddling = (np.empty((V, ell.count), dtype=bool) for _ in range(3))
+        compiled["project_pairs"](
+            np.ascontiguousarray(T_cam_obj[:, :3, :3], dtype=float),
+            np.ascontiguousarray(T_cam_obj[:, :3, 3], dtype=float),
+            np.ascontiguousarray(ell.centers, dtype=float),
+            np.ascontiguousarray(ell.dual, dtype=float),
+            np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height], dtype=float),
+            NEAR_PLANE_M,
+            exact_clipping,
+            area,
+            depth,
+            behind,
+            clipped,
+            straddling,
+        )
+    else:
+        step = max(1, BLOCK_PAIRS // max(ell.count, 1))
+        parts = [_project_block(T_cam_obj[i : i + step], ell, cam, exact_clipping) for i in range(0, V, step)]
+        area, depth, behind, clipped, straddling = (np.concatenate([p[k] for p in parts]) for k in range(5))
     if straddling.any():
         v, e = np.nonzero(straddling)
         R, t = T_cam_obj[v, :3, :3], T_cam_obj[v, :3, 3]

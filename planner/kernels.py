@@ -1,0 +1,231 @@
+"""Compiled (numba) versions of the planner's two loop-bound kernels, with the numpy code as fallback.
+
+* Khachiyan's MVEE iterations: the batched numpy loop spends its time in ~25 small array calls per
+  iteration (~150 iterations per plan); one compiled loop per cluster does the same arithmetic.
+* The projected, image-clipped area of every (view, ellipsoid) pair: ~60 whole-array temporaries per
+  pair in numpy; one pass per pair compiled.
+
+Both follow the numpy code operation by operation (no fastmath), so they agree with it to rounding
+(tested). numba is imported on first use only; ``MUA_NBV_NUMBA=0`` in the environment, or numba
+missing, selects the numpy code. Compiled code is cached on disk (``cache=True``): the first process
+ever compiles (a few seconds), later ones load it (the import of numba itself is ~0.4 s).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+_KERNELS: dict[str, Callable[..., Any]] | None = None
+_TRIED = False
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are available (numba importable and not disabled)."""
+    return get() is not None
+
+
+def get() -> dict[str, Callable[..., Any]] | None:
+    """The compiled kernels by name, or None (numpy fallback)."""
+    global _KERNELS, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        if os.environ.get("MUA_NBV_NUMBA", "1") != "0":
+            try:
+                _KERNELS = _build()
+            except ImportError as exc:
+                log.info("numba unavailable (%s): planner kernels run in numpy", exc)
+    return _KERNELS
+
+
+def _build() -> dict[str, Callable[..., Any]]:
+    import numpy as np
+    from numba import njit  # type: ignore[import-not-found,import-untyped,unused-ignore]
+
+    d1 = 4.0  # d + 1 for d = 3
+
+    @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+    def inv4(m: Any, out: Any) -> None:
+        """Inverse of the 4x4 matrix m (flat, 16) into out (flat, 16) by cofactors (no allocation;
+        LAPACK's call overhead dominated the loop)."""
+        out[0] = m[5] * m[10] * m[15] - m[5] * m[11] * m[14] - m[9] * m[6] * m[15] + m[9] * m[7] * m[14] + m[13] * m[6] * m[11] - m[13] * m[7] * m[10]
+        out[4] = -m[4] * m[10] * m[15] + m[4] * m[11] * m[14] + m[8] * m[6] * m[15] - m[8] * m[7] * m[14] - m[12] * m[6] * m[11] + m[12] * m[7] * m[10]
+        out[8] = m[4] * m[9] * m[15] - m[4] * m[11] * m[13] - m[8] * m[5] * m[15] + m[8] * m[7] * m[13] + m[12] * m[5] * m[11] - m[12] * m[7] * m[9]
+        out[12] = -m[4] * m[9] * m[14] + m[4] * m[10] * m[13] + m[8] * m[5] * m[14] - m[8] * m[6] * m[13] - m[12] * m[5] * m[10] + m[12] * m[6] * m[9]
+        out[1] = -m[1] * m[10] * m[15] + m[1] * m[11] * m[14] + m[9] * m[2] * m[15] - m[9] * m[3] * m[14] - m[13] * m[2] * m[11] + m[13] * m[3] * m[10]
+        out[5] = m[0] * m[10] * m[15] - m[0] * m[11] * m[14] - m[8] * m[2] * m[15] + m[8] * m[3] * m[14] + m[12] * m[2] * m[11] - m[12] * m[3] * m[10]
+        out[9] = -m[0] * m[9] * m[15] + m[0] * m[11] * m[13] + m[8] * m[1] * m[15] - m[8] * m[3] * m[13] - m[12] * m[1] * m[11] + m[12] * m[3] * m[9]
+        out[13] = m[0] * m[9] * m[14] - m[0] * m[10] * m[13] - m[8] * m[1] * m[14] + m[8] * m[2] * m[13] + m[12] * m[1] * m[10] - m[12] * m[2] * m[9]
+        out[2] = m[1] * m[6] * m[15] - m[1] * m[7] * m[14] - m[5] * m[2] * m[15] + m[5] * m[3] * m[14] + m[13] * m[2] * m[7] - m[13] * m[3] * m[6]
+        out[6] = -m[0] * m[6] * m[15] + m[0] * m[7] * m[14] + m[4] * m[2] * m[15] - m[4] * m[3] * m[14] - m[12] * m[2] * m[7] + m[12] * m[3] * m[6]
+        out[10] = m[0] * m[5] * m[15] - m[0] * m[7] * m[13] - m[4] * m[1] * m[15] + m[4] * m[3] * m[13] + m[12] * m[1] * m[7] - m[12] * m[3] * m[5]
+        out[14] = -m[0] * m[5] * m[14] + m[0] * m[6] * m[13] + m[4] * m[1] * m[14] - m[4] * m[2] * m[13] - m[12] * m[1] * m[6] + m[12] * m[2] * m[5]
+        out[3] = -m[1] * m[6] * m[11] + m[1] * m[7] * m[10] + m[5] * m[2] * m[11] - m[5] * m[3] * m[10] - m[9] * m[2] * m[7] + m[9] * m[3] * m[6]
+        out[7] = m[0] * m[6] * m[11] - m[0] * m[7] * m[10] - m[4] * m[2] * m[11] + m[4] * m[3] * m[10] + m[8] * m[2] * m[7] - m[8] * m[3] * m[6]
+        out[11] = -m[0] * m[5] * m[11] + m[0] * m[7] * m[9] + m[4] * m[1] * m[11] - m[4] * m[3] * m[9] - m[8] * m[1] * m[7] + m[8] * m[3] * m[5]
+        out[15] = m[0] * m[5] * m[10] - m[0] * m[6] * m[9] - m[4] * m[1] * m[10] + m[4] * m[2] * m[9] + m[8] * m[1] * m[6] - m[8] * m[2] * m[5]
+        det = m[0] * out[0] + m[1] * out[4] + m[2] * out[8] + m[3] * out[12]
+        for i in range(16):
+            out[i] /= det
+
+    @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+    def khachiyan(F: Any, u: Any, n: Any, tol: float, max_iter: int, sym: Any, flat: Any, twice: Any) -> None:
+        """In place: weights u (C, P) of clusters with features F (C, P, 10) and n (C,) real points."""
+        C = F.shape[0]
+        X, Xi = np.empty(16), np.empty(16)
+        coef, x10 = np.empty(10), np.empty(10)
+        M = np.empty(F.shape[1])
+        for c in range(C):
+            m = n[c]
+            for _ in range(max_iter):
+                x10[:] = 0.0
+                for p in range(m):
+                    w = u[c, p]
+                    for q in range(10):
+                        x10[q] += w * F[c, p, q]
+                for a in range(4):
+                    for b in range(4):
+                        X[4 * a + b] = x10[sym[a, b]]
+                inv4(X, Xi)
+                for q in range(10):
+                    coef[q] = Xi[flat[q]] * twice[q]
+                j, k = 0, -1
+                for p in range(m):
+                    s = 0.0
+                    for q in range(10):
+                        s += F[c, p, q] * coef[q]
+                    M[p] = s
+                    if s > M[j]:
+                        j = p
+                    if u[c, p] > 0.0 and (k < 0 or s < M[k]):
+                        k = p
+                Mj, Mk, uk = M[j], M[k], u[c, k]
+                if not Mj > (1.0 + tol) * d1:
+                    break
+                grow, shrink = 0.0, 0.0
+                if d1 - Mk > Mj - d1 and uk < 1.0:
+                    shrink = min((d1 - Mk) / (d1 * max(Mk - 1.0, 1e-12)), uk / max(1.0 - uk, 1e-12))
+                else:
+                    grow = (Mj - d1) / (d1 * (Mj - 1.0))
+                f = 1.0 - grow + shrink
+                for p in range(m):
+                    u[c, p] *= f
+                u[c, j] += grow
+                u[c, k] -= shrink
+                for p in range(m):
+                    if u[c, p] < 0.0:
+                        u[c, p] = 0.0
+
+    @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+    def cap(h: float) -> float:
+        hc = min(max(h, -1.0), 1.0)
+        return float(np.arccos(hc) - hc * np.sqrt(1.0 - hc * hc))
+
+    @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+    def disc_polygon(u0: float, v0: float, exx: float, exy: float, eyy: float, box: Any) -> float:
+        u_lo, u_hi, v_lo, v_hi = box[0], box[1], box[2], box[3]
+        l00 = np.sqrt(exx)
+        l10 = exy / l00
+        l11 = np.sqrt(max(eyy - l10 * l10, 1e-300))
+        cu = (u_lo, u_hi, u_hi, u_lo)
+        cv = (v_lo, v_lo, v_hi, v_hi)
+        signed = 0.0
+        for e in range(4):
+            du = cu[(e + 1) % 4] - cu[e]
+            dv = cv[(e + 1) % 4] - cv[e]
+            ax = (cu[e] - u0) / l00
+            ay = (cv[e] - v0 - l10 * ax) / l11
+            dx = du / l00
+            dy = (dv - l10 * dx) / l11
+            a = dx * dx + dy * dy
+            b = 2.0 * (ax * dx + ay * dy)
+            cc = ax * ax + ay * ay - 1.0
+            disc = b * b - 4.0 * a * cc
+            sq = np.sqrt(max(disc, 0.0))
+            s1 = min(max((-b - sq) / (2.0 * a), 0.0), 1.0)
+            s2 = min(max((-b + sq) / (2.0 * a), 0.0), 1.0) if disc > 0.0 else s1
+            p1x, p1y = ax + s1 * dx, ay + s1 * dy
+            p2x, p2y = ax + s2 * dx, ay + s2 * dy
+            bx, by = ax + dx, ay + dy
+            signed += (
+                np.arctan2(ax * p1y - ay * p1x, ax * p1x + ay * p1y)
+                + (p1x * p2y - p1y * p2x)
+                + np.arctan2(p2x * by - p2y * bx, p2x * bx + p2y * by)
+            )
+        return 0.5 * abs(signed) * l00 * l11
+
+    @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+    def project_pairs(
+        R: Any, t: Any, centers: Any, dual: Any, cam: Any, near: float, exact: bool,
+        area: Any, depth: Any, behind: Any, clipped: Any, straddling: Any,
+    ) -> None:  # fmt: skip
+        """Per (view, ellipsoid): the numpy ``projection._project_block`` + ``clipped_area``, fused."""
+        fx, fy, cx, cy, w, h = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
+        box = np.array([-0.5, w - 0.5, -0.5, h - 0.5])
+        RR = np.empty((6, 9))  # per view: R_ai R_bj for the six entries (a, b) of S = R S_obj R^T
+        pairs = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
+        for v in range(R.shape[0]):
+            for q in range(6):
+                a, b = pairs[q]
+                for i in range(3):
+                    for j in range(3):
+                        RR[q, 3 * i + j] = R[v, a, i] * R[v, b, j]
+            for e in range(centers.shape[0]):
+                px = R[v, 0, 0] * centers[e, 0] + R[v, 0, 1] * centers[e, 1] + R[v, 0, 2] * centers[e, 2] + t[v, 0]
+                py = R[v, 1, 0] * centers[e, 0] + R[v, 1, 1] * centers[e, 1] + R[v, 1, 2] * centers[e, 2] + t[v, 1]
+                pz = R[v, 2, 0] * centers[e, 0] + R[v, 2, 1] * centers[e, 1] + R[v, 2, 2] * centers[e, 2] + t[v, 2]
+                sxx = sxy = syy = sxz = syz = szz = 0.0
+                for i in range(9):
+                    d = dual[e, i // 3, i % 3]
+                    sxx += RR[0, i] * d
+                    sxy += RR[1, i] * d
+                    syy += RR[2, i] * d
+                    sxz += RR[3, i] * d
+                    syz += RR[4, i] * d
+                    szz += RR[5, i] * d
+                half_z = np.sqrt(max(szz, 0.0))
+                is_behind = pz + half_z <= 0.0
+                front = pz - half_z > near
+                depth[v, e] = pz
+                behind[v, e] = is_behind
+                straddling[v, e] = not is_behind and not front
+                clipped[v, e] = False
+                area[v, e] = 0.0
+                if not front:
+                    continue
+                m22 = pz * pz - szz
+                nxx = pz * pz * sxx - 2.0 * px * pz * sxz + px * px * szz - (sxx * szz - sxz * sxz)
+                nyy = pz * pz * syy - 2.0 * py * pz * syz + py * py * szz - (syy * szz - syz * syz)
+                nxy = pz * pz * sxy - pz * (px * syz + py * sxz) + px * py * szz - (sxy * szz - sxz * syz)
+                inv2 = 1.0 / (m22 * m22)
+                exx = (fx * fx) * nxx * inv2
+                exy = (fx * fy) * nxy * inv2
+                eyy = (fy * fy) * nyy * inv2
+                u0 = fx * (px * pz - sxz) / m22 + cx
+                v0 = fy * (py * pz - syz) / m22 + cy
+                hx = np.sqrt(max(exx, 0.0))
+                hy = np.sqrt(max(eyy, 0.0))
+                inside = u0 - hx >= box[0] and u0 + hx <= box[1] and v0 - hy >= box[2] and v0 + hy <= box[3]
+                meets = u0 + hx > box[0] and u0 - hx < box[1] and v0 + hy > box[2] and v0 - hy < box[3]
+                full = np.pi * np.sqrt(max(exx * eyy - exy * exy, 0.0))
+                if inside:
+                    area[v, e] = full
+                elif meets:
+                    clipped[v, e] = True
+                    if not exact:
+                        area[v, e] = full
+                        continue
+                    sx, sy = np.sqrt(exx), np.sqrt(eyy)
+                    h0, h1 = (u0 - box[0]) / sx, (box[1] - u0) / sx
+                    h2, h3 = (v0 - box[2]) / sy, (box[3] - v0) / sy
+                    if (h0 < 1.0 or h1 < 1.0) and (h2 < 1.0 or h3 < 1.0):
+                        area[v, e] = disc_polygon(u0, v0, exx, exy, eyy, box)
+                    else:
+                        root_det = np.sqrt(max(exx * eyy - exy * exy, 0.0))
+                        area[v, e] = root_det * (np.pi - (cap(h0) + cap(h1)) - (cap(h2) + cap(h3)))
+
+    return {"khachiyan": khachiyan, "project_pairs": project_pairs}
