@@ -62,31 +62,51 @@ def _features(X: np.ndarray) -> np.ndarray:
     return np.stack([x * x, y * y, z * z, x * y, x * z, y * z, x, y, z, np.ones_like(x)], axis=1)
 
 
+def _inv_logdet3(covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverses (k, 3, 3) and log-determinants (k,) of symmetric positive definite 3x3 matrices, in
+    closed form (cofactors): LAPACK's per-call overhead was a quarter of every E-step."""
+    a, b, c = covs[:, 0, 0], covs[:, 0, 1], covs[:, 0, 2]
+    d, e, f = covs[:, 1, 1], covs[:, 1, 2], covs[:, 2, 2]
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * c00 + b * c01 + c * c02
+    inv = np.empty_like(covs)
+    inv[:, 0, 0], inv[:, 0, 1], inv[:, 0, 2] = c00, c01, c02
+    inv[:, 1, 1], inv[:, 1, 2], inv[:, 2, 2] = a * f - c * c, b * c - a * e, a * d - b * b
+    inv[:, 1, 0], inv[:, 2, 0], inv[:, 2, 1] = c01, c02, inv[:, 1, 2]
+    return inv / det[:, None, None], np.log(np.abs(det))  # reg_covar > 0 keeps det > 0
+
+
 def _log_weighted(FT: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """log(w_k N(x | mu_k, Sigma_k)) (k, n) from the transposed features FT (10, n) of the points.
 
     Component-major (k, n) layout: the reductions over components run along axis 0 of contiguous
     rows, which numpy vectorizes (reducing a short trailing axis is several times slower)."""
-    P = np.linalg.inv(covs)
+    P, log_det = _inv_logdet3(covs)
     Pm = np.matmul(P, means[:, :, None])[:, :, 0]
     # (10, k): the Mahalanobis distance as a linear function of the features
     coef = np.empty((10, means.shape[0]))
     coef[:6] = (P.reshape(-1, 9)[:, _QUAD_IDX] * _QUAD_FACTOR).T
     coef[6:9] = -2.0 * Pm.T
     coef[9] = (Pm * means).sum(axis=1)
-    log_det = np.linalg.slogdet(covs)[1]
     const = np.log(w) - 0.5 * (3 * _LOG_2PI + log_det)
-    return const[:, None] - 0.5 * np.maximum(coef.T @ FT, 0.0)
+    # const - 0.5 max(q, 0) as min(-0.5 q, 0) + const: the same bits (scaling by 0.5 is exact), one
+    # whole-array pass fewer
+    lp = np.minimum((-0.5 * coef).T @ FT, 0.0)
+    lp += const[:, None]
+    return lp
 
 
 def _e_step(
     FT: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted log-densities (k, n) and per-point log-likelihood (n,)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted log-densities (k, n), per-point log-likelihood (n,) and responsibilities (k, n)
+    (normalised from the same clamped exponentials, not a second exp pass)."""
     lp = _log_weighted(FT, w, means, covs)
     top = lp.max(axis=0)
-    lse = top + np.log(np.exp(np.maximum(lp - top[None, :], -LOG_CLAMP)).sum(axis=0))
-    return lp, lse
+    dens = np.exp(np.maximum(lp - top[None, :], -LOG_CLAMP))
+    total = dens.sum(axis=0)
+    dens /= total[None, :]
+    return lp, top + np.log(total), dens
 
 
 def _m_step(F: np.ndarray, resp: np.ndarray, reg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -130,8 +150,7 @@ def _lloyd(X: np.ndarray, centers: np.ndarray, iters: int) -> np.ndarray:
             far = int(d2[np.arange(X.shape[0]), labels].argmax())
             labels[far] = j
             d2[far] = 0.0
-        new = np.zeros_like(centers)
-        np.add.at(new, labels, X)
+        new = np.stack([np.bincount(labels, X[:, d], centers.shape[0]) for d in range(3)], axis=1)
         new /= np.bincount(labels, minlength=centers.shape[0])[:, None]
         if np.array_equal(new, centers):
             break
@@ -169,14 +188,13 @@ def fit_gmm(
         w, means, covs = init[0], init[1] - offset, init[2]
     prev = -np.inf
     for _ in range(max_iter):
-        lp, lse = _e_step(FT, w, means, covs)
-        resp = np.exp(np.maximum(lp - lse[None, :], -LOG_CLAMP))
+        lp, lse, resp = _e_step(FT, w, means, covs)
         w, means, covs = _m_step(F, resp, reg_covar)
         ll = float(lse.mean())
         if abs(ll - prev) < tol:
             break
         prev = ll
-    lp, lse = _e_step(FT, w, means, covs)
+    lp, lse, _ = _e_step(FT, w, means, covs)
     total = float(lse.sum())
     bic = -2.0 * total + _n_params(k) * np.log(n)
     return Mixture(w, means + offset, covs, lp.argmax(axis=0), total, bic)
