@@ -150,8 +150,8 @@ def _lloyd(X: np.ndarray, centers: np.ndarray, iters: int) -> np.ndarray:
             far = int(d2[np.arange(X.shape[0]), labels].argmax())
             labels[far] = j
             d2[far] = 0.0
-        new = np.stack([np.bincount(labels, X[:, d], centers.shape[0]) for d in range(3)], axis=1)
-        new /= np.bincount(labels, minlength=centers.shape[0])[:, None]
+        sums = np.stack([np.bincount(labels, X[:, d], centers.shape[0]) for d in range(3)], axis=1)
+        new = sums / np.bincount(labels, minlength=centers.shape[0])[:, None]
         if np.array_equal(new, centers):
             break
         centers = new

@@ -181,7 +181,8 @@ def interior_voxels(points: np.ndarray, labels: np.ndarray, voxel_m: float) -> n
         inner = np.zeros(points.shape[0], dtype=bool)
         for e in np.eye(3, dtype=np.int64):
             lo, hi = ijk - e, ijk + e
-            inner |= (cells[lo[:, 0], lo[:, 1], lo[:, 2]] == mine) & (cells[hi[:, 0], hi[:, 1], hi[:, 2]] == mine)
+            below = cells[lo[:, 0], lo[:, 1], lo[:, 2]] == mine
+            inner |= below & (cells[hi[:, 0], hi[:, 1], hi[:, 2]] == mine)
         return inner & on_grid
     key = ((labels.astype(np.int64) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     table = np.sort(key)

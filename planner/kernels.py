@@ -50,27 +50,31 @@ def _build() -> dict[str, Callable[..., Any]]:
 
     @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
     def inv4(m: Any, out: Any) -> None:
-        """Inverse of the 4x4 matrix m (flat, 16) into out (flat, 16) by cofactors (no allocation;
-        LAPACK's call overhead dominated the loop)."""
-        out[0] = m[5] * m[10] * m[15] - m[5] * m[11] * m[14] - m[9] * m[6] * m[15] + m[9] * m[7] * m[14] + m[13] * m[6] * m[11] - m[13] * m[7] * m[10]
-        out[4] = -m[4] * m[10] * m[15] + m[4] * m[11] * m[14] + m[8] * m[6] * m[15] - m[8] * m[7] * m[14] - m[12] * m[6] * m[11] + m[12] * m[7] * m[10]
-        out[8] = m[4] * m[9] * m[15] - m[4] * m[11] * m[13] - m[8] * m[5] * m[15] + m[8] * m[7] * m[13] + m[12] * m[5] * m[11] - m[12] * m[7] * m[9]
-        out[12] = -m[4] * m[9] * m[14] + m[4] * m[10] * m[13] + m[8] * m[5] * m[14] - m[8] * m[6] * m[13] - m[12] * m[5] * m[10] + m[12] * m[6] * m[9]
-        out[1] = -m[1] * m[10] * m[15] + m[1] * m[11] * m[14] + m[9] * m[2] * m[15] - m[9] * m[3] * m[14] - m[13] * m[2] * m[11] + m[13] * m[3] * m[10]
-        out[5] = m[0] * m[10] * m[15] - m[0] * m[11] * m[14] - m[8] * m[2] * m[15] + m[8] * m[3] * m[14] + m[12] * m[2] * m[11] - m[12] * m[3] * m[10]
-        out[9] = -m[0] * m[9] * m[15] + m[0] * m[11] * m[13] + m[8] * m[1] * m[15] - m[8] * m[3] * m[13] - m[12] * m[1] * m[11] + m[12] * m[3] * m[9]
-        out[13] = m[0] * m[9] * m[14] - m[0] * m[10] * m[13] - m[8] * m[1] * m[14] + m[8] * m[2] * m[13] + m[12] * m[1] * m[10] - m[12] * m[2] * m[9]
-        out[2] = m[1] * m[6] * m[15] - m[1] * m[7] * m[14] - m[5] * m[2] * m[15] + m[5] * m[3] * m[14] + m[13] * m[2] * m[7] - m[13] * m[3] * m[6]
-        out[6] = -m[0] * m[6] * m[15] + m[0] * m[7] * m[14] + m[4] * m[2] * m[15] - m[4] * m[3] * m[14] - m[12] * m[2] * m[7] + m[12] * m[3] * m[6]
-        out[10] = m[0] * m[5] * m[15] - m[0] * m[7] * m[13] - m[4] * m[1] * m[15] + m[4] * m[3] * m[13] + m[12] * m[1] * m[7] - m[12] * m[3] * m[5]
-        out[14] = -m[0] * m[5] * m[14] + m[0] * m[6] * m[13] + m[4] * m[1] * m[14] - m[4] * m[2] * m[13] - m[12] * m[1] * m[6] + m[12] * m[2] * m[5]
-        out[3] = -m[1] * m[6] * m[11] + m[1] * m[7] * m[10] + m[5] * m[2] * m[11] - m[5] * m[3] * m[10] - m[9] * m[2] * m[7] + m[9] * m[3] * m[6]
-        out[7] = m[0] * m[6] * m[11] - m[0] * m[7] * m[10] - m[4] * m[2] * m[11] + m[4] * m[3] * m[10] + m[8] * m[2] * m[7] - m[8] * m[3] * m[6]
-        out[11] = -m[0] * m[5] * m[11] + m[0] * m[7] * m[9] + m[4] * m[1] * m[11] - m[4] * m[3] * m[9] - m[8] * m[1] * m[7] + m[8] * m[3] * m[5]
-        out[15] = m[0] * m[5] * m[10] - m[0] * m[6] * m[9] - m[4] * m[1] * m[10] + m[4] * m[2] * m[9] + m[8] * m[1] * m[6] - m[8] * m[2] * m[5]
-        det = m[0] * out[0] + m[1] * out[4] + m[2] * out[8] + m[3] * out[12]
-        for i in range(16):
-            out[i] /= det
+        """Inverse of the 4x4 matrix m (flat, row-major) into out by 2x2 sub-determinants (Laplace
+        expansion); no allocation: LAPACK's per-call overhead dominated the loop."""
+        a00, a01, a02, a03, a10, a11, a12, a13 = m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]
+        a20, a21, a22, a23, a30, a31, a32, a33 = m[8], m[9], m[10], m[11], m[12], m[13], m[14], m[15]
+        s0, s1, s2 = a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03
+        s3, s4, s5 = a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03
+        c5, c4, c3 = a22 * a33 - a32 * a23, a21 * a33 - a31 * a23, a21 * a32 - a31 * a22
+        c2, c1, c0 = a20 * a33 - a30 * a23, a20 * a32 - a30 * a22, a20 * a31 - a30 * a21
+        r = 1.0 / (s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0)
+        out[0] = (a11 * c5 - a12 * c4 + a13 * c3) * r
+        out[1] = (-a01 * c5 + a02 * c4 - a03 * c3) * r
+        out[2] = (a31 * s5 - a32 * s4 + a33 * s3) * r
+        out[3] = (-a21 * s5 + a22 * s4 - a23 * s3) * r
+        out[4] = (-a10 * c5 + a12 * c2 - a13 * c1) * r
+        out[5] = (a00 * c5 - a02 * c2 + a03 * c1) * r
+        out[6] = (-a30 * s5 + a32 * s2 - a33 * s1) * r
+        out[7] = (a20 * s5 - a22 * s2 + a23 * s1) * r
+        out[8] = (a10 * c4 - a11 * c2 + a13 * c0) * r
+        out[9] = (-a00 * c4 + a01 * c2 - a03 * c0) * r
+        out[10] = (a30 * s4 - a31 * s2 + a33 * s0) * r
+        out[11] = (-a20 * s4 + a21 * s2 - a23 * s0) * r
+        out[12] = (-a10 * c3 + a11 * c1 - a12 * c0) * r
+        out[13] = (a00 * c3 - a01 * c1 + a02 * c0) * r
+        out[14] = (-a30 * s3 + a31 * s1 - a32 * s0) * r
+        out[15] = (a20 * s3 - a21 * s1 + a22 * s0) * r
 
     @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
     def khachiyan(F: Any, u: Any, n: Any, tol: float, max_iter: int, sym: Any, flat: Any, twice: Any) -> None:
@@ -175,9 +179,10 @@ def _build() -> dict[str, Callable[..., Any]]:
                     for j in range(3):
                         RR[q, 3 * i + j] = R[v, a, i] * R[v, b, j]
             for e in range(centers.shape[0]):
-                px = R[v, 0, 0] * centers[e, 0] + R[v, 0, 1] * centers[e, 1] + R[v, 0, 2] * centers[e, 2] + t[v, 0]
-                py = R[v, 1, 0] * centers[e, 0] + R[v, 1, 1] * centers[e, 1] + R[v, 1, 2] * centers[e, 2] + t[v, 1]
-                pz = R[v, 2, 0] * centers[e, 0] + R[v, 2, 1] * centers[e, 1] + R[v, 2, 2] * centers[e, 2] + t[v, 2]
+                ox, oy, oz = centers[e, 0], centers[e, 1], centers[e, 2]
+                px = R[v, 0, 0] * ox + R[v, 0, 1] * oy + R[v, 0, 2] * oz + t[v, 0]
+                py = R[v, 1, 0] * ox + R[v, 1, 1] * oy + R[v, 1, 2] * oz + t[v, 1]
+                pz = R[v, 2, 0] * ox + R[v, 2, 1] * oy + R[v, 2, 2] * oz + t[v, 2]
                 sxx = sxy = syy = sxz = syz = szz = 0.0
                 for i in range(9):
                     d = dual[e, i // 3, i % 3]
@@ -228,4 +233,4 @@ def _build() -> dict[str, Callable[..., Any]]:
                         root_det = np.sqrt(max(exx * eyy - exy * exy, 0.0))
                         area[v, e] = root_det * (np.pi - (cap(h0) + cap(h1)) - (cap(h2) + cap(h3)))
 
-    return {"khachiyan": khachiyan, "project_pairs": project_pairs}
+    return {"khachiyan": khachiyan, "project_pairs": project_pairs, "inv4": inv4}
