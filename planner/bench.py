@@ -3,9 +3,10 @@ rendered with open3d ray casting and fused into the default 3 cm ``VoxelMap``.
 
 Stages timed (ms): the map proxy (clustering both voxel sets + MVEE fitting) cold and warm, MVEE
 fitting alone, scoring of all 72 candidates x N=40 samples with exact clipping, the cold first plan
-(fresh planner), warm whole plans; plus the speed ratio and area agreement of the fast scorer against
-the rasterizing reference, measured in the same run. ``run`` returns rows; the ``mua-nbv bench`` CLI
-prints and stores them.
+(fresh planner), warm whole plans; plus, measured in the same run, the cold clustering search next to
+scikit-learn's ``GaussianMixture`` swept over the same k range on the same points, and the speed ratio
+and area agreement of the fast scorer against the rasterizing reference. ``run`` returns rows; the
+``mua-nbv bench`` CLI prints and stores them.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from estimator.belief import Belief
 from mapping.camera import Camera
 from mapping.geometry import invert_T, planar_T, planar_T_batch
+from planner.clustering import select_gmm
 from planner.config import PlannerConfig
 from planner.ellipsoids import cluster_ellipsoids
 from planner.planner import Planner
@@ -122,6 +124,56 @@ def _time(fn: Callable[[], Any], n: int) -> _Timings:
     for _ in range(n):
         t.call(fn)
     return t
+
+
+def _clustering_vs_sklearn(
+    proxy: EllipsoidProxy, sets: VoxelSets, cfg: PlannerConfig, quick: bool, notes: list[str]
+) -> list[dict[str, Any]]:
+    """Our cold BIC search next to scikit-learn's ``GaussianMixture`` swept over the same k range on
+    the same points (the sub-sample the proxy clusters), with the same covariance floor and tolerance."""
+    try:
+        from sklearn.mixture import GaussianMixture
+    except ImportError as exc:
+        notes.append(f"scikit-learn comparison skipped: {exc} (pip install -e .[bench])")
+        return []
+    reg = sets.resolution_m**2 / 12.0
+    k_hi = 4 if quick else cfg.k_max_frontier
+    rows = []
+    for kind, X in (("frontier", sets.frontier), ("occupied", sets.occupied)):
+        Xs = proxy._subsample(X)
+        ours = _Timings()
+        mix = ours.call(lambda Xs=Xs: select_gmm(Xs, 1, k_hi, reg, seed=cfg.seed, tol=cfg.em_tol))  # type: ignore[misc]
+        theirs = _Timings()
+
+        def sweep(Xs: np.ndarray = Xs) -> tuple[int, float]:
+            bics = {
+                k: GaussianMixture(k, reg_covar=reg, tol=cfg.em_tol, max_iter=cfg.em_max_iter, random_state=0)
+                .fit(Xs)
+                .bic(Xs)
+                for k in range(1, min(k_hi, Xs.shape[0]) + 1)
+            }
+            best = min(bics, key=bics.__getitem__)
+            return best, bics[best]
+
+        k_sk, bic_sk = theirs.call(sweep)
+        rows.append(
+            ours.row(
+                f"clustering_{kind}_vs_sklearn",
+                points=int(Xs.shape[0]),
+                k_range=f"1-{k_hi}",
+                k_ours=mix.k,
+                bic_ours=mix.bic,
+                sklearn_ms=theirs.wall[0],
+                k_sklearn=k_sk,
+                bic_sklearn=bic_sk,
+                sklearn_over_ours=theirs.wall[0] / ours.wall[0],
+            )
+        )
+    notes.append(
+        "clustering_*_vs_sklearn: our cold BIC search (coarse-to-fine k, merge/split refinement) vs a full"
+        " GaussianMixture sweep (k-means init, same reg_covar and tol), one run each, same points"
+    )
+    return rows
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -228,6 +280,8 @@ def _run(quick: bool) -> dict[str, Any]:
         same.row("plan_warm_same_map"),
         changed.row("plan_warm_after_new_view"),
     ]
+
+    rows += _clustering_vs_sklearn(proxy, sets, cfg, quick, notes)
 
     # fast scorer vs the rasterizing reference on the same views
     n_views = 4 if quick else 16

@@ -89,5 +89,7 @@ def test_bench_quick_run_reports_every_stage() -> None:
     } <= stages
     for row in result["rows"]:
         assert row["p50_ms"] > 0 and row["p99_ms"] >= row["p50_ms"] and row["n"] >= 1
+    sk = [r for r in result["rows"] if r["stage"].endswith("_vs_sklearn")]
+    assert len(sk) == 2 and all(r["sklearn_ms"] > 0 and 1 <= r["k_sklearn"] <= 4 for r in sk)
     fast = next(r for r in result["rows"] if r["stage"] == "fast_projection")
     assert fast["area_rel_diff"] < 0.01
