@@ -23,9 +23,10 @@ import numpy as np
 from estimator.belief import Belief
 from mapping.camera import Camera
 from mapping.geometry import invert_T, planar_T, planar_T_batch
+from planner import kernels
 from planner.clustering import select_gmm
 from planner.config import PlannerConfig
-from planner.ellipsoids import cluster_ellipsoids
+from planner.ellipsoids import Ellipsoids, cluster_ellipsoids
 from planner.planner import Planner
 from planner.projection import project
 from planner.proxy import EllipsoidProxy, ProxyResult, VoxelSets
@@ -126,6 +127,21 @@ def _time(fn: Callable[[], Any], n: int) -> _Timings:
     return t
 
 
+def _warm_up_kernels() -> str:
+    """Load (or, on the first run ever, compile) the numba kernels before anything is timed."""
+    t0 = time.perf_counter()
+    compiled = kernels.get() is not None
+    if compiled:
+        cluster_ellipsoids(np.random.default_rng(0).normal(size=(40, 3)), np.zeros(40, dtype=int), 0.03)
+        project(
+            np.eye(4)[None],
+            Ellipsoids.from_dual(np.array([[0.0, 0.0, 2.0]]), np.eye(3)[None] * 0.01),
+            Camera(),
+        )
+    took = 1e3 * (time.perf_counter() - t0)
+    return f"kernels: {'numba' if compiled else 'numpy (numba not available)'}, first call {took:.0f} ms"
+
+
 def _clustering_vs_sklearn(
     proxy: EllipsoidProxy, sets: VoxelSets, cfg: PlannerConfig, quick: bool, notes: list[str]
 ) -> list[dict[str, Any]]:
@@ -197,7 +213,8 @@ def _run(quick: bool) -> dict[str, Any]:
     notes = [
         f"map: bunny {BUNNY_SIZE_M} m, 3 views, {sets.frontier.shape[0]} frontier and"
         f" {sets.occupied.shape[0]} occupied voxels at {sets.resolution_m * 100:.0f} cm",
-        "targets: scoring <= 15 ms, plan_warm p50 <= 50 ms and p90 <= 100 ms, plan_cold <= 600 ms",
+        "targets: scoring <= 15 ms, plan_warm p50 <= 20 ms and p90 <= 30 ms, plan_cold <= 150 ms",
+        _warm_up_kernels(),
         "plan_warm: map changed by 1% between plans (re-clustered, warm-started); plan_warm_same_map:"
         " unchanged map (cached ellipsoids, e.g. a retried query); plan_warm_after_new_view: a new"
         " depth view fused before each plan",
