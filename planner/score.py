@@ -33,9 +33,11 @@ def depth_rank_weights(depth_m: np.ndarray, behind: np.ndarray, alpha: float) ->
     """alpha^(rank - 1) (V, E) from centre depths (V, E); wholly-behind ellipsoids ranked last."""
     key = np.where(behind, np.inf, depth_m)
     order = np.argsort(key, axis=1, kind="stable")
-    rank = np.empty_like(order)
-    np.put_along_axis(rank, order, np.arange(key.shape[1])[None, :].repeat(key.shape[0], axis=0), axis=1)
-    return np.power(alpha, rank.astype(float))
+    # the E powers once, scattered to the ranked positions (np.power on every pair cost ~1 ms)
+    weights = np.empty(key.shape)
+    powers = np.power(alpha, np.arange(key.shape[1], dtype=float))
+    np.put_along_axis(weights, order, np.broadcast_to(powers, key.shape), axis=1)
+    return weights
 
 
 def view_scores(
