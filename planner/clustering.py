@@ -174,11 +174,31 @@ def fit_gmm(
     for the first M-step. Warm: ``init`` = (weights (k,), means (k, 3), covs (k, 3, 3)) starts EM
     directly. Converged when the mean log-likelihood changes by less than ``tol``.
     """
-    n = X.shape[0]
-    offset = X.mean(axis=0)  # centred features keep the moment sums well conditioned
-    Xc = X - offset
-    F = _features(Xc)
-    FT = np.ascontiguousarray(F.T)
+    return _fit(_Prepared.of(X), k, reg_covar, seed, init, max_iter, tol)
+
+
+@dataclass(frozen=True, eq=False)
+class _Prepared:
+    """Centred points and their features, computed once per point set (a BIC search fits it often)."""
+
+    offset: np.ndarray
+    Xc: np.ndarray
+    F: np.ndarray
+    FT: np.ndarray
+
+    @staticmethod
+    def of(X: np.ndarray) -> _Prepared:
+        offset = X.mean(axis=0)  # centred features keep the moment sums well conditioned
+        Xc = X - offset
+        F = _features(Xc)
+        return _Prepared(offset, Xc, F, np.ascontiguousarray(F.T))
+
+
+def _fit(
+    prep: _Prepared, k: int, reg_covar: float, seed: int, init: Params | None, max_iter: int, tol: float
+) -> Mixture:
+    offset, Xc, F, FT = prep.offset, prep.Xc, prep.F, prep.FT
+    n = Xc.shape[0]
     if init is None:
         labels = _lloyd(Xc, _kmeanspp(Xc, k, np.random.default_rng([seed, k])), _LLOYD_ITERS)
         resp = np.zeros((k, n))
@@ -260,10 +280,11 @@ def select_gmm(
     hi = max(1, min(k_max, n))
     lo = min(k_min, hi)
     fits: dict[int, Mixture] = {}
+    prep = _Prepared.of(X)
 
     def fit(k: int, init: Params | None = None) -> None:  # keeps the better fit of each k
         if lo <= k <= hi and (init is not None or k not in fits):
-            m = fit_gmm(X, k, reg_covar, seed=seed, init=init, max_iter=max_iter, tol=tol)
+            m = _fit(prep, k, reg_covar, seed, init, max_iter, tol)
             if k not in fits or m.bic < fits[k].bic:
                 fits[k] = m
 

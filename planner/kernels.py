@@ -126,7 +126,9 @@ def _build() -> dict[str, Callable[..., Any]]:
 
     @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
     def cap(h: float) -> float:
-        hc = min(max(h, -1.0), 1.0)
+        if h >= 1.0:  # the border misses the ellipse: exactly the 0 the formula gives, without arccos
+            return 0.0
+        hc = max(h, -1.0)
         return float(np.arccos(hc) - hc * np.sqrt(1.0 - hc * hc))
 
     @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
