@@ -204,3 +204,20 @@ def project_pairs(
                 else:
                     root_det = np.sqrt(max(exx * eyy - exy * exy, 0.0))
                     area[v, e] = root_det * (np.pi - (cap(h0) + cap(h1)) - (cap(h2) + cap(h3)))
+
+
+@njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def rank_weights(key: Any, powers: Any, out: Any) -> None:
+    """Per row of key (V, E): out[v, e] = powers[rank of e], ranks by a stable insertion sort (equal
+    keys keep their order, as numpy's stable argsort; keys must not be NaN)."""
+    E = key.shape[1]
+    order = np.empty(E, dtype=np.int64)
+    for v in range(key.shape[0]):
+        for e in range(E):
+            j = e
+            while j > 0 and key[v, order[j - 1]] > key[v, e]:
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = e
+        for r in range(E):
+            out[v, order[r]] = powers[r]

@@ -46,4 +46,9 @@ def get() -> dict[str, Callable[..., Any]] | None:
 def _build() -> dict[str, Callable[..., Any]]:
     from planner import _numba_kernels as nk  # imports numba
 
-    return {"khachiyan": nk.khachiyan, "project_pairs": nk.project_pairs, "inv4": nk.inv4}
+    return {
+        "khachiyan": nk.khachiyan,
+        "project_pairs": nk.project_pairs,
+        "inv4": nk.inv4,
+        "rank_weights": nk.rank_weights,
+    }

@@ -14,6 +14,7 @@ import numpy as np
 
 from mapping.camera import Camera
 from mapping.geometry import invert_T
+from planner import kernels
 from planner.ellipsoids import Ellipsoids
 from planner.projection import project
 from planner.raster import raster_areas
@@ -32,10 +33,14 @@ def _stack(frontier: Ellipsoids, occupied: Ellipsoids) -> tuple[Ellipsoids, np.n
 def depth_rank_weights(depth_m: np.ndarray, behind: np.ndarray, alpha: float) -> np.ndarray:
     """alpha^(rank - 1) (V, E) from centre depths (V, E); wholly-behind ellipsoids ranked last."""
     key = np.where(behind, np.inf, depth_m)
-    order = np.argsort(key, axis=1, kind="stable")
     # the E powers once, scattered to the ranked positions (np.power on every pair cost ~1 ms)
     weights = np.empty(key.shape)
     powers = np.power(alpha, np.arange(key.shape[1], dtype=float))
+    compiled = kernels.get()
+    if compiled is not None and not np.isnan(key).any():  # a compiled stable sort per view
+        compiled["rank_weights"](np.ascontiguousarray(key, dtype=float), powers, weights)
+        return weights
+    order = np.argsort(key, axis=1, kind="stable")
     np.put_along_axis(weights, order, np.broadcast_to(powers, key.shape), axis=1)
     return weights
 

@@ -124,3 +124,14 @@ def test_the_environment_switch_selects_the_numpy_code() -> None:
         cwd=os.path.dirname(__file__), check=True,
     )  # fmt: skip
     assert out.stdout.split() == ["False", "(1,", "3)"]
+
+
+def test_compiled_rank_weights_equal_numpy_with_ties_and_behind() -> None:
+    from planner.score import depth_rank_weights
+
+    rng = np.random.default_rng(5)
+    depth = np.round(rng.uniform(0.0, 3.0, (400, 30)), 1)  # many equal depths
+    behind = rng.random((400, 30)) < 0.2
+    fast = depth_rank_weights(depth, behind, 0.5)
+    ref = _with_numpy(depth_rank_weights, depth, behind, 0.5)
+    np.testing.assert_array_equal(fast, ref)
