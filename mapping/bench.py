@@ -62,13 +62,22 @@ def render_sphere_views(n_views: int, camera: Camera) -> list[tuple[np.ndarray, 
 
 
 def _time(fn: Callable[[int], Any], n: int) -> dict[str, float]:
+    """Wall p50/p99 and CPU (process) p50 of n calls, in ms. CPU time too because the 2-core machine is
+    shared: under load the wall clock also counts waiting for a core (open3d may use both cores, so its
+    CPU time can exceed its wall time)."""
     fn(0)  # untimed first call: allocator and cache warm-up
-    samples = []
+    wall, cpu = [], []
     for i in range(n):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn(i)
-        samples.append((time.perf_counter() - t0) * 1e3)
-    return {"p50_ms": float(np.percentile(samples, 50)), "p99_ms": float(np.percentile(samples, 99)), "n": n}
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+    return {
+        "p50_ms": float(np.percentile(wall, 50)),
+        "p99_ms": float(np.percentile(wall, 99)),
+        "n": n,
+        "cpu_p50_ms": float(np.percentile(cpu, 50)),
+    }
 
 
 RESOLUTIONS = ((320, 240), (640, 480), (1280, 720))
@@ -145,12 +154,14 @@ def _fusion_row(width: int, height: int, quick: bool, notes: list[str]) -> dict[
         **timed["pooled"],
         "pool": pool_size(cam.K, 0.03, VoxelMap().config.max_range_m),
         "exact_p50_ms": timed["exact"]["p50_ms"],
+        "exact_cpu_p50_ms": timed["exact"]["cpu_p50_ms"],
         "labels_differ_pct": 100.0 * float(((a != b) & observed).sum()) / max(int(observed.sum()), 1),
     }
     competitors = (("open3d_tsdf", _open3d_tsdf, n), ("octomap", _octomap_insert, 1 if quick else 5))
     for name, fn, reps in competitors:
         try:
-            row[f"{name}_p50_ms"] = fn(views, cam, reps)["p50_ms"]
+            other = fn(views, cam, reps)
+            row[f"{name}_p50_ms"], row[f"{name}_cpu_p50_ms"] = other["p50_ms"], other["cpu_p50_ms"]
         except ImportError as exc:
             notes.append(f"{name} skipped at {width}x{height}: {exc} (pip install -e .[bench])")
     return row
