@@ -8,8 +8,8 @@
 Both follow the numpy code operation by operation (no fastmath), so they agree with it to rounding
 (tested). numba is imported on first use only (the kernels live in ``planner._numba_kernels``);
 ``MUA_NBV_NUMBA=0`` in the environment, or numba missing, selects the numpy code. Compiled code is
-cached on disk next to that module (``cache=True``): the first process ever compiles (5 s on a quiet
-2-core machine), later ones load it (with the import of numba itself, well under a second).
+cached on disk next to that module (``cache=True``): the first process ever compiles (about 5 s on
+the 2-core machine), later ones import numba and load the cache (about 0.35 s).
 """
 
 from __future__ import annotations
