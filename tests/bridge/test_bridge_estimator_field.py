@@ -245,6 +245,7 @@ def test_overload_displaces_the_oldest_fixes_never_the_newest(endpoint: str) -> 
         return original(timeout_s)
 
     node._inbox.get = held_get  # type: ignore[method-assign]
+    time.sleep(0.2)  # the loop's get already in flight (<= 50 ms) returns before the first fix is sent
     try:
         with open_session(ZenohSettings(connect=(endpoint,))) as session:
             beliefs = BeliefStream(session, KEYS)
