@@ -1,0 +1,324 @@
+"""Scan-to-map registration: the world pose of the map frame, measured from one depth frame.
+
+The map is object-centric: its frame was fixed by the pose at which the first frame was fused, and it
+moves rigidly with the object. Before a new frame is fused, its points (world frame, from the known
+camera pose) are aligned to the map's occupied surface over the planar unknowns (x, y, yaw) of
+``T_world_map``, starting from the predicted map pose. Steps (``register``):
+
+1. Source: the frame's returns inside the map box (at the predicted pose, plus a margin) and above the
+   ground, down-sampled to one point per ``source_voxel_m`` cell.
+2. Target: the occupied voxel centres of the map with PCA normals (radius ``normal_radius_m``).
+3. ``mapping.planar_icp.align_planar``: point-to-plane Gauss-Newton with a Tukey kernel, coarse to fine.
+4. Covariance from the problem's own Hessian: ``cov_inflation * sigma^2 * H^-1`` plus a floor, where
+   sigma^2 is the weighted residual variance. Directions the geometry does not constrain get a large
+   variance (H is near singular there).
+5. The gate: refuse with a reason rather than return a pose that would corrupt the map (see
+   ``Refusal``). A registration is a measurement for the smoother to weigh, never a pose to overwrite.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from mapping.errors import InvalidInputError
+from mapping.fusion import depth_to_points
+from mapping.planar_icp import PlanarFit, align_planar, estimate_normals
+from mapping.surface import MapSurface
+from mapping.voxel_map import VoxelMap
+
+
+class Refusal(StrEnum):
+    """Why a registration was refused (the frame is then fused at the predicted map pose)."""
+
+    NO_SURFACE = "no_surface"  # the map has (almost) no occupied surface yet
+    TOO_FEW_POINTS = "too_few_points"  # the frame has too few returns on the object
+    LOW_OVERLAP = "low_overlap"  # too few frame points land near the known surface
+    NO_CONVERGENCE = "no_convergence"  # Gauss-Newton did not settle in the finest stage
+    DEGENERATE = "degenerate"  # a direction is unconstrained (a sphere's yaw, a plane's slide)
+    JUMP = "jump"  # beyond the predicted 3 sigma (prediction + registration covariance)
+
+
+class RegistrationInputError(InvalidInputError):
+    """A malformed pose, covariance or point set was given to the registration."""
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Registration parameters (metres, radians). ``gate_sigma`` is the Mahalanobis bound of the jump
+    gate; ``max_sigma_*`` bound the registration's own standard deviations (beyond: ``degenerate``)."""
+
+    source_voxel_m: float = 0.02
+    #: "voxel": each voxel's own point scatter (cheap); "neighbours": PCA over ``normal_radius_m``.
+    normals: str = "voxel"
+    normal_radius_m: float = 0.08
+    max_correspondence_m: tuple[float, ...] = (0.15, 0.08, 0.04, 0.02)
+    tukey_k_m: float = 0.03
+    max_iterations: int = 10
+    box_margin_m: float = 0.2
+    ground_clearance_m: float = 0.03
+    min_source_points: int = 100
+    min_target_points: int = 50
+    min_fitness: float = 0.3
+    cov_inflation: float = 10.0
+    residual_sigma_floor_m: float = 0.002
+    min_sigma_xy_m: float = 0.001
+    min_sigma_yaw_rad: float = math.radians(0.1)
+    min_conditioning: float = 0.02
+    max_sigma_xy_m: float = 0.05
+    max_sigma_yaw_rad: float = math.radians(5.0)
+    gate_sigma: float = 3.0
+
+    def __post_init__(self) -> None:
+        positive = (
+            "source_voxel_m",
+            "normal_radius_m",
+            "tukey_k_m",
+            "cov_inflation",
+            "residual_sigma_floor_m",
+            "min_conditioning",
+            "min_sigma_xy_m",
+            "min_sigma_yaw_rad",
+            "max_sigma_xy_m",
+            "max_sigma_yaw_rad",
+            "gate_sigma",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+                raise InvalidInputError(f"registration.{name}: expected a finite number > 0, got {v!r}")
+        for name in ("box_margin_m", "ground_clearance_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"registration.{name}: expected a finite number >= 0, got {v!r}")
+        if self.normals not in ("voxel", "neighbours"):
+            raise InvalidInputError(f"registration.normals: expected voxel|neighbours, got {self.normals!r}")
+        stages = tuple(float(v) for v in self.max_correspondence_m)
+        if not stages or not all(math.isfinite(v) and v > 0 for v in stages):
+            raise InvalidInputError("registration.max_correspondence_m: expected positive distances")
+        object.__setattr__(self, "max_correspondence_m", stages)
+        for name in ("max_iterations", "min_source_points", "min_target_points"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InvalidInputError(f"registration.{name}: expected an integer >= 1, got {v!r}")
+        if not (0.0 <= self.min_fitness <= 1.0):
+            raise InvalidInputError(f"registration.min_fitness: expected 0..1, got {self.min_fitness!r}")
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """One registration: ``pose`` (3,) = T_world_map (x_m, y_m, yaw_rad), ``cov`` (3, 3) in the same
+    order, fitness (inlier fraction of the source), inlier RMSE (m), iterations, time (ms), the number
+    of source and target points, and ``reason`` (a ``Refusal`` value) when refused, else "".
+
+    A refused result still carries the pose and covariance when the solver ran (for diagnostics);
+    ``accepted`` says whether a caller may use them."""
+
+    pose: np.ndarray
+    cov: np.ndarray
+    fitness: float
+    inlier_rmse_m: float
+    iterations: int
+    time_ms: float
+    n_source: int
+    n_target: int
+    reason: str = ""
+    mahalanobis: float = math.nan
+    conditioning: float = math.nan
+
+    @property
+    def accepted(self) -> bool:
+        return not self.reason
+
+    def to_record(self) -> dict[str, object]:
+        """JSON-ready summary (floats, lists)."""
+        return {
+            "accepted": self.accepted,
+            "reason": self.reason or None,
+            "pose": [float(v) for v in self.pose],
+            "sigma": [float(math.sqrt(max(v, 0.0))) for v in np.diag(self.cov)],
+            "fitness": float(self.fitness),
+            "inlier_rmse_m": float(self.inlier_rmse_m),
+            "iterations": int(self.iterations),
+            "time_ms": float(self.time_ms),
+            "n_source": int(self.n_source),
+            "n_target": int(self.n_target),
+            "mahalanobis": float(self.mahalanobis) if math.isfinite(self.mahalanobis) else None,
+            "conditioning": float(self.conditioning) if math.isfinite(self.conditioning) else None,
+        }
+
+
+def check_pose_cov(pose: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``pose`` as finite float (3,) and ``cov`` as a finite symmetric PSD (3, 3), or raise."""
+    p = np.asarray(pose, dtype=float)
+    c = np.asarray(cov, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise RegistrationInputError(f"predicted pose must be a finite (3,) array, got shape {p.shape}")
+    if c.shape != (3, 3) or not np.all(np.isfinite(c)):
+        raise RegistrationInputError(f"predicted covariance must be a finite 3x3, got shape {c.shape}")
+    if not np.allclose(c, c.T, atol=1e-9 * max(1.0, float(np.abs(c).max()))):
+        raise RegistrationInputError("predicted covariance is not symmetric")
+    if float(np.linalg.eigvalsh(c)[0]) < -1e-12:
+        raise RegistrationInputError("predicted covariance is not positive semi-definite")
+    return p, c
+
+
+def source_points(
+    points_world: np.ndarray, voxel_map: VoxelMap, pose: np.ndarray, cfg: RegistrationConfig
+) -> np.ndarray:
+    """The frame points (M, 3) used for registration: near the map box at ``pose``, above the ground,
+    one point (the mean) per ``cfg.source_voxel_m`` cell."""
+    mc = voxel_map.config
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = points_world[:, 0] - pose[0], points_world[:, 1] - pose[1]
+    qx, qy = c * dx + s * dy, -s * dx + c * dy
+    lim = mc.half_extent_xy + cfg.box_margin_m
+    z = points_world[:, 2]
+    keep = (np.abs(qx) <= lim) & (np.abs(qy) <= lim) & (z >= mc.z_min + cfg.ground_clearance_m)
+    keep &= z <= mc.z_max + cfg.box_margin_m
+    pts = points_world[keep]
+    if len(pts) == 0:
+        return pts.reshape(0, 3)
+    keys = np.floor(pts / cfg.source_voxel_m).astype(np.int64)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    codes = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, inverse, counts = np.unique(codes, return_inverse=True, return_counts=True)
+    means = np.column_stack([np.bincount(inverse, weights=pts[:, i]) for i in range(3)])
+    return np.asarray(means / counts[:, None])
+
+
+def _fit_cov(fit: PlanarFit, cfg: RegistrationConfig) -> np.ndarray:
+    """``cov_inflation * sigma^2 * H^-1`` + floor; unconstrained directions get huge, finite variance."""
+    vals, vecs = np.linalg.eigh(fit.hessian)
+    top = float(vals[-1])
+    if not (math.isfinite(top) and top > 0.0):  # no correspondences at all: know nothing
+        return np.diag([1e6, 1e6, 1e6])
+    vals = np.maximum(vals, 1e-12 * top)
+    sigma2 = max(fit.sigma2 if math.isfinite(fit.sigma2) else 1.0, cfg.residual_sigma_floor_m**2)
+    cov = cfg.cov_inflation * sigma2 * (vecs / vals) @ vecs.T
+    floor = np.diag([cfg.min_sigma_xy_m**2, cfg.min_sigma_xy_m**2, cfg.min_sigma_yaw_rad**2])
+    cov = 0.5 * (cov + cov.T) + floor
+    return np.asarray(cov)
+
+
+def conditioning(hessian: np.ndarray, source_world: np.ndarray, pose: np.ndarray) -> float:
+    """Smallest over largest eigenvalue of the Hessian with yaw expressed as arc length at the source's
+    RMS radius about the map origin (so metres and radians compare): near 0 for a sphere's yaw or a
+    wall's slide, O(0.1..1) for a shape that pins all three."""
+    rho = float(np.sqrt(np.mean(np.sum((source_world[:, :2] - pose[:2]) ** 2, axis=1))))
+    S = np.diag([1.0, 1.0, 1.0 / max(rho, 1e-6)])
+    ev = np.linalg.eigvalsh(S @ hessian @ S)
+    return float(ev[0] / ev[-1]) if ev[-1] > 0 else 0.0
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _refused(reason: Refusal, t0: float, n_src: int, n_tgt: int, pose: np.ndarray) -> RegistrationResult:
+    return RegistrationResult(
+        pose=pose.copy(),
+        cov=np.full((3, 3), np.nan),
+        fitness=0.0,
+        inlier_rmse_m=math.nan,
+        iterations=0,
+        time_ms=1e3 * (time.perf_counter() - t0),
+        n_source=n_src,
+        n_target=n_tgt,
+        reason=reason.value,
+    )
+
+
+def register_points(
+    points_world: np.ndarray,
+    surface: MapSurface,
+    predicted_pose: np.ndarray,
+    predicted_cov: np.ndarray,
+    config: RegistrationConfig | None = None,
+) -> RegistrationResult:
+    """Register world points (N, 3) of one frame to the map's occupied ``surface``, starting from the
+    predicted map pose (3,) with covariance (3, 3); see the module docstring. Bad input raises
+    ``RegistrationInputError``; a refusal is a result with ``reason`` set."""
+    t0 = time.perf_counter()
+    cfg = config or RegistrationConfig()
+    pred, pred_cov = check_pose_cov(predicted_pose, predicted_cov)
+    pts = np.asarray(points_world, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise RegistrationInputError(f"points_world must be (N, 3), got shape {pts.shape}")
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    voxel_map = surface.voxel_map
+    target, normals = surface.points_and_normals()
+    if len(target) < cfg.min_target_points:
+        return _refused(Refusal.NO_SURFACE, t0, 0, len(target), pred)
+    src = source_points(pts, voxel_map, pred, cfg)
+    if len(src) < cfg.min_source_points:
+        return _refused(Refusal.TOO_FEW_POINTS, t0, len(src), len(target), pred)
+    if cfg.normals == "neighbours":
+        normals = estimate_normals(target, cfg.normal_radius_m)
+    fit = align_planar(
+        src,
+        target,
+        normals,
+        pred,
+        max_correspondence_m=cfg.max_correspondence_m,
+        tukey_k_m=cfg.tukey_k_m,
+        max_iterations=cfg.max_iterations,
+    )
+    cov = _fit_cov(fit, cfg)
+    delta = fit.pose - pred
+    delta[2] = _wrap(float(delta[2]))
+    try:
+        d2 = float(delta @ np.linalg.solve(pred_cov + cov, delta))
+    except np.linalg.LinAlgError:
+        d2 = math.inf
+    sig = np.sqrt(np.diag(cov))
+    cond = conditioning(fit.hessian, src, fit.pose)
+    if fit.fitness < cfg.min_fitness or fit.n_inliers < cfg.min_source_points // 2:
+        reason = Refusal.LOW_OVERLAP.value
+    elif not fit.converged:
+        reason = Refusal.NO_CONVERGENCE.value
+    elif (
+        max(sig[0], sig[1]) > cfg.max_sigma_xy_m
+        or sig[2] > cfg.max_sigma_yaw_rad
+        or not cond >= cfg.min_conditioning
+    ):
+        reason = Refusal.DEGENERATE.value
+    elif not d2 <= cfg.gate_sigma**2:
+        reason = Refusal.JUMP.value
+    else:
+        reason = ""
+    return RegistrationResult(
+        pose=fit.pose,
+        cov=cov,
+        fitness=fit.fitness,
+        inlier_rmse_m=fit.inlier_rmse_m,
+        iterations=fit.iterations,
+        time_ms=1e3 * (time.perf_counter() - t0),
+        n_source=len(src),
+        n_target=len(target),
+        reason=reason,
+        mahalanobis=math.sqrt(d2) if math.isfinite(d2) else math.inf,
+        conditioning=cond,
+    )
+
+
+def register_frame(
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_world_cam: np.ndarray,
+    surface: MapSurface,
+    predicted_pose: np.ndarray,
+    predicted_cov: np.ndarray,
+    config: RegistrationConfig | None = None,
+) -> RegistrationResult:
+    """``register_points`` of a depth frame (H, W) with intrinsics K (3, 3) taken from ``T_world_cam``."""
+    try:
+        pts = depth_to_points(depth, K, T_world_cam, surface.voxel_map.config.max_range_m)
+    except InvalidInputError as exc:
+        raise RegistrationInputError(str(exc)) from None
+    return register_points(pts, surface, predicted_pose, predicted_cov, config)
