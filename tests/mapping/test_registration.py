@@ -14,9 +14,9 @@ from mapping.camera import Camera
 from mapping.fusion import depth_to_points
 from mapping.geometry import planar_T
 from mapping.registration import (
+    Refusal,
     RegistrationConfig,
     RegistrationInputError,
-    Refusal,
     register_frame,
     register_points,
 )
@@ -67,7 +67,12 @@ def target(request: pytest.FixtureRequest) -> tuple[list[o3d.geometry.TriangleMe
 
 @pytest.mark.parametrize(
     ("angle", "offset"),
-    [(1.5, (0.05, -0.04, 6.0)), (1.8, (-0.07, 0.03, -9.0)), (0.9, (0.0, 0.08, 4.0)), (2.0, (0.06, 0.06, 10.0))],
+    [
+        (1.5, (0.05, -0.04, 6.0)),
+        (1.8, (-0.07, 0.03, -9.0)),
+        (0.9, (0.0, 0.08, 4.0)),
+        (2.0, (0.06, 0.06, 10.0)),
+    ],
 )
 def test_recovers_known_planar_offsets(target: tuple, angle: float, offset: tuple) -> None:
     meshes, surface = target
@@ -87,7 +92,7 @@ def test_depth_noise_still_within_a_centimetre(target: tuple) -> None:
     meshes, surface = target
     depth, T_world_cam = _frame(meshes, 1.6)
     noisy = depth + np.random.default_rng(3).normal(0.0, 0.002, depth.shape)
-    res = register_frame(noisy, CAM.K, T_world_cam, surface, TRUTH + [0.04, -0.03, 0.1], WIDE)
+    res = register_frame(noisy, CAM.K, T_world_cam, surface, TRUTH + np.array([0.04, -0.03, 0.1]), WIDE)
     assert res.accepted, res.reason
     assert math.hypot(*(res.pose[:2] - TRUTH[:2])) < 0.01
     assert abs(math.degrees(res.pose[2] - TRUTH[2])) < 1.0
@@ -130,7 +135,7 @@ def test_sphere_yaw_is_unconstrained() -> None:
     meshes = [sphere_mesh(0.3, (0.0, 0.0, 0.35))]
     surface = _mapped(meshes, (0.0, 0.5, 1.0))
     depth, T_world_cam = _frame(meshes, 1.3)
-    res = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + [0.03, -0.02, 0.1], WIDE)
+    res = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + np.array([0.03, -0.02, 0.1]), WIDE)
     assert res.reason == Refusal.DEGENERATE and res.conditioning < 0.02
     assert math.hypot(*(res.pose[:2] - TRUTH[:2])) < 0.01  # position is still observed
 
@@ -139,7 +144,7 @@ def test_featureless_plane_is_refused() -> None:
     wall = [box_mesh((0.05, 1.4, 1.0), (0.0, 0.0, 0.55))]  # a wall facing +x: its slide along y is free
     surface = _mapped(wall, (-0.3, 0.0, 0.3))
     depth, T_world_cam = _frame(wall, 0.15)
-    res = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + [0.02, 0.03, 0.02], WIDE)
+    res = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + np.array([0.02, 0.03, 0.02]), WIDE)
     assert res.reason == Refusal.DEGENERATE
     # World-frame slide direction of the wall: its y axis turned by the map yaw.
     along = np.array([-math.sin(TRUTH[2]), math.cos(TRUTH[2])])
@@ -154,7 +159,8 @@ def test_cylinder_covariance_larger_along_yaw_than_across() -> None:
     surface = _mapped(meshes, (0.0, 0.5, 1.0))
     depth, T_world_cam = _frame(meshes, 1.3)
     no_floor = RegistrationConfig(min_sigma_xy_m=1e-6, min_sigma_yaw_rad=1e-6)  # the Hessian's own shape
-    res = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + [0.03, 0.02, 0.05], WIDE, no_floor)
+    start = TRUTH + np.array([0.03, 0.02, 0.05])
+    res = register_frame(depth, CAM.K, T_world_cam, surface, start, WIDE, no_floor)
     sig_yaw_arc = math.sqrt(res.cov[2, 2]) * radius  # yaw as arc length on the surface
     sig_across = math.sqrt(max(res.cov[0, 0], res.cov[1, 1]))
     assert sig_yaw_arc > 2.0 * sig_across
@@ -165,8 +171,8 @@ def test_cylinder_covariance_larger_along_yaw_than_across() -> None:
 def test_same_input_same_result(target: tuple) -> None:
     meshes, surface = target
     depth, T_world_cam = _frame(meshes, 1.5)
-    a = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + [0.02, 0.0, 0.05], WIDE)
-    b = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + [0.02, 0.0, 0.05], WIDE)
+    a = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + np.array([0.02, 0.0, 0.05]), WIDE)
+    b = register_frame(depth, CAM.K, T_world_cam, surface, TRUTH + np.array([0.02, 0.0, 0.05]), WIDE)
     assert np.array_equal(a.pose, b.pose) and np.array_equal(a.cov, b.cov)
 
 
