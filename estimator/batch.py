@@ -32,6 +32,17 @@ def _inv_upper_4x4(R: np.ndarray) -> np.ndarray:
     return out
 
 
+def inv_upper(R: np.ndarray) -> np.ndarray:
+    """Inverse of an upper-triangular (n, n) matrix by back substitution (no LAPACK, see above)."""
+    n = R.shape[0]
+    out = np.zeros((n, n))
+    for i in range(n - 1, -1, -1):
+        out[i, i] = 1.0 / R[i, i]
+        if i + 1 < n:
+            out[i, i + 1:] = -(R[i, i + 1:] @ out[i + 1:, i + 1:]) / R[i, i]
+    return out
+
+
 class BatchCore(FixedLagCore):
     """Batch fixed-lag smoother keeping ``window`` states."""
 
@@ -74,5 +85,40 @@ class BatchCore(FixedLagCore):
             R_ll[:2, 2:] = S
         R_ll[2:, 2:] = p_v.R()
         R_inv = _inv_upper_4x4(R_ll)
+        cov = R_inv @ R_inv.T
+        return 0.5 * (cov + cov.T)
+
+    def _covariance_full(self, keys: list[int]) -> np.ndarray:
+        # As ``_covariance``, for any set of latest-state keys: eliminate them last (in ``keys`` order),
+        # assemble their square-root information R from the last conditionals, cov = R^-1 R^-T.
+        g = self._gtsam
+        estimate = self._smoother.calculateEstimate()
+        ordering = g.Ordering()
+        for key in estimate.keys():
+            if key not in keys:
+                ordering.push_back(key)
+        for key in keys:
+            ordering.push_back(key)
+        linear = self._smoother.getFactors().linearize(estimate)
+        bayes_net = linear.eliminateSequential(ordering, g.EliminateQR)
+        # by frontal key, not by position: a disconnected key (the yaw rate right after the first pose)
+        # is its own elimination tree, and GTSAM emits the trees' conditionals in any order
+        by_frontal = {int(c.keys()[0]): c for c in (bayes_net.at(i) for i in range(bayes_net.size()))}
+        conditionals = [by_frontal[key] for key in keys]
+        dims = [int(c.R().shape[0]) for c in conditionals]
+        offsets = dict(zip(keys, np.cumsum([0, *dims[:-1]]).tolist(), strict=True))
+        n = int(sum(dims))
+        R = np.zeros((n, n))
+        for key, c, d in zip(keys, conditionals, dims, strict=True):
+            o = offsets[key]
+            R[o:o + d, o:o + d] = c.R()
+            S = np.asarray(c.S())
+            col = 0
+            for parent in list(c.keys())[1:]:
+                pd = dims[keys.index(int(parent))]
+                po = offsets[int(parent)]
+                R[o:o + d, po:po + pd] = S[:, col:col + pd]
+                col += pd
+        R_inv = inv_upper(R)
         cov = R_inv @ R_inv.T
         return 0.5 * (cov + cov.T)

@@ -7,6 +7,17 @@ fragile with keys that have no factor yet, and with prior-only variables). A mea
 ``PriorFactorPoint2`` on ``X(k)`` (isotropic sigma, or a full 2x2 covariance), optionally wrapped in a
 Huber / Cauchy robust loss.
 
+Pose tracking (``estimator.gtsam_pose``): the first pose measurement adds the heading, yaw-rate and
+anchor keys to its state with their priors; every later state is linked by the three motion factors.
+
+Out of order: the smoother facade re-filters from ``checkpoint()``: a prior on the oldest kept state
+summarizing everything older than the window, restored into a fresh smoother, then the window's
+measurements re-applied in time order. The core keeps that prior itself: the factors it added per state
+are recorded, and when a state leaves the window they are eliminated (QR, ``eliminatePartialSequential``)
+into ``LinearContainerFactor``s on the next state. (The ISAM2 smoother's own marginal factor is not
+reusable: it is centred on the smoothed estimate, which already contains the window's data.) Exact,
+because the model is linear; with a robust loss the dropped state is linearized at its estimate.
+
 Window: the smoothers marginalize keys whose timestamp is older than ``newest - lag``. We give each
 key its state *index* k as timestamp (not its time in seconds) and ``lag = window - 1``, so exactly
 ``window`` states are kept whatever the Δt between measurements. The motion factors still use the
@@ -18,10 +29,17 @@ real times in seconds.
 from __future__ import annotations
 
 import importlib
+from collections import deque
+from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
 import numpy as np
+
+from estimator.errors import ConfigError
+from estimator.gtsam_pose import augmentation, merge, motion, pose_factor, pose_keys
+from estimator.measurements import Fix, Measurement
+from estimator.pose_model import PoseParams
 
 
 def load_gtsam() -> ModuleType:
@@ -42,15 +60,48 @@ def state_cov_from_joint(joint: Any, x_key: int, v_key: int) -> np.ndarray:
     return 0.5 * (cov + cov.T)
 
 
+def cov_from_joint(joint: Any, keys: list[int]) -> np.ndarray:
+    """Covariance in the order of ``keys`` from a GTSAM ``JointMarginal``, read block by block."""
+    blocks = [[np.atleast_2d(np.asarray(joint.at(a, b))) for b in keys] for a in keys]
+    cov = np.block(blocks)
+    return 0.5 * (cov + cov.T)
+
+
+@dataclass(frozen=True, eq=False)
+class GtsamCheckpoint:
+    """Linear factors on state ``k`` (at ``t``) summarizing everything older, the values of its keys
+    they involve, and whether pose tracking had started before that state."""
+
+    k: int
+    t: float
+    factors: list[Any]
+    values: Any
+    tracking: bool
+
+
+@dataclass(eq=False)
+class _StateRecord:
+    """What this core added for one kept state: ``motion`` links it to the previous state (already in
+    the checkpoint once that state is dropped), ``local``
+    holds its measurements and priors; ``tracking_in`` says whether the previous state had pose keys."""
+
+    k: int
+    t: float
+    tracking_in: bool
+    motion: list[Any]
+    local: list[Any]
+
+
 class FixedLagCore:
-    """Common update logic; subclasses build the smoother and extract the 4x4 covariance."""
+    """Common update logic; subclasses build the smoother and extract the covariances."""
 
     def __init__(
         self, *, q_c: float, window: int, init_pos_var: float, init_vel_var: float,
-        robust: str | None = None, robust_k: float = 1.345,
+        robust: str | None = None, robust_k: float = 1.345, pose: PoseParams | None = None,
     ) -> None:
         self._gtsam = load_gtsam()
         self._q_psd = np.array([q_c, q_c])
+        self._pose = PoseParams() if pose is None else pose
         self._window = window
         self._init_pos_sigma = float(np.sqrt(init_pos_var))
         self._init_vel_sigma = float(np.sqrt(init_vel_var))
@@ -59,6 +110,9 @@ class FixedLagCore:
         self._k = -1
         self._t = 0.0
         self._mean = np.zeros(4)
+        self._aug_from: int | None = None  # first state with pose keys
+        self._records: deque[_StateRecord] = deque()
+        self._ckpt: GtsamCheckpoint | None = None
         self._smoother = self._make_smoother(float(window - 1))
 
     # -- hooks -------------------------------------------------------------------------------------
@@ -68,10 +122,17 @@ class FixedLagCore:
     def _covariance(self, x_key: int, v_key: int) -> np.ndarray:
         raise NotImplementedError
 
+    def _covariance_full(self, keys: list[int]) -> np.ndarray:
+        raise NotImplementedError
+
     # -- keys and factors --------------------------------------------------------------------------
     def _keys(self, k: int) -> tuple[int, int]:
         g = self._gtsam
         return int(g.symbol("x", k)), int(g.symbol("v", k))
+
+    def _state_keys(self, k: int, tracking: bool) -> list[int]:
+        keys = list(self._keys(k))
+        return keys + list(pose_keys(self._gtsam, k)) if tracking else keys
 
     def _measurement_factor(self, x_key: int, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None) -> Any:
         g = self._gtsam
@@ -89,27 +150,77 @@ class FixedLagCore:
             noise = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Cauchy.Create(self._robust_k), noise)
         return g.PriorFactorPoint2(x_key, np.asarray(xy, dtype=float), noise)
 
-    # -- the three updates -------------------------------------------------------------------------
-    def initialize(
-        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    # -- the core protocol -------------------------------------------------------------------------
+    @property
+    def pose_tracking(self) -> bool:
+        """True once the state has been augmented by a pose measurement."""
+        return self._aug_from is not None
+
+    def mean(self) -> np.ndarray:
+        """Mean of the latest state, (4,) or (9,)."""
+        return self._mean.copy()
+
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and covariance of the latest state (the 4x4 or 9x9 joint marginal)."""
+        if self._aug_from is None:
+            return self._mean.copy(), self._covariance(*self._keys(self._k))
+        return self._mean.copy(), self._covariance_full(self._state_keys(self._k, True))
+
+    def apply(self, t_s: float, m: Measurement) -> None:
+        """Apply ``m`` at ``t_s`` >= the latest time: the first fix initializes, a later time adds a state
+        linked by the motion factors, the latest time adds a factor to the latest state."""
+        if self._k < 0:
+            if not isinstance(m, Fix):
+                raise ConfigError("the first measurement must be a position fix")
+            self._initialize(t_s, m)
+            return
+        g = self._gtsam
+        if t_s > self._t:
+            graph, values, stamps, k = self._new_state(t_s)
+            self._records.append(_StateRecord(k, t_s, self._aug_from is not None, _factors(graph), []))
+        else:
+            graph, values, stamps, k = g.NonlinearFactorGraph(), g.Values(), {}, self._k
+        n_motion = graph.size()
+        x_key, _ = self._keys(k)
+        if isinstance(m, Fix):
+            graph.add(self._measurement_factor(x_key, m.xy, m.sigma_m, m.cov))
+        else:
+            if m.start_heading_rad is not None:
+                if self._aug_from is not None:
+                    raise ConfigError("pose tracking has already started")
+                gr, va, st = augmentation(g, k, m.start_heading_rad, self._pose)
+                graph.push_back(gr)
+                values.insert(va)
+                stamps.update(st)
+                self._aug_from = k
+            elif self._aug_from is None:
+                raise ConfigError("the first pose measurement must start pose tracking")
+            t_key, _, b_key = pose_keys(g, k)
+            graph.add(pose_factor(g, x_key, t_key, b_key, m.z, m.cov))
+        self._records[-1].local.extend(_factors(graph)[n_motion:])
+        self._run(graph, values, stamps, k, t_s)
+
+    def _initialize(self, t_s: float, m: Fix) -> None:
         """State 0: priors on X(0) and V(0), then the first measurement."""
         g = self._gtsam
         x0, v0 = self._keys(0)
+        xy = m.xy
         graph = g.NonlinearFactorGraph()
         graph.add(g.PriorFactorPoint2(x0, xy, g.noiseModel.Isotropic.Sigma(2, self._init_pos_sigma)))
         graph.add(g.PriorFactorVector(v0, np.zeros(2), g.noiseModel.Isotropic.Sigma(2, self._init_vel_sigma)))
-        graph.add(self._measurement_factor(x0, xy, sigma_m, cov))
+        graph.add(self._measurement_factor(x0, xy, m.sigma_m, m.cov))
         values = g.Values()
         values.insert(x0, np.asarray(xy, dtype=float))
         values.insert(v0, np.zeros(2))
-        return self._run(graph, values, {x0: 0.0, v0: 0.0}, 0, t_s)
+        self._records.append(_StateRecord(0, t_s, False, [], _factors(graph)))
+        self._run(graph, values, {x0: 0.0, v0: 0.0}, 0, t_s)
 
-    def add_state(
-        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """State k+1 at ``t_s``, linked to state k by the WNOA factor, initialized at the prediction."""
+    def _new_state(self, t_s: float) -> tuple[Any, Any, dict[int, float], int]:
+        """State k+1 at ``t_s`` linked to state k by the WNOA factor (and, with pose tracking, the
+        heading and anchor factors), its keys initialized at the prediction."""
         g = self._gtsam
+        if len(self._records) == self._window:
+            self._roll_checkpoint()  # this update marginalizes the oldest state
         x_prev, v_prev = self._keys(self._k)
         k = self._k + 1
         x_new, v_new = self._keys(k)
@@ -117,35 +228,77 @@ class FixedLagCore:
         graph.add(g.WnoaMotionFactorPoint2(
             g.StateData(x_prev, v_prev, self._t), g.StateData(x_new, v_new, t_s), self._q_psd,
         ))
-        graph.add(self._measurement_factor(x_new, xy, sigma_m, cov))
         # The prediction is the natural linearization point; with a robust loss it is also what the
         # first reweighting sees, so an outlier is judged against the motion model, not against itself.
         dt = t_s - self._t
         values = g.Values()
-        values.insert(x_new, self._mean[:2] + dt * self._mean[2:])
-        values.insert(v_new, self._mean[2:].copy())
-        return self._run(graph, values, {x_new: float(k), v_new: float(k)}, k, t_s)
+        values.insert(x_new, self._mean[:2] + dt * self._mean[2:4])
+        values.insert(v_new, self._mean[2:4].copy())
+        stamps = {x_new: float(k), v_new: float(k)}
+        if self._aug_from is not None:
+            graph, values, stamps = merge(
+                g, [(graph, values, stamps), motion(g, self._k, self._t, k, t_s, self._mean, self._pose)]
+            )
+        return graph, values, stamps, k
 
-    def add_measurement(
-        self, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """One more measurement factor on the latest X(k); no new key."""
-        g = self._gtsam
-        x_key, _ = self._keys(self._k)
-        graph = g.NonlinearFactorGraph()
-        graph.add(self._measurement_factor(x_key, xy, sigma_m, cov))
-        return self._run(graph, g.Values(), {}, self._k, self._t)
-
-    def _run(
-        self, graph: Any, values: Any, timestamps: dict[int, float], k: int, t_s: float,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _run(self, graph: Any, values: Any, timestamps: dict[int, float], k: int, t_s: float) -> None:
         self._smoother.update(graph, values, timestamps)
         self._k, self._t = k, t_s
         x_key, v_key = self._keys(k)
         pos = np.asarray(self._smoother.calculateEstimatePoint2(x_key), dtype=float)
         vel = np.asarray(self._smoother.calculateEstimateVector(v_key), dtype=float)
         self._mean = np.concatenate([pos, vel])
-        return self._mean.copy(), self._covariance(x_key, v_key)
+        if self._aug_from is not None:
+            extra = [np.asarray(self._smoother.calculateEstimateVector(key), dtype=float)
+                     for key in pose_keys(self._gtsam, k)]
+            self._mean = np.concatenate([self._mean, *extra])
+
+    # -- checkpoints (out-of-order insertion) ------------------------------------------------------
+    def checkpoint(self) -> GtsamCheckpoint | None:
+        """The prior on the oldest kept state from everything older (None: nothing dropped yet)."""
+        return self._ckpt
+
+    def _value(self, estimate: Any, key: int, k: int) -> np.ndarray:
+        if key == self._keys(k)[0]:
+            return np.asarray(estimate.atPoint2(key), dtype=float)
+        return np.asarray(estimate.atVector(key), dtype=float)
+
+    def _roll_checkpoint(self) -> None:
+        """Eliminate the oldest state (its prior, its factors, the motion to the next state) into linear
+        factors on the next state: the checkpoint once the oldest state is marginalized."""
+        g = self._gtsam
+        old, nxt = self._records[0], self._records[1]
+        graph = g.NonlinearFactorGraph()
+        for f in [*(self._ckpt.factors if self._ckpt else []), *old.local, *nxt.motion]:
+            graph.add(f)
+        old_keys = self._state_keys(old.k, self._aug_from is not None and self._aug_from <= old.k)
+        new_keys = self._state_keys(nxt.k, nxt.tracking_in)
+        estimate = self._smoother.calculateEstimate()
+        values = g.Values()
+        for k, keys in ((old.k, old_keys), (nxt.k, new_keys)):
+            for key in keys:
+                values.insert(key, self._value(estimate, key, k))
+        _, remaining = graph.linearize(values).eliminatePartialSequential(old_keys, g.EliminateQR)
+        keep = g.Values()
+        for key in new_keys:
+            keep.insert(key, self._value(estimate, key, nxt.k))
+        factors = [g.LinearContainerFactor(remaining.at(i), keep) for i in range(remaining.size())
+                   if remaining.at(i) is not None]
+        self._ckpt = GtsamCheckpoint(nxt.k, nxt.t, factors, keep, nxt.tracking_in)
+        self._records.popleft()
+
+    def restore(self, ckpt: GtsamCheckpoint) -> None:
+        """Start from ``ckpt`` (a fresh core only); the next measurement at ``ckpt.t`` is on that state."""
+        g = self._gtsam
+        graph = g.NonlinearFactorGraph()
+        for f in ckpt.factors:
+            graph.add(f)
+        keys = self._state_keys(ckpt.k, ckpt.tracking)
+        if ckpt.tracking:
+            self._aug_from = ckpt.k - 1  # pose tracking started before this state
+        self._ckpt = ckpt
+        self._records.append(_StateRecord(ckpt.k, ckpt.t, ckpt.tracking, [], []))
+        self._run(graph, ckpt.values, {key: float(ckpt.k) for key in keys}, ckpt.k, ckpt.t)
 
     # -- diagnostics -------------------------------------------------------------------------------
     def graph_size(self) -> dict[str, int]:
@@ -156,3 +309,7 @@ class FixedLagCore:
             "factors": int(factors.nrFactors()),
             "values": int(self._smoother.calculateEstimate().size()),
         }
+
+
+def _factors(graph: Any) -> list[Any]:
+    return [graph.at(i) for i in range(graph.size())]

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.gtsam_graph import FixedLagCore, state_cov_from_joint
+from estimator.gtsam_graph import FixedLagCore, cov_from_joint, state_cov_from_joint
 
 
 class Isam2Core(FixedLagCore):
@@ -32,3 +32,6 @@ class Isam2Core(FixedLagCore):
     def _covariance(self, x_key: int, v_key: int) -> np.ndarray:
         joint = self._smoother.getISAM2().jointMarginalCovariance([x_key, v_key])
         return state_cov_from_joint(joint, x_key, v_key)
+
+    def _covariance_full(self, keys: list[int]) -> np.ndarray:
+        return cov_from_joint(self._smoother.getISAM2().jointMarginalCovariance(keys), keys)

@@ -4,9 +4,14 @@ A ``Smoother`` is one small facade composed of a replaceable *core* (the math of
 
 1. validate the measurement completely (before any state is touched, so a rejected input leaves the
    smoother unchanged and working);
-2. hand it to the core: the first measurement initializes, a later time adds a state, the same time
-   adds a second measurement of the latest state (two sources);
-3. wrap the core's ``(mean, cov)`` of the latest state into a ``Belief`` that carries the heading
+2. hand it to the core (``estimator.timeline``): the first fix initializes, a later time adds a state,
+   the same time adds a second measurement of the latest state (two sources); a pose measurement
+   (``update_pose``) starts pose tracking the first time (``estimator.pose_model``);
+3. a measurement older than the latest but inside the window is inserted at its own time: a fresh core
+   restored from the current core's checkpoint (everything older than the window) re-applies the
+   window's log in time order, so the result equals in-order arrival; older than the window it is
+   refused (``TooOldError``, reason ``too_old``);
+4. wrap the core's ``(mean, cov)`` of the latest state into a ``Belief`` that carries the heading
    continuity (``prev_heading_rad`` = heading of the previously returned belief).
 
 Every backend's latest belief equals the Kalman filter over *all* measurements (fixed-lag smoothers
@@ -19,43 +24,53 @@ a planner process.
 
 from __future__ import annotations
 
+import bisect
 import math
-from dataclasses import dataclass
-from typing import Literal, Protocol, overload
+from dataclasses import dataclass, replace
+from typing import Any, Literal, Protocol, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from estimator.batch import BatchCore
 from estimator.belief import DEFAULT_MIN_SPEED_MPS, Belief
-from estimator.errors import ConfigError, InvalidMeasurementError, NotInitializedError, TimeOrderError
+from estimator.errors import ConfigError, NotInitializedError, TimeOrderError, TooOldError
 from estimator.isam2 import Isam2Core
 from estimator.kalman import KalmanCore
+from estimator.measurements import Fix, Measurement, validate_cov, validate_fix, validate_pose
+from estimator.pose_model import PoseParams
+from estimator.timeline import Entry, RawPose, apply_entry, trim
 
 RobustLoss = Literal["huber", "cauchy"]
 
 
 class SmootherCore(Protocol):
-    """The math of one backend. Inputs are already validated by ``Smoother``; each call returns the
-    ``(mean (4,), cov (4, 4))`` of the latest state. The measurement noise is ``sigma_m^2 I``, or the
-    symmetric positive definite (2, 2) ``cov`` when given (then ``sigma_m`` is ignored)."""
+    """The math of one backend. Inputs are already validated and resolved by ``Smoother``."""
 
-    def initialize(
-        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """First measurement: prior ``[xy, 0, 0]``, then ``xy`` applied as a measurement."""
+    @property
+    def pose_tracking(self) -> bool:
+        """True once a pose measurement has augmented the state to 9 entries."""
         ...
 
-    def add_state(
-        self, t_s: float, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """A new state at ``t_s`` > the latest time, linked by the WNOA prior, measured by ``xy``."""
+    def apply(self, t_s: float, m: Measurement) -> None:
+        """Apply ``m`` at ``t_s`` >= the latest time: the first fix initializes (prior ``[xy, 0, 0]``),
+        a later time adds a state linked by the motion prior, the latest time adds a measurement."""
         ...
 
-    def add_measurement(
-        self, xy: np.ndarray, sigma_m: float, cov: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Another measurement of the latest state (same timestamp, e.g. a second source)."""
+    def mean(self) -> np.ndarray:
+        """Mean of the latest state, (4,) or (9,)."""
+        ...
+
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and covariance of the latest state."""
+        ...
+
+    def checkpoint(self) -> object | None:
+        """Everything older than the window, restorable into a fresh core (None: nothing dropped yet)."""
+        ...
+
+    def restore(self, ckpt: Any) -> None:
+        """Start a fresh core from ``checkpoint()`` of another core with the same settings."""
         ...
 
 
@@ -64,7 +79,7 @@ class CoreFactory(Protocol):
 
     def __call__(
         self, *, q_c: float, window: int, init_pos_var: float, init_vel_var: float,
-        robust: RobustLoss | None, robust_k: float,
+        robust: RobustLoss | None, robust_k: float, pose: PoseParams,
     ) -> SmootherCore: ...
 
 
@@ -91,8 +106,17 @@ class SmootherConfig:
     """Estimator settings (defaults follow the paper: window L = 10, sigma 0.10 m).
 
     ``window`` is the number of states kept (L measurement times); older ones are marginalized into a
-    prior. ``robust`` wraps every measurement in a Huber or Cauchy loss with parameter ``robust_k``
-    (in units of sigma); the ``kalman`` backend has no robust variant.
+    prior, and a measurement older than the oldest kept state is refused as too old. ``robust`` wraps
+    every position fix in a Huber or Cauchy loss with parameter ``robust_k`` (in units of sigma); the
+    ``kalman`` backend has no robust variant.
+
+    Pose tracking (used only once ``update_pose`` is called; docs/estimator-model.md): ``q_yaw``
+    (rad^2/s^3) drives the heading / yaw-rate WNOA process; the anchor random walk has ``q_anchor``
+    (m^2/s, x and y) and ``q_anchor_yaw`` (rad^2/s); at the first pose the heading prior is the nominal
+    heading with variance ``init_yaw_var`` (rad^2), the yaw rate 0 with ``init_yaw_rate_var``
+    ((rad/s)^2), the anchor 0 with ``anchor_sigma_xy_m`` / ``anchor_sigma_yaw_rad``. A pose covariance
+    with a position sigma below ``min_pose_sigma_m`` or a yaw sigma below ``min_pose_sigma_rad`` is
+    refused.
     """
 
     backend: str = "isam2"
@@ -104,6 +128,15 @@ class SmootherConfig:
     robust: RobustLoss | None = None
     robust_k: float = 1.345
     min_speed_mps: float = DEFAULT_MIN_SPEED_MPS
+    q_yaw: float = PoseParams.q_yaw
+    q_anchor: float = PoseParams.q_anchor
+    q_anchor_yaw: float = PoseParams.q_anchor_yaw
+    init_yaw_var: float = PoseParams.init_yaw_var
+    init_yaw_rate_var: float = PoseParams.init_yaw_rate_var
+    anchor_sigma_xy_m: float = PoseParams.anchor_sigma_xy_m
+    anchor_sigma_yaw_rad: float = PoseParams.anchor_sigma_yaw_rad
+    min_pose_sigma_m: float = 1e-4
+    min_pose_sigma_rad: float = 1e-4
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -122,59 +155,28 @@ class SmootherConfig:
         if self.robust is not None and self.backend == "kalman":
             raise ConfigError("smoother.robust: the kalman backend has no robust loss; use isam2 or batch")
         _check_number("min_speed_mps", self.min_speed_mps, allow_zero=True)
+        for name in ("q_yaw", "q_anchor", "q_anchor_yaw"):
+            _check_number(name, getattr(self, name), allow_zero=True)
+            if getattr(self, name) == 0 and self.backend != "kalman":
+                raise ConfigError(f"smoother.{name}: the {self.backend} backend needs {name} > 0, got 0")
+        for name in ("init_yaw_var", "init_yaw_rate_var", "anchor_sigma_xy_m", "anchor_sigma_yaw_rad",
+                     "min_pose_sigma_m", "min_pose_sigma_rad"):
+            _check_number(name, getattr(self, name))
 
-
-def _validate_measurement(t_s: object, xy: object, sigma: object) -> tuple[float, np.ndarray, float | None]:
-    """Checked ``(t_s, xy (2,), sigma or None)``; raises ``InvalidMeasurementError`` with one line."""
-    if isinstance(t_s, bool) or not isinstance(t_s, int | float | np.floating | np.integer):
-        raise InvalidMeasurementError(f"measurement time must be a number, got {t_s!r}")
-    t = float(t_s)
-    if not math.isfinite(t):
-        raise InvalidMeasurementError(f"measurement time must be finite, got {t!r}")
-    try:
-        z = np.array(xy, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidMeasurementError(f"measurement xy must be 2 numbers, got {xy!r}") from None
-    if z.shape != (2,):
-        raise InvalidMeasurementError(f"measurement xy must have shape (2,), got {z.shape}")
-    if not np.all(np.isfinite(z)):
-        raise InvalidMeasurementError(f"measurement xy must be finite, got {z.tolist()}")
-    if sigma is None:
-        return t, z, None
-    if isinstance(sigma, bool) or not isinstance(sigma, int | float | np.floating | np.integer):
-        raise InvalidMeasurementError(f"measurement sigma must be a number, got {sigma!r}")
-    s = float(sigma)
-    if not math.isfinite(s) or s <= 0:
-        raise InvalidMeasurementError(f"measurement sigma must be finite and > 0, got {s!r}")
-    return t, z, s
-
-
-#: Relative asymmetry tolerated in a measurement covariance (a covariance computed in floating point,
-#: e.g. sigma^2 I + s^2 h h^T, is symmetric only to rounding); it is symmetrized afterwards.
-_SYMMETRY_RTOL = 1e-9
-
-
-def _validate_cov(cov: object) -> np.ndarray:
-    """Checked (2, 2) measurement covariance, exactly symmetrized; raises ``InvalidMeasurementError``."""
-    try:
-        c = np.array(cov, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidMeasurementError(f"measurement cov must be 2x2 numbers, got {cov!r:.80}") from None
-    if c.shape != (2, 2):
-        raise InvalidMeasurementError(f"measurement cov must have shape (2, 2), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise InvalidMeasurementError(f"measurement cov must be finite, got {c.tolist()}")
-    if abs(c[0, 1] - c[1, 0]) > _SYMMETRY_RTOL * float(np.max(np.abs(c))):
-        raise InvalidMeasurementError(f"measurement cov must be symmetric, got {c.tolist()}")
-    c = 0.5 * (c + c.T)
-    # Sylvester's criterion for 2x2: both leading minors positive <=> positive definite.
-    if not (c[0, 0] > 0.0 and c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0] > 0.0):
-        raise InvalidMeasurementError(f"measurement cov must be positive definite, got {c.tolist()}")
-    return c
+    @property
+    def pose_params(self) -> PoseParams:
+        """The pose-tracking parameters the cores take."""
+        return PoseParams(
+            q_yaw=float(self.q_yaw), q_anchor=float(self.q_anchor), q_anchor_yaw=float(self.q_anchor_yaw),
+            init_yaw_var=float(self.init_yaw_var), init_yaw_rate_var=float(self.init_yaw_rate_var),
+            anchor_sigma_xy_m=float(self.anchor_sigma_xy_m),
+            anchor_sigma_yaw_rad=float(self.anchor_sigma_yaw_rad),
+        )
 
 
 class Smoother:
-    """Online fixed-lag estimator of ``[px, py, vx, vy]`` from planar position measurements.
+    """Online fixed-lag estimator of ``[px, py, vx, vy]`` from planar position fixes, extended with the
+    heading, yaw rate and map anchor by pose measurements.
 
     ``predict`` is a pure query (it never changes state), so asking for beliefs any number of times —
     in process or over the wire — cannot change what later updates return.
@@ -182,12 +184,18 @@ class Smoother:
 
     def __init__(self, config: SmootherConfig) -> None:
         self._config = config
-        self._core = BACKENDS[config.backend](
-            q_c=float(config.q_c), window=config.window, init_pos_var=float(config.init_pos_var),
-            init_vel_var=float(config.init_vel_var), robust=config.robust, robust_k=float(config.robust_k),
-        )
+        self._core = self._new_core()
+        self._log: list[Entry] = []
         self._latest: Belief | None = None
         self._n_updates = 0
+
+    def _new_core(self) -> SmootherCore:
+        cfg = self._config
+        return BACKENDS[cfg.backend](
+            q_c=float(cfg.q_c), window=cfg.window, init_pos_var=float(cfg.init_pos_var),
+            init_vel_var=float(cfg.init_vel_var), robust=cfg.robust, robust_k=float(cfg.robust_k),
+            pose=cfg.pose_params,
+        )
 
     @property
     def config(self) -> SmootherConfig:
@@ -211,43 +219,109 @@ class Smoother:
 
     @property
     def n_updates(self) -> int:
-        """Number of accepted measurements."""
+        """Number of accepted measurements (fixes and poses)."""
         return self._n_updates
+
+    @property
+    def pose_tracking(self) -> bool:
+        """True once a pose measurement has been accepted (the state has heading and anchor)."""
+        return self._core.pose_tracking
+
+    @property
+    def window_start(self) -> float | None:
+        """Time (s) of the oldest kept state: measurements older than this are too old."""
+        return self._log[0].t if self._log else None
 
     def update(
         self, t_s: float, xy: ArrayLike, sigma: float | None = None, *, cov: ArrayLike | None = None,
     ) -> Belief:
-        """Apply the position measurement ``xy`` (2,) at ``t_s``; return the current belief at ``t_s``.
+        """Apply the position measurement ``xy`` (2,) at ``t_s``; return the current belief (at the
+        latest measurement time).
 
         ``sigma`` (m) overrides ``meas_sigma`` for this measurement; ``cov`` (2, 2) (m^2, symmetric,
         positive definite, finite) overrides both with a full measurement covariance, e.g. an along-track
         error ``sigma^2 I + s^2 h h^T``. ``t_s`` equal to the latest time is a second measurement of the
-        same state. Raises ``InvalidMeasurementError`` / ``TimeOrderError`` with the smoother unchanged.
+        same state; earlier but inside the window, it is inserted at its own time. Raises
+        ``InvalidMeasurementError`` / ``TooOldError`` with the smoother unchanged.
         """
-        t, z, s = _validate_measurement(t_s, xy, sigma)
-        R = None if cov is None else _validate_cov(cov)
+        t, z, s = validate_fix(t_s, xy, sigma)
+        R = None if cov is None else validate_cov(cov)
         sigma_m = float(self._config.meas_sigma) if s is None else s
-        latest = self._latest
-        if latest is not None and t < latest.t:
-            raise TimeOrderError(f"measurement at t={t!r} is older than the latest one at t={latest.t!r}")
-        if latest is None:
-            mean, P = self._core.initialize(t, z, sigma_m, R)
-        elif t > latest.t:
-            mean, P = self._core.add_state(t, z, sigma_m, R)
-        else:
-            mean, P = self._core.add_measurement(z, sigma_m, R)
+        return self._accept(t, Fix(xy=z, sigma_m=sigma_m, cov=R))
+
+    def update_pose(self, t_s: float, pose_xyyaw: ArrayLike, cov3: ArrayLike) -> Belief:
+        """Apply a measurement of the map frame's world pose ``(x m, y m, yaw rad)`` at ``t_s`` with
+        covariance ``cov3`` (3, 3); return the current belief (at the latest measurement time).
+
+        The yaw is unwrapped against the predicted map yaw. The first pose starts pose tracking; a pose
+        needs a position fix first (``NotInitializedError``). Bad input (non-finite, wrong shape, not
+        positive definite, a sigma below the floors) raises ``InvalidMeasurementError``; older than the
+        window ``TooOldError``; the smoother is unchanged in every case.
+        """
         cfg = self._config
-        self._latest = Belief(
-            t=t, mean=mean, cov=0.5 * (P + P.T), q_c=float(cfg.q_c),
-            prev_heading_rad=0.0 if latest is None else latest.heading_rad,
-            min_speed_mps=float(cfg.min_speed_mps), backend=self.backend,
-        )
+        floors = float(cfg.min_pose_sigma_m), float(cfg.min_pose_sigma_rad)
+        t, z, c = validate_pose(t_s, pose_xyyaw, cov3, *floors)
+        if self._latest is None:
+            raise NotInitializedError("a pose measurement needs a position fix first")
+        return self._accept(t, RawPose(z=z, cov=c))
+
+    def _accept(self, t: float, meas: Fix | RawPose) -> Belief:
+        latest = self._latest
+        start = self.window_start
+        if start is not None and t < start:
+            raise TooOldError(f"measurement at t={t!r} is older than the window (oldest state t={start!r})")
+        if latest is None or t >= latest.t:
+            heading = 0.0 if latest is None else latest.heading_rad
+            entry = Entry(t, meas, heading)
+            apply_entry(self._core, entry, t if latest is None else latest.t, heading, self._min_speed)
+            self._log = trim([*self._log, entry], self._config.window)
+        else:
+            self._core, self._log = self._reapply(Entry(t, meas))
+        mean, P = self._core.estimate()
+        self._latest = self._belief(self._log[-1], mean, P)
         self._n_updates += 1
         return self._latest
 
+    @property
+    def _min_speed(self) -> float:
+        return float(self._config.min_speed_mps)
+
+    def _reapply(self, new: Entry) -> tuple[SmootherCore, list[Entry]]:
+        """A fresh core from the checkpoint with the window's log (``new`` inserted after every entry at
+        or before its time) re-applied in order; the smoother itself is untouched until it returns."""
+        idx = bisect.bisect_right([e.t for e in self._log], new.t)
+        log = [*self._log[:idx], new, *self._log[idx:]]
+        ckpt = self._core.checkpoint()
+        core = self._new_core()
+        t_core = log[0].t
+        heading = 0.0
+        if ckpt is not None:
+            core.restore(ckpt)
+            heading = log[0].heading_before
+        replayed = []
+        for entry in log:
+            replayed.append(replace(entry, heading_before=heading))
+            heading = apply_entry(core, entry, t_core, heading, self._min_speed)
+            t_core = entry.t
+        return core, trim(replayed, self._config.window)
+
+    def _belief(self, last: Entry, mean: np.ndarray, P: np.ndarray) -> Belief:
+        cfg = self._config
+        common = dict(
+            t=last.t, q_c=float(cfg.q_c), prev_heading_rad=last.heading_before,
+            min_speed_mps=float(cfg.min_speed_mps), backend=self.backend,
+        )
+        P = 0.5 * (P + P.T)
+        if mean.shape[0] == 4:
+            return Belief(mean=mean, cov=P, **common)  # type: ignore[arg-type]
+        return Belief(
+            mean=mean[:4], cov=P[:4, :4], full_mean=mean, full_cov=P, q_yaw=float(cfg.q_yaw),
+            q_anchor=float(cfg.q_anchor), q_anchor_yaw=float(cfg.q_anchor_yaw), **common,  # type: ignore[arg-type]
+        )
+
     def predict(self, t_s: float) -> Belief:
         """Belief at ``t_s`` >= the latest measurement time: the current belief itself at that time, else
-        its closed-form WNOA prediction (whose ``prev_heading_rad`` is the current belief's heading)."""
+        its closed-form prediction (whose ``prev_heading_rad`` is the current belief's heading)."""
         latest = self._latest
         if latest is None:
             raise NotInitializedError("no measurement yet: cannot predict")
@@ -267,30 +341,36 @@ def make_smoother(backend: SmootherConfig, /) -> Smoother: ...
 def make_smoother(
     backend: str = "isam2", *, q_c: float, meas_sigma: float, window: int = 10, init_pos_var: float = 1.0,
     init_vel_var: float = 1.0, robust: RobustLoss | None = None, robust_k: float = 1.345,
-    min_speed_mps: float = DEFAULT_MIN_SPEED_MPS,
+    min_speed_mps: float = DEFAULT_MIN_SPEED_MPS, **pose_params: float,
 ) -> Smoother: ...
 
 
 def make_smoother(
     backend: str | SmootherConfig = "isam2", *, q_c: float | None = None, meas_sigma: float | None = None,
     window: int = 10, init_pos_var: float = 1.0, init_vel_var: float = 1.0, robust: RobustLoss | None = None,
-    robust_k: float = 1.345, min_speed_mps: float = DEFAULT_MIN_SPEED_MPS,
+    robust_k: float = 1.345, min_speed_mps: float = DEFAULT_MIN_SPEED_MPS, **pose_params: float,
 ) -> Smoother:
     """A smoother from a ``SmootherConfig``, or from a backend name and keyword parameters.
 
-    ``make_smoother(cfg)`` or ``make_smoother("batch", q_c=0.01, meas_sigma=0.1, window=10)``. Mixing a
-    config with non-default keywords, or omitting ``q_c`` / ``meas_sigma``, raises ``ConfigError``.
+    ``make_smoother(cfg)`` or ``make_smoother("batch", q_c=0.01, meas_sigma=0.1, window=10)``; the
+    pose-tracking settings (``q_yaw``, ``q_anchor``, ...) are further keywords. Mixing a config with
+    non-default keywords, omitting ``q_c`` / ``meas_sigma``, or an unknown keyword raises ``ConfigError``.
     """
     if isinstance(backend, SmootherConfig):
         given = (q_c, meas_sigma, window, init_pos_var, init_vel_var, robust, robust_k, min_speed_mps)
-        if given != (None, None, 10, 1.0, 1.0, None, 1.345, DEFAULT_MIN_SPEED_MPS):
+        if given != (None, None, 10, 1.0, 1.0, None, 1.345, DEFAULT_MIN_SPEED_MPS) or pose_params:
             raise ConfigError("make_smoother: pass either a SmootherConfig or keyword parameters, not both")
         return Smoother(backend)
     if not isinstance(backend, str):
         raise ConfigError(f"make_smoother: backend must be a name or a SmootherConfig, got {backend!r}")
     if q_c is None or meas_sigma is None:
         raise ConfigError("make_smoother: q_c and meas_sigma are required with a backend name")
+    known = set(SmootherConfig.__dataclass_fields__)
+    unknown = sorted(set(pose_params) - known)
+    if unknown:
+        raise ConfigError(f"make_smoother: unknown parameter {unknown[0]!r}")
     return Smoother(SmootherConfig(
         backend=backend, q_c=q_c, meas_sigma=meas_sigma, window=window, init_pos_var=init_pos_var,
         init_vel_var=init_vel_var, robust=robust, robust_k=robust_k, min_speed_mps=min_speed_mps,
+        **pose_params,  # type: ignore[arg-type]
     ))

@@ -20,6 +20,7 @@ from estimator import (
     NotInitializedError,
     SmootherConfig,
     TimeOrderError,
+    TooOldError,
     make_smoother,
 )
 from estimator.batch import BatchCore
@@ -127,7 +128,7 @@ BAD_MEASUREMENTS = [
     ((9.0, [0.0, 0.0], -0.1), InvalidMeasurementError),
     ((9.0, [0.0, 0.0], math.nan), InvalidMeasurementError),
     ((9.0, [0.0, 0.0], "0.1"), InvalidMeasurementError),
-    ((2.5, [0.0, 0.0], None), TimeOrderError),  # older than the latest (t = 3)
+    ((0.5, [0.0, 0.0], None), TooOldError),  # older than the window (window 3: oldest state t = 1)
 ]
 
 

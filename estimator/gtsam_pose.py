@@ -1,0 +1,92 @@
+"""GTSAM factors of the pose-tracking states (all linear, so the graph stays exactly Gaussian).
+
+Per augmented state k, besides ``X(k)`` (Point2) and ``V(k)`` (2-vector): ``T(k)`` heading and
+``W(k)`` yaw rate (1-vectors, the native 1-D ``WnoaMotionFactorPoint1`` links them), ``B(k)`` the
+anchor (3-vector, a ``BetweenFactorVector`` random walk). The pose measurement
+``z = [px + bx, py + by, theta + btheta]`` is a ``CustomFactor`` on ``(X, T, B)`` with its constant
+closed-form Jacobians.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from estimator.pose_model import PoseParams, anchor_process_noise
+
+_H_X = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+_H_T = np.array([[0.0], [0.0], [1.0]])
+_H_B = np.eye(3)
+
+
+def pose_keys(g: ModuleType, k: int) -> tuple[int, int, int]:
+    """``(T(k), W(k), B(k))``."""
+    return int(g.symbol("t", k)), int(g.symbol("w", k)), int(g.symbol("b", k))
+
+
+def pose_factor(g: ModuleType, x_key: int, t_key: int, b_key: int, z: np.ndarray, cov: np.ndarray) -> Any:
+    """``CustomFactor``: error ``[px + bx, py + by, theta + btheta] - z`` with covariance ``cov`` (3, 3)."""
+    z = np.asarray(z, dtype=float).copy()
+
+    def error(this: Any, values: Any, H: Any) -> np.ndarray:
+        x = values.atPoint2(x_key)
+        th = values.atVector(t_key)
+        b = values.atVector(b_key)
+        if H is not None:
+            H[0], H[1], H[2] = _H_X, _H_T, _H_B
+        return np.array([x[0] + b[0] - z[0], x[1] + b[1] - z[1], th[0] + b[2] - z[2]])
+
+    # smart=False keeps small correlations (see the fix factor in gtsam_graph)
+    noise = g.noiseModel.Gaussian.Covariance(np.asarray(cov, dtype=float), False)
+    return g.CustomFactor(noise, [x_key, t_key, b_key], error)
+
+
+def augmentation(
+    g: ModuleType, k: int, heading_rad: float, params: PoseParams
+) -> tuple[Any, Any, dict[int, float]]:
+    """Priors, initial values and timestamps of the pose keys of state ``k`` (pose tracking starts)."""
+    t_key, w_key, b_key = pose_keys(g, k)
+    mean, cov = params.prior(heading_rad)
+    sig = np.sqrt(np.diag(cov))
+    graph = g.NonlinearFactorGraph()
+    graph.add(g.PriorFactorVector(t_key, mean[0:1], g.noiseModel.Isotropic.Sigma(1, float(sig[0]))))
+    graph.add(g.PriorFactorVector(w_key, mean[1:2], g.noiseModel.Isotropic.Sigma(1, float(sig[1]))))
+    graph.add(g.PriorFactorVector(b_key, mean[2:5], g.noiseModel.Diagonal.Sigmas(sig[2:5])))
+    values = g.Values()
+    values.insert(t_key, mean[0:1].copy())
+    values.insert(w_key, mean[1:2].copy())
+    values.insert(b_key, mean[2:5].copy())
+    return graph, values, {t_key: float(k), w_key: float(k), b_key: float(k)}
+
+
+def motion(
+    g: ModuleType, k_prev: int, t_prev: float, k: int, t_s: float, mean_prev: np.ndarray, params: PoseParams
+) -> tuple[Any, Any, dict[int, float]]:
+    """Heading WNOA and anchor random-walk factors from state ``k_prev`` to ``k``, and the new keys'
+    initial values at the prediction from ``mean_prev`` (9,)."""
+    tp, wp, bp = pose_keys(g, k_prev)
+    tn, wn, bn = pose_keys(g, k)
+    dt = t_s - t_prev
+    graph = g.NonlinearFactorGraph()
+    graph.add(g.WnoaMotionFactorPoint1(
+        g.StateData(tp, wp, t_prev), g.StateData(tn, wn, t_s), np.array([params.q_yaw]),
+    ))
+    var = np.diag(anchor_process_noise(dt, params.q_anchor, params.q_anchor_yaw))
+    graph.add(g.BetweenFactorVector(bp, bn, np.zeros(3), g.noiseModel.Diagonal.Variances(var)))
+    values = g.Values()
+    values.insert(tn, np.array([mean_prev[4] + dt * mean_prev[5]]))
+    values.insert(wn, np.array([mean_prev[5]]))
+    values.insert(bn, np.asarray(mean_prev[6:9], dtype=float).copy())
+    return graph, values, {tn: float(k), wn: float(k), bn: float(k)}
+
+
+def merge(g: ModuleType, parts: list[tuple[Any, Any, dict[int, float]]]) -> tuple[Any, Any, dict[int, float]]:
+    """One (graph, values, timestamps) from several, in order."""
+    graph, values, stamps = g.NonlinearFactorGraph(), g.Values(), {}
+    for gr, va, st in parts:
+        graph.push_back(gr)
+        values.insert(va)
+        stamps.update(st)
+    return graph, values, stamps
