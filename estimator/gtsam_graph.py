@@ -245,13 +245,18 @@ class FixedLagCore:
         self._smoother.update(graph, values, timestamps)
         self._k, self._t = k, t_s
         x_key, v_key = self._keys(k)
-        pos = np.asarray(self._smoother.calculateEstimatePoint2(x_key), dtype=float)
-        vel = np.asarray(self._smoother.calculateEstimateVector(v_key), dtype=float)
-        self._mean = np.concatenate([pos, vel])
-        if self._aug_from is not None:
-            extra = [np.asarray(self._smoother.calculateEstimateVector(key), dtype=float)
-                     for key in pose_keys(self._gtsam, k)]
-            self._mean = np.concatenate([self._mean, *extra])
+        if self._aug_from is None:
+            pos = np.asarray(self._smoother.calculateEstimatePoint2(x_key), dtype=float)
+            vel = np.asarray(self._smoother.calculateEstimateVector(v_key), dtype=float)
+            self._mean = np.concatenate([pos, vel])
+            return
+        est = self._exact_estimate()
+        parts = [est.atPoint2(x_key), *(est.atVector(key) for key in (v_key, *pose_keys(self._gtsam, k)))]
+        self._mean = np.concatenate([np.asarray(p, dtype=float) for p in parts])
+
+    def _exact_estimate(self) -> Any:
+        """The full solution of the current graph (hook: ISAM2's partial back-substitution differs)."""
+        return self._smoother.calculateEstimate()
 
     # -- checkpoints (out-of-order insertion) ------------------------------------------------------
     def checkpoint(self) -> GtsamCheckpoint | None:

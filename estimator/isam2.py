@@ -4,7 +4,8 @@
 factor graph grows by ~3 slots per step forever and the update time with it (measured: 9,000 slots
 after 3,000 steps, update time doubled). The 4x4
 covariance with the position-velocity cross terms comes from ``getISAM2().jointMarginalCovariance``
-(``marginalCovariance`` only gives one key's 2x2). Factorization is QR (see ``_make_smoother``).
+(``marginalCovariance`` only gives one key's 2x2), the 9x9 of pose tracking likewise. Factorization is
+QR (see ``_make_smoother``).
 """
 
 from __future__ import annotations
@@ -35,3 +36,10 @@ class Isam2Core(FixedLagCore):
 
     def _covariance_full(self, keys: list[int]) -> np.ndarray:
         return cov_from_joint(self._smoother.getISAM2().jointMarginalCovariance(keys), keys)
+
+    def _exact_estimate(self) -> Any:
+        # ISAM2 back-substitutes only where the solution changed by more than its wildfire threshold
+        # (1e-3): with pose tracking a fix at the latest time moves the heading and anchor by less than
+        # that, and calculateEstimate() would return them stale (~6e-4 off). The full back-substitution
+        # is exact. (The 4-state path keeps calculateEstimate(), bit-identical to before.)
+        return self._smoother.getISAM2().calculateBestEstimate()
