@@ -62,8 +62,15 @@ def state_cov_from_joint(joint: Any, x_key: int, v_key: int) -> np.ndarray:
 
 def cov_from_joint(joint: Any, keys: list[int]) -> np.ndarray:
     """Covariance in the order of ``keys`` from a GTSAM ``JointMarginal``, read block by block."""
-    blocks = [[np.atleast_2d(np.asarray(joint.at(a, b))) for b in keys] for a in keys]
-    cov = np.block(blocks)
+    diag = [np.atleast_2d(np.asarray(joint.at(a, a))) for a in keys]
+    offsets = np.cumsum([0, *(d.shape[0] for d in diag)])
+    cov = np.zeros((offsets[-1], offsets[-1]))
+    for i, a in enumerate(keys):
+        cov[offsets[i]:offsets[i + 1], offsets[i]:offsets[i + 1]] = diag[i]
+        for j in range(i + 1, len(keys)):
+            block = np.atleast_2d(np.asarray(joint.at(a, keys[j])))
+            cov[offsets[i]:offsets[i + 1], offsets[j]:offsets[j + 1]] = block
+            cov[offsets[j]:offsets[j + 1], offsets[i]:offsets[i + 1]] = block.T
     return 0.5 * (cov + cov.T)
 
 

@@ -43,7 +43,8 @@ BAD_POSES = [
     ((9.0, [0.0, 0.0, 0.0], np.diag([1e-10, 1e-3, 1e-2])), "floor"),  # sigma 1e-5 m < 1e-4 m
     ((9.0, [0.0, 0.0, 0.0], np.diag([1e-3, 1e-3, 1e-10])), "floor"),  # sigma 1e-5 rad
     # each axis fine, but x and y nearly collinear: a 1e-5 m sigma across the correlation
-    ((9.0, [0.0, 0.0, 0.0], np.array([[1e-2, 1e-2 - 1e-10, 0], [1e-2 - 1e-10, 1e-2, 0], [0, 0, 1e-2]])), "floor"),
+    ((9.0, [0.0, 0.0, 0.0], np.array([[1e-2, 1e-2 - 1e-10, 0], [1e-2 - 1e-10, 1e-2, 0], [0, 0, 1e-2]])),
+     "floor"),
     ((9.0, [0.0, 0.0, 0.0], [["a", 0, 0], [0, 1, 0], [0, 0, 1]]), "pose cov"),
 ]
 
@@ -83,7 +84,9 @@ def test_a_pose_before_any_fix_is_not_initialized(backend: str) -> None:
 @pytest.mark.parametrize("backend", ALL)
 def test_first_pose_is_the_closed_form_update_of_the_augmented_prior(backend: str) -> None:
     """Posterior = (P0^-1 + H^T R^-1 H)^-1 with P0 = blockdiag(4-state belief, heading/anchor prior)."""
-    cfg = config(backend, init_yaw_var=0.8, init_yaw_rate_var=0.1, anchor_sigma_xy_m=0.2, anchor_sigma_yaw_rad=0.3)
+    cfg = config(
+        backend, init_yaw_var=0.8, init_yaw_rate_var=0.1, anchor_sigma_xy_m=0.2, anchor_sigma_yaw_rad=0.3
+    )
     sm = make_smoother(cfg)
     for k in range(4):
         b4 = sm.update(float(k), [0.4 * k, 0.3 * k])
@@ -141,14 +144,16 @@ def test_map_pose_is_object_pose_plus_anchor_and_its_covariances() -> None:
     fm, fc = b.full_mean, b.full_cov
     assert fm is not None and fc is not None
     np.testing.assert_allclose(b.object_pose(), [fm[0], fm[1], wrap_angle(fm[4])], atol=0)
-    np.testing.assert_allclose(b.map_pose(), [fm[0] + fm[6], fm[1] + fm[7], wrap_angle(fm[4] + fm[8])], atol=1e-15)
+    expected = [fm[0] + fm[6], fm[1] + fm[7], wrap_angle(fm[4] + fm[8])]
+    np.testing.assert_allclose(b.map_pose(), expected, atol=1e-15)
     idx_obj, jac_map = [0, 1, 4], H_MAP
     np.testing.assert_allclose(b.object_pose_cov(), fc[np.ix_(idx_obj, idx_obj)], atol=0)
     np.testing.assert_allclose(b.map_pose_cov(), jac_map @ fc @ jac_map.T, atol=1e-15)
     # samples of the map pose: mean and covariance of the map-pose Gaussian (law of large numbers)
     s = b.sample_map_poses(20000, np.random.default_rng(1))
     assert s.shape == (20000, 3) and np.all(np.abs(s[:, 2]) <= math.pi)
-    np.testing.assert_allclose(s.mean(axis=0), b.map_pose(), atol=4 * np.sqrt(np.diag(b.map_pose_cov()) / 2e4).max())
+    tol = 4 * np.sqrt(np.diag(b.map_pose_cov()) / 2e4).max()
+    np.testing.assert_allclose(s.mean(axis=0), b.map_pose(), atol=tol)
     d = np.sqrt(np.diag(b.map_pose_cov()))
     assert np.all(np.abs(np.cov(s.T) - b.map_pose_cov()) <= 5.0 * np.outer(d, d) * np.sqrt(2.0 / 2e4))
 
@@ -186,7 +191,8 @@ def test_belief_round_trips_through_to_dict_and_json_exactly(tracking: bool) -> 
     d = json.loads(json.dumps(b.to_dict()))
     c = Belief.from_dict(d)
     assert ("full_mean" in d) == tracking and c.pose_tracking == tracking
-    for name in ("t", "q_c", "prev_heading_rad", "min_speed_mps", "backend", "q_yaw", "q_anchor", "q_anchor_yaw"):
+    names = ("t", "q_c", "prev_heading_rad", "min_speed_mps", "backend", "q_yaw", "q_anchor", "q_anchor_yaw")
+    for name in names:
         assert getattr(c, name) == getattr(b, name)
     assert np.array_equal(c.mean, b.mean) and np.array_equal(c.cov, b.cov)
     if tracking:
@@ -201,7 +207,7 @@ def test_belief_rejects_inconsistent_or_malformed_pose_fields() -> None:
     t = good.update_pose(0.0, [0.0, 0.0, 0.1], COV).to_dict()
     bad = [
         {**b.to_dict(), "full_mean": [0.0] * 9},  # full_cov missing
-        {**t, "full_mean": [1.0] + t["full_mean"][1:]},  # leading block differs from mean
+        {**t, "full_mean": [1.0, *t["full_mean"][1:]]},  # leading block differs from mean
         {**t, "full_mean": t["full_mean"][:8]},
         {**t, "full_cov": [[math.nan] * 9] * 9},
         {**t, "q_yaw": -1.0},

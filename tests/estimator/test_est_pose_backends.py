@@ -115,7 +115,7 @@ def test_window_stays_bounded_with_poses_and_late_measurements(backend: str) -> 
     rng = np.random.default_rng(2)
     cov = np.diag([1e-3, 1e-3, 1e-2])
     for k in range(40):
-        sm.update(float(k), [0.5 * k, 0.0] + rng.normal(0, 0.1, 2))
+        sm.update(float(k), np.array([0.5 * k, 0.0]) + rng.normal(0, 0.1, 2))
         if k >= 3:
             sm.update_pose(k - 0.5, [0.5 * k - 0.25, 0.0, 0.0], cov)  # late, between two states
     # 4 states of x, v, theta, omega, b after the last step
