@@ -16,4 +16,5 @@ def test_bench_quick_returns_rows_for_every_backend() -> None:
         assert f"{backend}: late update_pose (re-applies the window)" in stages
     for row in result["rows"]:
         # pose rows alternate in-order and late poses: half the steps each
-        assert row["n"] == (25 if "update_pose" in row["stage"] else 50) and 0.0 < row["p50_ms"] <= row["p99_ms"]
+        assert row["n"] == (25 if "update_pose" in row["stage"] else 50)
+        assert 0.0 < row["p50_ms"] <= row["p99_ms"]
