@@ -22,6 +22,7 @@ import math
 import time
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Literal
 
 import numpy as np
 
@@ -49,12 +50,15 @@ class RegistrationInputError(InvalidInputError):
 
 @dataclass(frozen=True)
 class RegistrationConfig:
-    """Registration parameters (metres, radians). ``gate_sigma`` is the Mahalanobis bound of the jump
-    gate; ``max_sigma_*`` bound the registration's own standard deviations (beyond: ``degenerate``)."""
+    """Registration parameters (metres, radians). ``mode`` switches registration before fusion on or
+    off (off: frames are fused at the estimated object pose, as without registration). ``gate_sigma``
+    is the Mahalanobis bound of the jump gate; ``max_sigma_*`` bound the registration's own standard
+    deviations and ``min_conditioning`` the Hessian's (see ``conditioning``): beyond, ``degenerate``."""
 
+    mode: Literal["off", "on"] = "off"
     source_voxel_m: float = 0.02
     #: "voxel": each voxel's own point scatter (cheap); "neighbours": PCA over ``normal_radius_m``.
-    normals: str = "voxel"
+    normals: Literal["voxel", "neighbours"] = "voxel"
     normal_radius_m: float = 0.08
     max_correspondence_m: tuple[float, ...] = (0.15, 0.08, 0.04, 0.02)
     tukey_k_m: float = 0.03
@@ -95,6 +99,8 @@ class RegistrationConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"registration.{name}: expected a finite number >= 0, got {v!r}")
+        if self.mode not in ("off", "on"):
+            raise InvalidInputError(f"registration.mode: expected off|on, got {self.mode!r}")
         if self.normals not in ("voxel", "neighbours"):
             raise InvalidInputError(f"registration.normals: expected voxel|neighbours, got {self.normals!r}")
         stages = tuple(float(v) for v in self.max_correspondence_m)
@@ -139,17 +145,23 @@ class RegistrationResult:
         return {
             "accepted": self.accepted,
             "reason": self.reason or None,
-            "pose": [float(v) for v in self.pose],
-            "sigma": [float(math.sqrt(max(v, 0.0))) for v in np.diag(self.cov)],
-            "fitness": float(self.fitness),
-            "inlier_rmse_m": float(self.inlier_rmse_m),
+            "pose": [_finite(v) for v in self.pose],
+            "sigma": [_finite(math.sqrt(v)) if v >= 0 else None for v in np.diag(self.cov)],
+            "fitness": _finite(self.fitness),
+            "inlier_rmse_m": _finite(self.inlier_rmse_m),
             "iterations": int(self.iterations),
-            "time_ms": float(self.time_ms),
+            "time_ms": _finite(self.time_ms),
             "n_source": int(self.n_source),
             "n_target": int(self.n_target),
-            "mahalanobis": float(self.mahalanobis) if math.isfinite(self.mahalanobis) else None,
-            "conditioning": float(self.conditioning) if math.isfinite(self.conditioning) else None,
+            "mahalanobis": _finite(self.mahalanobis),
+            "conditioning": _finite(self.conditioning),
         }
+
+
+def _finite(v: float) -> float | None:
+    """``float(v)`` when finite, else None (JSON has no NaN)."""
+    f = float(v)
+    return f if math.isfinite(f) else None
 
 
 def check_pose_cov(pose: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -75,6 +75,9 @@ class PlannerConfig:
     max_cluster_points: int = 1500
     #: drop frontier voxels outside every candidate's view-frustum height band (planner.visibility)
     visible_frontier_only: bool = False
+    #: Registration-aware selection: keep only candidates whose expected overlap with the known surface
+    #: (weighted occupied / total projected area) is at least this; 0 = the plain PB-NBV choice.
+    min_overlap: float = 0.0
 
     def __post_init__(self) -> None:
         try:
@@ -107,6 +110,8 @@ class PlannerConfig:
             raise ConfigError(f"kappa: expected a finite number >= 0, got {self.kappa!r}")
         if not (0 < self.alpha <= 1):
             raise ConfigError(f"alpha: expected 0 < alpha <= 1 (paper Eq. depth order), got {self.alpha!r}")
+        if not (isinstance(self.min_overlap, int | float) and 0.0 <= self.min_overlap < 1.0):
+            raise ConfigError(f"min_overlap: expected 0 <= min_overlap < 1, got {self.min_overlap!r}")
         if not (math.isfinite(self.bic_tie_tol) and self.bic_tie_tol >= 0):
             raise ConfigError(f"bic_tie_tol: expected a finite number >= 0, got {self.bic_tie_tol!r}")
         for name, opt in (("reg_covar_m2", self.reg_covar_m2), ("min_speed_mps", self.min_speed_mps)):

@@ -28,7 +28,7 @@ from planner.errors import InvalidInputError
 from planner.policies import PolicySpec, Selection, policy_spec
 from planner.proxy import EllipsoidProxy, MapView, ProxyResult, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
-from planner.score import expected_scores
+from planner.score import expected_overlap, expected_scores
 from planner.threads import single_threaded_blas
 from planner.visibility import visible_frontier_mask
 
@@ -201,16 +201,20 @@ class Planner:
         scores = np.full(cfg.n_candidates, np.nan)
         proxy: ProxyResult | None = None
         samples = _Samples(np.zeros((0, 4, 4)), 0)
+        selectable = allowed
         if spec.scores:
             if cfg.visible_frontier_only:
                 sets = _visible_sets(sets, xy, basis.position, cfg.camera)
             proxy = self._proxy.fit(sets)
             samples = self._samples(basis, spec, rng)
             scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
+            if cfg.min_overlap > 0.0:
+                selectable = self._overlapping(T_world_cam, allowed, samples, proxy)
         t2 = time.perf_counter()
 
         # 4. selection, then the fallback move when nothing was reachable
-        index = spec.select(Selection(scores, allowed, travel, xy, basis.position, rng))
+        # registration-aware: a scored policy selects only among candidates with enough expected overlap
+        index = spec.select(Selection(scores, selectable, travel, xy, basis.position, rng))
         candidates = tuple(
             Candidate(
                 (float(xy[i, 0]), float(xy[i, 1]), float(yaw[i])),
@@ -249,6 +253,16 @@ class Planner:
     def _samples(self, basis: Belief, spec: PolicySpec, rng: np.random.Generator) -> _Samples:
         """Object poses at execution time: N samples of the basis belief (common to every candidate), or
         its mean alone for ``mean``. The heading of each comes from its velocity (low-speed rule)."""
+        if basis.pose_tracking:  # the map sits at the map pose (object pose + anchor): sample that
+            poses = (
+                basis.map_pose()[None, :]
+                if spec.poses == "mean"
+                else basis.sample_map_poses(self.config.n_samples, rng)
+            )
+            n_drawn = poses.shape[0]
+            if np.all(poses == poses[0]):
+                poses = poses[:1]
+            return _Samples(planar_T_batch(poses[:, :2], poses[:, 2]), n_drawn)
         if spec.poses == "mean":
             states = basis.mean[None, :]
         else:
@@ -257,6 +271,26 @@ class Planner:
         if np.all(states == states[0]):  # zero covariance: every sample IS the mean; score it once, so
             states = states[:1]  # that mc equals mean exactly instead of up to rounding
         return _Samples(planar_T_batch(states[:, :2], basis.sample_headings(states)), drawn)
+
+    def _overlapping(
+        self, T_world_cam: np.ndarray, allowed: np.ndarray, samples: _Samples, proxy: ProxyResult
+    ) -> np.ndarray:
+        """Registration-aware selection: the allowed candidates whose expected overlap with the known
+        surface reaches ``min_overlap`` (all allowed ones when none does, or the map has no surface)."""
+        if proxy.occupied.count == 0:
+            return allowed
+        overlap = np.zeros(len(allowed))
+        overlap[allowed] = expected_overlap(
+            T_world_cam[allowed],
+            samples.T_world_obj,
+            proxy.frontier,
+            proxy.occupied,
+            self.config.camera,
+            self.config.alpha,
+            exact_clipping=self.config.exact_clipping,
+        )
+        keep = allowed & (overlap >= self.config.min_overlap)
+        return keep if keep.any() else allowed
 
     def _expected(self, T_world_cam: np.ndarray, samples: _Samples, proxy: ProxyResult) -> np.ndarray:
         """Monte Carlo expected score (C,) of cameras T_world_cam (C, 4, 4) over the samples."""

@@ -59,13 +59,50 @@ def view_scores(
 
     ``method="raster"`` counts pixels with the ray-casting reference instead of the closed form.
     """
+    weighted, sign = _weighted_areas(T_cam_obj, frontier, occupied, cam, alpha, exact_clipping, method)
+    return weighted @ sign
+
+
+def _weighted_areas(
+    T_cam_obj: np.ndarray,
+    frontier: Ellipsoids,
+    occupied: Ellipsoids,
+    cam: Camera,
+    alpha: float,
+    exact_clipping: bool,
+    method: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Depth-rank weighted projected areas (V, E) of every ellipsoid and its sign (E,): +1 frontier,
+    -1 occupied."""
     ell, sign = _stack(frontier, occupied)
     if ell.count == 0:
-        return np.zeros(T_cam_obj.shape[0])
+        return np.zeros((T_cam_obj.shape[0], 0)), sign
     proj = project(T_cam_obj, ell, cam, exact_clipping)
     area = proj.area if method == "fast" else raster_areas(T_cam_obj, ell, cam)
     w = depth_rank_weights(proj.depth_m, proj.behind, alpha)
-    return (w * area) @ sign
+    return w * area, sign
+
+
+def expected_overlap(
+    T_world_cam: np.ndarray,
+    T_world_obj: np.ndarray,
+    frontier: Ellipsoids,
+    occupied: Ellipsoids,
+    cam: Camera,
+    alpha: float,
+    *,
+    exact_clipping: bool = True,
+) -> np.ndarray:
+    """Expected overlap (C,) of each camera with the known surface: E[weighted occupied area] /
+    E[weighted frontier + occupied area] over the N object-pose samples (0 where nothing projects).
+
+    Registration needs a view that sees part of what is already mapped; the plain score penalizes it."""
+    C, N = T_world_cam.shape[0], T_world_obj.shape[0]
+    T = relative_poses(T_world_cam, T_world_obj).reshape(C * N, 4, 4)
+    weighted, sign = _weighted_areas(T, frontier, occupied, cam, alpha, exact_clipping, "fast")
+    occ = (weighted @ (sign < 0).astype(float)).reshape(C, N).mean(axis=1)
+    total = weighted.sum(axis=1).reshape(C, N).mean(axis=1)
+    return np.where(total > 0, occ / np.where(total > 0, total, 1.0), 0.0)
 
 
 def relative_poses(T_world_cam: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:

@@ -17,23 +17,35 @@ from mapping.errors import MappingError
 from mapping.geometry import check_rigid, invert_T
 from planner.config import PlannerConfig
 from planner.errors import InvalidInputError
+from planner.map_frame import FusionOutcome, MapFrameTracker
 from planner.planner import Planner, PlanResult, object_pose
 from planner.request import PlanRequest
 
 if TYPE_CHECKING:
     from mapping import MapConfig, VoxelMap
     from mapping.frame import DepthFrame
+    from mapping.registration import RegistrationConfig
 
 
 class PlanningSession:
-    """Voxel map (``mapping.VoxelMap.from_config(map_config)``) + ``Planner(planner_config)``."""
+    """Voxel map (``mapping.VoxelMap.from_config(map_config)``) + ``Planner(planner_config)``.
 
-    def __init__(self, map_config: MapConfig, planner_config: PlannerConfig | None = None) -> None:
+    ``registration`` with ``mode == "on"`` registers every frame to the map before fusing it
+    (``planner.map_frame``); otherwise frames are fused at the belief's object pose, as before."""
+
+    def __init__(
+        self,
+        map_config: MapConfig,
+        planner_config: PlannerConfig | None = None,
+        registration: RegistrationConfig | None = None,
+    ) -> None:
         from mapping import VoxelMap
 
         self.map_config = map_config
         self.planner = Planner(planner_config)
         self.voxel_map: VoxelMap = VoxelMap.from_config(map_config)
+        on = registration is not None and registration.mode == "on"
+        self.tracker = MapFrameTracker(self.voxel_map, registration) if on and registration else None
 
     @property
     def config(self) -> PlannerConfig:
@@ -43,6 +55,8 @@ class PlanningSession:
         """Empty the map and forget the planner's warm-start state (a new episode)."""
         self.voxel_map.reset()
         self.planner.reset()
+        if self.tracker is not None:
+            self.tracker.reset()
 
     def fusion_pose(self, belief: Belief) -> np.ndarray:
         """``T_world_obj`` (4, 4) used to fuse a frame taken at the time of ``belief``."""
@@ -54,11 +68,28 @@ class PlanningSession:
         """Fuse one depth image (H, W) with intrinsics K (3, 3) taken from ``T_world_cam`` (4, 4);
         returns the map's ``IntegrateStats``. A frame the map rejects raises ``InvalidInputError`` (the
         map's one-line reason) and leaves the map unchanged (the map validates before it writes)."""
+        return self.fuse(depth, K, T_world_cam, belief).stats
+
+    def fuse(
+        self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, belief: Belief
+    ) -> FusionOutcome:
+        """``integrate`` with the whole outcome: the pose the frame was fused at and, with registration
+        on, the registration (its accepted pose is a measurement for the estimator's ``update_pose``)."""
         try:
-            T_obj_cam = invert_T(self.fusion_pose(belief)) @ check_rigid(T_world_cam, "T_world_cam")
-            return self.voxel_map.integrate(depth, K, T_obj_cam)
+            T_world_cam = check_rigid(T_world_cam, "T_world_cam")
+            if self.tracker is None:
+                T_world_obj = self.fusion_pose(belief)
+                stats = self.voxel_map.integrate(depth, K, invert_T(T_world_obj) @ T_world_cam)
+                return FusionOutcome(stats=stats, T_world_map=T_world_obj)
+            b = self._with_threshold(belief)
+            return self.tracker.fuse(depth, K, T_world_cam, b.map_pose(), b.map_pose_cov())
         except MappingError as exc:
             raise InvalidInputError(str(exc)) from None
+
+    def _with_threshold(self, belief: Belief) -> Belief:
+        if not isinstance(belief, Belief):
+            raise InvalidInputError(f"expected an estimator Belief, got {type(belief).__name__}")
+        return belief.with_min_speed(self.config.min_speed_mps)
 
     def integrate_frame(self, frame: DepthFrame, belief: Belief) -> Any:
         """``integrate`` of a ``mapping.DepthFrame`` (taken at the time of ``belief``)."""

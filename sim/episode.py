@@ -7,7 +7,14 @@ Time line (Δt = ``episode.dt_s``, t_k = k·Δt)::
     k = 1..K   plan at t_{k-1} for execution at t_k (PlanRequest(t_s=t_{k-1}, dt_s=Δt, ...))
                robot executes the chosen viewpoint (teleport: candidates are reachable by construction)
                object moves to t_k; measurement z_k -> estimator; depth rendered -> planner.integrate
-               completeness measured in the TRUE and in the ESTIMATED object frame          -> iteration k
+               completeness measured in the TRUE and in the ESTIMATED object frame, and ALIGNED
+               (the estimated-frame reconstruction rigidly aligned to the ground truth)   -> iteration k
+
+With ``registration.mode = "on"`` the planner registers each frame to its map before fusing it and
+sends accepted registrations to the estimator (``update_pose``). The reconstruction then lives in the
+map frame; the estimated-frame completeness places it in the estimated object frame through the
+estimator's anchor estimate (map pose relative to object pose) after the frame's updates. With it off
+every number is what it was without registration.
 
 Every random stream derives from ``seed`` through ``np.random.SeedSequence([seed, stream, ...])``:
 trajectory, measurements, depth noise, one plan seed per iteration and the scenario (start azimuth
@@ -27,7 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from mapping import completeness
 from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
+from sim.alignment import GroundTruthAligner
 from sim.errors import SimConfigError
 from sim.ground_truth import backproject_depth, load_ground_truth
 from sim.measurements import Measurement, MeasurementSource
@@ -53,6 +62,14 @@ def plan_seed(seed: int, iteration: int) -> int:
     """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
     state = np.random.SeedSequence([seed, _STREAM_PLAN, iteration]).generate_state(1, np.uint64)[0]
     return int(state >> np.uint64(1))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _yaw_of(T: np.ndarray) -> float:
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
 
 
 def _finite_or_none(x: Any) -> float | None:
@@ -112,6 +129,11 @@ class EpisodeResult:
         return [it["completeness_estimated"] for it in self.iterations]
 
     @property
+    def completeness_aligned(self) -> list[float]:
+        """Comp(k) of the estimated-frame reconstruction after a rigid alignment to the ground truth."""
+        return [it["completeness_aligned"] for it in self.iterations]
+
+    @property
     def final_completeness(self) -> float:
         return self.completeness[-1]
 
@@ -122,7 +144,8 @@ class EpisodeResult:
 
     def to_record(self) -> dict[str, Any]:
         """JSON-ready record: labels, seed, curves, summary and the per-iteration details."""
-        comp, est = self.completeness, self.completeness_estimated
+        comp, est, ali = self.completeness, self.completeness_estimated, self.completeness_aligned
+        reg_ms = [(it.get("registration") or {}).get("time_ms") for it in self.iterations[1:]]
         return {
             **self.labels,
             "seed": self.seed,
@@ -133,9 +156,39 @@ class EpisodeResult:
             "final_completeness_estimated": est[-1],
             "mean_completeness": float(np.mean(comp[1:])),
             "mean_completeness_estimated": float(np.mean(est[1:])),
+            "completeness_aligned": ali,
+            "final_completeness_aligned": ali[-1],
+            "mean_completeness_aligned": float(np.mean(ali[1:])),
+            "position_error_m": [it["pose_error"]["position_m"] for it in self.iterations],
+            "heading_error_deg": [it["pose_error"]["heading_deg"] for it in self.iterations],
+            "registration_ms": reg_ms,
             "plan_ms": [it["timing_ms"].get("plan") for it in self.iterations[1:]],
             "iterations": self.iterations,
         }
+
+
+def _registered_frames(
+    estimator: EstimatorPort,
+    belief: Any,
+    outcome: Any,
+    T_world_cam: np.ndarray,
+    points_cam: np.ndarray,
+    revealed_map: RevealedVoxels,
+    k: int,
+    threshold: float | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """With registration: the frame's points join the reconstruction in the MAP frame at the pose they
+    were fused at; the whole reconstruction is placed in the estimated object frame through the anchor
+    estimate after this frame's measurements. Returns (T_world_obj estimated (4, 4), points (M, 3))."""
+    if outcome is not None:
+        T_world_map = outcome.T_world_map
+    else:  # a remote planner: the pose it fused at is the predicted map pose
+        T_world_map = planar_T(*(float(v) for v in belief.map_pose()))
+    revealed_map.add(transform_points(invert_T(T_world_map) @ T_world_cam, points_cam), k)
+    after = estimator.belief_at(belief.t).with_min_speed(threshold)
+    T_world_obj = planar_T(*(float(v) for v in after.object_pose()))
+    T_obj_map = invert_T(T_world_obj) @ planar_T(*(float(v) for v in after.map_pose()))
+    return T_world_obj, transform_points(T_obj_map, revealed_map.centers())
 
 
 def run_episode(
@@ -192,6 +245,8 @@ def _run(
     depth_rng = _rng(seed, _STREAM_DEPTH)
     limits = cfg.limits
     revealed, revealed_est = RevealedVoxels(res), RevealedVoxels(res)
+    aligner = GroundTruthAligner(gt, res)
+    registering = cfg.registration.mode == "on"
     records: list[dict[str, Any]] = []
 
     estimator.start_episode(episode_id)
@@ -272,18 +327,35 @@ def _run(
         timing["render"] = 1e3 * (time.perf_counter() - t0)
 
         t0 = time.perf_counter()
-        planner.integrate(DepthFrame(t_s=t_k, depth_m=depth, K=cam.K, T_world_cam=T_world_cam, seq=k))
+        frame = DepthFrame(t_s=t_k, depth_m=depth, K=cam.K, T_world_cam=T_world_cam, seq=k)
+        outcome = planner.integrate(frame)
         timing["fuse"] = 1e3 * (time.perf_counter() - t0)
+        extra: dict[str, Any] = {}
+        if outcome is not None and outcome.registration is not None:
+            timing["register"] = outcome.registration.time_ms
+            extra = outcome.to_record()
 
         t0 = time.perf_counter()
         points_cam = backproject_depth(depth, cam)
         T_obj_true = planar_T(x, y, yaw)
         # The frame the planner fuses this depth in (PlanningSession.fusion_pose).
-        T_obj_est = np.asarray(object_pose(belief.with_min_speed(cfg.planner.min_speed_mps)), dtype=float)
+        threshold = cfg.planner.min_speed_mps
+        fusion_belief = belief.with_min_speed(threshold)
         revealed.add(transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam), k)
-        revealed_est.add(transform_points(invert_T(T_obj_est) @ T_world_cam, points_cam), k)
-        comp, comp_est = revealed.completeness(gt), revealed_est.completeness(gt)
+        comp = revealed.completeness(gt)
+        if registering:
+            T_obj_est, est_points = _registered_frames(
+                estimator, fusion_belief, outcome, T_world_cam, points_cam, revealed_est, k, threshold
+            )
+            comp_est = completeness(est_points, gt, res) if len(est_points) else 0.0
+        else:
+            T_obj_est = np.asarray(object_pose(fusion_belief), dtype=float)
+            revealed_est.add(transform_points(invert_T(T_obj_est) @ T_world_cam, points_cam), k)
+            comp_est = revealed_est.completeness(gt)
+            est_points = revealed_est.centers()
+        comp_ali, _ = aligner.aligned(est_points)
         timing["metric"] = 1e3 * (time.perf_counter() - t0)
+        est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), _yaw_of(T_obj_est)]
 
         records.append(
             {
@@ -291,16 +363,18 @@ def _run(
                 "t_s": t_k,
                 "completeness": comp,
                 "completeness_estimated": comp_est,
+                "completeness_aligned": comp_ali,
                 "robot_pose": list(robot),
                 "object_state": [x, y, vx, vy, yaw],
                 "measurement": None if m is None else [m.t_s, float(m.xy[0]), float(m.xy[1])],
                 "belief_mean": [float(v) for v in belief.mean],
                 "belief_cov": [[float(v) for v in row] for row in belief.cov],
-                "estimated_object_pose": [
-                    float(T_obj_est[0, 3]),
-                    float(T_obj_est[1, 3]),
-                    math.atan2(T_obj_est[1, 0], T_obj_est[0, 0]),
-                ],
+                "estimated_object_pose": est_pose,
+                "pose_error": {
+                    "position_m": math.hypot(est_pose[0] - x, est_pose[1] - y),
+                    "heading_deg": abs(math.degrees(_wrap(est_pose[2] - yaw))),
+                },
+                **extra,
                 "n_depth_points": len(points_cam),
                 **(plan_info if k > 0 else {}),
                 "timing_ms": timing,

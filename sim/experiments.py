@@ -230,7 +230,7 @@ def run_one(spec: RunSpec) -> Any:
     from sim.local import local_ports
 
     cfg = system_config_from_mapping(spec.config)
-    estimator, planner = local_ports(cfg.estimator, cfg.map, cfg.planner)
+    estimator, planner = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
     scene = make_scene(cfg)
     try:
         result = run_episode(

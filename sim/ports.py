@@ -20,6 +20,7 @@ from planner.request import PlanRequest
 if TYPE_CHECKING:
     from estimator.belief import Belief
     from planner import PlanResult
+    from planner.map_frame import FusionOutcome
 
 __all__ = ["DepthFrame", "EstimatorPort", "PlanRequest", "PlannerPort"]
 
@@ -48,8 +49,9 @@ class PlannerPort(Protocol):
     def start_episode(self, episode_id: str) -> None:
         """Forget the map and any warm-start state."""
 
-    def integrate(self, frame: DepthFrame) -> None:
-        """Fuse a depth frame into the object-centric map, in the object frame estimated at ``frame.t_s``."""
+    def integrate(self, frame: DepthFrame) -> FusionOutcome | None:
+        """Fuse a depth frame into the object-centric map, in the object frame estimated at ``frame.t_s``
+        (with registration on: at the registered map pose). Returns the outcome when known locally."""
 
     def plan(self, request: PlanRequest) -> PlanResult:
         """Choose the next viewpoint."""

@@ -161,6 +161,35 @@ PRESETS: dict[str, ExperimentConfig] = {
             ),
         ),
         ExperimentConfig(
+            "depth-registration",
+            "The robot's depth as a pose sensor: scan-to-map registration fused by the smoother",
+            ("mc40", "mean", "nonpredictive", "tracking"),
+            (
+                Setting("registration-off", {"registration": {"mode": "off"}}),
+                Setting("registration-on", {"registration": {"mode": "on"}}),
+                Setting(
+                    "registration-aware",
+                    {"registration": {"mode": "on"}, "planner": {"min_overlap": 0.3}},
+                ),
+            ),
+            10,
+            merge(
+                _BASE,
+                {
+                    "sim": {"depth_noise_sigma_m": 0.002},
+                    # The heading of these paths jitters by ~10 deg/s: q_yaw 0.05 extrapolated the yaw
+                    # rate 15-35 deg past the truth and the gate then refused correct registrations.
+                    "estimator": {"q_yaw": 0.5},
+                },
+            ),
+            notes=(
+                "Run per trajectory (cv_random, circle, wiggle) and object (bunny, duck) with --trajectory "
+                "and --object (benchmarks/run_experiments.sh). Completeness is reported in the true, the "
+                "estimated and the aligned frame; pose error: the estimated object frame against the truth. "
+                "Depth noise 2 mm; estimator q_yaw 0.5 rad^2/s^3 (the heading of these paths jitters).",
+            ),
+        ),
+        ExperimentConfig(
             "smoke",
             "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
             ("mc10", "tracking"),

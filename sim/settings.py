@@ -11,6 +11,7 @@ differs (``load_system_config``)::
     [estimator]    smoother backend, q_c, meas_sigma, window ...       (estimator.SmootherConfig)
     [map]          voxel grid                                          (mapping.MapConfig)
     [planner]      policy, samples, candidates, score ...              (planner.PlannerConfig)
+    [registration] scan-to-map registration before fusion (mode off|on) (mapping.RegistrationConfig)
 
 The camera is one: ``[camera]`` is the simulator's and the planner's (``planner.camera`` follows it).
 """
@@ -26,6 +27,7 @@ from typing import Any
 
 from estimator import SmootherConfig
 from mapping.camera import Camera
+from mapping.registration import RegistrationConfig
 from mapping.voxel_map import MapConfig
 from mua_config import ConfigFileError, from_mapping, load_toml, replace_from_mapping, to_dict
 from planner.config import PlannerConfig
@@ -115,6 +117,7 @@ class SystemConfig:
     estimator: SmootherConfig = field(default_factory=SmootherConfig)
     map: MapConfig = field(default_factory=MapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
 
     def __post_init__(self) -> None:
         # One camera: a planner table without its own camera follows [camera]; two different ones is an error.

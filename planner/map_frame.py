@@ -1,0 +1,82 @@
+"""Where a depth frame is fused: the estimated map pose, refined by scan-to-map registration.
+
+The map is object-centric; its frame sits at ``T_world_map`` (the object pose composed with the anchor
+fixed by the first fused frame). With registration off a frame is fused at the belief's object pose,
+exactly as before. With registration on (``MapFrameTracker``), the frame is first registered against
+the map's occupied surface from the belief's predicted map pose and its covariance; an accepted
+registration is the pose the frame is fused at (and a pose measurement for the estimator), a refused
+one leaves the frame at the predicted map pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mapping.fusion import depth_to_points
+from mapping.geometry import invert_T, planar_T, transform_points
+from mapping.registration import RegistrationConfig, RegistrationResult, register_points
+from mapping.surface import MapSurface
+from mapping.voxel_map import IntegrateStats, VoxelMap
+
+
+@dataclass(frozen=True)
+class FusionOutcome:
+    """One fused frame: the map's ``IntegrateStats``, the pose ``T_world_map`` (4, 4) it was fused at,
+    and the registration (None when registration is off)."""
+
+    stats: IntegrateStats
+    T_world_map: np.ndarray
+    registration: RegistrationResult | None = None
+
+    @property
+    def pose_measurement(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(pose (3,), cov (3, 3)) for the estimator when the registration was accepted, else None."""
+        reg = self.registration
+        return (reg.pose.copy(), reg.cov.copy()) if reg is not None and reg.accepted else None
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-ready summary of the fusion pose and the registration."""
+        T = self.T_world_map
+        return {
+            "fused_map_pose": [float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0])],
+            "registration": None if self.registration is None else self.registration.to_record(),
+        }
+
+
+class MapFrameTracker:
+    """Registration before fusion: keeps the map's sub-voxel surface (``mapping.MapSurface``)."""
+
+    def __init__(self, voxel_map: VoxelMap, config: RegistrationConfig) -> None:
+        self.config = config
+        self.surface = MapSurface(voxel_map)
+        self.counts: dict[str, int] = {"accepted": 0}
+
+    def reset(self) -> None:
+        self.surface.reset()
+        self.counts = {"accepted": 0}
+
+    def fuse(
+        self,
+        depth: np.ndarray,
+        K: np.ndarray,
+        T_world_cam: np.ndarray,
+        predicted_pose: np.ndarray,
+        predicted_cov: np.ndarray,
+    ) -> FusionOutcome:
+        """Register the frame (H, W) from the predicted map pose (3,) / covariance (3, 3), fuse it at the
+        registered pose when accepted (else at the prediction) and add its points to the surface."""
+        vmap = self.surface.voxel_map
+        points_world = depth_to_points(depth, K, T_world_cam, vmap.config.max_range_m)
+        reg = register_points(points_world, self.surface, predicted_pose, predicted_cov, self.config)
+        key = "accepted" if reg.accepted else reg.reason
+        self.counts[key] = self.counts.get(key, 0) + 1
+        pose = reg.pose if reg.accepted else np.asarray(predicted_pose, dtype=float)
+        T_world_map = planar_T(float(pose[0]), float(pose[1]), float(pose[2]))
+        T_map_world = invert_T(T_world_map)
+        stats = vmap.integrate(depth, K, T_map_world @ T_world_cam)
+        self.surface.add(transform_points(T_map_world, points_world))
+        return FusionOutcome(stats=stats, T_world_map=T_world_map, registration=reg)
