@@ -29,7 +29,8 @@ NORMAL_NEIGHBOURS = 12
 @dataclass(frozen=True)
 class PlanarFit:
     """Outcome of ``align_planar``: pose, Hessian H = sum w J^T J (3, 3), weighted residual variance,
-    inlier count and RMSE (m), fitness = inliers / source points, iterations and whether it converged."""
+    inlier count and RMSE (m), fitness = the fraction of source points with a target point within
+    ``overlap_m`` at the final pose (the overlap), iterations and whether it converged."""
 
     pose: np.ndarray
     hessian: np.ndarray
@@ -39,6 +40,8 @@ class PlanarFit:
     fitness: float
     iterations: int
     converged: bool
+    #: Mean Tukey weight over the source points at the final pose (1 = every point on the surface).
+    score: float = 0.0
 
 
 def estimate_normals(points: np.ndarray, radius_m: float) -> np.ndarray:
@@ -83,24 +86,26 @@ def align_planar(
     start_pose: np.ndarray,
     *,
     max_correspondence_m: tuple[float, ...] = (0.15, 0.08, 0.04),
-    tukey_k_m: float = 0.03,
+    tukey_ratio: float = 0.5,
     max_iterations: int = 10,
-    tol_m: float = 1e-4,
-    tol_rad: float = 1e-4,
+    tol_m: float = 2e-4,
+    tol_rad: float = 2e-4,
     rel_eig_floor: float = 1e-6,
     tree: cKDTree | None = None,
+    overlap_m: float = 0.05,
 ) -> PlanarFit:
     """Align ``source_world`` (N, 3) to the surface ``target_map`` (M, 3) with ``target_normals`` (M, 3)
     from ``start_pose`` (3,) = T_world_map (x, y, yaw); coarse to fine over ``max_correspondence_m``,
-    at most ``max_iterations`` Gauss-Newton steps per stage. ``tree`` reuses a KD-tree of the target."""
+    at most ``max_iterations`` Gauss-Newton steps per stage, Tukey's k = ``tukey_ratio`` x the stage's
+    distance (a fixed small k would ignore every residual of a start a few centimetres off).
+    ``tree`` reuses a KD-tree of the target."""
     tree = cKDTree(target_map) if tree is None else tree
     pose = np.asarray(start_pose, dtype=float).copy()
-    n = len(source_world)
     iterations, converged = 0, False
     H = np.zeros((3, 3))
     last = len(max_correspondence_m) - 1
     for stage, max_d in enumerate(max_correspondence_m):
-        k = min(tukey_k_m, 0.5 * max_d)
+        k = tukey_ratio * max_d
         # Coarse stages only bring the pose into the basin of the fine ones: a quarter of the points
         # and a few steps are enough there.
         src = source_world if stage >= last - 1 else source_world[::4]
@@ -113,9 +118,14 @@ def align_planar(
             if abs(step[0]) < tol_m and abs(step[1]) < tol_m and abs(step[2]) < tol_rad:
                 converged = stage == last
                 break
+            # Tukey reweighting and changing correspondences can leave a sub-millimetre limit cycle:
+            # a last step within 5x the tolerance still counts as settled.
+            converged = stage == last and bool(
+                abs(step[0]) < 5 * tol_m and abs(step[1]) < 5 * tol_m and abs(step[2]) < 5 * tol_rad
+            )
     # Final statistics at the final pose and the finest correspondence distance.
     max_d = max_correspondence_m[-1]
-    k = min(tukey_k_m, 0.5 * max_d)
+    k = tukey_ratio * max_d
     H, _, r, w = _normal_equations(source_world, target_map, target_normals, pose, tree, max_d, k)
     inl = w > 0.0
     n_in = int(np.count_nonzero(inl))
@@ -129,10 +139,18 @@ def align_planar(
         sigma2=sigma2,
         n_inliers=n_in,
         inlier_rmse_m=rmse,
-        fitness=n_in / n if n else 0.0,
+        fitness=_overlap(source_world, pose, tree, overlap_m),
         iterations=iterations,
         converged=converged,
+        score=wsum / len(source_world) if len(source_world) else 0.0,
     )
+
+
+def _overlap(src: np.ndarray, pose: np.ndarray, tree: cKDTree, radius_m: float) -> float:
+    if len(src) == 0:
+        return 0.0
+    dist, _ = tree.query(_to_map(src, pose), k=1, distance_upper_bound=radius_m)
+    return float(np.count_nonzero(np.isfinite(dist))) / len(src)
 
 
 def _normal_equations(

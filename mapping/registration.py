@@ -61,7 +61,7 @@ class RegistrationConfig:
     normals: Literal["voxel", "neighbours"] = "voxel"
     normal_radius_m: float = 0.08
     max_correspondence_m: tuple[float, ...] = (0.15, 0.08, 0.04, 0.02)
-    tukey_k_m: float = 0.03
+    tukey_ratio: float = 0.5
     max_iterations: int = 10
     box_margin_m: float = 0.2
     ground_clearance_m: float = 0.03
@@ -72,16 +72,28 @@ class RegistrationConfig:
     residual_sigma_floor_m: float = 0.002
     min_sigma_xy_m: float = 0.001
     min_sigma_yaw_rad: float = math.radians(0.1)
-    min_conditioning: float = 0.02
+    min_conditioning: float = 0.01
     max_sigma_xy_m: float = 0.05
     max_sigma_yaw_rad: float = math.radians(5.0)
     gate_sigma: float = 3.0
+    #: Added to the predicted covariance while the belief has no pose tracking yet: the map frame sits
+    #: where the first, uncertain object pose put it (the estimator's anchor prior, same defaults).
+    prior_sigma_xy_m: float = 0.15
+    prior_sigma_yaw_rad: float = 0.35
+    #: Yaw offsets (deg) from the prediction tried by a coarse fit when within 3 sigma of it; the start
+    #: with the highest mean Tukey weight is refined. Off by default: in the closed loop (3 seeds,
+    #: cv_random and wiggle) nine starts gave the same pose error at 6x the time.
+    yaw_starts_deg: tuple[float, ...] = (0.0,)
+    #: A refused frame is fused at the predicted map pose only when that prediction is this certain
+    #: (1 sigma); otherwise it is not fused, so a poor prediction cannot smear the map.
+    fuse_refused_sigma_xy_m: float = 0.03
+    fuse_refused_sigma_yaw_rad: float = math.radians(3.0)
 
     def __post_init__(self) -> None:
         positive = (
             "source_voxel_m",
             "normal_radius_m",
-            "tukey_k_m",
+            "tukey_ratio",
             "cov_inflation",
             "residual_sigma_floor_m",
             "min_conditioning",
@@ -90,6 +102,10 @@ class RegistrationConfig:
             "max_sigma_xy_m",
             "max_sigma_yaw_rad",
             "gate_sigma",
+            "prior_sigma_xy_m",
+            "prior_sigma_yaw_rad",
+            "fuse_refused_sigma_xy_m",
+            "fuse_refused_sigma_yaw_rad",
         )
         for name in positive:
             v = getattr(self, name)
@@ -107,6 +123,10 @@ class RegistrationConfig:
         if not stages or not all(math.isfinite(v) and v > 0 for v in stages):
             raise InvalidInputError("registration.max_correspondence_m: expected positive distances")
         object.__setattr__(self, "max_correspondence_m", stages)
+        starts = tuple(float(v) for v in self.yaw_starts_deg)
+        if not starts or not all(math.isfinite(v) for v in starts):
+            raise InvalidInputError("registration.yaw_starts_deg: expected finite degrees")
+        object.__setattr__(self, "yaw_starts_deg", starts)
         for name in ("max_iterations", "min_source_points", "min_target_points"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -232,6 +252,40 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _best_start(
+    src: np.ndarray,
+    target: np.ndarray,
+    normals: np.ndarray,
+    pred: np.ndarray,
+    pred_cov: np.ndarray,
+    cfg: RegistrationConfig,
+) -> np.ndarray:
+    """The start pose for the full fit: the prediction, or (when the predicted yaw is uncertain) the
+    best of coarse fits from yaw offsets within 3 sigma, by mean Tukey weight (ties: nearest offset)."""
+    sigma_yaw = math.sqrt(max(float(pred_cov[2, 2]), 0.0))
+    offsets = [o for o in cfg.yaw_starts_deg if abs(math.radians(o)) <= 3.0 * sigma_yaw]
+    if len(offsets) <= 1:
+        return pred
+    coarse = src[:: max(1, len(src) // 300)]
+    stages = cfg.max_correspondence_m[:2]
+    best: tuple[float, float, np.ndarray] | None = None
+    for o in offsets:
+        start = pred + np.array([0.0, 0.0, math.radians(o)])
+        fit = align_planar(
+            coarse,
+            target,
+            normals,
+            start,
+            max_correspondence_m=stages,
+            tukey_ratio=cfg.tukey_ratio,
+            max_iterations=4,
+        )
+        key = (fit.score, -abs(o))
+        if best is None or key > best[:2]:
+            best = (key[0], key[1], start)
+    return pred if best is None else best[2]
+
+
 def _refused(reason: Refusal, t0: float, n_src: int, n_tgt: int, pose: np.ndarray) -> RegistrationResult:
     return RegistrationResult(
         pose=pose.copy(),
@@ -252,13 +306,20 @@ def register_points(
     predicted_pose: np.ndarray,
     predicted_cov: np.ndarray,
     config: RegistrationConfig | None = None,
+    *,
+    anchor_prior: bool = False,
 ) -> RegistrationResult:
     """Register world points (N, 3) of one frame to the map's occupied ``surface``, starting from the
     predicted map pose (3,) with covariance (3, 3); see the module docstring. Bad input raises
-    ``RegistrationInputError``; a refusal is a result with ``reason`` set."""
+    ``RegistrationInputError``; a refusal is a result with ``reason`` set. ``anchor_prior`` adds the
+    map anchor's prior (``prior_sigma_*``) to the predicted covariance (before any pose tracking)."""
     t0 = time.perf_counter()
     cfg = config or RegistrationConfig()
     pred, pred_cov = check_pose_cov(predicted_pose, predicted_cov)
+    if anchor_prior:  # no registration fused yet: the map's offset from the object is still unknown
+        pred_cov = pred_cov + np.diag(
+            [cfg.prior_sigma_xy_m**2, cfg.prior_sigma_xy_m**2, cfg.prior_sigma_yaw_rad**2]
+        )
     pts = np.asarray(points_world, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise RegistrationInputError(f"points_world must be (N, 3), got shape {pts.shape}")
@@ -272,13 +333,14 @@ def register_points(
         return _refused(Refusal.TOO_FEW_POINTS, t0, len(src), len(target), pred)
     if cfg.normals == "neighbours":
         normals = estimate_normals(target, cfg.normal_radius_m)
+    start = _best_start(src, target, normals, pred, pred_cov, cfg)
     fit = align_planar(
         src,
         target,
         normals,
-        pred,
+        start,
         max_correspondence_m=cfg.max_correspondence_m,
-        tukey_k_m=cfg.tukey_k_m,
+        tukey_ratio=cfg.tukey_ratio,
         max_iterations=cfg.max_iterations,
     )
     cov = _fit_cov(fit, cfg)

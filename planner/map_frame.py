@@ -28,9 +28,14 @@ class FusionOutcome:
     """One fused frame: the map's ``IntegrateStats``, the pose ``T_world_map`` (4, 4) it was fused at,
     and the registration (None when registration is off)."""
 
-    stats: IntegrateStats
+    stats: IntegrateStats | None
     T_world_map: np.ndarray
     registration: RegistrationResult | None = None
+
+    @property
+    def fused(self) -> bool:
+        """False when a refused frame was not fused (its predicted pose was too uncertain)."""
+        return self.stats is not None
 
     @property
     def pose_measurement(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -42,6 +47,7 @@ class FusionOutcome:
         """JSON-ready summary of the fusion pose and the registration."""
         T = self.T_world_map
         return {
+            "fused": self.fused,
             "fused_map_pose": [float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0])],
             "registration": None if self.registration is None else self.registration.to_record(),
         }
@@ -66,17 +72,38 @@ class MapFrameTracker:
         T_world_cam: np.ndarray,
         predicted_pose: np.ndarray,
         predicted_cov: np.ndarray,
+        *,
+        anchor_prior: bool = False,
     ) -> FusionOutcome:
         """Register the frame (H, W) from the predicted map pose (3,) / covariance (3, 3), fuse it at the
-        registered pose when accepted (else at the prediction) and add its points to the surface."""
+        registered pose when accepted (else at the prediction) and add its points to the surface.
+        ``anchor_prior``: the estimator does not track the map anchor yet (no pose fused so far)."""
         vmap = self.surface.voxel_map
         points_world = depth_to_points(depth, K, T_world_cam, vmap.config.max_range_m)
-        reg = register_points(points_world, self.surface, predicted_pose, predicted_cov, self.config)
+        reg = register_points(
+            points_world, self.surface, predicted_pose, predicted_cov, self.config, anchor_prior=anchor_prior
+        )
         key = "accepted" if reg.accepted else reg.reason
         self.counts[key] = self.counts.get(key, 0) + 1
         pose = reg.pose if reg.accepted else np.asarray(predicted_pose, dtype=float)
         T_world_map = planar_T(float(pose[0]), float(pose[1]), float(pose[2]))
+        if (
+            not reg.accepted
+            and reg.reason != "no_surface"
+            and not self._confident(predicted_cov, anchor_prior)
+        ):
+            self.counts["not_fused"] = self.counts.get("not_fused", 0) + 1
+            return FusionOutcome(stats=None, T_world_map=T_world_map, registration=reg)
         T_map_world = invert_T(T_world_map)
         stats = vmap.integrate(depth, K, T_map_world @ T_world_cam)
         self.surface.add(transform_points(T_map_world, points_world))
         return FusionOutcome(stats=stats, T_world_map=T_world_map, registration=reg)
+
+    def _confident(self, predicted_cov: np.ndarray, anchor_prior: bool) -> bool:
+        c = np.asarray(predicted_cov, dtype=float)
+        sxy = math.sqrt(max(float(c[0, 0]), float(c[1, 1]), 0.0))
+        syaw = math.sqrt(max(float(c[2, 2]), 0.0))
+        cfg = self.config
+        return (
+            not anchor_prior and sxy <= cfg.fuse_refused_sigma_xy_m and syaw <= cfg.fuse_refused_sigma_yaw_rad
+        )

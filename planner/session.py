@@ -82,7 +82,9 @@ class PlanningSession:
                 stats = self.voxel_map.integrate(depth, K, invert_T(T_world_obj) @ T_world_cam)
                 return FusionOutcome(stats=stats, T_world_map=T_world_obj)
             b = self._with_threshold(belief)
-            return self.tracker.fuse(depth, K, T_world_cam, b.map_pose(), b.map_pose_cov())
+            return self.tracker.fuse(
+                depth, K, T_world_cam, b.map_pose(), b.map_pose_cov(), anchor_prior=not b.pose_tracking
+            )
         except MappingError as exc:
             raise InvalidInputError(str(exc)) from None
 

@@ -5,7 +5,7 @@ consistent the map is, apart from where it sits. Here the alignment is planar (x
 stays upright on the ground), by point-to-plane ICP (``mapping.planar_icp``) of the reconstruction's
 voxel centres onto the ground-truth voxel centres, started from several yaws because an estimated
 heading can be tens of degrees off: a coarse fit on a subsample from each start, the full fit from the
-start with the highest inlier fraction. If that scores below the unaligned placement, the unaligned
+start with the highest mean Tukey weight. If that scores below the unaligned placement, the unaligned
 value is kept, so the aligned value is never below the estimated-frame one.
 """
 
@@ -57,7 +57,7 @@ class GroundTruthAligner:
                 max_iterations=3,
                 max_correspondence_m=(0.2, 0.1),
             )
-            scored.append((fit.fitness, -abs(yaw_deg), fit.pose))
+            scored.append((fit.score, -abs(yaw_deg), fit.pose))
         start = max(scored, key=lambda f: (f[0], f[1]))[2]
         fit = align_planar(points, self.gt, self.normals, start, tree=self.tree, max_iterations=6)
         T_gt_est = invert_T(planar_T(*fit.pose))

@@ -184,7 +184,8 @@ def _registered_frames(
         T_world_map = outcome.T_world_map
     else:  # a remote planner: the pose it fused at is the predicted map pose
         T_world_map = planar_T(*(float(v) for v in belief.map_pose()))
-    revealed_map.add(transform_points(invert_T(T_world_map) @ T_world_cam, points_cam), k)
+    if outcome is None or outcome.fused:  # a frame the planner did not fuse is not in the reconstruction
+        revealed_map.add(transform_points(invert_T(T_world_map) @ T_world_cam, points_cam), k)
     after = estimator.belief_at(belief.t).with_min_speed(threshold)
     T_world_obj = planar_T(*(float(v) for v in after.object_pose()))
     T_obj_map = invert_T(T_world_obj) @ planar_T(*(float(v) for v in after.map_pose()))

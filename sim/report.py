@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict, to
 
 log = logging.getLogger(__name__)
 
-TIMING_KEYS = ("timing_ms", "planner_timing_ms", "plan_ms", "plan_p50_ms")
+TIMING_KEYS = ("timing_ms", "planner_timing_ms", "plan_ms", "plan_p50_ms", "registration_ms", "time_ms")
 
 
 def strip_timing(record: Any) -> Any:
@@ -41,12 +42,111 @@ def summary_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return tables.summary_rows(records)
 
 
+def _groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((str(r.get("setting", "default")), str(r.get("method", "run"))), []).append(r)
+    return groups
+
+
+def _ms(values: Sequence[float]) -> str:
+    a = np.asarray(values, dtype=float)
+    return f"{a.mean():.1f} ± {a.std():.1f}" if len(a) else "–"
+
+
+def _quantiles(values: Sequence[float]) -> tuple[float, float]:
+    """(median, p90) or (nan, nan) of an empty list."""
+    if not values:
+        return math.nan, math.nan
+    a = np.asarray(values, dtype=float)
+    return float(np.median(a)), float(np.percentile(a, 90))
+
+
+def _q(pair: tuple[float, float], digits: int) -> str:
+    return "–" if math.isnan(pair[0]) else f"{pair[0]:.{digits}f} / {pair[1]:.{digits}f}"
+
+
+def registration_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (setting, method): completeness in the three frames, pose error, registration time."""
+    rows = []
+    for (setting, method), rs in _groups(records).items():
+        plan = [v for r in rs for v in r.get("plan_ms", []) if v is not None]
+        reg = [v for r in rs for v in r.get("registration_ms", []) if v is not None]
+        # Pose error over the planning iterations 1..K, and after the third (the registration target).
+        pos = [v for r in rs for v in r.get("position_error_m", [])[1:]]
+        head = [v for r in rs for v in r.get("heading_error_deg", [])[1:]]
+        pos3 = [v for r in rs for v in r.get("position_error_m", [])[4:]]
+        head3 = [v for r in rs for v in r.get("heading_error_deg", [])[4:]]
+        rows.append(
+            {
+                "setting": setting,
+                "method": method,
+                "n": len(rs),
+                "final": [r["final_completeness"] for r in rs],
+                "mean": [r["mean_completeness"] for r in rs],
+                "final_est": [r["final_completeness_estimated"] for r in rs],
+                "mean_est": [r["mean_completeness_estimated"] for r in rs],
+                "final_ali": [r.get("final_completeness_aligned", math.nan) for r in rs],
+                "mean_ali": [r.get("mean_completeness_aligned", math.nan) for r in rs],
+                "plan_p50_ms": float(np.median(plan)) if plan else math.nan,
+                "registration_p50_ms": float(np.median(reg)) if reg else math.nan,
+                "position_error_m": _quantiles(pos),
+                "heading_error_deg": _quantiles(head),
+                "position_error_after3_m": _quantiles(pos3),
+                "heading_error_after3_deg": _quantiles(head3),
+            }
+        )
+    return rows
+
+
 def markdown_table(
     records: Sequence[Mapping[str, Any]], paper: Mapping[str, Mapping[str, Any]] | None = None
 ) -> str:
     """The paper-style table (mean ± sample std [95 % CI], n) followed by the paired comparisons."""
     paired = tables.markdown_paired(records)
-    return tables.markdown_summary(records, paper) + (f"\n{paired}" if paired else "")
+    out = tables.markdown_summary(records, paper) + (f"\n{paired}" if paired else "")
+    if any("final_completeness_aligned" in r for r in records):
+        out += "\n" + registration_markdown(records, paper)
+    return out
+
+
+def registration_markdown(
+    records: Sequence[Mapping[str, Any]], paper: Mapping[str, Mapping[str, Any]] | None = None
+) -> str:
+    """Completeness in the true, estimated and aligned frames (%) mean ± std over seeds, and the pose
+    error of the estimated object frame with the registration time."""
+
+    lines = [
+        "| setting | method | runs | final Comp (%) | mean Comp over iterations (%)"
+        " | final Comp, est. frame (%) | mean Comp, est. frame (%) | final Comp, aligned (%)"
+        " | mean Comp, aligned (%) | plan p50 (ms) | paper final (%) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    rows = registration_rows(records)
+    for row in rows:
+        ref = (paper or {}).get(row["setting"], {}).get(row["method"])
+        ref_s = f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "–"
+        lines.append(
+            f"| {row['setting']} | {row['method']} | {row['n']} | {_ms(row['final'])} | {_ms(row['mean'])} | "
+            f"{_ms(row['final_est'])} | {_ms(row['mean_est'])} | {_ms(row['final_ali'])} | "
+            f"{_ms(row['mean_ali'])} | {row['plan_p50_ms']:.0f} | {ref_s} |"
+        )
+    lines += [
+        "",
+        "Estimated object frame against the truth, median / p90 over iterations 1..K (and from iteration 4):",
+        "",
+        "| setting | method | position error (m) | heading error (°) | position error, k ≥ 4 (m)"
+        " | heading error, k ≥ 4 (°) | registration p50 (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        reg = row["registration_p50_ms"]
+        lines.append(
+            f"| {row['setting']} | {row['method']} | {_q(row['position_error_m'], 3)} | "
+            f"{_q(row['heading_error_deg'], 1)} | {_q(row['position_error_after3_m'], 3)} | "
+            f"{_q(row['heading_error_after3_deg'], 1)} | {'–' if math.isnan(reg) else f'{reg:.1f}'} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
@@ -62,17 +162,21 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
     settings = list(dict.fromkeys(s for s, _ in groups))
     methods = list(dict.fromkeys(m for _, m in groups))
     fig, axes = plt.subplots(
-        2, len(settings), figsize=(4.2 * len(settings), 6.5), squeeze=False, sharey="row"
+        3, len(settings), figsize=(4.2 * len(settings), 9.5), squeeze=False, sharey="row"
     )
     colors = plt.get_cmap("tab10")
     for col, setting in enumerate(settings):
         for row, (key, title) in enumerate(
-            (("completeness", "true frame"), ("completeness_estimated", "estimated frame"))
+            (
+                ("completeness", "true frame"),
+                ("completeness_estimated", "estimated frame"),
+                ("completeness_aligned", "aligned"),
+            )
         ):
             ax = axes[row][col]
             for i, method in enumerate(methods):
                 rs = groups.get((setting, method))
-                if not rs:
+                if not rs or key not in rs[0]:
                     continue
                 curves = np.array([r[key] for r in rs], dtype=float)
                 k = np.arange(curves.shape[1])

@@ -37,7 +37,8 @@ from sim.trajectories import TrajectoryConfig
 
 #: version of results.json: bump it whenever a field is added, removed or changes meaning (a test holds
 #: the field list of every version: tests/sim/results_schema.json)
-SCHEMA_VERSION = 2
+#: 3: runs gain completeness_aligned, position/heading error, registration records.
+SCHEMA_VERSION = 3
 
 
 @dataclass(frozen=True)
