@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-HELP = "measure latencies (estimator, mapping, planner, bridge, loop, ingest, experiment executors) per stage"
+HELP = "measure latencies (estimator, mapping, planner, registration, bridge, loop, ingest, executors)"
 DESCRIPTION = (
     "Run one benchmark target or all of them; prints a table per target with the machine it ran on "
     "and, with --out, writes one JSON file per target. Example: mua-nbv bench estimator"
@@ -26,6 +26,7 @@ TARGETS: dict[str, str] = {
     "estimator": "estimator.bench",
     "mapping": "mapping.bench",
     "planner": "planner.bench",
+    "registration": "planner.bench_registration",
     "loop": "sim.bench_loop",
     "bridge": "bridge.tools.bench",
     "bridge-system": "bridge.tools.bench_system",
