@@ -10,7 +10,7 @@ from planner import bench_registration
 def test_quick_registration_bench() -> None:
     result = bench_registration.run(quick=True)
     assert result["name"] == "registration"
-    assert [row["stage"] for row in result["rows"]][0].startswith("register 320x240")
+    assert result["rows"][0]["stage"].startswith("register 320x240")
     for row in result["rows"]:
         assert row["n"] == 5
         assert math.isfinite(row["p50_ms"]) and 0.0 < row["p50_ms"] <= row["p99_ms"]
