@@ -3,8 +3,8 @@
 Per augmented state k, besides ``X(k)`` (Point2) and ``V(k)`` (2-vector): ``T(k)`` heading and
 ``W(k)`` yaw rate (1-vectors, the native 1-D ``WnoaMotionFactorPoint1`` links them), ``B(k)`` the
 anchor (3-vector, a ``BetweenFactorVector`` random walk). The pose measurement
-``z = [px + bx, py + by, theta + btheta]`` is a ``CustomFactor`` on ``(X, T, B)`` with its constant
-closed-form Jacobians.
+``z = [px + bx, py + by, theta + btheta]`` is a linear factor on ``(X, T, B)`` with its constant
+closed-form Jacobians (``pose_factor``).
 """
 
 from __future__ import annotations
@@ -26,21 +26,36 @@ def pose_keys(g: ModuleType, k: int) -> tuple[int, int, int]:
     return int(g.symbol("t", k)), int(g.symbol("w", k)), int(g.symbol("b", k))
 
 
+def _inv_lower_3x3(L: np.ndarray) -> np.ndarray:
+    """Inverse of a lower-triangular (3, 3) matrix in closed form (no threaded LAPACK call)."""
+    a, d, f = L[0, 0], L[1, 1], L[2, 2]
+    b, c, e = L[1, 0], L[2, 0], L[2, 1]
+    return np.array([
+        [1.0 / a, 0.0, 0.0],
+        [-b / (a * d), 1.0 / d, 0.0],
+        [(b * e - c * d) / (a * d * f), -e / (d * f), 1.0 / f],
+    ])
+
+
 def pose_factor(g: ModuleType, x_key: int, t_key: int, b_key: int, z: np.ndarray, cov: np.ndarray) -> Any:
-    """``CustomFactor``: error ``[px + bx, py + by, theta + btheta] - z`` with covariance ``cov`` (3, 3)."""
-    z = np.asarray(z, dtype=float).copy()
+    """The linear factor ``[px + bx, py + by, theta + btheta] = z`` with covariance ``cov`` (3, 3).
 
-    def error(this: Any, values: Any, H: Any) -> np.ndarray:
-        x = values.atPoint2(x_key)
-        th = values.atVector(t_key)
-        b = values.atVector(b_key)
-        if H is not None:
-            H[0], H[1], H[2] = _H_X, _H_T, _H_B
-        return np.array([x[0] + b[0] - z[0], x[1] + b[1] - z[1], th[0] + b[2] - z[2]])
-
-    # smart=False keeps small correlations (see the fix factor in gtsam_graph)
-    noise = g.noiseModel.Gaussian.Covariance(np.asarray(cov, dtype=float), False)
-    return g.CustomFactor(noise, [x_key, t_key, b_key], error)
+    The model is linear, so the factor is GTSAM's own ``JacobianFactor`` (whitened by the Cholesky
+    factor of ``cov``: ``L^-1 H x = L^-1 z`` with unit noise) inside a ``LinearContainerFactor`` whose
+    linearization point is zero, i.e. the factor is stated in absolute coordinates: exact at any
+    linearization point, and no Python callback per linearization (a ``CustomFactor`` cost ~4x the
+    update time).
+    """
+    W = _inv_lower_3x3(np.linalg.cholesky(np.asarray(cov, dtype=float)))
+    zero = g.Values()
+    zero.insert(x_key, np.zeros(2))
+    zero.insert(t_key, np.zeros(1))
+    zero.insert(b_key, np.zeros(3))
+    linear = g.JacobianFactor(
+        x_key, W @ _H_X, t_key, W @ _H_T, b_key, W @ _H_B, W @ np.asarray(z, dtype=float),
+        g.noiseModel.Unit.Create(3),
+    )
+    return g.LinearContainerFactor(linear, zero)
 
 
 def augmentation(
