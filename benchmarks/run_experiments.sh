@@ -12,3 +12,13 @@ for p in "${presets[@]}"; do
   end=$(date +%s)
   echo "$p: $((end - start)) s on $(nproc) cores" | tee "results/$p/wall_time.txt"
 done
+# depth-registration: one report per object and trajectory (the preset varies the registration setting)
+for obj in bunny duck; do
+  for traj in cv_random circle wiggle; do
+    out="results/depth-registration/$obj-$traj"
+    start=$(date +%s)
+    .venv/bin/mua-nbv experiment --preset depth-registration --object "$obj" --trajectory "$traj" --out "$out"
+    end=$(date +%s)
+    echo "depth-registration $obj $traj: $((end - start)) s on $(nproc) cores" | tee "$out/wall_time.txt"
+  done
+done
