@@ -13,8 +13,9 @@ anchor keys to its state with their priors; every later state is linked by the t
 Out of order: the smoother facade re-filters from ``checkpoint()``: a prior on the oldest kept state
 summarizing everything older than the window, restored into a fresh smoother, then the window's
 measurements re-applied in time order. The core keeps that prior itself: the factors it added per state
-are recorded, and when a state leaves the window they are eliminated (QR, ``eliminatePartialSequential``)
-into ``LinearContainerFactor``s on the next state. (The ISAM2 smoother's own marginal factor is not
+are recorded, and once states have left the window they are eliminated (QR,
+``eliminatePartialSequential``) into ``LinearContainerFactor``s on the oldest kept state, lazily: when a
+checkpoint is asked for, or every ``window`` dropped states. (The ISAM2 smoother's own marginal factor is not
 reusable: it is centred on the smoothed estimate, which already contains the window's data.) Exact,
 because the model is linear; with a robust loss the dropped state is linearized at its estimate.
 
@@ -119,6 +120,7 @@ class FixedLagCore:
         self._mean = np.zeros(4)
         self._aug_from: int | None = None  # first state with pose keys
         self._records: deque[_StateRecord] = deque()
+        self._dropped: list[tuple[_StateRecord, Any]] = []  # marginalized, not yet in the checkpoint
         self._ckpt: GtsamCheckpoint | None = None
         self._smoother = self._make_smoother(float(window - 1))
 
@@ -227,7 +229,7 @@ class FixedLagCore:
         heading and anchor factors), its keys initialized at the prediction."""
         g = self._gtsam
         if len(self._records) == self._window:
-            self._roll_checkpoint()  # this update marginalizes the oldest state
+            self._drop_oldest()  # this update marginalizes the oldest state
         x_prev, v_prev = self._keys(self._k)
         k = self._k + 1
         x_new, v_new = self._keys(k)
@@ -268,36 +270,55 @@ class FixedLagCore:
     # -- checkpoints (out-of-order insertion) ------------------------------------------------------
     def checkpoint(self) -> GtsamCheckpoint | None:
         """The prior on the oldest kept state from everything older (None: nothing dropped yet)."""
+        self._fold()
         return self._ckpt
 
-    def _value(self, estimate: Any, key: int, k: int) -> np.ndarray:
+    def _estimate_of(self, key: int, k: int) -> np.ndarray:
         if key == self._keys(k)[0]:
-            return np.asarray(estimate.atPoint2(key), dtype=float)
-        return np.asarray(estimate.atVector(key), dtype=float)
+            return np.asarray(self._smoother.calculateEstimatePoint2(key), dtype=float)
+        return np.asarray(self._smoother.calculateEstimateVector(key), dtype=float)
 
-    def _roll_checkpoint(self) -> None:
-        """Eliminate the oldest state (its prior, its factors, the motion to the next state) into linear
-        factors on the next state: the checkpoint once the oldest state is marginalized."""
+    def _has_pose_keys(self, k: int) -> bool:
+        return self._aug_from is not None and self._aug_from <= k
+
+    def _drop_oldest(self) -> None:
+        """The oldest state leaves the window in this update: keep its factors and its estimate (the
+        linearization point; only a robust loss cares) until the checkpoint is next needed."""
+        old = self._records.popleft()
+        values = self._gtsam.Values()
+        for key in self._state_keys(old.k, self._has_pose_keys(old.k)):
+            values.insert(key, self._estimate_of(key, old.k))
+        self._dropped.append((old, values))
+        if len(self._dropped) >= self._window:  # bounded memory; amortized over `window` updates
+            self._fold()
+
+    def _fold(self) -> None:
+        """Eliminate the dropped states (the previous checkpoint, their factors, the motion into the next
+        state) into linear factors on the oldest kept state: the new checkpoint."""
+        if not self._dropped:
+            return
         g = self._gtsam
-        old, nxt = self._records[0], self._records[1]
+        nxt = self._records[0]
         graph = g.NonlinearFactorGraph()
-        for f in [*(self._ckpt.factors if self._ckpt else []), *old.local, *nxt.motion]:
-            graph.add(f)
-        old_keys = self._state_keys(old.k, self._aug_from is not None and self._aug_from <= old.k)
-        new_keys = self._state_keys(nxt.k, nxt.tracking_in)
-        estimate = self._smoother.calculateEstimate()
         values = g.Values()
-        for k, keys in ((old.k, old_keys), (nxt.k, new_keys)):
-            for key in keys:
-                values.insert(key, self._value(estimate, key, k))
-        _, remaining = graph.linearize(values).eliminatePartialSequential(old_keys, g.EliminateQR)
+        for f in self._ckpt.factors if self._ckpt else []:
+            graph.add(f)
+        later = [rec for rec, _ in self._dropped[1:]] + [nxt]
+        old_keys: list[int] = []
+        for (rec, vals), following in zip(self._dropped, later, strict=True):
+            for f in [*rec.local, *following.motion]:
+                graph.add(f)
+            values.insert(vals)
+            old_keys += self._state_keys(rec.k, self._has_pose_keys(rec.k))
         keep = g.Values()
-        for key in new_keys:
-            keep.insert(key, self._value(estimate, key, nxt.k))
+        for key in self._state_keys(nxt.k, nxt.tracking_in):
+            keep.insert(key, self._estimate_of(key, nxt.k))
+        values.insert(keep)
+        _, remaining = graph.linearize(values).eliminatePartialSequential(old_keys, g.EliminateQR)
         factors = [g.LinearContainerFactor(remaining.at(i), keep) for i in range(remaining.size())
                    if remaining.at(i) is not None]
         self._ckpt = GtsamCheckpoint(nxt.k, nxt.t, factors, keep, nxt.tracking_in)
-        self._records.popleft()
+        self._dropped.clear()
 
     def restore(self, ckpt: GtsamCheckpoint) -> None:
         """Start from ``ckpt`` (a fresh core only); the next measurement at ``ckpt.t`` is on that state."""
