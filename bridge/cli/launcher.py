@@ -37,7 +37,9 @@ ERROR_BASES: tuple[tuple[str, str], ...] = (
 #: Tables of a shared config file, by what reads them. The simulator's are the fields of
 #: ``sim.settings.SystemConfig`` (a test keeps the two equal); listed here so that a service can check
 #: a file without importing the simulator.
-SIM_TABLES = ("sim", "episode", "trajectory", "measurement", "camera", "estimator", "map", "planner")
+SIM_TABLES = (
+    "sim", "episode", "trajectory", "measurement", "camera", "estimator", "map", "planner", "registration",
+)
 SERVICE_TABLES = ("planner_node", "zenoh", "ros")
 EXPERIMENT_TABLES = ("experiment",)
 KNOWN_TABLES = (*SIM_TABLES, *SERVICE_TABLES, *EXPERIMENT_TABLES)

@@ -19,7 +19,7 @@ LIMITS = (3.0, 3.2)  # everything reachable: the selection rule alone decides
 def _overlaps(result: object, predicted: object, n: int = 12, seed: int = 5) -> np.ndarray:
     states = predicted.sample(np.random.default_rng(seed), n)  # type: ignore[attr-defined]
     T_world_obj = planar_T_batch(states[:, :2], predicted.sample_headings(states))  # type: ignore[attr-defined]
-    proxy = EllipsoidProxy(PlannerConfig()).fit(SETS)
+    proxy = EllipsoidProxy.from_config(PlannerConfig()).fit(SETS)
     T_world_cam = np.stack([c.T_world_cam for c in result.candidates])  # type: ignore[attr-defined]
     return expected_overlap(T_world_cam, T_world_obj, proxy.frontier, proxy.occupied, CAM, 0.5)
 
