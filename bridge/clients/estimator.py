@@ -1,4 +1,4 @@
-"""``EstimatorPort`` over Zenoh: measurements out on ``position``, beliefs back on ``belief``.
+"""``EstimatorPort`` over Zenoh: fixes out on ``position``, map poses on ``pose``, beliefs back on ``belief``.
 
 The episode loop cannot tell it from the in-process port: same calls, same results (bit-exact floats
 on the wire). What only a network has is handled here:
@@ -6,8 +6,10 @@ on the wire). What only a network has is handled here:
 - measurements go out through an advanced publisher (``bridge.clients.position_source``) whose cache
   holds the whole episode (up to ``cache_max_samples``), each with its ``seq``; the publisher waits
   until the service's subscriber is matched before its first sample;
-- ``update`` waits for the belief with exactly the measurement's ``t`` on the belief stream (timeout,
-  clear error). While the estimator is lost (liveliness) it answers from the last belief predicted to
+- ``update`` / ``update_pose`` wait for the belief that follows exactly that measurement (the belief
+  names its kind, ``t`` and ``seq``; from an estimator that does not, the one with the measurement's
+  ``t``), with a timeout and a clear error. Poses go out through a second advanced publisher with its
+  own ``seq`` numbers. While the estimator is lost (liveliness) it answers from the last belief predicted to
   ``t`` and logs it; when an estimator (re)appears it fetches the episode from the publisher's cache
   (its history for late joiners) and rebuilds the track, and the port waits for that rebuild (the
   belief of the last measurement) before it goes on. Nothing is sent twice: the estimator would
@@ -35,20 +37,28 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+#: What a belief follows: ``(kind, t_s, seq)``, kind ``"position"`` or ``"pose"``.
+_Ref = tuple[str, float, int]
+
+
 @dataclass
 class _Episode:
     target_id: str
     publisher: Any
     subscriber: Any
+    pose_publisher: Any = None
     beliefs: queue.Queue[Any] = field(default_factory=queue.Queue)
-    measurements: list[tuple[float, bytes]] = field(default_factory=list)  # (t_s, payload)
+    measurements: list[_Ref] = field(default_factory=list)  # in the order sent
     generation: int = 0
     last: Belief | None = None
     seq: int = 0
+    pose_seq: int = 0
 
 
 class ZenohEstimatorPort:
-    """``EstimatorPort`` over Zenoh: measurements out on ``position``, beliefs back on ``belief``."""
+    """``EstimatorPort`` over Zenoh: fixes out on ``position``, map poses on ``pose``, beliefs back.
+
+    ``source`` names this client in the pose messages it sends."""
 
     def __init__(
         self,
@@ -60,8 +70,10 @@ class ZenohEstimatorPort:
         match_timeout_s: float = 10.0,
         sigma_m: float | None = None,
         cache_max_samples: int = 10_000,
+        source: str = "",
     ) -> None:
         self.session = session
+        self.source = source
         self.keys = keys
         self.timeout_s = timeout_s
         self.match_timeout_s = match_timeout_s
@@ -76,6 +88,7 @@ class ZenohEstimatorPort:
         self._close_episode()
         from bridge.clients.position_source import PositionSource
         from bridge.wire.codecs import POSITION_JSON_ENCODING
+        from bridge.wire.pose import POSE_JSON_ENCODING
 
         # The source blocks on congestion (never drops) and caches the episode for a restarted estimator.
         pub = PositionSource(
@@ -84,8 +97,18 @@ class ZenohEstimatorPort:
             encoding=POSITION_JSON_ENCODING,
             cache_max_samples=self.cache_max_samples,
         )
+        poses = PositionSource(
+            self.session,
+            self.keys.pose(episode_id),
+            encoding=POSE_JSON_ENCODING,
+            cache_max_samples=self.cache_max_samples,
+        )
         ep = _Episode(
-            target_id=episode_id, publisher=pub, subscriber=None, generation=self.presence.generation
+            target_id=episode_id,
+            publisher=pub,
+            subscriber=None,
+            pose_publisher=poses,
+            generation=self.presence.generation,
         )
         ep.subscriber = self.session.declare_subscriber(self.keys.belief(episode_id), ep.beliefs.put)
         self._ep = ep
@@ -117,14 +140,39 @@ class ZenohEstimatorPort:
             cov=wire_cov,
         )
         payload = encode_position(msg)
+        ref = ("position", float(t_s), ep.seq)
         ep.seq += 1
-        ep.measurements.append((float(t_s), payload))
+        return self._publish(ep, ep.publisher, ref, payload)
+
+    def update_pose(self, t_s: float, pose_xyyaw: np.ndarray, cov3: np.ndarray) -> Belief:
+        """Publish a map-pose measurement (``cov3`` (3, 3) goes out as its 6 unique entries, off-diagonals
+        averaged: the matrix the in-process smoother uses after symmetrizing) and wait for its belief."""
+        import numpy
+
+        from bridge.wire.pose import PoseMsg, cov_entries, encode_pose
+
+        ep = self._episode()
+        pose = numpy.asarray(pose_xyyaw, dtype=float)
+        if pose.shape != (3,):
+            raise CodecError("bad_shape", f"pose must have shape (3,), got {pose.shape}")
+        msg = PoseMsg(
+            t=float(t_s), x=float(pose[0]), y=float(pose[1]), yaw=float(pose[2]), cov=cov_entries(cov3),
+            source=self.source, seq=ep.pose_seq,
+        )
+        payload = encode_pose(msg)
+        ref = ("pose", float(t_s), ep.pose_seq)
+        ep.pose_seq += 1
+        return self._publish(ep, ep.pose_publisher, ref, payload)
+
+    def _publish(self, ep: _Episode, pub: Any, ref: _Ref, payload: bytes) -> Belief:
+        ep.measurements.append(ref)
+        t_s = ref[1]
         if not self.presence.alive:
-            ep.publisher.put(payload)  # into the cache: a restarted estimator fetches it
+            pub.put(payload)  # into the cache: a restarted estimator fetches it
             return self._fallback(ep, t_s, "estimator lost")
         if ep.generation != self.presence.generation:
             self._await_rebuild(ep, upto=len(ep.measurements) - 1)
-        return self._send(ep, [payload], float(t_s))
+        return self._send(ep, pub, payload, ref)
 
     def belief_at(self, t_s: float) -> Belief:
         from bridge.wire.codecs import decode_belief_single
@@ -155,16 +203,15 @@ class ZenohEstimatorPort:
             raise BridgeError("estimator port is closed")
         return self._ep
 
-    def _send(self, ep: _Episode, payloads: list[bytes], t_s: float) -> Belief:
-        """Publish measurements and wait for the belief with ``t == t_s``."""
-        if not ep.publisher.wait_matched(self.match_timeout_s):
+    def _send(self, ep: _Episode, pub: Any, payload: bytes, ref: _Ref) -> Belief:
+        """Publish one measurement and wait for the belief that follows it."""
+        if not pub.wait_matched(self.match_timeout_s):
             raise EstimatorTimeoutError(
-                f"no estimator subscribes to {self.keys.position(ep.target_id)} "
-                f"after {self.match_timeout_s:.1f} s"
+                f"no estimator subscribes to {pub.key} after {self.match_timeout_s:.1f} s"
             )
-        for p in payloads:
-            ep.publisher.put(p)
-        belief = self._wait_belief(ep, t_s)
+        pub.put(payload)
+        t_s = ref[1]
+        belief = self._wait_belief(ep, ref)
         if belief is None:
             if not self.presence.alive:
                 return self._fallback(ep, t_s, "estimator lost while waiting")
@@ -189,13 +236,13 @@ class ZenohEstimatorPort:
         )
         if not ep.publisher.wait_matched(self.match_timeout_s):
             return
-        belief = self._wait_belief(ep, ep.measurements[upto - 1][0])
+        belief = self._wait_belief(ep, ep.measurements[upto - 1])
         if belief is not None:
             ep.last = belief
         else:
             log.warning("estimator port: no rebuilt belief of %s within %.1f s", ep.target_id, self.timeout_s)
 
-    def _wait_belief(self, ep: _Episode, t_s: float) -> Belief | None:
+    def _wait_belief(self, ep: _Episode, ref: _Ref) -> Belief | None:
         from bridge.wire.codecs import decode_belief
 
         deadline = time.monotonic() + self.timeout_s
@@ -211,7 +258,9 @@ class ZenohEstimatorPort:
             except CodecError as exc:
                 log.warning("estimator port: ignored a bad belief payload: %s", exc)
                 continue
-            if msg.target_id == ep.target_id and msg.current.t == t_s:
+            if msg.target_id != ep.target_id:
+                continue
+            if msg.measurement == ref or (msg.measurement is None and msg.current.t == ref[1]):
                 return msg.current
         return None
 
@@ -230,4 +279,5 @@ class ZenohEstimatorPort:
         if self._ep is not None:
             self._ep.subscriber.undeclare()
             self._ep.publisher.close()
+            self._ep.pose_publisher.close()
             self._ep = None

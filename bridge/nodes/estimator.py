@@ -6,7 +6,10 @@ this process was frozen or restarting is fetched from the source's cache; after 
 publishes ``.../belief`` (current + one-step predictive belief, ``predict_dt_s`` ahead) and the ROS 2
 ``.../odom`` mirror; answers ``.../belief/at?t=<s>``; declares the liveliness token
 ``{prefix}/v1/alive/estimator/{node_id}``; publishes JSON status counters (totals and per target) on
-``{prefix}/v1/status/estimator/{node_id}`` every ``status_period_s``.
+``{prefix}/v1/status/estimator/{node_id}`` every ``status_period_s``. Map-pose measurements (the
+planner's depth registrations) come on ``.../pose`` through the same kind of subscriber and the same
+inbox (``estimator_poses``); each accepted one publishes a belief too, which names the measurement it
+follows (a late fix or pose is inserted at its own time, so ``current.t`` may be later than it).
 
 Callbacks only hand samples and queries to a bounded inbox (``estimator_inbox``); all work happens in
 ``run``'s loop, one item at a time, so the smoothers are touched by one thread only. Each fix is a
@@ -126,6 +129,13 @@ class EstimatorNode:
         source = None if info is None else f"{info.source_id.zid}/{info.source_id.eid}"
         self._inbox.put_fix(Position(str(sample.key_expr), payload, str(sample.encoding), source))
 
+    def _on_pose(self, sample: Any) -> None:
+        oversized = len(sample.payload) > codecs.MAX_JSON_BYTES
+        payload = None if oversized else sample.payload.to_bytes()
+        info = sample.source_info
+        source = None if info is None else f"{info.source_id.zid}/{info.source_id.eid}"
+        self._inbox.put_fix(Position(str(sample.key_expr), payload, str(sample.encoding), source, "pose"))
+
     def _on_query(self, query: Any) -> None:
         if not self._inbox.put_query(query):
             self.counters.reject("overloaded", prefix="queries_")
@@ -177,6 +187,16 @@ class EstimatorNode:
                 subscriber_detection=True,
             )
             miss_listener = sub.sample_miss_listener(self._on_miss)
+            # map poses (the planner's registrations): the same advanced subscriber on the pose key
+            pose_sub = zext.declare_advanced_subscriber(
+                session,
+                self.keys.pose("*"),
+                self._on_pose,
+                history=history,
+                recovery=recovery,
+                subscriber_detection=True,
+            )
+            pose_miss_listener = pose_sub.sample_miss_listener(self._on_miss)
             qbl = session.declare_queryable(self.keys.belief_at("*"), self._on_query)
             token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
             status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
@@ -207,7 +227,9 @@ class EstimatorNode:
                 # Safe order: the miss listener and the subscriber (no more inflow), the queryable and
                 # the token, then the publishers; the session closes last (leaving the with block).
                 miss_listener.undeclare()
+                pose_miss_listener.undeclare()
                 sub.undeclare()
+                pose_sub.undeclare()
                 qbl.undeclare()
                 token.undeclare()
                 queries, n_fixes = self._inbox.drain()

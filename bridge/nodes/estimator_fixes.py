@@ -1,12 +1,13 @@
 """One position fix through the estimator service: validate, decide, compute, encode, then commit.
 
-The order is the transaction: every check that can refuse a fix runs before any smoother is touched
-(decode, frame, duplicate ``seq``, noise floor, the ROS stamps of both outputs, time jump, chi-square gate
-with a dry-run update); then the smoother update and the encoding of every output; only then are the
-beliefs published and the track's bookkeeping advanced. A smoother refusal (``time_order``, ``too_old``,
-...) leaves it unchanged by its own contract. Should the update or the encoding fail anyway, nothing is
-published, the failure is one line and ``internal_error``, and the track is rebuilt from its last
-accepted fixes (``track_rebuilt``): it keeps tracking instead of being forgotten.
+(A map-pose sample goes to ``estimator_poses.handle_pose`` instead.) The order is the transaction: every
+check that can refuse a fix runs before any smoother is touched (decode, frame, duplicate ``seq``, noise
+floor, the ROS stamps of both outputs, time jump, chi-square gate with a dry-run update); then the
+smoother update and the encoding of every output; only then are the beliefs published and the track's
+bookkeeping advanced. A smoother refusal (``time_order``, ``too_old``, ...) leaves it unchanged by its
+own contract. Should the update or the encoding fail anyway, nothing is published, the failure is one
+line and ``internal_error``, and the track is rebuilt from its last accepted fixes (``track_rebuilt``):
+it keeps tracking instead of being forgotten.
 
 A track restart (``judge``) builds the new smoother aside and swaps it in only once its outputs are
 encoded. Beliefs of one track are never published older than one already published for it (a restart
@@ -27,11 +28,13 @@ from bridge.errors import CodecError
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_checks import Fix, check_noise_floor, check_stamps, measurement_cov
 from bridge.nodes.estimator_inbox import Position
+from bridge.nodes.estimator_poses import handle_pose
 from bridge.nodes.estimator_tracks import Policy, TargetCounters, Track, TrackBook, judge
 from bridge.nodes.log_limit import RateLimitedLog
 from bridge.nodes.seq_tracker import SeqVerdict
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
+from bridge.wire.pose import decode_pose
 from estimator import EstimatorError, Smoother, SmootherConfig, make_smoother
 
 log = logging.getLogger("bridge.nodes.estimator")
@@ -91,13 +94,16 @@ class FixProcessor:
             self.per_target.reject(target_id, reason)
         self.rlog.warning(reason, "estimator: rejected position on %.120s (%s): %s", key, reason, message)
 
-    def _decode(self, item: Position) -> tuple[str, codecs.PositionMsg]:
+    def _decode(self, item: Position) -> tuple[str, Any]:
+        """``(target id, PositionMsg)``, or a ``PoseMsg`` for a pose sample."""
         target_id = self.keys.parse_target(item.key)
         if item.payload is None:
             raise CodecError("too_large", f"payload exceeds the limit of {codecs.MAX_JSON_BYTES} bytes")
+        if item.kind == "pose":
+            return target_id, decode_pose(item.payload, item.encoding)
         return target_id, codecs.decode_position(item.payload, item.encoding)
 
-    def _seq(self, track: Track | None, item: Position, msg: codecs.PositionMsg) -> SeqVerdict:
+    def _seq(self, track: Track | None, item: Position, msg: Any) -> SeqVerdict:
         if track is None or msg.seq is None:
             return SeqVerdict.NEW
         before = track.seqs.missed
@@ -122,6 +128,9 @@ class FixProcessor:
 
     # ------------------------------------------------------------------ the pipeline
     def handle(self, item: Position) -> None:
+        if item.kind == "pose":
+            handle_pose(self, item)
+            return
         self.counters.incr("received")
         try:
             target_id, msg = self._decode(item)
@@ -164,13 +173,17 @@ class FixProcessor:
         elif v.action == "restart":
             self._restart(item.key, track, v.fixes, v.reason)
         else:
-            self._update(item.key, track, fix)
+            self._update(item.key, track, fix, msg.seq)
 
     # ------------------------------------------------------------------ commits
-    def _outputs(self, target_id: str, seq: int, smoother: Smoother, current: Any) -> tuple[bytes, bytes]:
+    def _outputs(
+        self, target_id: str, seq: int, smoother: Smoother, current: Any, measurement: Any = None
+    ) -> tuple[bytes, bytes]:
+        """Encoded belief (naming the ``(kind, t, seq)`` it follows) and odometry."""
         predicted = smoother.predict(current.t + self.rules.predict_dt_s)
         belief = codecs.BeliefMsg(
-            current=current, predicted=predicted, seq=seq, backend=smoother.backend, target_id=target_id
+            current=current, predicted=predicted, seq=seq, backend=smoother.backend, target_id=target_id,
+            measurement=measurement,
         )
         return (
             codecs.encode_belief(belief),
@@ -189,19 +202,20 @@ class FixProcessor:
         track.publisher_belief.put(payloads[0], encoding=codecs.BELIEF_ENCODING)
         track.publisher_odom.put(payloads[1], encoding=codecs.ODOM_ENCODING)
 
-    def _update(self, key: str, track: Track, fix: Fix) -> None:
+    def _update(self, key: str, track: Track, fix: Fix, seq: int | None = None) -> None:
         try:
             current = track.smoother.update(fix.t, fix.z, sigma=fix.sigma, cov=fix.cov)
         except EstimatorError as exc:  # refused by the smoother, which is unchanged
             self._reject(key, track.target_id, estimator_reason(exc), str(exc))
             return
         except Exception as exc:
-            self._failed(track, fix, exc)
+            self._failed(track, fix.t, exc)
             return
         try:
-            payloads = self._outputs(track.target_id, track.seq + 1, track.smoother, current)
+            ref = ("position", fix.t, seq)
+            payloads = self._outputs(track.target_id, track.seq + 1, track.smoother, current, ref)
         except Exception as exc:
-            self._failed(track, fix, exc)
+            self._failed(track, fix.t, exc)
             return
         track.recent.append(fix)
         self._publish(track, current, payloads)
@@ -265,7 +279,7 @@ class FixProcessor:
         )
         self._publish(track, current, payloads)
 
-    def _failed(self, track: Track, fix: Fix, exc: BaseException) -> None:
+    def _failed(self, track: Track, t_s: float, exc: BaseException) -> None:
         self.counters.incr("internal_error")
         self.per_target.reject(track.target_id, "internal_error")
         try:
@@ -286,7 +300,7 @@ class FixProcessor:
             "estimator: target %s: update at t=%r failed (%s: %s); nothing published, track rebuilt from "
             "its last %d accepted fixes",
             track.target_id,
-            fix.t,
+            t_s,
             type(exc).__name__,
             " ".join(str(exc).split())[:200],
             len(track.recent),

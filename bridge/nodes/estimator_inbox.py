@@ -19,13 +19,14 @@ from typing import Any
 
 @dataclass(frozen=True)
 class Position:
-    """A position sample as received: key, payload (None: over the size limit, not copied), encoding,
-    and the publisher's zenoh source id (None when the sample carries none)."""
+    """A position (or, ``kind == "pose"``, a map-pose) sample as received: key, payload (None: over the
+    size limit, not copied), encoding, and the publisher's zenoh source id (None when it carries none)."""
 
     key: str
     payload: bytes | None
     encoding: str
     source: str | None
+    kind: str = "position"
 
 
 class Inbox:

@@ -12,8 +12,13 @@ Payloads (every JSON object carries ``"v": 1``; unknown fields are rejected):
   ``"seq"`` (int >= 0), ``"frame"`` (default ``"world"``); ``"v"`` may be omitted by third-party sources.
   ``application/cdr;geometry_msgs/msg/PointStamped``: ROS 2 CDR (stamp -> t, point.x/y, header.frame_id;
   it has no covariance); with no encoding (``zenoh/bytes``, what zenoh-bridge-ros2dds puts) the CDR header.
-- belief: ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}``, each
-  belief ``{"t", "mean": [4], "cov": [[4] x 4], "q_c", "prev_heading_rad", "min_speed_mps", "backend"}``.
+- belief: ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}`` +
+  optional ``"measurement": {"kind": "position" | "pose", "t", "seq"}`` (what was just accepted; its
+  ``t`` may precede ``current.t`` when it arrived out of order); each belief ``{"t", "mean": [4],
+  "cov": [[4] x 4], "q_c", "prev_heading_rad", "min_speed_mps", "backend"}``, with pose tracking also
+  ``"full_mean": [9]``, ``"full_cov": [[9] x 9]``, ``"q_yaw"``, ``"q_anchor"``, ``"q_anchor_yaw"``
+  (``estimator.Belief``; docs/estimator-model.md).
+- pose: see ``bridge.wire.pose``.
 - belief/at reply: ``{"v", "kind": "belief", <belief fields>}``; refusals are ``reply_err`` payloads
   ``{"v", "kind": "error", "reason": "<slug>: <message>"}``.
 - odom: ROS 2 CDR ``nav_msgs/msg/Odometry`` (see ``bridge.wire.ros`` for the covariance layout).
@@ -33,6 +38,13 @@ import numpy as np
 
 from bridge.errors import CodecError
 from bridge.wire import ros as ros_msgs
+from bridge.wire.beliefs import (
+    BeliefMsg,
+    decode_belief,
+    decode_belief_single,
+    encode_belief,
+    encode_belief_single,
+)
 from bridge.wire.fields import (
     MAX_ABS_COORD_M,
     MAX_ABS_TIME_S,
@@ -44,12 +56,10 @@ from bridge.wire.fields import (
     as_int,
     as_str,
     check_keys,
-    check_kind,
     check_version,
     dump_json,
     load_json_object,
 )
-from bridge.wire.keys import check_id
 from bridge.wire.plans import (
     MAX_PLAN_REPLY_BYTES,
     decode_error,
@@ -209,106 +219,6 @@ def decode_position(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BY
             cov=obj.get("cov"),
         )
     )
-
-
-# ---------------------------------------------------------------------------------------------- belief
-@dataclass(frozen=True, eq=False)
-class BeliefMsg:
-    """Published by the estimator after each accepted measurement: current and one-step predictive belief."""
-
-    current: Belief
-    predicted: Belief
-    seq: int
-    backend: str
-    target_id: str
-
-
-_BELIEF_FIELDS = {"t", "mean", "cov", "q_c", "prev_heading_rad", "min_speed_mps", "backend"}
-
-
-def _belief_to_obj(b: Belief) -> dict[str, Any]:
-    return {
-        "t": float(b.t),
-        "mean": [float(v) for v in b.mean],
-        "cov": [[float(v) for v in row] for row in b.cov],
-        "q_c": float(b.q_c),
-        "prev_heading_rad": float(b.prev_heading_rad),
-        "min_speed_mps": float(b.min_speed_mps),
-        "backend": str(b.backend),
-    }
-
-
-def _belief_from_obj(obj: Any, what: str) -> Belief:
-    if not isinstance(obj, dict):
-        raise CodecError("bad_type", f"{what} must be an object")
-    check_keys(obj, _BELIEF_FIELDS, set(), what)
-    t = as_float(obj["t"], f"{what}.t", MAX_ABS_TIME_S)
-    mean = as_float_array(obj["mean"], (4,), f"{what}.mean", MAX_ABS_COORD_M)
-    cov = as_float_array(obj["cov"], (4, 4), f"{what}.cov")
-    # Symmetric to rounding (smoothers leave last-bit asymmetry), with a non-negative diagonal.
-    if np.any(np.diag(cov) < 0.0):
-        raise CodecError("bad_value", f"{what}.cov has a negative variance")
-    if np.max(np.abs(cov - cov.T)) > 1e-9 * max(1.0, float(np.max(np.abs(cov)))):
-        raise CodecError("bad_value", f"{what}.cov is not symmetric")
-    q_c = as_float(obj["q_c"], f"{what}.q_c", 1e6)
-    min_speed = as_float(obj["min_speed_mps"], f"{what}.min_speed_mps", 1e6)
-    if q_c < 0.0 or min_speed < 0.0:
-        raise CodecError("bad_value", f"{what}: q_c and min_speed_mps must be non-negative")
-    prev = as_float(obj["prev_heading_rad"], f"{what}.prev_heading_rad", 1e6)
-    backend = as_str(obj["backend"], f"{what}.backend", 64)
-    return Belief(
-        t=t, mean=mean, cov=cov, q_c=q_c, prev_heading_rad=prev, min_speed_mps=min_speed, backend=backend
-    )
-
-
-def encode_belief(msg: BeliefMsg) -> bytes:
-    """JSON ``{"v", "kind": "belief_msg", "target_id", "seq", "backend", "current", "predicted"}``."""
-    check_id(msg.target_id, "target_id", allow_wildcard=False)
-    return dump_json(
-        {
-            "v": WIRE_VERSION,
-            "kind": "belief_msg",
-            "target_id": msg.target_id,
-            "seq": as_int(msg.seq, "seq"),
-            "backend": str(msg.backend),
-            "current": _belief_to_obj(msg.current),
-            "predicted": _belief_to_obj(msg.predicted),
-        }
-    )
-
-
-def decode_belief(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> BeliefMsg:
-    """Inverse of ``encode_belief``; ``predicted.t`` must not precede ``current.t``."""
-    obj = load_json_object(payload, max_bytes)
-    check_version(obj, "belief")
-    check_kind(obj, "belief_msg")
-    check_keys(obj, {"v", "kind", "target_id", "seq", "backend", "current", "predicted"}, set(), "belief")
-    current = _belief_from_obj(obj["current"], "current")
-    predicted = _belief_from_obj(obj["predicted"], "predicted")
-    if predicted.t < current.t:
-        raise CodecError("bad_value", "predicted belief precedes the current one")
-    target_id = check_id(as_str(obj["target_id"], "target_id", 128), "target_id", allow_wildcard=False)
-    return BeliefMsg(
-        current=current,
-        predicted=predicted,
-        seq=as_int(obj["seq"], "seq"),
-        backend=as_str(obj["backend"], "backend", 64),
-        target_id=target_id,
-    )
-
-
-def encode_belief_single(b: Belief) -> bytes:
-    """JSON of one belief (the ``belief/at`` reply): ``{"v", "kind": "belief", ...belief fields}``."""
-    return dump_json({"v": WIRE_VERSION, "kind": "belief", **_belief_to_obj(b)})
-
-
-def decode_belief_single(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> Belief:
-    """Inverse of ``encode_belief_single``."""
-    obj = load_json_object(payload, max_bytes)
-    check_version(obj, "belief")
-    check_kind(obj, "belief")
-    body = {k: v for k, v in obj.items() if k not in ("v", "kind")}
-    return _belief_from_obj(body, "belief")
 
 
 def encode_odometry_cdr(b: Belief, frame_id: str = "world", child_frame_id: str = "object") -> bytes:

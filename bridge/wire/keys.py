@@ -54,6 +54,10 @@ class Keys:
         """Position measurements of a target (source -> estimator)."""
         return self._target(target_id, "position")
 
+    def pose(self, target_id: str) -> str:
+        """Map-pose measurements of a target (planner registration -> estimator)."""
+        return self._target(target_id, "pose")
+
     def belief(self, target_id: str) -> str:
         """Current + one-step predictive belief (estimator -> planners)."""
         return self._target(target_id, "belief")

@@ -178,9 +178,9 @@ def _dump(obj: Any) -> bytes:
 
 
 @st.composite
-def mutated_json(draw: st.DrawFn, key: str) -> tuple[bytes, bool]:
-    """``(payload, must_fail)``."""
-    base = draw(st.sampled_from(VALID[key]))
+def mutated_json(draw: st.DrawFn, key: str | list[bytes]) -> tuple[bytes, bool]:
+    """``(payload, must_fail)`` from the valid payloads of ``key`` (or the given list)."""
+    base = draw(st.sampled_from(VALID[key] if isinstance(key, str) else key))
     kind = draw(
         st.sampled_from(
             ["bytes", "delete", "replace", "nan", "huge", "unknown", "version", "truncate", "array"]
