@@ -120,4 +120,6 @@ def test_run_experiments_script_runs_every_preset() -> None:
 
     script = (Path(__file__).resolve().parents[2] / "benchmarks" / "run_experiments.sh").read_text()
     listed = set(re.findall(r"[a-z][a-z-]+", script.split("presets=(", 1)[1].split(")", 1)[0]))
+    # a preset with a loop of its own (depth-registration: per object and trajectory) names itself
+    listed |= set(re.findall(r"--preset ([a-z][a-z-]+)", script))
     assert listed == set(PRESETS) - {"smoke"}
