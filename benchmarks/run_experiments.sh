@@ -12,12 +12,19 @@ for p in "${presets[@]}"; do
   end=$(date +%s)
   echo "$p: $((end - start)) s on $(nproc) cores" | tee "results/$p/wall_time.txt"
 done
-# depth-registration: one report per object and trajectory (the preset varies the registration setting)
+# the map's frontier rule: the paper's boundary rule against the authors' free/occupied rule
+start=$(date +%s)
+.venv/bin/mua-nbv experiment --preset paper-process-noise --config configs/frontier-rule.toml --out results/frontier-rule "$@"
+echo "frontier-rule: $(( $(date +%s) - start )) s on $(nproc) cores" | tee results/frontier-rule/wall_time.txt
+# depth-registration: one report per object and trajectory (the preset varies the registration setting).
+# DEPTH_REG_ARGS narrows it (e.g. DEPTH_REG_ARGS="--seeds 3"); the committed folders say what they ran.
+read -r -a depth_reg_args <<< "${DEPTH_REG_ARGS:-}"
 for obj in bunny duck; do
   for traj in cv_random circle wiggle; do
     out="results/depth-registration/$obj-$traj"
     start=$(date +%s)
-    .venv/bin/mua-nbv experiment --preset depth-registration --object "$obj" --trajectory "$traj" --out "$out"
+    .venv/bin/mua-nbv experiment --preset depth-registration --object "$obj" --trajectory "$traj" --out "$out" \
+      "${depth_reg_args[@]}" "$@"
     end=$(date +%s)
     echo "depth-registration $obj $traj: $((end - start)) s on $(nproc) cores" | tee "$out/wall_time.txt"
   done
