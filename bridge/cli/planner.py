@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from bridge.nodes.planner_state import PlannerNodeConfig
     from mapping import MapConfig
+    from mapping.registration import RegistrationConfig
     from planner import PlannerConfig
 
 HELP = "run the planner service (voxel map per robot, answers plan queries over Zenoh)"
@@ -71,6 +72,17 @@ def planner_configs(
     return map_cfg, planner_cfg, node_cfg
 
 
+def registration_config(data: dict[str, Any], path: str | Path | None = None) -> RegistrationConfig:
+    """The ``[registration]`` table (the simulator's): with ``mode = "on"`` the planner registers each
+    frame to its map before fusing it and publishes the accepted poses."""
+    from bridge.cli.launcher import table
+    from mapping.registration import RegistrationConfig
+    from mua_config import from_mapping
+
+    where = f"{path}: " if path else ""
+    return from_mapping(RegistrationConfig, table(data, "registration", path), f"{where}registration")
+
+
 def run(args: argparse.Namespace) -> int:
     import logging
     import sys
@@ -89,12 +101,16 @@ def run(args: argparse.Namespace) -> int:
         node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
     if args.policy is not None:
         planner_cfg = dataclasses.replace(planner_cfg, policy=args.policy)
-    node = PlannerNode(settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id)
+    registration = registration_config(data, args.config)
+    node = PlannerNode(
+        settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id, registration=registration
+    )
     viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
     node.outputs = PlanOutputs(settings.keys, ros_config(data, args.config), viewer, args.node_id)
     print(
         f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
-        f"prefix={settings.prefix} policy={planner_cfg.policy.value}",
+        f"prefix={settings.prefix} policy={planner_cfg.policy.value} "
+        f"registration={registration.mode}",
         file=sys.stderr,
         flush=True,
     )

@@ -55,6 +55,7 @@ if TYPE_CHECKING:
     import zenoh
 
     from mapping import MapConfig
+    from mapping.registration import RegistrationConfig
     from planner import PlannerConfig
 
 log = logging.getLogger(__name__)
@@ -77,6 +78,7 @@ class PlannerNode(FrameHandling):
         planner_config: PlannerConfig | None = None,
         node_config: PlannerNodeConfig | None = None,
         node_id: str = "p0",
+        registration: RegistrationConfig | None = None,
     ) -> None:
         from mapping import MapConfig
         from planner import PlannerConfig
@@ -91,6 +93,8 @@ class PlannerNode(FrameHandling):
         self.keys = settings.keys
         self.map_config = map_config or MapConfig()
         self.planner_config = planner_config or PlannerConfig()
+        self.registration = registration  # mode "on": frames are registered and poses published
+        self._awaited = {}
         self.cfg = cfg
         self.node_id = node_id
         self.keys.alive("planner", node_id)  # a node id that is not one key chunk fails here, not in run()
@@ -296,6 +300,7 @@ class PlannerNode(FrameHandling):
             return
         self.counters.incr("belief.received")
         self._beliefs.add(target_id, msg.current)
+        self._pose_confirmed(target_id, msg.measurement)
         self._watch.evidence(ev.t_rx)
 
     def _on_alive(self, ev: _Event) -> None:

@@ -18,6 +18,7 @@ from bridge.nodes.planner_state import PendingFrame, RobotState
 
 if TYPE_CHECKING:
     from mapping import MapConfig
+    from mapping.registration import RegistrationConfig
     from planner import PlannerConfig
 
 log = logging.getLogger("bridge.nodes.planner")
@@ -34,6 +35,7 @@ class FrameHandling(PlanHandling):
 
     map_config: MapConfig
     planner_config: PlannerConfig
+    registration: RegistrationConfig | None
     _robots: OrderedDict[str, RobotState]
     _turn: int
     _fused_last_pass: bool = False
@@ -112,6 +114,8 @@ class FrameHandling(PlanHandling):
                 pf.query = None
             predicted = False
             too_old = False
+            if belief is None and pf.query is None and self._pose_pending(target_id, now):
+                return False  # the belief must have the last published registration in it
             if belief is None and pf.query is None and self.estimator_alive and now >= pf.next_query:
                 assert self._session is not None
                 pf.next_query = now + self.cfg.belief_retry_s
@@ -144,13 +148,16 @@ class FrameHandling(PlanHandling):
             robot.pending.pop(0)
             robot.frames_handled += 1
             try:
-                robot.session.integrate_frame(pf.frame, belief)
+                f = pf.frame
+                outcome = robot.session.fuse(f.depth_m, f.K, f.T_world_cam, belief)
             except Exception as exc:  # a frame the map rejects must not stop the service
                 self.counters.incr("depth.fuse_failed")
                 log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, t, exc)
                 return True  # the attempt cost a fusion
             robot.frames_fused += 1
             self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
+            if outcome.pose_measurement is not None:
+                self._publish_pose(target_id, robot, t, outcome.pose_measurement)
             return True
         return False
 
@@ -171,4 +178,4 @@ class FrameHandling(PlanHandling):
     def _planning_session(self) -> Any:
         from planner import PlanningSession
 
-        return PlanningSession(self.map_config, self.planner_config)
+        return PlanningSession(self.map_config, self.planner_config, self.registration)

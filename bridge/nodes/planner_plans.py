@@ -9,9 +9,11 @@ lost or did not answer in time. Everything here runs in the node's loop thread.
 from __future__ import annotations
 
 import logging
+import time
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import BridgeError, CodecError
+from bridge.nodes.planner_poses import PoseHandling
 from bridge.nodes.planner_state import PendingPlan, RobotState, mark_degraded, parse_frames_attachment
 
 if TYPE_CHECKING:
@@ -33,7 +35,7 @@ class _NoOutputs:
         pass
 
 
-class PlanHandling:
+class PlanHandling(PoseHandling):
     """Plan handling of ``PlannerNode``; the node owns the state declared here.
 
     ``outputs.on_plan(session, plan, robot, current, predicted, result)`` runs after every answered
@@ -127,6 +129,8 @@ class PlanHandling:
         if not p.queries:
             assert self._session is not None
             target_id = self._target_of(p.robot_id)
+            if self._pose_pending(target_id, time.monotonic()):
+                return None  # the belief must have the last published registration in it
             p.queries = (
                 self._queries.ask(self._session, target_id, req.t_s),
                 self._queries.ask(self._session, target_id, req.t_exec_s),

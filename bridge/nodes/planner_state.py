@@ -82,6 +82,7 @@ class RobotState:
     pending: list[PendingFrame] = field(default_factory=list)  # decoded, waiting for a belief (one at most)
     frames_handled: int = 0  # fused, or dropped with a counted reason
     frames_fused: int = 0
+    pose_seq: int = 0  # seq of this robot's next published registration
 
 
 def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:

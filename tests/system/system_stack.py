@@ -11,6 +11,7 @@ from sim.report import strip_timing
 HERE = Path(__file__).resolve().parent
 FAST_CONFIG = HERE / "fast.toml"
 FAULTS_CONFIG = HERE / "faults.toml"
+REGISTRATION_CONFIG = HERE / "registration.toml"
 
 
 def read_run(out_dir: Path) -> dict[str, Any]:
@@ -29,7 +30,7 @@ def in_process_run(config_path: Path | None, seed: int) -> dict[str, Any]:
     from sim.settings import load_system_config
 
     cfg = load_system_config(config_path)
-    est, plan = local_ports(cfg.estimator, cfg.map, cfg.planner)
+    est, plan = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
     run = strip_timing(run_episode(cfg, est, plan, seed=seed).to_record())
     run.pop("episode_id")
     return run
