@@ -18,6 +18,7 @@ import numpy as np
 
 from sim import tables
 from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict, to_toml
+from sim.stats import format_summary, summarize
 
 log = logging.getLogger(__name__)
 
@@ -49,9 +50,8 @@ def _groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[
     return groups
 
 
-def _ms(values: Sequence[float]) -> str:
-    a = np.asarray(values, dtype=float)
-    return f"{a.mean():.1f} ± {a.std():.1f}" if len(a) else "–"
+def _finite(values: Sequence[float]) -> list[float]:
+    return [float(v) for v in values if v is not None and math.isfinite(v)]
 
 
 def _quantiles(values: Sequence[float]) -> tuple[float, float]:
@@ -113,23 +113,22 @@ def markdown_table(
 def registration_markdown(
     records: Sequence[Mapping[str, Any]], paper: Mapping[str, Mapping[str, Any]] | None = None
 ) -> str:
-    """Completeness in the true, estimated and aligned frames (%) mean ± std over seeds, and the pose
-    error of the estimated object frame with the registration time."""
+    """Completeness with the reconstruction rigidly aligned to the ground truth (%), mean ± sample std
+    [95 % CI] over seeds (true and estimated frames are in the first table), and the pose error of the
+    estimated object frame with the registration time."""
 
     lines = [
-        "| setting | method | runs | final Comp (%) | mean Comp over iterations (%)"
-        " | final Comp, est. frame (%) | mean Comp, est. frame (%) | final Comp, aligned (%)"
-        " | mean Comp, aligned (%) | plan p50 (ms) | paper final (%) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "Reconstruction aligned to the ground truth by planar ICP before scoring (map consistency):",
+        "",
+        "| setting | method | n | final Comp, aligned (%) | mean Comp, aligned (%) |",
+        "|---|---|---|---|---|",
     ]
     rows = registration_rows(records)
     for row in rows:
-        ref = (paper or {}).get(row["setting"], {}).get(row["method"])
-        ref_s = f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "–"
         lines.append(
-            f"| {row['setting']} | {row['method']} | {row['n']} | {_ms(row['final'])} | {_ms(row['mean'])} | "
-            f"{_ms(row['final_est'])} | {_ms(row['mean_est'])} | {_ms(row['final_ali'])} | "
-            f"{_ms(row['mean_ali'])} | {row['plan_p50_ms']:.0f} | {ref_s} |"
+            f"| {row['setting']} | {row['method']} | {row['n']} | "
+            f"{format_summary(summarize(_finite(row['final_ali'])))} | "
+            f"{format_summary(summarize(_finite(row['mean_ali'])))} |"
         )
     lines += [
         "",
@@ -226,6 +225,23 @@ def write_plys(results: Sequence[Any], out_dir: Path) -> list[Path]:
     return paths
 
 
+def table_document(
+    records: Sequence[Mapping[str, Any]],
+    failed: Sequence[Mapping[str, Any]] = (),
+    experiment: Mapping[str, Any] | None = None,
+) -> str:
+    """The whole ``table.md``: title, description, tables, failed runs and the preset's notes."""
+    exp = experiment or {}
+    table = markdown_table(records, exp.get("paper"))
+    if failed:
+        table += f"\n{len(failed)} run(s) failed and are excluded:\n\n" + "".join(
+            f"- run {f['run']} ({f['setting']}, {f['method']}, seed {f['seed']}): {f['error']}\n"
+            for f in failed
+        )
+    notes = "".join(f"\nNote: {n}\n" for n in exp.get("notes", []))
+    return f"# {exp.get('name', 'episodes')}\n\n{exp.get('description', '')}\n\n{table}{notes}"
+
+
 def write_report(
     out_dir: str | Path,
     results: Sequence[Any],
@@ -257,16 +273,7 @@ def write_report(
     results_path, config_path, table_path = out / "results.json", out / "config.toml", out / "table.md"
     results_path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     config_path.write_text(to_toml(cfg_data))
-    paper = (experiment or {}).get("paper")
-    title = (experiment or {}).get("name", "episodes")
-    table = markdown_table(records, paper)
-    if failed:
-        table += f"\n{len(failed)} run(s) failed and are excluded:\n\n" + "".join(
-            f"- run {f['run']} ({f['setting']}, {f['method']}, seed {f['seed']}): {f['error']}\n"
-            for f in failed
-        )
-    notes = "".join(f"\nNote: {n}\n" for n in (experiment or {}).get("notes", []))
-    table_path.write_text(f"# {title}\n\n{(experiment or {}).get('description', '')}\n\n{table}{notes}")
+    table_path.write_text(table_document(records, failed, experiment))
     files: dict[str, Path | list[Path]] = {
         "results": results_path,
         "config": config_path,
