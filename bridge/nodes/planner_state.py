@@ -113,7 +113,7 @@ class PlannerNodeConfig:
     belief_query_timeout_s: float = 1.0
     belief_retry_s: float = 0.5  # a frame with no belief at all asks again this often ...
     frame_wait_s: float = 5.0  # ... and is dropped after this long
-    plan_frames_wait_s: float = 8.0  # how long a plan waits for announced frames (below the client's 10 s timeout)
+    plan_frames_wait_s: float = 8.0  # how long a plan waits for announced frames (< the client's 10 s)
     max_robots: int = 16  # maps kept; a new robot replaces one idle for robot_idle_s, never an active one
     robot_idle_s: float = 10.0
     max_pending_frames: int = 32  # frames waiting per robot (past that the oldest waiting is dropped) ...
