@@ -59,6 +59,7 @@ from bridge.wire.fields import (
     check_version,
     dump_json,
     load_json_object,
+    resolve_encoding,
 )
 from bridge.wire.plans import (
     MAX_PLAN_REPLY_BYTES,
@@ -109,8 +110,6 @@ BELIEF_ENCODING = "application/json"
 ODOM_ENCODING = f"application/cdr;{ros_msgs.ODOMETRY}"
 DEPTH_ENCODING = "application/octet-stream;mua/depth/v1"
 #: what a sample without an encoding reports; the CDR encapsulation header (big / little endian) tells
-_NO_ENCODING = ("", "zenoh/bytes", "application/octet-stream")
-_CDR_HEADERS = (b"\x00\x00\x00\x00", b"\x00\x01\x00\x00")
 
 
 # ---------------------------------------------------------------------------------------------- position
@@ -189,12 +188,7 @@ def decode_position(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BY
     The version field ``v`` is optional in position JSON so that third-party sources can send the bare
     ``{"t", "x", "y"}``; when present it must be 1.
     """
-    enc = str(encoding)
-    if enc.split(";")[0] in _NO_ENCODING:  # zenoh-bridge-ros2dds puts raw CDR and sets no encoding
-        head = bytes(payload[:4]) if isinstance(payload, bytes | bytearray | memoryview) else b""
-        if head not in _CDR_HEADERS:
-            raise CodecError("bad_encoding", f"position encoded {enc!r:.40} is not CDR (header {head!r})")
-        enc = POSITION_CDR_ENCODING
+    enc = resolve_encoding(payload, encoding, POSITION_CDR_ENCODING, "position")
     if enc.startswith("application/cdr"):
         data = as_bytes(payload, max_bytes)
         t, x, y, z, frame = ros_msgs.decode_point_stamped(data)

@@ -22,6 +22,22 @@ MAX_ABS_COORD_M = 1e9
 MAX_ABS_VALUE = 1e150
 
 
+#: encodings a bridge sets on raw samples (zenoh-bridge-ros2dds sets none): CDR if the header says so
+NO_ENCODING = ("", "zenoh/bytes", "application/octet-stream")
+_CDR_HEADERS = (b"\x00\x00\x00\x00", b"\x00\x01\x00\x00")  # CDR / CDR_LE encapsulation
+
+
+def resolve_encoding(payload: Any, encoding: str, cdr_encoding: str, what: str) -> str:
+    """``encoding``, or ``cdr_encoding`` for a sample with no encoding whose CDR header says so."""
+    enc = str(encoding)
+    if enc.split(";")[0] not in NO_ENCODING:
+        return enc
+    head = bytes(payload[:4]) if isinstance(payload, bytes | bytearray | memoryview) else b""
+    if head not in _CDR_HEADERS:
+        raise CodecError("bad_encoding", f"{what} encoded {enc!r:.40} is not CDR (header {head!r})")
+    return cdr_encoding
+
+
 def _reject_constant(name: str) -> float:
     raise CodecError("non_finite", f"JSON constant {name} is not allowed")
 

@@ -38,6 +38,7 @@ from bridge.wire.fields import (
     check_version,
     dump_json,
     load_json_object,
+    resolve_encoding,
 )
 
 POSE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
@@ -47,9 +48,6 @@ MAX_ABS_YAW_RAD = 1e6
 MAX_TILT_RAD = 1e-3
 _COV_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 _ROS_AXES = (0, 1, 5)  # x, y, yaw in ROS's (x, y, z, roll, pitch, yaw)
-#: as for positions: a sample without an encoding is CDR when its encapsulation header says so
-_NO_ENCODING = ("", "zenoh/bytes", "application/octet-stream")
-_CDR_HEADERS = (b"\x00\x00\x00\x00", b"\x00\x01\x00\x00")
 
 
 @dataclass(frozen=True)
@@ -173,12 +171,7 @@ def _decode_cdr(data: bytes) -> PoseMsg:
 
 def decode_pose(payload: Any, encoding: str, *, max_bytes: int = MAX_JSON_BYTES) -> PoseMsg:
     """A ``PoseMsg`` from JSON (``application/json``) or CDR (``application/cdr...``) by ``encoding``."""
-    enc = str(encoding)
-    if enc.split(";")[0] in _NO_ENCODING:  # zenoh-bridge-ros2dds puts raw CDR and sets no encoding
-        head = bytes(payload[:4]) if isinstance(payload, bytes | bytearray | memoryview) else b""
-        if head not in _CDR_HEADERS:
-            raise CodecError("bad_encoding", f"pose encoded {enc!r:.40} is not CDR (header {head!r})")
-        enc = POSE_CDR_ENCODING
+    enc = resolve_encoding(payload, encoding, POSE_CDR_ENCODING, "pose")
     if enc.startswith("application/cdr"):
         return _decode_cdr(as_bytes(payload, max_bytes))
     if enc.split(";")[0] not in ("application/json", "text/json"):
