@@ -127,21 +127,29 @@ class FixProcessor:
         self._seq(self.tracks.get(target_id), item, msg)
 
     # ------------------------------------------------------------------ the pipeline
+    def admit(self, item: Position) -> tuple[str, Any] | None:
+        """Decode a fix or pose sample and check its frame; None (rejected, counted) when either fails."""
+        try:
+            target_id, msg = self._decode(item)
+        except CodecError as exc:
+            self._reject(item.key, None, exc.reason, str(exc).removeprefix(f"{exc.reason}: "))
+            return None
+        self.per_target.incr(target_id, "received")
+        if msg.frame != self.rules.frame:
+            message = f"frame {msg.frame!r}, this estimator works in {self.rules.frame!r}"
+            self._reject(item.key, target_id, "wrong_frame", message)
+            return None
+        return target_id, msg
+
     def handle(self, item: Position) -> None:
         if item.kind == "pose":
             handle_pose(self, item)
             return
         self.counters.incr("received")
-        try:
-            target_id, msg = self._decode(item)
-        except CodecError as exc:
-            self._reject(item.key, None, exc.reason, str(exc).removeprefix(f"{exc.reason}: "))
+        admitted = self.admit(item)
+        if admitted is None:
             return
-        self.per_target.incr(target_id, "received")
-        if msg.frame != self.rules.frame:
-            message = f"frame {msg.frame!r}, this estimator works in {self.rules.frame!r}"
-            self._reject(item.key, target_id, "wrong_frame", message)
-            return
+        target_id, msg = admitted
         track = self.tracks.get(target_id)
         verdict = self._seq(track, item, msg)
         if verdict is SeqVerdict.DUPLICATE:

@@ -30,16 +30,10 @@ def handle_pose(fp: FixProcessor, item: Position) -> None:
 
     fp.counters.incr("received")
     fp.counters.incr("received_poses")
-    try:
-        target_id, msg = fp._decode(item)
-    except CodecError as exc:
-        fp._reject(item.key, None, exc.reason, str(exc).removeprefix(f"{exc.reason}: "))
+    admitted = fp.admit(item)
+    if admitted is None:
         return
-    fp.per_target.incr(target_id, "received")
-    if msg.frame != fp.rules.frame:
-        message = f"frame {msg.frame!r}, this estimator works in {fp.rules.frame!r}"
-        fp._reject(item.key, target_id, "wrong_frame", message)
-        return
+    target_id, msg = admitted
     track = fp.tracks.get(target_id)
     if track is None:
         message = f"no track of {target_id!r} yet: a pose needs a position fix first"
