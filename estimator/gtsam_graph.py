@@ -54,10 +54,12 @@ def state_cov_from_joint(joint: Any, x_key: int, v_key: int) -> np.ndarray:
     Read block by block with ``at``: ``fullMatrix()`` orders blocks by sorted key value, and the
     ``v`` symbols sort before the ``x`` symbols, which would silently swap position and velocity.
     """
-    pp = np.asarray(joint.at(x_key, x_key))
     pv = np.asarray(joint.at(x_key, v_key))
-    vv = np.asarray(joint.at(v_key, v_key))
-    cov = np.block([[pp, pv], [pv.T, vv]])
+    cov = np.empty((4, 4))  # filled block by block: np.block costs more than the marginal at this size
+    cov[:2, :2] = joint.at(x_key, x_key)
+    cov[:2, 2:] = pv
+    cov[2:, :2] = pv.T
+    cov[2:, 2:] = joint.at(v_key, v_key)
     return 0.5 * (cov + cov.T)
 
 

@@ -29,8 +29,11 @@ def process_noise(dt_s: float, q_c: float) -> np.ndarray:
         raise ConfigError(f"dt must be finite and >= 0, got {dt_s!r}")
     if not np.isfinite(q_c) or q_c < 0.0:
         raise ConfigError(f"q_c must be finite and >= 0, got {q_c!r}")
-    i2 = np.eye(2) * q_c
-    return np.block([[dt_s**3 / 3.0 * i2, dt_s**2 / 2.0 * i2], [dt_s**2 / 2.0 * i2, dt_s * i2]])
+    q = np.zeros((4, 4))  # written out: np.block costs more than the rest of a prediction
+    q[0, 0] = q[1, 1] = dt_s**3 / 3.0 * q_c
+    q[0, 2] = q[1, 3] = q[2, 0] = q[3, 1] = dt_s**2 / 2.0 * q_c
+    q[2, 2] = q[3, 3] = dt_s * q_c
+    return q
 
 
 def propagate(mean: np.ndarray, cov: np.ndarray, dt_s: float, q_c: float) -> tuple[np.ndarray, np.ndarray]:

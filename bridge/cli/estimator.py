@@ -91,6 +91,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="queued fixes; beyond it the oldest is dropped, never the newest",
     )
+    g.add_argument(
+        "--coalesce",
+        type=int,
+        default=64,
+        metavar="N",
+        help="under a backlog, fuse up to N queued fixes of one target and publish one belief, the last "
+        "one's (1: a belief after every fix)",
+    )
     g.add_argument("--max-targets", type=int, default=256, metavar="N", help="tracked targets")
     g.add_argument(
         "--track-timeout",
@@ -174,6 +182,7 @@ def _node(cls: Any, settings: Any, smoother_config: Any, args: argparse.Namespac
         gate_p=args.gate_p,
         min_sigma_m=args.min_sigma,
         queue_size=args.queue_size,
+        coalesce_max=args.coalesce,
         max_targets=args.max_targets,
         track_timeout_s=args.track_timeout,
         peer_wait_s=args.peer_wait,

@@ -12,7 +12,10 @@ inbox (``estimator_poses``); each accepted one publishes a belief too, which nam
 follows (a late fix or pose is inserted at its own time, so ``current.t`` may be later than it).
 
 Callbacks only hand samples and queries to a bounded inbox (``estimator_inbox``); all work happens in
-``run``'s loop, one item at a time, so the smoothers are touched by one thread only. Each fix is a
+``run``'s loop, one item at a time, so the smoothers are touched by one thread only. A backlog is
+coalesced: with a position fix the loop takes the other fixes of that target still queued (at most
+``coalesce_max`` in all), fuses each in order and publishes one belief, the last one's (``coalesced``
+counts the fixes that came along). Each fix is a
 transaction (``estimator_fixes``): a refused one is a counter plus a rate-limited log line and leaves
 every smoother unchanged. Counters: ``received``, ``accepted``, ``rejected.<reason>``, ``missed`` (seq
 numbers a source skipped and never delivered), ``missed_transport`` (what zenoh reported no cache could
@@ -67,6 +70,7 @@ class EstimatorNode:
     max_targets: int = 256
     frame: str = "world"
     queue_size: int = 1000  # queued fixes (~1 s at the saturation rate); the oldest is displaced beyond it
+    coalesce_max: int = 1  # queued fixes of one target fused per published belief (the command: 64)
     max_queued_queries: int = 256
     max_time_jump_s: float = 60.0
     restart_after: int = 3
@@ -97,7 +101,14 @@ class EstimatorNode:
                 and (value > 0 or (zero_ok and value == 0))
             ):
                 raise ValueError(f"{name} must be finite and {'>=' if zero_ok else '>'} 0, got {value!r}")
-        for name in ("max_targets", "queue_size", "max_queued_queries", "restart_after", "log_burst"):
+        for name in (
+            "max_targets",
+            "queue_size",
+            "coalesce_max",
+            "max_queued_queries",
+            "restart_after",
+            "log_burst",
+        ):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
         gate = None if self.gate_p is None else chi2_threshold(self.gate_p)  # validates 0 < p < 1
@@ -264,7 +275,12 @@ class EstimatorNode:
             # Broad catch: whatever one input does, the service keeps serving the others.
             try:
                 if kind == "fix":
-                    fixes.handle(item)
+                    batch = [item]
+                    if item.kind == "position" and self.coalesce_max > 1:
+                        batch += self._inbox.take_more(item.key, self.coalesce_max - 1)
+                        if len(batch) > 1:
+                            self.counters.incr("coalesced", len(batch) - 1)
+                    fixes.handle_batch(batch)
                 elif kind == "displaced":
                     fixes.bookkeep(item)
                 else:

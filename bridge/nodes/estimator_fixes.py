@@ -12,13 +12,18 @@ it keeps tracking instead of being forgotten.
 A track restart (``judge``) builds the new smoother aside and swaps it in only once its outputs are
 encoded. Beliefs of one track are never published older than one already published for it (a restart
 starts a new track and may go back in time once).
+
+A backlog (``handle_batch``: fixes of one target the loop took together) goes through the same pipeline
+fix by fix, so each is checked, gated against the belief of the fixes before it, fused and counted
+exactly as alone; only the belief of the last accepted one is encoded and published (it names that
+fix). A fix superseded inside the batch is committed without outputs: none of its would be published.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +69,16 @@ class FixRules:
     policy: Policy = field(default_factory=Policy)
 
 
+@dataclass(frozen=True)
+class _Pending:
+    """An accepted fix of a batch whose belief is not published yet (a later one may supersede it)."""
+
+    track: Track
+    current: Any
+    fix: Fix
+    ref: tuple[str, float, int | None]
+
+
 class FixProcessor:
     """The fix pipeline and the tracks it feeds (used by the service's loop thread only)."""
 
@@ -86,6 +101,7 @@ class FixProcessor:
         self.per_target = per_target
         self.rlog = rlog
         self._declare = declare_publisher
+        self._pending: _Pending | None = None
 
     # ------------------------------------------------------------------ refusals
     def _reject(self, key: str, target_id: str | None, reason: str, message: str) -> None:
@@ -142,9 +158,38 @@ class FixProcessor:
         return target_id, msg
 
     def handle(self, item: Position) -> None:
-        if item.kind == "pose":
-            handle_pose(self, item)
-            return
+        self.handle_batch([item])
+
+    def handle_batch(self, items: Sequence[Position]) -> None:
+        """Samples of one target in arrival order; the belief of the last accepted fix is published."""
+        self._pending = None
+        last = len(items) - 1
+        for i, item in enumerate(items):
+            try:
+                if item.kind == "pose":
+                    self._settle(publish=True)
+                    handle_pose(self, item)
+                else:
+                    self._handle_fix(item, final=i == last)
+            except Exception as exc:  # whatever one input does, the others are still processed
+                self._internal(exc, "fix")
+        try:
+            self._settle(publish=True)
+        except Exception as exc:
+            self._internal(exc, "fix")
+
+    def _internal(self, exc: Exception, kind: str) -> None:
+        self.counters.incr("internal_error")
+        self.rlog.warning(
+            "internal_error",
+            "estimator: unexpected %s handling a %s: %s",
+            type(exc).__name__,
+            kind,
+            " ".join(str(exc).split())[:200],
+        )
+        log.debug("estimator: traceback of the internal error", exc_info=True)
+
+    def _handle_fix(self, item: Position, final: bool) -> None:
         self.counters.incr("received")
         admitted = self.admit(item)
         if admitted is None:
@@ -179,9 +224,10 @@ class FixProcessor:
         if v.action == "reject":
             self._reject(item.key, target_id, v.reason, v.message)
         elif v.action == "restart":
+            self._settle(publish=False)
             self._restart(item.key, track, v.fixes, v.reason)
         else:
-            self._update(item.key, track, fix, msg.seq)
+            self._update(item.key, track, fix, msg.seq, final)
 
     # ------------------------------------------------------------------ commits
     def _outputs(
@@ -190,7 +236,11 @@ class FixProcessor:
         """Encoded belief (naming the ``(kind, t, seq)`` it follows) and odometry."""
         predicted = smoother.predict(current.t + self.rules.predict_dt_s)
         belief = codecs.BeliefMsg(
-            current=current, predicted=predicted, seq=seq, backend=smoother.backend, target_id=target_id,
+            current=current,
+            predicted=predicted,
+            seq=seq,
+            backend=smoother.backend,
+            target_id=target_id,
             measurement=measurement,
         )
         return (
@@ -198,11 +248,14 @@ class FixProcessor:
             codecs.encode_odometry_cdr(current, frame_id=self.rules.frame),
         )
 
-    def _publish(self, track: Track, current: Any, payloads: tuple[bytes, bytes]) -> None:
+    def _count_accepted(self, track: Track) -> None:
         track.seq += 1
         self.counters.incr("accepted")
         self.per_target.incr(track.target_id, "accepted")
         self.tracks.touch(track)
+
+    def _publish(self, track: Track, current: Any, payloads: tuple[bytes, bytes]) -> None:
+        self._count_accepted(track)
         if current.t < track.last_published_t:
             self.counters.incr("stale_suppressed")
             return
@@ -210,23 +263,38 @@ class FixProcessor:
         track.publisher_belief.put(payloads[0], encoding=codecs.BELIEF_ENCODING)
         track.publisher_odom.put(payloads[1], encoding=codecs.ODOM_ENCODING)
 
-    def _update(self, key: str, track: Track, fix: Fix, seq: int | None = None) -> None:
+    def _update(self, key: str, track: Track, fix: Fix, seq: int | None = None, final: bool = True) -> None:
         try:
             current = track.smoother.update(fix.t, fix.z, sigma=fix.sigma, cov=fix.cov)
         except EstimatorError as exc:  # refused by the smoother, which is unchanged
             self._reject(key, track.target_id, estimator_reason(exc), str(exc))
             return
         except Exception as exc:
+            self._settle(publish=False)  # the rebuild replays the fixes the smoother already holds
             self._failed(track, fix.t, exc)
+            return
+        self._settle(publish=False)  # superseded by this fix: counted, its belief never published
+        self._pending = _Pending(track, current, fix, ("position", fix.t, seq))
+        if final:
+            self._settle(publish=True)
+
+    def _settle(self, publish: bool) -> None:
+        """Commit the pending fix: quietly (a later fix supersedes it), or with its belief published (its
+        outputs are encoded first; a failure rebuilds the track without it, as for a lone fix)."""
+        p, self._pending = self._pending, None
+        if p is None:
+            return
+        if not publish:
+            p.track.recent.append(p.fix)
+            self._count_accepted(p.track)
             return
         try:
-            ref = ("position", fix.t, seq)
-            payloads = self._outputs(track.target_id, track.seq + 1, track.smoother, current, ref)
+            payloads = self._outputs(p.track.target_id, p.track.seq + 1, p.track.smoother, p.current, p.ref)
         except Exception as exc:
-            self._failed(track, fix.t, exc)
+            self._failed(p.track, p.fix.t, exc)
             return
-        track.recent.append(fix)
-        self._publish(track, current, payloads)
+        p.track.recent.append(p.fix)
+        self._publish(p.track, p.current, payloads)
 
     def _fresh(self, fixes: Iterable[Fix]) -> tuple[Smoother, Any]:
         smoother = make_smoother(self.smoother_config)

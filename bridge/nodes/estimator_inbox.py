@@ -7,6 +7,10 @@ the service dropped itself is counted ``dropped_oldest`` and never mistaken for 
 Only when even that side queue is full is a fix dropped undecoded (``dropped_undecoded``).
 ``belief/at`` queries have their own bounded queue and go first (each is one cheap prediction); a query
 that finds it full is refused by the caller.
+
+``take_more`` lets the loop coalesce a backlog: after taking one position fix it takes the other queued
+fixes of the same key, in their order, up to a pose of that key (a pose is always answered by its own
+belief) or a limit.
 """
 
 from __future__ import annotations
@@ -76,6 +80,31 @@ class Inbox:
             if self._fixes:
                 return "fix", self._fixes.popleft()
             return None
+
+    def take_more(self, key: str, limit: int) -> list[Position]:
+        """Remove and return up to ``limit`` queued position fixes on ``key`` (oldest first), stopping at
+        the first queued pose on ``key``; the other keys' fixes keep their order."""
+        with self._cond:
+            if limit < 1 or not self._fixes:
+                return []
+            taken: list[Position] = []
+            kept: deque[Position] = deque()
+            rest = iter(self._fixes)
+            for item in rest:
+                if item.key != key:
+                    kept.append(item)
+                    continue
+                if item.kind != "position":
+                    kept.append(item)
+                    kept.extend(rest)
+                    break
+                taken.append(item)
+                if len(taken) >= limit:
+                    kept.extend(rest)
+                    break
+            if taken:
+                self._fixes = kept
+            return taken
 
     def take_undecoded(self) -> int:
         with self._cond:
