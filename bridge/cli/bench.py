@@ -33,7 +33,10 @@ TARGETS: dict[str, str] = {
     "planner-ingest": "bridge.tools.bench_ingest",
     "estimator-load": "bridge.tools.bench_estimator",
     "experiment": "sim.bench_experiment",
+    "soak": "bridge.tools.bench_soak",
 }
+#: Not part of ``all``: they run for as long as they are told (``--minutes``).
+LONG_TARGETS = ("soak",)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="a few iterations only (a smoke run, not a measurement)"
     )
     p.add_argument("--out", type=Path, default=None, help="folder for one JSON file per target")
+    p.add_argument(
+        "--minutes", type=float, default=None, help="how long the soak runs (default 30); soak only"
+    )
 
 
 def machine_info() -> dict[str, Any]:
@@ -86,7 +92,11 @@ def _fmt(v: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    names = list(TARGETS) if args.target == "all" else [args.target]
+    names = [n for n in TARGETS if n not in LONG_TARGETS] if args.target == "all" else [args.target]
+    minutes = getattr(args, "minutes", None)
+    if minutes is not None and not (0 < minutes <= 24 * 60):
+        print(f"--minutes must be in (0, 1440], got {minutes!r}", file=sys.stderr)
+        return 2
     info = machine_info()
     print(
         f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}"
@@ -99,9 +109,14 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name}: benchmark not available ({exc})", file=sys.stderr)
             status = 1
             continue
-        result = module.run(quick=args.quick)
+        long_run = name in LONG_TARGETS
+        result = module.run(quick=args.quick, minutes=minutes) if long_run else module.run(quick=args.quick)
         result["machine"] = info
-        result["command"] = f"mua-nbv bench {name}" + (" --quick" if args.quick else "")
+        result["command"] = (
+            f"mua-nbv bench {name}"
+            + (" --quick" if args.quick else "")
+            + (f" --minutes {minutes:g}" if long_run and minutes is not None else "")
+        )
         print(format_result(result))
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)

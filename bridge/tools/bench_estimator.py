@@ -5,6 +5,9 @@ bridge.tools.bench_estimator gen ...``) on loopback, shared memory off. The gene
 tracks at ``rate`` Hz each through the advanced publishers the real sources use, subscribes to the
 beliefs, and times each fix from its put to the belief carrying its time (one clock: the generator's).
 The estimator's CPU time and RSS come from ``/proc``; its own counters say what it dropped or missed.
+Under a backlog the service publishes one belief for several queued fixes of a target (it coalesces), so
+a fix counts as answered by the first belief of its target that includes it (``current.t`` at or past
+the fix's time: the generator's fixes arrive in order); ``lost`` are the fixes no belief ever included.
 
 Rows: ``10 targets x 100 Hz`` for 60 s (``--quick``: 10 s), then a ramp of rates (10 s each) for the
 overload point: the first total rate whose p99 fix-to-belief latency passes 100 ms. The generator shares the
@@ -48,16 +51,9 @@ def gen_main(argv: list[str]) -> int:
 
     settings = ZenohSettings(connect=(args.connect,), prefix=args.prefix)
     keys = settings.keys
-    sent: dict[tuple[str, float], float] = {}
-    got: dict[tuple[str, float], float] = {}
-
-    def on_belief(sample: Any) -> None:
-        now = time.monotonic()
-        try:
-            doc = json.loads(sample.payload.to_bytes())
-            got.setdefault((doc["target_id"], doc["current"]["t"]), now)
-        except (ValueError, KeyError):
-            pass
+    sent: dict[str, list[tuple[float, float]]] = {}
+    got: dict[str, list[tuple[float, float]]] = {}
+    on_belief = belief_recorder(got)
 
     with open_session(settings) as session:
         sub = session.declare_subscriber(keys.belief("*"), on_belief)
@@ -85,19 +81,58 @@ def gen_main(argv: list[str]) -> int:
             for j, (tid, src) in enumerate(zip(ids, sources, strict=True)):
                 x, y = 0.5 * t_src + rng.normal(0, 0.05), float(j) + rng.normal(0, 0.05)
                 payload = codecs.encode_position(codecs.PositionMsg(t=t_src, x=float(x), y=float(y), seq=k))
-                sent[(tid, t_src)] = time.monotonic()
+                sent.setdefault(tid, []).append((t_src, time.monotonic()))
                 src.put(payload)
         wall = time.monotonic() - t0
+        last_t = (n - 1) / args.rate
         deadline = time.monotonic() + 10.0
-        while len(got) < len(sent) and time.monotonic() < deadline:
+        while time.monotonic() < deadline and any(
+            not got.get(tid) or got[tid][-1][0] < last_t for tid in ids
+        ):
             time.sleep(0.05)
         time.sleep(0.2)
         for s in sources:
             s.close()
         sub.undeclare()
-    lat = [1000.0 * (got[k] - sent[k]) for k in sent if k in got]
-    print(json.dumps({"sent": len(sent), "beliefs": len(lat), "wall_s": wall, "latency_ms": lat}))
+    lat = [ms for ms in cover_latencies(sent, got) if ms is not None]
+    n_sent = sum(len(v) for v in sent.values())
+    n_beliefs = sum(len(v) for v in got.values())
+    print(
+        json.dumps(
+            {"sent": n_sent, "covered": len(lat), "beliefs": n_beliefs, "wall_s": wall, "latency_ms": lat}
+        )
+    )
     return 0
+
+
+def belief_recorder(got: dict[str, list[tuple[float, float]]]) -> Any:
+    """A subscriber callback appending ``(current.t, receipt time)`` per target to ``got``."""
+
+    def on_belief(sample: Any) -> None:
+        now = time.monotonic()
+        try:
+            doc = json.loads(sample.payload.to_bytes())
+            got.setdefault(str(doc["target_id"]), []).append((float(doc["current"]["t"]), now))
+        except (ValueError, KeyError, TypeError):
+            pass
+
+    return on_belief
+
+
+def cover_latencies(
+    sent: dict[str, list[tuple[float, float]]], got: dict[str, list[tuple[float, float]]]
+) -> list[float | None]:
+    """Per fix (targets in order, fixes in send order): ms from its put to the first belief of its target
+    received after it whose ``current.t`` is at or past the fix's time; None when no belief included it."""
+    out: list[float | None] = []
+    for tid, fixes in sent.items():
+        beliefs = got.get(tid, [])
+        j = 0
+        for t_fix, t_put in fixes:
+            while j < len(beliefs) and (beliefs[j][0] < t_fix or beliefs[j][1] < t_put):
+                j += 1
+            out.append(1000.0 * (beliefs[j][1] - t_put) if j < len(beliefs) else None)
+    return out
 
 
 def _proc_stats(pid: int) -> tuple[float, float, float]:
@@ -184,7 +219,9 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
         f"{targets} targets x {rate:g} Hz ({targets * rate:g} fixes/s, {duration:g} s)",
         lat,
         sent=out["sent"],
-        lost=out["sent"] - out["beliefs"],
+        lost=out["sent"] - out["covered"],
+        accepted=int(counters.get("accepted", 0)),
+        coalesced=int(counters.get("coalesced", 0)),
         cpu_pct=round(100.0 * (cpu1 - cpu0) / max(out["wall_s"], 1e-9), 1),
         rss_mb=round(rss, 1),
         peak_rss_mb=round(peak, 1),
@@ -192,6 +229,7 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
         missed=int(counters.get("missed", 0)),
         rejected=int(counters.get("rejected", 0)),
         beliefs_per_s=round(out["beliefs"] / max(out["wall_s"], 1e-9), 1),
+        fixes_per_s=round(out["covered"] / max(out["wall_s"], 1e-9), 1),
         **extra,
     )
 
@@ -200,7 +238,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     duration, ramp_s = (10.0, 4.0) if quick else (60.0, 10.0)
     rows: list[dict[str, Any]] = []
     notes = [
-        "fix-to-belief latency: from the generator's put to its receipt of the belief with that fix's time",
+        "fix-to-belief latency: from the generator's put to its receipt of the first belief including that "
+        "fix (a backlog is coalesced: one belief for several queued fixes of a target)",
         "generator and estimator are two processes sharing the machine; shared memory off; loopback TCP",
         f"overload point: the first total rate of the ramp whose p99 passes {OVERLOAD_MS:g} ms",
     ]
