@@ -12,7 +12,8 @@ if TYPE_CHECKING:
 HELP = "run the estimator service: position measurements in, beliefs and belief/at answers out"
 DESCRIPTION = (
     "Subscribe to <prefix>/v1/target/*/position, keep one fixed-lag GP smoother per target, publish the "
-    "current + one-step predictive belief and a ROS 2 Odometry mirror after every accepted measurement, "
+    "current + one-step predictive belief and a ROS 2 Odometry mirror after every accepted measurement "
+    "(under a backlog, after the last of a target's queued fixes: --coalesce), "
     "and answer <prefix>/v1/target/<id>/belief/at?t=<s>. Smoother settings: defaults, then the [estimator] "
     "table of --config, then flags. Example: mua-nbv estimator --listen tcp/127.0.0.1:7447"
 )
