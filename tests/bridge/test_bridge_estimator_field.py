@@ -233,10 +233,11 @@ def test_a_burst_of_300_new_ids_does_not_evict_a_live_track(endpoint: str) -> No
         running.stop()
 
 
-def test_overload_displaces_the_oldest_fixes_never_the_newest(endpoint: str) -> None:
+@pytest.mark.parametrize("coalesce_max", [1, 64], ids=["belief-per-fix", "coalesced"])
+def test_overload_displaces_the_oldest_fixes_never_the_newest(endpoint: str, coalesce_max: int) -> None:
     """10 targets x 200 fixes arrive while the loop is held (a frozen service): the newest are processed,
     the oldest are dropped and counted (none counted missed), and no belief goes back in time."""
-    running = start_node(endpoint, queue_size=200)
+    running = start_node(endpoint, queue_size=200, coalesce_max=coalesce_max)
     node, release = running.node, threading.Event()
     original = node._inbox.get
 
@@ -271,6 +272,7 @@ def test_overload_displaces_the_oldest_fixes_never_the_newest(endpoint: str) -> 
             c = node.counters
             assert c["received"] == 2000 and c["dropped_oldest"] == 1800 and c["accepted"] == 200
             assert c["missed"] == 0 and c["dropped_undecoded"] == 0
+            assert (c["coalesced"] > 0) == (coalesce_max > 1)
             for s in sources:
                 s.close()
     finally:
