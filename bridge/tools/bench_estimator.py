@@ -7,7 +7,9 @@ beliefs, and times each fix from its put to the belief carrying its time (one cl
 The estimator's CPU time and RSS come from ``/proc``; its own counters say what it dropped or missed.
 Under a backlog the service publishes one belief for several queued fixes of a target (it coalesces), so
 a fix counts as answered by the first belief of its target that includes it (``current.t`` at or past
-the fix's time: the generator's fixes arrive in order); ``lost`` are the fixes no belief ever included.
+the fix's time: the generator's fixes arrive in order). ``lost`` are the fixes the service did not fuse
+(its ``accepted`` counter against the fixes sent: dropped under overload, counted ``dropped_oldest``);
+a dropped fix's latency is the time until a belief past it arrived.
 
 Rows: ``10 targets x 100 Hz`` for 60 s (``--quick``: 10 s), then a ramp of rates (10 s each) for the
 overload point: the first total rate whose p99 fix-to-belief latency passes 100 ms. The generator shares the
@@ -219,7 +221,8 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
         f"{targets} targets x {rate:g} Hz ({targets * rate:g} fixes/s, {duration:g} s)",
         lat,
         sent=out["sent"],
-        lost=out["sent"] - out["covered"],
+        lost=out["sent"] - int(counters.get("accepted", 0)),  # not fused: dropped (overload) or refused
+        unanswered=out["sent"] - out["covered"],  # no belief at or past its time ever arrived
         accepted=int(counters.get("accepted", 0)),
         coalesced=int(counters.get("coalesced", 0)),
         cpu_pct=round(100.0 * (cpu1 - cpu0) / max(out["wall_s"], 1e-9), 1),
