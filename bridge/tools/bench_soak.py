@@ -224,6 +224,22 @@ def verdict(rows: list[dict[str, Any]], period_s: float) -> dict[str, Any]:
         "verdict": "flat"
         if all(flat.values())
         else "not flat: " + ", ".join(k for k, v in flat.items() if not v),
+        # a rise that levels off (a cache filling) vs one that goes on (a leak): the last half alone
+        "second_half_slope_per_min": _half_slopes(steady, period_s),
+    }
+
+
+def _half_slopes(rows: list[dict[str, Any]], period_s: float) -> dict[str, float]:
+    half = rows[len(rows) // 2 :]
+    mins = [r["period"] * period_s / 60.0 for r in half]
+    with_p99 = [r for r in half if r.get("p99_ms") is not None]
+    return {
+        "estimator_rss_mb": round(slope_per_min(mins, [r["estimator_rss_mb"] for r in half]), 4),
+        "planner_rss_mb": round(slope_per_min(mins, [r["planner_rss_mb"] for r in half]), 4),
+        "p99_ms": round(
+            slope_per_min([r["period"] * period_s / 60.0 for r in with_p99], [r["p99_ms"] for r in with_p99]),
+            4,
+        ),
     }
 
 
@@ -336,7 +352,8 @@ def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
         f"frame) every {PLAN_PERIOD_S:g} s from a real planner process; loopback, shared memory off",
         "fix-to-belief: from the generator's put to the first belief of its target including the fix",
         f"verdict ({v['verdict']}): slopes over the periods after the first; flat = fitted rise over the run "
-        f"< {RSS_RISE_MB:g} MB RSS and < max(2 ms, {P99_RISE:g} x median p99)",
+        f"< {RSS_RISE_MB:g} MB RSS and < max(2 ms, {P99_RISE:g} x median p99); slopes of the last half: "
+        f"{v.get('second_half_slope_per_min')}",
         f"plan errors: {len(plan_errors)}" + (f" (first: {plan_errors[0]})" if plan_errors else ""),
     ]
     return {"name": "soak", "rows": rows, "verdict": v, "notes": notes, "minutes": duration / 60.0}
