@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Literal
 
@@ -40,6 +40,7 @@ class Refusal(StrEnum):
     TOO_FEW_POINTS = "too_few_points"  # the frame has too few returns on the object
     LOW_OVERLAP = "low_overlap"  # too few frame points land near the known surface
     NO_CONVERGENCE = "no_convergence"  # Gauss-Newton did not settle in the finest stage
+    POOR_FIT = "poor_fit"  # the inliers' residuals are wider than a correct alignment leaves them
     DEGENERATE = "degenerate"  # a direction is unconstrained (a sphere's yaw, a plane's slide)
     JUMP = "jump"  # beyond the predicted 3 sigma (prediction + registration covariance)
 
@@ -72,18 +73,38 @@ class RegistrationConfig:
     residual_sigma_floor_m: float = 0.002
     min_sigma_xy_m: float = 0.001
     min_sigma_yaw_rad: float = math.radians(0.1)
-    min_conditioning: float = 0.01
+    min_conditioning: float = 0.003
+    #: RMSE of the finest stage's inlier residuals above which the fit is a wrong local minimum: a
+    #: correct alignment leaves the per-cell sensor noise (1.3-1.9 mm at 2 mm depth noise, 320x240,
+    #: 1.7 m), a wrong one residuals spread over the Tukey window (3-5.5 mm). Raise it with the noise.
+    max_inlier_rmse_m: float = 0.0025
     max_sigma_xy_m: float = 0.05
     max_sigma_yaw_rad: float = math.radians(5.0)
-    gate_sigma: float = 3.0
+    #: 4, not 3: the fit-quality gate (``max_inlier_rmse_m``) already refuses wrong minima, and a 3-DoF
+    #: gate at 3 refused ~3 % of correct registrations behind an overconfident yaw-rate prediction.
+    gate_sigma: float = 4.0
     #: Added to the predicted covariance while the belief has no pose tracking yet: the map frame sits
     #: where the first, uncertain object pose put it (the estimator's anchor prior, same defaults).
     prior_sigma_xy_m: float = 0.15
     prior_sigma_yaw_rad: float = 0.35
-    #: Yaw offsets (deg) from the prediction tried by a coarse fit when within 3 sigma of it; the start
-    #: with the highest mean Tukey weight is refined. Off by default: in the closed loop (3 seeds,
-    #: cv_random and wiggle) nine starts gave the same pose error at 6x the time.
-    yaw_starts_deg: tuple[float, ...] = (0.0,)
+    #: Yaw offsets (deg) from the prediction tried by a coarse fit when within 3 sigma of it; the
+    #: ``max_hypotheses`` best by mean Tukey weight are refined in turn and the first that passes the
+    #: gate is taken (hypothesize and verify). A tracked, certain yaw leaves only the 0 offset.
+    yaw_starts_deg: tuple[float, ...] = (
+        0.0,
+        30.0,
+        -30.0,
+        60.0,
+        -60.0,
+        90.0,
+        -90.0,
+        120.0,
+        -120.0,
+        150.0,
+        -150.0,
+        180.0,
+    )
+    max_hypotheses: int = 3
     #: A refused frame is fused at the predicted map pose only when that prediction is this certain
     #: (1 sigma); otherwise it is not fused, so a poor prediction cannot smear the map.
     fuse_refused_sigma_xy_m: float = 0.03
@@ -97,6 +118,7 @@ class RegistrationConfig:
             "cov_inflation",
             "residual_sigma_floor_m",
             "min_conditioning",
+            "max_inlier_rmse_m",
             "min_sigma_xy_m",
             "min_sigma_yaw_rad",
             "max_sigma_xy_m",
@@ -127,7 +149,7 @@ class RegistrationConfig:
         if not starts or not all(math.isfinite(v) for v in starts):
             raise InvalidInputError("registration.yaw_starts_deg: expected finite degrees")
         object.__setattr__(self, "yaw_starts_deg", starts)
-        for name in ("max_iterations", "min_source_points", "min_target_points"):
+        for name in ("max_iterations", "min_source_points", "min_target_points", "max_hypotheses"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidInputError(f"registration.{name}: expected an integer >= 1, got {v!r}")
@@ -252,23 +274,24 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _best_start(
+def _starts(
     src: np.ndarray,
     target: np.ndarray,
     normals: np.ndarray,
     pred: np.ndarray,
     pred_cov: np.ndarray,
     cfg: RegistrationConfig,
-) -> np.ndarray:
-    """The start pose for the full fit: the prediction, or (when the predicted yaw is uncertain) the
-    best of coarse fits from yaw offsets within 3 sigma, by mean Tukey weight (ties: nearest offset)."""
+) -> list[np.ndarray]:
+    """Start poses for the full fit, best first: the prediction alone, or (when the predicted yaw is
+    uncertain) the yaw offsets within 3 sigma of it ranked by the mean Tukey weight of a coarse fit
+    from each (ties: nearest offset), at most ``max_hypotheses`` of them."""
     sigma_yaw = math.sqrt(max(float(pred_cov[2, 2]), 0.0))
     offsets = [o for o in cfg.yaw_starts_deg if abs(math.radians(o)) <= 3.0 * sigma_yaw]
     if len(offsets) <= 1:
-        return pred
+        return [pred]
     coarse = src[:: max(1, len(src) // 300)]
     stages = cfg.max_correspondence_m[:2]
-    best: tuple[float, float, np.ndarray] | None = None
+    ranked: list[tuple[float, float, np.ndarray]] = []
     for o in offsets:
         start = pred + np.array([0.0, 0.0, math.radians(o)])
         fit = align_planar(
@@ -280,10 +303,9 @@ def _best_start(
             tukey_ratio=cfg.tukey_ratio,
             max_iterations=4,
         )
-        key = (fit.score, -abs(o))
-        if best is None or key > best[:2]:
-            best = (key[0], key[1], start)
-    return pred if best is None else best[2]
+        ranked.append((fit.score, -abs(o), start))
+    ranked.sort(key=lambda r: (r[0], r[1]), reverse=True)
+    return [r[2] for r in ranked[: cfg.max_hypotheses]]
 
 
 def _refused(reason: Refusal, t0: float, n_src: int, n_tgt: int, pose: np.ndarray) -> RegistrationResult:
@@ -333,7 +355,27 @@ def register_points(
         return _refused(Refusal.TOO_FEW_POINTS, t0, len(src), len(target), pred)
     if cfg.normals == "neighbours":
         normals = estimate_normals(target, cfg.normal_radius_m)
-    start = _best_start(src, target, normals, pred, pred_cov, cfg)
+    first: RegistrationResult | None = None
+    for start in _starts(src, target, normals, pred, pred_cov, cfg):
+        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0)
+        if res.accepted:  # hypothesize and verify: the best-ranked start that passes every gate
+            return res
+        first = first or res
+    assert first is not None
+    return replace(first, time_ms=1e3 * (time.perf_counter() - t0))
+
+
+def _fit_and_gate(
+    src: np.ndarray,
+    target: np.ndarray,
+    normals: np.ndarray,
+    start: np.ndarray,
+    pred: np.ndarray,
+    pred_cov: np.ndarray,
+    cfg: RegistrationConfig,
+    t0: float,
+) -> RegistrationResult:
+    """The full coarse-to-fine fit from ``start`` and the gate of the module docstring."""
     fit = align_planar(
         src,
         target,
@@ -356,6 +398,8 @@ def register_points(
         reason = Refusal.LOW_OVERLAP.value
     elif not fit.converged:
         reason = Refusal.NO_CONVERGENCE.value
+    elif not fit.inlier_rmse_m <= cfg.max_inlier_rmse_m:
+        reason = Refusal.POOR_FIT.value
     elif (
         max(sig[0], sig[1]) > cfg.max_sigma_xy_m
         or sig[2] > cfg.max_sigma_yaw_rad

@@ -233,3 +233,41 @@ def test_surface_points_lie_on_the_mesh_not_at_voxel_centres() -> None:
     assert np.max(np.abs(front[:, 0] - 0.2)) < 1e-6
     centres = surface.voxel_map.centers(2)
     assert np.min(np.abs(centres[centres[:, 0] > 0.15, 0] - 0.2)) > 0.004  # centres are off the face
+
+
+VERY_WIDE = np.diag([0.1**2, 0.1**2, math.radians(60.0) ** 2])  # the yaw of a wiggling object at 1 Hz
+
+
+def test_a_wrong_minimum_with_high_overlap_is_refused_as_poor_fit() -> None:
+    meshes = [_mesh_of("bunny")]
+    surface = _mapped(meshes, (0.0, 0.6, 1.2))
+    depth, T_world_cam = _frame(meshes, 1.5)
+    start = TRUTH + np.array([0.03, -0.02, math.radians(90.0)])
+    one_start = RegistrationConfig(yaw_starts_deg=(0.0,))
+    res = register_frame(depth, CAM.K, T_world_cam, surface, start, VERY_WIDE, one_start)
+    # It converged 35 deg off with 93 % of the points near the surface and inside the jump gate:
+    # only the width of the residuals says it is wrong.
+    assert abs(math.degrees(res.pose[2] - TRUTH[2])) > 10.0
+    assert res.fitness > 0.8 and res.mahalanobis < one_start.gate_sigma
+    assert res.reason == Refusal.POOR_FIT and not res.accepted
+    assert res.inlier_rmse_m > one_start.max_inlier_rmse_m
+
+
+@pytest.mark.parametrize("offset_deg", [90.0, -90.0, 150.0])
+def test_hypothesize_and_verify_recovers_a_large_yaw_error(target: tuple, offset_deg: float) -> None:
+    meshes, surface = target
+    depth, T_world_cam = _frame(meshes, 1.5)
+    start = TRUTH + np.array([0.03, -0.02, math.radians(offset_deg)])
+    res = register_frame(depth, CAM.K, T_world_cam, surface, start, VERY_WIDE)
+    assert res.accepted, res.reason
+    assert math.hypot(*(res.pose[:2] - TRUTH[:2])) < 0.01
+    assert abs(math.degrees(res.pose[2] - TRUTH[2])) < 0.5
+
+
+def test_a_certain_yaw_tries_only_the_prediction(target: tuple) -> None:
+    meshes, surface = target
+    depth, T_world_cam = _frame(meshes, 1.5)
+    start = TRUTH + np.array([0.0, 0.0, math.radians(90.0)])
+    tight = np.diag([0.1**2, 0.1**2, math.radians(5.0) ** 2])  # 3 sigma = 15 deg: no 30 deg start
+    res = register_frame(depth, CAM.K, T_world_cam, surface, start, tight)
+    assert not res.accepted  # the search never leaves the prediction's neighbourhood
