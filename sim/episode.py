@@ -43,6 +43,7 @@ from sim.measurements import Measurement, MeasurementSource
 from sim.meshes import TargetMesh, load_target
 from sim.metrics import RevealedVoxels, voxel_centers
 from sim.ports import DepthFrame, EstimatorPort, PlannerPort, PlanRequest
+from sim.registration_truth import MapTruth, outcome_counts
 from sim.settings import SystemConfig
 from sim.trajectories import make_trajectory
 from sim.world import World
@@ -162,6 +163,7 @@ class EpisodeResult:
             "position_error_m": [it["pose_error"]["position_m"] for it in self.iterations],
             "heading_error_deg": [it["pose_error"]["heading_deg"] for it in self.iterations],
             "registration_ms": reg_ms,
+            "registration_outcomes": outcome_counts(self.iterations),
             "plan_ms": [it["timing_ms"].get("plan") for it in self.iterations[1:]],
             "iterations": self.iterations,
         }
@@ -248,6 +250,7 @@ def _run(
     revealed, revealed_est = RevealedVoxels(res), RevealedVoxels(res)
     aligner = GroundTruthAligner(gt, res)
     registering = cfg.registration.mode == "on"
+    map_truth = MapTruth()
     records: list[dict[str, Any]] = []
 
     estimator.start_episode(episode_id)
@@ -339,6 +342,7 @@ def _run(
         t0 = time.perf_counter()
         points_cam = backproject_depth(depth, cam)
         T_obj_true = planar_T(x, y, yaw)
+        reg_truth = map_truth.score(outcome, T_obj_true)
         # The frame the planner fuses this depth in (PlanningSession.fusion_pose).
         threshold = cfg.planner.min_speed_mps
         fusion_belief = belief.with_min_speed(threshold)
@@ -376,6 +380,7 @@ def _run(
                     "heading_deg": abs(math.degrees(_wrap(est_pose[2] - yaw))),
                 },
                 **extra,
+                **({"registration_truth": reg_truth} if reg_truth is not None else {}),
                 "n_depth_points": len(points_cam),
                 **(plan_info if k > 0 else {}),
                 "timing_ms": timing,

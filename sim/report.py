@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from sim import tables
+from sim.registration_truth import CORRECT_DEG, CORRECT_M
 from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict, to_toml
 from sim.stats import format_summary, summarize
 
@@ -94,9 +95,27 @@ def registration_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, An
                 "heading_error_deg": _quantiles(head),
                 "position_error_after3_m": _quantiles(pos3),
                 "heading_error_after3_deg": _quantiles(head3),
+                "registration_outcomes": _summed([r.get("registration_outcomes") for r in rs]),
             }
         )
     return rows
+
+
+def _summed(counts: Sequence[Mapping[str, int] | None]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in (c or {}).items():
+            out[k] = out.get(k, 0) + int(v)
+    return out
+
+
+def _outcomes(c: Mapping[str, int]) -> str:
+    if not c or not sum(c.values()):
+        return "–"
+    return (
+        f"{c.get('accepted_correct', 0)} / {c.get('accepted_wrong', 0)} / "
+        f"{c.get('refused_correct', 0)} / {c.get('refused_wrong', 0)}"
+    )
 
 
 def markdown_table(
@@ -135,16 +154,24 @@ def registration_markdown(
         "Estimated object frame against the truth, median / p90 over iterations 1..K (and from iteration 4):",
         "",
         "| setting | method | position error (m) | heading error (°) | position error, k ≥ 4 (m)"
-        " | heading error, k ≥ 4 (°) | registration p50 (ms) |",
-        "|---|---|---|---|---|---|---|",
+        " | heading error, k ≥ 4 (°) | registration p50 (ms) | registrations: accepted correct / wrong,"
+        " refused correct / wrong |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         reg = row["registration_p50_ms"]
         lines.append(
             f"| {row['setting']} | {row['method']} | {_q(row['position_error_m'], 3)} | "
             f"{_q(row['heading_error_deg'], 1)} | {_q(row['position_error_after3_m'], 3)} | "
-            f"{_q(row['heading_error_after3_deg'], 1)} | {'–' if math.isnan(reg) else f'{reg:.1f}'} |"
+            f"{_q(row['heading_error_after3_deg'], 1)} | {'–' if math.isnan(reg) else f'{reg:.1f}'} | "
+            f"{_outcomes(row['registration_outcomes'])} |"
         )
+    lines += [
+        "",
+        f"A registration is correct within {CORRECT_M * 100:.0f} cm and {CORRECT_DEG:.0f}° of the true map"
+        " pose (the simulator knows it: the true object pose composed with the anchor of the first"
+        " fused frame).",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -66,6 +66,11 @@ def test_registration_on_tracks_heading_and_keeps_the_map_consistent(on_off: tup
     # The map is sharp: aligned completeness close to the true-frame value, and above off's.
     assert on.completeness_aligned[-1] > off.completeness_aligned[-1]
     assert on.completeness_aligned[-1] > on.completeness[-1] - 15.0
+    # Against the simulator's true map pose, every accepted registration is right.
+    counts = on.to_record()["registration_outcomes"]
+    assert counts["accepted_correct"] == len(accepted) and counts["accepted_wrong"] == 0
+    scored = [it["registration_truth"] for it in on.iterations[1:] if "registration_truth" in it]
+    assert len(scored) == sum(counts.values()) and all(s["position_m"] < 0.02 for s in scored if s["correct"])
 
 
 def test_records_carry_the_three_completeness_values_and_pose_error(on_off: tuple) -> None:
