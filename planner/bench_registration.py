@@ -3,8 +3,10 @@
 The map is fused from three views 30° apart (exact poses); each timed call registers a fourth view
 (open3d ray cast) taken 20-40° further round, from a start 5 cm / 6° off, through the same
 ``planner.map_frame`` path the planning session uses (registration only: the map is not changed).
-Also timed: the same with the nine-start yaw search on, and the 1-cm-accurate surface extraction
-alone. Target: registration <= 10 ms per 320x240 frame (p50).
+Timed three ways: one start (a tracked yaw, the steady state), the default hypothesize-and-verify
+search (starts every 30° within 3 sigma of a 15° prediction: three), the same under a 60° prediction
+(all twelve starts, as on a fast-turning object before its yaw is tracked); and the surface
+extraction alone. Target: registration <= 10 ms per 320x240 frame (p50).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from planner.bench import _bunny_scene, _view, render_depth
 _TRUTH = np.array([1.5, -0.7, 0.6])  # T_world_map of the registered frames
 _START = _TRUTH + np.array([0.05, -0.04, math.radians(6.0)])
 _PRED_COV = np.diag([0.1**2, 0.1**2, math.radians(15.0) ** 2])
+_WIDE_COV = np.diag([0.1**2, 0.1**2, math.radians(60.0) ** 2])
 
 
 def _time(fn: Any, n: int) -> dict[str, Any]:
@@ -60,18 +63,22 @@ def run(quick: bool = False) -> dict[str, Any]:
         T_obj_cam = _view(float(a), 1.7, cam)
         depth = render_depth(scene, cam, T_obj_cam)
         frames.append(depth_to_points(depth, cam.K, planar_T(*_TRUTH) @ T_obj_cam, cam.max_depth_m))
-    plain, multi = RegistrationConfig(), RegistrationConfig(yaw_starts_deg=(0, 15, -15, 30, -30, 45, -45))
+    plain, search = RegistrationConfig(yaw_starts_deg=(0.0,)), RegistrationConfig()
     results = [register_points(f, surface, _START, _PRED_COV, plain) for f in frames]
     err_mm = [1e3 * math.hypot(*(r.pose[:2] - _TRUTH[:2])) for r in results]
     err_deg = [abs(math.degrees(r.pose[2] - _TRUTH[2])) for r in results]
     rows = [
         {
-            "stage": "register 320x240 (bunny, 3-view map)",
+            "stage": "register 320x240 (bunny, 3-view map), one start",
             **_time(lambda i: register_points(frames[i % 8], surface, _START, _PRED_COV, plain), n),
         },
         {
-            "stage": "register, 7-start yaw search",
-            **_time(lambda i: register_points(frames[i % 8], surface, _START, _PRED_COV, multi), n),
+            "stage": "register, default search (15 deg prediction: 3 starts)",
+            **_time(lambda i: register_points(frames[i % 8], surface, _START, _PRED_COV, search), n),
+        },
+        {
+            "stage": "register, default search (60 deg prediction: 12 starts)",
+            **_time(lambda i: register_points(frames[i % 8], surface, _START, _WIDE_COV, search), n),
         },
         {"stage": "map surface points + normals", **_time(lambda i: surface.points_and_normals(), n)},
     ]
