@@ -33,11 +33,16 @@ class GroundTruthAligner:
         self.normals = estimate_normals(self.gt, 2.7 * self.resolution)
         self.tree = cKDTree(self.gt)
 
-    def aligned(self, points: np.ndarray) -> tuple[float, np.ndarray]:
-        """(completeness in percent, pose (3,) = the planar transform applied to the points, x y yaw)."""
+    def aligned(self, points: np.ndarray, score_points: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+        """(completeness in percent, pose (3,) = the planar transform applied to the points, x y yaw).
+
+        The transform is fitted to ``points``; completeness is of ``score_points`` (default: the same
+        points) under it, e.g. a finer sampling of the same surface, which a turned grid of voxel
+        centres would under-count."""
         if len(points) == 0:
             return 0.0, np.zeros(3)
-        identity = completeness(points, self.gt, self.resolution)
+        scored_cloud = points if score_points is None else np.asarray(score_points, dtype=float)
+        identity = completeness(scored_cloud, self.gt, self.resolution)
         centre = points[:, :2].mean(axis=0)
         coarse = points[:: max(1, len(points) // 400)]
         # Coarse search over the yaw starts on a subsample, then the full fit from the best start.
@@ -61,7 +66,7 @@ class GroundTruthAligner:
         start = max(scored, key=lambda f: (f[0], f[1]))[2]
         fit = align_planar(points, self.gt, self.normals, start, tree=self.tree, max_iterations=6)
         T_gt_est = invert_T(planar_T(*fit.pose))
-        comp = completeness(transform_points(T_gt_est, points), self.gt, self.resolution)
+        comp = completeness(transform_points(T_gt_est, scored_cloud), self.gt, self.resolution)
         if comp <= identity:
             return identity, np.zeros(3)
         return comp, np.array([T_gt_est[0, 3], T_gt_est[1, 3], math.atan2(T_gt_est[1, 0], T_gt_est[0, 0])])

@@ -30,14 +30,15 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
 
-from mapping import completeness
 from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
 from sim.alignment import GroundTruthAligner
 from sim.errors import SimConfigError
+from sim.estimated_frame import EstimatedReconstruction
 from sim.ground_truth import backproject_depth, load_ground_truth
 from sim.measurements import Measurement, MeasurementSource
 from sim.meshes import TargetMesh, load_target
@@ -169,29 +170,9 @@ class EpisodeResult:
         }
 
 
-def _registered_frames(
-    estimator: EstimatorPort,
-    belief: Any,
-    outcome: Any,
-    T_world_cam: np.ndarray,
-    points_cam: np.ndarray,
-    revealed_map: RevealedVoxels,
-    k: int,
-    threshold: float | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """With registration: the frame's points join the reconstruction in the MAP frame at the pose they
-    were fused at; the whole reconstruction is placed in the estimated object frame through the anchor
-    estimate after this frame's measurements. Returns (T_world_obj estimated (4, 4), points (M, 3))."""
-    if outcome is not None:
-        T_world_map = outcome.T_world_map
-    else:  # a remote planner: the pose it fused at is the predicted map pose
-        T_world_map = planar_T(*(float(v) for v in belief.map_pose()))
-    if outcome is None or outcome.fused:  # a frame the planner did not fuse is not in the reconstruction
-        revealed_map.add(transform_points(invert_T(T_world_map) @ T_world_cam, points_cam), k)
-    after = estimator.belief_at(belief.t).with_min_speed(threshold)
-    T_world_obj = planar_T(*(float(v) for v in after.object_pose()))
-    T_obj_map = invert_T(T_world_obj) @ planar_T(*(float(v) for v in after.map_pose()))
-    return T_world_obj, transform_points(T_obj_map, revealed_map.centers())
+def _belief_after(estimator: EstimatorPort, t_s: float, threshold: float | None) -> Any:
+    """The belief at ``t_s`` once this frame's measurements are in (registration: its pose)."""
+    return estimator.belief_at(t_s).with_min_speed(threshold)
 
 
 def run_episode(
@@ -247,9 +228,10 @@ def _run(
     meas = MeasurementSource(traj, cfg.measurement, _rng(seed, _STREAM_MEASUREMENT))
     depth_rng = _rng(seed, _STREAM_DEPTH)
     limits = cfg.limits
-    revealed, revealed_est = RevealedVoxels(res), RevealedVoxels(res)
+    revealed = RevealedVoxels(res)
     aligner = GroundTruthAligner(gt, res)
     registering = cfg.registration.mode == "on"
+    estimated = EstimatedReconstruction(res, registering)
     map_truth = MapTruth()
     records: list[dict[str, Any]] = []
 
@@ -348,17 +330,17 @@ def _run(
         fusion_belief = belief.with_min_speed(threshold)
         revealed.add(transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam), k)
         comp = revealed.completeness(gt)
-        if registering:
-            T_obj_est, est_points = _registered_frames(
-                estimator, fusion_belief, outcome, T_world_cam, points_cam, revealed_est, k, threshold
-            )
-            comp_est = completeness(est_points, gt, res) if len(est_points) else 0.0
-        else:
-            T_obj_est = np.asarray(object_pose(fusion_belief), dtype=float)
-            revealed_est.add(transform_points(invert_T(T_obj_est) @ T_world_cam, points_cam), k)
-            comp_est = revealed_est.completeness(gt)
-            est_points = revealed_est.centers()
-        comp_ali, _ = aligner.aligned(est_points)
+        T_obj_est = estimated.add_frame(
+            k,
+            T_world_cam,
+            points_cam,
+            fusion_belief,
+            outcome,
+            object_pose,
+            partial(_belief_after, estimator, fusion_belief.t, threshold),
+        )
+        comp_est = estimated.completeness(gt)
+        comp_ali = estimated.aligned(aligner)
         timing["metric"] = 1e3 * (time.perf_counter() - t0)
         est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), _yaw_of(T_obj_est)]
 
