@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 from bridge.errors import CodecError
 from bridge.nodes.planner_plans import PlanHandling
 from bridge.nodes.planner_state import PendingFrame, RobotState
+from bridge.nodes.seq_tracker import SeqVerdict
 
 if TYPE_CHECKING:
     from mapping import MapConfig
@@ -51,6 +52,15 @@ class FrameHandling(PlanHandling):
                 robot.frames_handled += 1
                 self._reject("depth", exc)
                 continue
+            verdict = self._inbox.admit_seq(robot_id, frame.seq, frame.t_s)
+            if verdict is SeqVerdict.DUPLICATE:  # already fused (or on its way): the map must not change
+                robot.frames_handled += 1
+                why = f"robot {robot_id} frame seq {frame.seq} (t={frame.t_s!r}) was already accepted"
+                self._reject("depth", CodecError("duplicate", why))
+                continue
+            if verdict is SeqVerdict.RESTARTED:
+                self.counters.incr("depth.seq_restarted")
+                log.info("planner: robot %s numbers its frames again from seq %d", robot_id, frame.seq)
             self.counters.incr("depth.received")  # a valid frame (as the other inputs count them)
             robot.pending.append(PendingFrame(frame=frame, t_rx=qf.t_rx, index=qf.index))
             return True

@@ -19,6 +19,23 @@ protects frames 1..n (``protect``): while a frame past every announced plan is w
 dropped first, so a plan normally sees every frame it announced. Only when every waiting frame is
 announced does the bound win over the plan (the drop is then also counted as ``depth.dropped_announced``
 and the plan goes ahead once the rest is handled).
+
+Duplicates: a frame whose ``seq`` this robot id already had accepted is refused (``admit_seq``; the loop
+counts it ``depth.rejected.duplicate`` and fuses nothing), with the bookkeeping of the position fixes
+(``bridge.nodes.seq_tracker``: a seq above the highest is new, one inside a gap fills it, any other seq
+at or below the highest is a duplicate). The seq comes from the frame's header, so the identity is the
+robot id (the key), whatever session sent it. A robot that restarts numbers its frames from 0 again;
+it is not locked out, by two rules:
+
+- a seq already accepted but taken *later* (its source time ``t`` is after every frame accepted from
+  this robot) is a new frame numbered again, not a copy: the robot's numbering starts afresh
+  (``depth.seq_restarted``). A copy carries the time of the frame it copies, so it stays a duplicate;
+- a robot whose clock went back too is renumbered once its seq is more than ``restart_gap`` (1024)
+  below the highest (the rule for fixes of a source without a zenoh id); below that it is refused
+  until its seq passes the old highest.
+
+What a restarted planner knows starts empty (so frames a client sends again after the planner's
+restart are accepted), and a robot evicted for idleness is forgotten with its map.
 """
 
 from __future__ import annotations
@@ -29,6 +46,8 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
+
+from bridge.nodes.seq_tracker import SeqTracker, SeqVerdict
 
 if TYPE_CHECKING:
     from bridge.nodes.counters import Counters
@@ -54,6 +73,8 @@ class _RobotInbox:
     dropped: int = 0  # frames dropped by the bounds, not taken yet by the loop's bookkeeping
     protected: int = 0  # frames 1..protected are announced by a plan
     last_active: float = field(default_factory=time.monotonic)
+    seqs: SeqTracker = field(default_factory=lambda: SeqTracker(max_sources=1))
+    newest_t: float = float("-inf")  # source time of the newest frame accepted (admit_seq)
 
 
 class FrameInbox:
@@ -151,6 +172,24 @@ class FrameInbox:
             box.nbytes -= qf.nbytes
             self._nbytes -= qf.nbytes
             return qf
+
+    def admit_seq(self, robot_id: str, seq: int, t_s: float) -> SeqVerdict:
+        """Record a decoded frame's ``seq`` (and source time) for ``robot_id``; ``DUPLICATE``: refuse it.
+
+        ``RESTARTED`` when the robot's numbering started again (see the module docstring)."""
+        with self._lock:
+            box = self._robots.get(robot_id)
+            if box is None:  # evicted since the frame was taken: its map is gone too
+                return SeqVerdict.NEW
+            verdict = box.seqs.observe(robot_id, seq, anonymous=True)
+            if verdict is SeqVerdict.DUPLICATE:
+                if not t_s > box.newest_t:
+                    return verdict
+                box.seqs = SeqTracker(max_sources=1)
+                box.seqs.observe(robot_id, seq)
+                verdict = SeqVerdict.RESTARTED
+            box.newest_t = max(box.newest_t, t_s)
+            return verdict
 
     def robots_waiting(self) -> list[str]:
         """Robots with frames waiting, in the order they first sent one."""

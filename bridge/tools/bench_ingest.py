@@ -19,6 +19,8 @@ Speed figures belong here, never in tests; the machine is shared, so runs are no
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 import tempfile
 import threading
@@ -48,12 +50,26 @@ def _vga_frame(t_s: float, seq: int) -> Any:
     return DepthFrame(t_s=t_s, depth_m=depth, K=cam.K, T_world_cam=T, seq=seq)
 
 
-class _Stream:
-    """Publishes one encoded frame at ``FPS`` (a bounded thread, stopped by ``stop``)."""
+class _Frames:
+    """The same view over and over, each with the next ``seq`` (the planner refuses a seq it already
+    accepted from a robot); thread-safe: ``itertools.count`` is atomic under the GIL."""
 
-    def __init__(self, session: Any, key: str, payload: bytes) -> None:
+    def __init__(self, frame: Any) -> None:
+        self.frame = frame
+        self._seqs = itertools.count()
+
+    def next_payload(self) -> bytes:
+        from bridge.wire import codecs
+
+        return codecs.encode_depth(dataclasses.replace(self.frame, seq=next(self._seqs)))
+
+
+class _Stream:
+    """Publishes the next frame of ``frames`` at ``FPS`` (a bounded thread, stopped by ``stop``)."""
+
+    def __init__(self, session: Any, key: str, frames: _Frames) -> None:
         self.pub = session.declare_publisher(key)
-        self.payload = payload
+        self.frames = frames
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -65,7 +81,7 @@ class _Stream:
     def _run(self) -> None:
         t_next = time.monotonic()
         while not self._stop.is_set():
-            self.pub.put(self.payload)
+            self.pub.put(self.frames.next_payload())
             self.sent += 1
             t_next += 1.0 / FPS
             self._stop.wait(max(0.0, t_next - time.monotonic()))
@@ -92,7 +108,6 @@ def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]]
     from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
     from bridge.nodes.session import ZenohSettings, open_session
     from bridge.tools.sim_node import wait_for_services
-    from bridge.wire import codecs
     from planner import PlanRequest
 
     prefix = f"muaingest{int(time.time() * 1000) % 10**9}"
@@ -125,9 +140,9 @@ def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]]
             for k in range(3):
                 est_port.update(float(k), np.array([0.5 * k, 0.0]))
             plan = ZenohPlannerPort(session, settings.keys, robot, timeout_s=30.0, retries=0)
-            payload = codecs.encode_depth(_vga_frame(2.0, 0))
+            frames = _Frames(_vga_frame(2.0, 0))
             # A few frames first, so the map has something to cluster; their count stays out of the plans.
-            seed = _Stream(session, settings.keys.depth(robot), payload).start()
+            seed = _Stream(session, settings.keys.depth(robot), frames).start()
             time.sleep(1.0)
             seed.stop()
 
@@ -148,12 +163,12 @@ def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]]
             samples["idle"] = [one(i) for i in range(n)]
             pub = session.declare_publisher(settings.keys.depth(robot))
             for i in range(n):
-                pub.put(payload)
+                pub.put(frames.next_payload())
                 time.sleep(0.2)  # fused (a VGA frame takes ~20-40 ms here) before the plan is timed
                 samples["idle_new_frame"].append(one(i))
             pub.undeclare()
             before = _planner_counters(session, settings.keys)
-            stream = _Stream(session, settings.keys.depth(robot), payload).start()
+            stream = _Stream(session, settings.keys.depth(robot), frames).start()
             t0 = time.monotonic()
             try:
                 time.sleep(0.5)  # the stream is running before the first timed plan

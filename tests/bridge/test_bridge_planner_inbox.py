@@ -1,6 +1,7 @@
 """The planner service's bounded depth intake (``FrameInbox``), without sessions: refusal by length,
 drop-oldest per robot and over all robots, frames announced by a plan dropped last, the count of
-handled frames a plan waits for, and robots evicted only when idle."""
+handled frames a plan waits for, robots evicted only when idle, and duplicate seqs refused per robot
+(a restarted robot renumbered, not locked out)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ import pytest
 
 from bridge.nodes.counters import Counters
 from bridge.nodes.planner_inbox import FrameInbox
+from bridge.nodes.seq_tracker import SeqVerdict
+
+NEW, FILLED, DUP, RESTARTED = SeqVerdict.NEW, SeqVerdict.FILLED, SeqVerdict.DUPLICATE, SeqVerdict.RESTARTED
 
 
 def _inbox(counters: Counters, **kw: float) -> FrameInbox:
@@ -112,6 +116,55 @@ def test_a_new_robot_replaces_only_an_idle_one() -> None:
     assert inbox.offer("c", b"x")
     assert inbox.pop_evicted() == ["a"] and inbox.known("b") and not inbox.known("a")
     assert c["robots_evicted"] == 1
+
+
+def _admit(inbox: FrameInbox, robot_id: str, frames: list[tuple[int, float]]) -> list[SeqVerdict]:
+    """Offer and admit ``(seq, t)`` frames of ``robot_id`` one by one (as the loop does)."""
+    out = []
+    for seq, t in frames:
+        inbox.offer(robot_id, b"x")
+        assert inbox.take(robot_id) is not None
+        out.append(inbox.admit_seq(robot_id, seq, t))
+    return out
+
+
+def test_a_seq_accepted_once_is_a_duplicate_for_that_robot_only() -> None:
+    inbox = _inbox(Counters("planner", "t"))
+    assert _admit(inbox, "a", [(0, 0.0), (1, 1.0), (1, 1.0), (0, 0.0)]) == [NEW, NEW, DUP, DUP]
+    assert _admit(inbox, "b", [(0, 0.0), (1, 1.0)]) == [NEW, NEW]  # the same seqs, another robot
+    # A gap (2, 3 skipped) is filled by the late frames, once each.
+    assert _admit(inbox, "a", [(4, 4.0), (2, 2.0), (3, 3.0), (2, 2.0)]) == [NEW, FILLED, FILLED, DUP]
+
+
+def test_a_copy_stays_a_duplicate_while_a_renumbered_robot_is_accepted() -> None:
+    inbox = _inbox(Counters("planner", "t"))
+    frames = [(k, float(k)) for k in range(50)]
+    assert set(_admit(inbox, "r", frames)) == {NEW}
+    # Every frame sent again (a client resending what it kept): copies carry their own times.
+    assert set(_admit(inbox, "r", frames)) == {DUP}
+    # The robot restarted: seq 0 again, taken after everything accepted: numbered afresh, not refused.
+    assert _admit(inbox, "r", [(0, 60.0), (1, 61.0), (0, 60.0), (2, 62.0)]) == [RESTARTED, NEW, DUP, NEW]
+    # The old numbering is forgotten: seq 10 (accepted before the restart) is a new frame now.
+    assert _admit(inbox, "r", [(10, 70.0), (10, 70.0)]) == [NEW, DUP]
+
+
+def test_a_robot_whose_clock_went_back_too_is_renumbered_far_below_its_highest() -> None:
+    inbox = _inbox(Counters("planner", "t"))
+    assert _admit(inbox, "r", [(5, 5.0), (0, 0.0)])[-1] is DUP  # close below: refused until past 5
+    assert _admit(inbox, "r", [(6, 1.0)]) == [NEW]
+    far = _inbox(Counters("planner", "t"))
+    assert _admit(far, "r", [(5000, 100.0), (0, 0.0), (1, 1.0), (0, 0.0)]) == [NEW, RESTARTED, NEW, DUP]
+
+
+def test_history_goes_with_the_robot_and_starts_empty_in_a_new_inbox() -> None:
+    inbox = _inbox(Counters("planner", "t"), max_robots=1, idle_s=0.05)
+    assert _admit(inbox, "a", [(0, 0.0)]) == [NEW]
+    time.sleep(0.1)
+    assert _admit(inbox, "b", [(0, 0.0)]) == [NEW]  # a (idle) evicted with its map
+    time.sleep(0.1)
+    assert _admit(inbox, "a", [(0, 0.0)]) == [NEW]  # a fresh map: the frame is new to it
+    restarted = _inbox(Counters("planner", "t"))  # a restarted planner knows nothing
+    assert _admit(restarted, "a", [(0, 0.0)]) == [NEW]
 
 
 @pytest.mark.parametrize("n_robots", [1, 3])

@@ -1,10 +1,13 @@
 """The planner service's bounded inputs over real sessions (a real estimator node and a planner node in
 threads of the test, Unix-socket loopback): an implausible K is refused and changes no map; plan
 queries for unknown robots create no map and evict nothing; a flood of frames from one robot neither
-starves another robot's plan nor grows what is held; a plan still sees every frame it announced."""
+starves another robot's plan nor grows what is held; a plan still sees every frame it announced; a
+frame sent twice is fused once (the same seq of another robot is a new frame), while a restarted planner
+fuses the frames a client sends it again."""
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import threading
 import time
@@ -50,8 +53,9 @@ def _until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
 
 
 class _Stack:
-    def __init__(self, session: Any, node: PlannerNode) -> None:
-        self.session, self.node, self.keys = session, node, node.keys
+    def __init__(self, session: Any, node: PlannerNode, own: str, stop: threading.Event) -> None:
+        self.session, self.node, self.keys, self.own = session, node, node.keys, own
+        self.stop = stop  # set it to stop this planner node
         self._tracked: list[str] = []
 
     def track(self, robot_id: str) -> None:
@@ -73,9 +77,9 @@ def stack_factory(endpoint: str, estimator: Any) -> Iterator[Callable[..., _Stac
     stops: list[tuple[threading.Event, threading.Thread]] = []
     sessions: list[Any] = []
 
-    def make(**node_kw: Any) -> _Stack:
+    def make(own: str | None = None, **node_kw: Any) -> _Stack:
         # Peers do not forward for each other: the test's session links to both nodes.
-        own = endpoint.replace("zenoh.sock", f"planner{len(stops)}.sock")
+        own = own or endpoint.replace("zenoh.sock", f"planner{len(stops)}.sock")
         node = PlannerNode(
             ZenohSettings(listen=(own,), connect=(endpoint,)),
             planner_config=PlannerConfig(policy=Policy.TRACKING),
@@ -88,7 +92,7 @@ def stack_factory(endpoint: str, estimator: Any) -> Iterator[Callable[..., _Stac
         session = open_session(ZenohSettings(connect=(endpoint, own)))
         sessions.append(session)
         _until(lambda: node.estimator_alive and node._session is not None, 15.0, "the planner")
-        return _Stack(session, node)
+        return _Stack(session, node, own, stop)
 
     try:
         yield make
@@ -145,14 +149,14 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
     s.track("flood")
     s.track("calm")
     vga = Camera(width=640, height=480, fx=554.38, fy=554.38, cx=320.0, cy=239.0)
-    payload = codecs.encode_depth(_frame(2.0, 1.0, 0, cam=vga))
+    frame = _frame(2.0, 1.0, 0, cam=vga)
     block = zenoh.CongestionControl.BLOCK
     pub = s.session.declare_publisher(s.keys.depth("flood"), congestion_control=block)
     calm_pub = s.session.declare_publisher(s.keys.depth("calm"), congestion_control=block)
     time.sleep(0.3)
     n_flood = 150
-    for _ in range(n_flood):  # ~1.2 MB each, far faster than they can be fused
-        pub.put(payload)
+    for i in range(n_flood):  # ~1.2 MB each, far faster than they can be fused; each its own seq
+        pub.put(codecs.encode_depth(dataclasses.replace(frame, seq=i)))
     fused_before = s.node._robots["flood"].frames_fused if "flood" in s.node._robots else 0
     backlog = s.node._inbox.waiting("flood")
     assert backlog >= 24, backlog  # the flood is queued: in arrival order the calm robot waits for it all
@@ -204,3 +208,59 @@ def test_a_plan_keeps_the_frames_it_announced_through_a_burst(stack_factory: Cal
     # Over the bound, later frames were dropped, never the 4 announced ones, and all 4 were fused first.
     assert c["depth.dropped_stale"] >= 1 and c["depth.dropped_announced"] == 0
     assert fused_at_reply >= 4 and c["plan.frames_missing"] == 0
+
+
+def test_a_frame_sent_twice_is_fused_once(stack_factory: Callable[..., _Stack]) -> None:
+    s = stack_factory()
+    s.track("r1")
+    s.track("r2")
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {r: s.session.declare_publisher(s.keys.depth(r), congestion_control=block) for r in ("r1", "r2")}
+    time.sleep(0.3)  # matched
+    c = s.node.counters
+    payload = codecs.encode_depth(_frame(2.0, 1.0, 0))
+    pubs["r1"].put(payload)
+    _until(lambda: c["depth.fused"] == 1, 10.0, "the first frame")
+    odds = s.node._robots["r1"].session.voxel_map.log_odds.copy()
+    assert np.count_nonzero(odds) > 0  # the frame changed the map: a second fusion would change it again
+    pubs["r1"].put(payload)
+    _until(lambda: c["depth.rejected.duplicate"] == 1, 10.0, f"the duplicate {c.as_dict()}")
+    assert s.robot("r1") == {"fused": 1, "handled": 2} and c["depth.received"] == 1
+    assert np.array_equal(s.node._robots["r1"].session.voxel_map.log_odds, odds)
+    pubs["r2"].put(payload)  # the same seq from another robot: that robot's first frame
+    _until(lambda: s.robot("r2") == {"fused": 1, "handled": 1}, 10.0, "the other robot's frame")
+    # r1 restarted: seq 0 again, on a frame taken after everything accepted from it, is a new frame.
+    pubs["r1"].put(codecs.encode_depth(_frame(2.5, 1.2, 0)))
+    _until(lambda: s.robot("r1") == {"fused": 2, "handled": 3}, 15.0, f"the renumbered frame {c.as_dict()}")
+    assert c["depth.seq_restarted"] == 1 and c["depth.rejected.duplicate"] == 1
+    assert not np.array_equal(s.node._robots["r1"].session.voxel_map.log_odds, odds)
+
+
+def test_a_restarted_planner_fuses_the_frames_sent_again(stack_factory: Callable[..., _Stack]) -> None:
+    first = stack_factory()
+    first.track("r")
+    port = ZenohPlannerPort(first.session, first.keys, "r", timeout_s=20.0, retries=2)
+    frames = [_frame(2.0, 1.0, 0), _frame(2.0, 1.1, 1)]
+    for f in frames:
+        port.integrate(f)
+    assert not port.plan(_request()).degraded
+    assert first.robot("r") == {"fused": 2, "handled": 2}
+    # The same frames from another client of the same robot id (e.g. a resend to a planner that never
+    # went away): every one a duplicate, the map untouched.
+    odds = first.node._robots["r"].session.voxel_map.log_odds.copy()
+    again = ZenohPlannerPort(first.session, first.keys, "r", timeout_s=20.0, retries=0)
+    for f in frames:
+        again.integrate(f)
+    again.close()
+    c = first.node.counters
+    _until(lambda: c["depth.rejected.duplicate"] == 2, 10.0, f"the duplicates {c.as_dict()}")
+    assert first.robot("r") == {"fused": 2, "handled": 4}
+    assert np.array_equal(first.node._robots["r"].session.voxel_map.log_odds, odds)
+    # A planner restarted at the same endpoint knows no frame: the port sends both again, both fused.
+    first.stop.set()
+    _until(lambda: first.node._session is None, 10.0, "the first planner to stop")
+    second = stack_factory(own=first.own)
+    assert not port.plan(_request()).degraded
+    assert second.robot("r") == {"fused": 2, "handled": 2}
+    assert second.node.counters["depth.rejected"] == 0
+    port.close()

@@ -6,6 +6,7 @@ from the planner process's /proc status (VmRSS, VmHWM)."""
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from pathlib import Path
@@ -77,15 +78,19 @@ def test_a_flood_of_max_size_frames_keeps_memory_bounded_and_others_answered(ser
     calm.plan(_request())  # warm: the calm robot's map exists before the flood
     base = _mem_mb(planner.pid)  # type: ignore[arg-type]
 
-    payload = _max_size_frame(2.0)
     pub = probe.session.declare_publisher(
         probe.keys.depth("flood"), congestion_control=zenoh.CongestionControl.BLOCK
     )
     n_flood, sent = 108, []
+    payload = bytearray(_max_size_frame(2.0))
+    seq_at = 16  # the i64 seq of the depth header (magic, version, reserved, height, width, seq, ...)
+    struct.pack_into("<q", payload, seq_at, 7)
+    assert codecs.decode_depth(bytes(payload)).seq == 7
 
     def flood() -> None:
-        for _ in range(n_flood):
-            pub.put(payload)
+        for i in range(n_flood):  # the same view, each its own seq (a seq seen twice is a duplicate)
+            struct.pack_into("<q", payload, seq_at, i)
+            pub.put(bytes(payload))
             sent.append(time.monotonic())
 
     thread = threading.Thread(target=flood, daemon=True)
