@@ -1,6 +1,6 @@
 """Authenticated and authorized links with real processes: mTLS and access control by role (the files
 ``mua-nbv certs`` writes), and the checks that hold without them (a rogue plan replier, a fake
-estimator token)."""
+estimator token). Who may put the map pose, the fusion outcome and the ROS 2 keys is checked by role."""
 
 from __future__ import annotations
 
@@ -21,11 +21,13 @@ from bridge.tools.certs import make_certs
 from bridge.wire.codecs import POSITION_JSON_ENCODING, PositionMsg, encode_position
 from bridge.wire.keys import Keys
 from bridge.wire.plans import encode_plan_request
+from bridge.wire.pose import POSE_JSON_ENCODING, PoseMsg, encode_pose
+from bridge.wire.ros_keys import RosConfig, RosKeys
 from planner import PlanRequest
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
 
-ROLES = ("drone", "estimator", "planner", "robot", "sim")
+ROLES = ("drone", "estimator", "planner", "robot", "sim", "ros")
 TLS0 = "tls/127.0.0.1:0"
 
 
@@ -130,6 +132,123 @@ def test_positions_only_from_the_drone_and_no_link_without_a_certificate(
             "estimator", "e0", timeout_s=10.0, until=lambda s: s["counters"].get("accepted", 0) >= 5
         )
     assert got["counters"]["received"] == 5
+
+
+def test_map_poses_only_from_the_planner_role(services, probe_factory, certs: Path, prefix: str) -> None:
+    est = services.start_service(
+        "estimator", "estimator", "--node-id", "e0", "--zenoh-config", _cfg(certs, "estimator"),
+        listen=TLS0, probe_config=_cfg(certs, "planner"),
+    )  # fmt: skip
+    ep = est.endpoints[0]
+    keys = Keys(prefix)
+    probe = probe_factory([ep], _cfg(certs, "planner"))
+    with open_session(ZenohSettings(connect=(ep,), prefix=prefix, zenoh_config=_cfg(certs, "drone"))) as d:
+        assert _connected(d)
+        _put_fixes(d, keys, "t1", 5)  # the target exists, so a pose from anyone allowed is applied
+        probe.status("estimator", "e0", timeout_s=10.0, until=lambda s: s["counters"].get("accepted", 0) >= 5)
+    pose = encode_pose(
+        PoseMsg(t=4.0, x=2.05, y=0.0, yaw=0.1, cov=(0.01, 0.0, 0.0, 0.01, 0.0, 0.004), source="p0", seq=0)
+    )
+
+    def put_pose(role: str) -> None:
+        settings = ZenohSettings(connect=(ep,), prefix=prefix, zenoh_config=_cfg(certs, role))
+        with open_session(settings) as peer:
+            assert _connected(peer)
+            time.sleep(0.5)  # the estimator's pose subscriber is known to the peer
+            for _ in range(3):
+                peer.put(keys.pose("t1"), pose, encoding=POSE_JSON_ENCODING)
+                time.sleep(0.05)
+            time.sleep(1.0)
+
+    put_pose("robot")  # a valid certificate, but a robot may not publish the map pose
+    quiet = probe.status("estimator", "e0", timeout_s=5.0)["counters"]
+    assert quiet.get("received_poses", 0) == 0 and quiet.get("accepted_poses", 0) == 0, quiet
+    put_pose("planner")  # the same payload from the planner's role: heard (once; the copies are duplicates)
+    got = probe.status(
+        "estimator", "e0", timeout_s=10.0, until=lambda s: s["counters"].get("received_poses", 0) >= 3
+    )["counters"]
+    assert got["received_poses"] == 3 and got["accepted_poses"] == 1, got
+
+
+def _heard_from(certs: Path, prefix: str, key: str, roles: tuple[str, ...]) -> list[str]:
+    """Which of ``roles`` (in turn, each its own mTLS session) get a put on ``key`` through to a
+    listening session (role ``estimator``, which may receive anything the ACL lets in)."""
+    import queue
+
+    got: queue.Queue[str] = queue.Queue()
+    listener_settings = ZenohSettings(listen=(TLS0,), prefix=prefix, zenoh_config=_cfg(certs, "estimator"))
+    with open_session(listener_settings) as listener:
+        sub = listener.declare_subscriber(key, lambda s: got.put(s.payload.to_bytes().decode()))
+        for role in roles:
+            settings = ZenohSettings(
+                connect=tuple(listening(listener)), prefix=prefix, zenoh_config=_cfg(certs, role)
+            )
+            with open_session(settings) as peer:
+                assert _connected(peer), role
+                time.sleep(0.5)  # the subscription reached the peer
+                for _ in range(3):
+                    peer.put(key, role.encode())
+                    time.sleep(0.05)
+                time.sleep(0.5)
+        sub.undeclare()
+    heard: list[str] = []
+    while not got.empty():
+        heard.append(got.get())
+    return sorted(set(heard))
+
+
+def test_ros_keys_and_planner_outputs_only_from_their_roles(certs: Path, prefix: str) -> None:
+    keys = Keys(prefix)
+    rmw = RosKeys(RosConfig(mode="rmw_zenoh", domain_id=0, distro="humble"))
+    from bridge.wire.ros import ODOMETRY, POINT_STAMPED
+    from bridge.wire.ros_sensors import IMAGE, POSE_STAMPED
+
+    rows = [  # key, the roles trying it, who gets through
+        (rmw.publication(keys.position("w"), POINT_STAMPED), ("robot", "planner", "drone"), ["drone"]),
+        (rmw.publication(f"{keys.root}/robot/r1/depth/image", IMAGE), ("drone", "robot"), ["robot"]),
+        (f"{keys.root}/robot/r1/depth/image", ("planner", "robot"), ["robot"]),  # ros2dds: our key
+        (rmw.publication(f"{keys.root}/robot/r1/view", POSE_STAMPED), ("robot", "planner"), ["planner"]),
+        (rmw.publication(keys.odom("w"), ODOMETRY), ("drone", "planner", "ros"), ["ros"]),
+        (keys.position("w"), ("robot", "ros"), ["ros"]),  # the gateway relays ROS positions
+        (f"{keys.root}/robot/r1/fusion", ("robot", "drone", "planner"), ["planner"]),
+        (f"{keys.root}/robot/r1/plan/log", ("robot", "planner"), ["planner"]),
+    ]
+    for key, roles, allowed in rows:
+        assert _heard_from(certs, prefix, key, roles) == allowed, key
+
+
+def test_the_acl_names_the_ros_keys_of_the_configured_bridge() -> None:
+    import zenoh
+
+    from bridge.tools.acl import access_control
+
+    def rules(ros: RosConfig | None) -> dict[str, list[str]]:
+        table = access_control("mua", ros=ros)
+        for r in table["rules"]:
+            for k in r["key_exprs"]:
+                zenoh.KeyExpr(k)  # every one a valid key expression (raises otherwise)
+        return {r["id"]: r["key_exprs"] for r in table["rules"]}
+
+    both = rules(None)
+    assert "*/mua/v1/target/*/position/geometry_msgs::msg::dds_::PointStamped_/*" in both["positions"]
+    assert "@ros2_lv/**" in both["common"] and both["ros_outputs"]
+    ns = rules(RosConfig(mode="ros2dds", namespace="fleet"))
+    assert "fleet/mua/v1/target/*/position" in ns["positions"] and "ros_outputs" not in ns
+    assert "fleet/mua/v1/robot/*/map" in ns["planner_outputs"] and "@ros2_lv/**" not in ns["common"]
+    dom = rules(RosConfig(mode="rmw_zenoh", domain_id=3))
+    assert dom["ros_outputs"] == ["3/mua/v1/target/*/odom/nav_msgs::msg::dds_::Odometry_/*"]
+    off = rules(RosConfig())
+    outside = [k for ks in off.values() for k in ks if not k.startswith(("mua/v1/", "@adv/", "**"))]
+    assert outside == [] and "ros_outputs" not in off
+    for table in (both, ns, dom, off):  # the map pose and the fusion outcome: the planner's outputs only
+        assert "mua/v1/target/*/pose" in table["planner_outputs"]
+        assert "mua/v1/robot/*/fusion" in table["planner_outputs"]
+        assert not any(
+            k.endswith(("/pose", "/fusion"))
+            for r, ks in table.items()
+            if r not in ("planner_outputs", "declarations", "egress")
+            for k in ks
+        )
 
 
 def test_plan_replies_only_from_the_planner_role(services, certs: Path, prefix: str) -> None:
