@@ -60,7 +60,9 @@ class FrameHandling(PlanHandling):
                 continue
             if verdict is SeqVerdict.RESTARTED:
                 self.counters.incr("depth.seq_restarted")
-                log.info("planner: robot %s numbers its frames again from seq %d", robot_id, frame.seq)
+                # A sender stuck at one seq would restart on every frame: the first few are logged.
+                level = logging.INFO if self.counters["depth.seq_restarted"] <= 5 else logging.DEBUG
+                log.log(level, "planner: robot %s numbers its frames again from seq %d", robot_id, frame.seq)
             self.counters.incr("depth.received")  # a valid frame (as the other inputs count them)
             robot.pending.append(PendingFrame(frame=frame, t_rx=qf.t_rx, index=qf.index))
             return True
