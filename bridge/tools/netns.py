@@ -4,6 +4,10 @@ One switch namespace holds a bridge ``br0``; each host namespace gets a veth pai
 ``eth0`` carries ``10.77.0.<i>/24`` and whose other end is enslaved to the bridge. Every link and
 address is created inside the namespaces made here (never in the root namespace); deleting the
 namespaces removes all of it.
+
+``add_direct_link(i, j)`` adds a point-to-point veth pair between two hosts on a subnet of its own
+(``10.78.<n>.0/24``, host i ``.1``, host j ``.2``), so one path (say a position source to the
+estimator) can be cut while every other stays up.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import subprocess
 from collections.abc import Sequence
 
 SUBNET = "10.77.0"
+DIRECT_SUBNET = "10.78"
 
 
 def _ip(*args: str, netns: str | None = None, check: bool = True) -> subprocess.CompletedProcess[str]:
@@ -44,6 +49,7 @@ class NetnsLan:
         self.hosts = [f"{self.tag}h{i}" for i in range(n_hosts)]
         self.switch = f"{self.tag}sw"
         self._made: list[str] = []
+        self._direct: dict[tuple[int, int], tuple[str, str]] = {}
 
     def address(self, i: int) -> str:
         return f"{SUBNET}.{i + 1}"
@@ -94,6 +100,39 @@ class NetnsLan:
             if ns in existing or ns in self._made:
                 _ip("netns", "del", ns, check=False)
         self._made.clear()
+        self._direct.clear()
+
+    def add_direct_link(self, i: int, j: int) -> tuple[str, str]:
+        """A veth pair between hosts ``i`` and ``j`` (``to{j}`` in i, ``to{i}`` in j) on a subnet of its
+        own; returns the addresses ``(of i, of j)``. Call after ``up``; ``down`` removes it with the hosts."""
+        if i == j or (i, j) in self._direct or (j, i) in self._direct:
+            raise ValueError(f"hosts {i} and {j}: already linked directly, or the same host")
+        n = len(self._direct)
+        a_i, a_j = f"{DIRECT_SUBNET}.{n}.1", f"{DIRECT_SUBNET}.{n}.2"
+        try:
+            peer = ("peer", "name", f"to{i}", "netns", self.hosts[j])
+            _ip("link", "add", f"to{j}", "type", "veth", *peer, netns=self.hosts[i])
+            for host, dev, addr in ((i, f"to{j}", a_i), (j, f"to{i}", a_j)):
+                _ip("addr", "add", f"{addr}/24", "dev", dev, netns=self.hosts[host])
+                _ip("link", "set", dev, "up", netns=self.hosts[host])
+        except subprocess.CalledProcessError as exc:
+            raise RuntimeError(
+                f"could not link hosts {i} and {j}: {' '.join(exc.cmd)}: {exc.stderr.strip()}"
+            ) from exc
+        self._direct[(i, j)] = (a_i, a_j)
+        return a_i, a_j
+
+    def direct_address(self, i: int, j: int) -> tuple[str, str]:
+        """The addresses ``(of i, of j)`` on the direct link between hosts ``i`` and ``j``."""
+        if (i, j) in self._direct:
+            return self._direct[(i, j)]
+        a_j, a_i = self._direct[(j, i)]
+        return a_i, a_j
+
+    def set_direct_link(self, i: int, j: int, up: bool) -> None:
+        """Bring host ``i``'s end of its direct link to host ``j`` up or down (the peer sees carrier loss:
+        no FIN, no RST; only the session lease can tell)."""
+        _ip("link", "set", f"to{j}", "up" if up else "down", netns=self.hosts[i])
 
     def set_link(self, i: int, up: bool) -> None:
         """Bring host ``i``'s LAN interface up or down (a dead link: no FIN, no RST reaches anyone)."""

@@ -75,3 +75,39 @@ def first_difference(a: Any, b: Any, path: str = "") -> str | None:
                 return d
         return None
     return None if a == b else f"{path}: {a!r} != {b!r}"
+
+
+def watch_status(
+    connect: str, prefix: str, node: str, node_id: str, out_path: str, duration_s: float
+) -> None:
+    """Append every status of ``node/node_id`` to ``out_path`` as ``{"t_wall", "status"}`` JSON lines for
+    ``duration_s`` seconds (a probe run as its own process where the test cannot reach, e.g. a namespace:
+    ``python -c "from system_stack import watch_status; watch_status(...)"``)."""
+    import time
+
+    from bridge.nodes.session import ZenohSettings, open_session
+
+    settings = ZenohSettings(connect=(connect,), prefix=prefix)
+    with open(out_path, "a", encoding="utf-8") as out, open_session(settings) as session:
+
+        def write(sample: Any) -> None:
+            doc = {"t_wall": time.time(), "status": json.loads(sample.payload.to_bytes())}
+            out.write(json.dumps(doc) + "\n")
+            out.flush()
+
+        sub = session.declare_subscriber(settings.keys.status(node, node_id), write)
+        try:
+            time.sleep(duration_s)
+        finally:
+            sub.undeclare()
+
+
+def read_statuses(path: Path) -> list[dict[str, Any]]:
+    """The lines ``watch_status`` wrote (a partly written last line is skipped)."""
+    docs = []
+    for line in Path(path).read_text().splitlines():
+        try:
+            docs.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return docs

@@ -1,0 +1,184 @@
+"""A dead link for 5 s between the position source and the estimator, during a distributed episode.
+
+Estimator, planner and simulator each run in their own network namespace (``bridge.tools.netns``): all
+three on one bridged LAN, plus a direct veth pair between the simulator (the position source) and the
+estimator, which is the only path the simulator's fixes and belief queries take. Explicit endpoints,
+scouting and gossip off, the services' 1 s lease. Mid-episode the simulator's end of that pair goes
+down for 5 s (five leases: both sides drop the session; no FIN, no RST) and comes back up; the planner
+keeps its own LAN path to the estimator throughout.
+
+What must hold: the episode completes every iteration, every plan is answered on the first attempt and
+none is degraded (the planner never lost the estimator); the estimator accepted exactly the fixes the
+simulator published (counted by the same episode in process), none missed, none rejected, none lost in
+transport; no service crashed. The fixes published during the outage stay in the source's advanced
+publisher cache; the simulator answers its own loop from its last belief predicted forward meanwhile,
+and after the link is back the estimator's advanced subscriber fetches them (heartbeat recovery).
+Skipped with the reason where ``ip netns`` is not allowed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from system_stack import FAST_CONFIG, HERE, network_log, read_statuses
+
+from bridge.tools.netns import NetnsLan, netns_unavailable_reason
+from bridge.tools.procs import ServiceProcess, wait_for_log
+
+pytestmark = [pytest.mark.system, pytest.mark.timeout(150)]
+
+ROOT = HERE.parents[1]
+EST, PLAN, SIM = 0, 1, 2  # host indices
+ITERATIONS = 10
+OUTAGE_S = 5.0
+
+
+@pytest.fixture
+def lan() -> Iterator[NetnsLan]:
+    reason = netns_unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    net = NetnsLan(3, tag=f"mual{os.getpid() % 100000}").up()
+    try:
+        net.add_direct_link(SIM, EST)
+        yield net
+    finally:
+        net.down()
+
+
+def _in_process(config: Path, seed: int) -> tuple[dict[str, Any], int]:
+    """The same episode in process: its record and how many fixes it sent to the estimator."""
+    from sim.episode import run_episode
+    from sim.local import local_ports
+    from sim.settings import load_system_config
+
+    cfg = load_system_config(config)
+    est, plan = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
+    sent = [0]
+    inner_update = est.update
+
+    def counting_update(*args: Any, **kw: Any) -> Any:
+        sent[0] += 1
+        return inner_update(*args, **kw)
+
+    est.update = counting_update  # type: ignore[method-assign]
+    return run_episode(cfg, est, plan, seed=seed).to_record(), sent[0]
+
+
+def _watcher(lan: NetnsLan, services: Any, connect: str, out: Path, duration_s: float) -> ServiceProcess:
+    """A status probe in the planner's namespace (the test process cannot reach into the namespaces)."""
+    code = (
+        "import sys; from system_stack import watch_status; "
+        "watch_status(sys.argv[1], sys.argv[2], 'estimator', 'e0', sys.argv[3], float(sys.argv[4]))"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}
+    argv = [sys.executable, "-c", code, connect, services.prefix, str(out), str(duration_s)]
+    p = ServiceProcess("watch", argv, services.log_dir / "watch.log", prefix=lan.exec_prefix(PLAN), env=env)
+    services.procs.append(p)
+    return p.start()
+
+
+def _fallback_times(sim_log: str) -> set[float]:
+    """The times the simulator answered from its own prediction (estimator unreachable)."""
+    return {
+        float(m) for m in re.findall(r"using the last belief \(t=\S+\) predicted to t=(\S+)$", sim_log, re.M)
+    }
+
+
+def test_link_down_5s_between_source_and_estimator_loses_no_fix(
+    lan: NetnsLan, services: Any, tmp_path: Path
+) -> None:
+    cfg_path = tmp_path / "episode.toml"
+    cfg_path.write_text(FAST_CONFIG.read_text().replace("iterations = 6", f"iterations = {ITERATIONS}"))
+    cfg = str(cfg_path)
+    e_lan, e_direct = f"tcp/{lan.address(EST)}:7447", f"tcp/{lan.direct_address(SIM, EST)[1]}:7447"
+    p_lan = f"tcp/{lan.address(PLAN)}:7448"
+    est = services.start(
+        "estimator", "-v", "estimator", "--node-id", "e0", "--status-period", "0.2",
+        "--listen", e_lan, "--listen", e_direct, "--config", cfg, prefix=tuple(lan.exec_prefix(EST)),
+    )  # fmt: skip
+    plan = services.start(
+        "planner", "planner", "--listen", p_lan, "--connect", e_lan, "--config", cfg,
+        prefix=tuple(lan.exec_prefix(PLAN)),
+    )  # fmt: skip
+    statuses = tmp_path / "status.jsonl"
+    watch = _watcher(lan, services, e_lan, statuses, 120.0)
+    out = tmp_path / "out"
+    # The simulator reaches the estimator only over the direct link, the planner over the LAN.
+    sim = services.start_sim(
+        (e_direct, p_lan), cfg, "--seed", "5", "--out", str(out), "--step-period-s", "1.0",
+        prefix=tuple(lan.exec_prefix(SIM)),
+    )  # fmt: skip
+    assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 90), sim.log_text(4000)
+
+    t_down = time.time()
+    lan.set_direct_link(SIM, EST, up=False)
+    try:
+        time.sleep(OUTAGE_S)
+    finally:
+        lan.set_direct_link(SIM, EST, up=True)
+    t_up = time.time()
+    assert sim.wait(90) == 0, sim.log_text(4000)
+    time.sleep(1.0)  # a few statuses after the last fix
+    local, n_published = _in_process(cfg_path, seed=5)
+
+    # the episode: every iteration, every plan answered at the first attempt, never for want of the estimator
+    sim_log = sim.log_text()
+    net, remote = network_log(out), json.loads((out / "results.json").read_text())["runs"][0]
+    assert len(remote["iterations"]) == ITERATIONS + 1 and len(net["plans"]) == ITERATIONS, net
+    assert all(p["attempts"] == 1 for p in net["plans"]), net["plans"]
+    # Degraded is allowed only as the planner's own geometric flag (the robot followed a stale belief
+    # during the outage and can fall out of reach); never "estimator lost" or a failed belief query.
+    degraded = {p["iteration"]: p["reason"] for p in net["plans"] if p["degraded"]}
+    assert all(r.startswith("no candidate reachable") for r in degraded.values()), degraded
+
+    # the outage was seen (longer than the 1 s lease), then the estimator came back and was waited for
+    fallback_t = _fallback_times(sim_log)
+    assert fallback_t and "estimator (re)appeared: waiting for it to rebuild" in sim_log, sim_log[-4000:]
+
+    # the estimator: exactly the fixes the simulator published, none missed, rejected or lost
+    docs = read_statuses(statuses)
+    assert docs, watch.log_text(2000)
+    episode = net["episode_id"]
+    final = docs[-1]["status"]
+    counts, totals = final["per_target"][episode], final["counters"]
+    assert counts == {"received": n_published, "accepted": n_published}, (counts, n_published)
+    for name in ("missed", "missed_transport", "rejected", "dropped_oldest", "internal_error"):
+        assert totals.get(name, 0) == 0, (name, totals)
+
+    # nothing reached it over the cut link; after link-up the cached fixes came as one burst
+    def accepted(doc: dict[str, Any]) -> int:
+        return int(doc["status"]["per_target"].get(episode, {}).get("accepted", 0))
+
+    during = [accepted(d) for d in docs if t_down + 0.5 < d["t_wall"] <= t_up]
+    assert during and min(during) == max(during), during
+    after = [(d["t_wall"] - t_up, accepted(d)) for d in docs if d["t_wall"] > t_up]
+    t_back, n_back = next((dt, n) for dt, n in after if n > during[-1])
+    recovered = n_back - during[-1]
+    assert recovered >= 3, after[:20]  # live fixes come one per second; a burst is the cache
+
+    # every belief the simulator got from the estimator equals the in-process one: no fix was lost
+    for rem, loc in zip(remote["iterations"], local["iterations"], strict=True):
+        if rem["t_s"] in fallback_t:
+            continue
+        assert np.allclose(rem["belief_mean"], loc["belief_mean"], rtol=0, atol=1e-9), rem["iteration"]
+        assert np.allclose(rem["belief_cov"], loc["belief_cov"], rtol=0, atol=1e-9), rem["iteration"]
+    assert remote["iterations"][-1]["t_s"] not in fallback_t
+
+    assert est.running() and plan.running(), services.log_tails()
+    for p in services.procs:
+        assert "Traceback" not in p.log_text(), p.log_text(3000)
+    print(
+        f"link down {OUTAGE_S:.0f} s: {n_published} fixes published and accepted; {recovered} recovered "
+        f"from the cache {t_back:.2f} s after link-up (status period 0.2 s); simulator fallbacks at t = "
+        f"{sorted(fallback_t)}; degraded plans {degraded}; late_filled {totals.get('late_filled', 0)}"
+    )
