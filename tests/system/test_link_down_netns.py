@@ -2,17 +2,22 @@
 
 Estimator, planner and simulator each run in their own network namespace (``bridge.tools.netns``): all
 three on one bridged LAN, plus a direct veth pair between the simulator (the position source) and the
-estimator, which is the only path the simulator's fixes and belief queries take. Explicit endpoints,
-scouting and gossip off, the services' 1 s lease. Mid-episode the simulator's end of that pair goes
-down for 5 s (five leases: both sides drop the session; no FIN, no RST) and comes back up; the planner
-keeps its own LAN path to the estimator throughout.
+estimator. Explicit endpoints, scouting and gossip off, the services' 1 s lease, so a 5 s outage is five
+leases: both sides drop the session (no FIN, no RST reaches anyone) and redial after link-up. Two cuts:
 
-What must hold: the episode completes every iteration, every plan is answered on the first attempt and
-none is degraded (the planner never lost the estimator); the estimator accepted exactly the fixes the
-simulator published (counted by the same episode in process), none missed, none rejected, none lost in
-transport; no service crashed. The fixes published during the outage stay in the source's advanced
-publisher cache; the simulator answers its own loop from its last belief predicted forward meanwhile,
-and after the link is back the estimator's advanced subscriber fetches them (heartbeat recovery).
+- ``source_link``: the simulator reaches the estimator only over the direct pair, and its end goes
+  down; the planner keeps its LAN path to the estimator, so no plan may be degraded for want of it;
+- ``estimator_host``: the simulator reaches the estimator over the LAN and the estimator's LAN
+  interface goes down; the planner loses the estimator too and answers the outage's plans degraded
+  ("estimator lost", or a belief query that failed before the loss was noticed).
+
+What must hold in both: the episode completes every iteration, each plan answered at the first
+attempt (degraded only with its reason); the estimator accepted exactly the fixes the simulator
+published (counted by the same episode in process), none missed, rejected or lost in transport; every
+belief the simulator got from the estimator equals the in-process one to 1e-9; no service crashed.
+The fixes of the outage wait in the source's advanced publisher cache while the simulator answers its
+loop from its last belief predicted forward; after link-up the estimator's advanced subscriber fetches
+them (publisher detection and heartbeat recovery) and the simulator waits for that rebuild.
 Skipped with the reason where ``ip netns`` is not allowed.
 """
 
@@ -94,9 +99,19 @@ def _fallback_times(sim_log: str) -> set[float]:
     }
 
 
-def test_link_down_5s_between_source_and_estimator_loses_no_fix(
-    lan: NetnsLan, services: Any, tmp_path: Path
+def _log_time(line: str) -> float:
+    """Epoch seconds of a log line stamped by the CLI's logging format (local time, milliseconds)."""
+    stamp, ms = line[:23].split(",")
+    return time.mktime(time.strptime(stamp, "%Y-%m-%d %H:%M:%S")) + int(ms) / 1000.0
+
+
+@pytest.mark.parametrize("cut", ["source_link", "estimator_host"])
+def test_link_down_5s_during_an_episode_loses_no_fix(
+    cut: str, lan: NetnsLan, services: Any, tmp_path: Path
 ) -> None:
+    """``source_link``: only the simulator-estimator veth goes down (the planner keeps the estimator);
+    ``estimator_host``: the estimator's LAN interface goes down (the simulator reaches it over the LAN
+    only), so the planner loses it too and answers the plans of the outage degraded."""
     cfg_path = tmp_path / "episode.toml"
     cfg_path.write_text(FAST_CONFIG.read_text().replace("iterations = 6", f"iterations = {ITERATIONS}"))
     cfg = str(cfg_path)
@@ -113,19 +128,25 @@ def test_link_down_5s_between_source_and_estimator_loses_no_fix(
     statuses = tmp_path / "status.jsonl"
     watch = _watcher(lan, services, e_lan, statuses, 120.0)
     out = tmp_path / "out"
-    # The simulator reaches the estimator only over the direct link, the planner over the LAN.
+    e_sim = e_direct if cut == "source_link" else e_lan  # the simulator's only path to the estimator
     sim = services.start_sim(
-        (e_direct, p_lan), cfg, "--seed", "5", "--out", str(out), "--step-period-s", "1.0",
+        (e_sim, p_lan), cfg, "--seed", "5", "--out", str(out), "--step-period-s", "1.0",
         prefix=tuple(lan.exec_prefix(SIM)),
     )  # fmt: skip
     assert wait_for_log(sim, f"iteration 2/{ITERATIONS} done", 90), sim.log_text(4000)
 
+    def set_link(up: bool) -> None:
+        if cut == "source_link":
+            lan.set_direct_link(SIM, EST, up=up)
+        else:
+            lan.set_link(EST, up=up)
+
     t_down = time.time()
-    lan.set_direct_link(SIM, EST, up=False)
+    set_link(False)
     try:
         time.sleep(OUTAGE_S)
     finally:
-        lan.set_direct_link(SIM, EST, up=True)
+        set_link(True)
     t_up = time.time()
     assert sim.wait(90) == 0, sim.log_text(4000)
     time.sleep(1.0)  # a few statuses after the last fix
@@ -136,10 +157,15 @@ def test_link_down_5s_between_source_and_estimator_loses_no_fix(
     net, remote = network_log(out), json.loads((out / "results.json").read_text())["runs"][0]
     assert len(remote["iterations"]) == ITERATIONS + 1 and len(net["plans"]) == ITERATIONS, net
     assert all(p["attempts"] == 1 for p in net["plans"]), net["plans"]
-    # Degraded is allowed only as the planner's own geometric flag (the robot followed a stale belief
-    # during the outage and can fall out of reach); never "estimator lost" or a failed belief query.
+    # Degraded, with its reason: the planner's own reach rule (the robot followed a stale belief during
+    # the outage and can fall out of reach) and, only where the planner lost the estimator too, that.
     degraded = {p["iteration"]: p["reason"] for p in net["plans"] if p["degraded"]}
-    assert all(r.startswith("no candidate reachable") for r in degraded.values()), degraded
+    geometric = {k for k, r in degraded.items() if r.startswith("no candidate reachable")}
+    if cut == "source_link":
+        assert set(degraded) == geometric, degraded
+    else:
+        lost = {k for k, r in degraded.items() if "estimator lost" in r or "belief query failed" in r}
+        assert lost and set(degraded) == geometric | lost, degraded
 
     # the outage was seen (longer than the 1 s lease), then the estimator came back and was waited for
     fallback_t = _fallback_times(sim_log)
@@ -160,10 +186,15 @@ def test_link_down_5s_between_source_and_estimator_loses_no_fix(
         return int(doc["status"]["per_target"].get(episode, {}).get("accepted", 0))
 
     during = [accepted(d) for d in docs if t_down + 0.5 < d["t_wall"] <= t_up]
-    assert during and min(during) == max(during), during
+    if cut == "source_link":  # (a cut estimator host sends the probe no status either)
+        assert during and min(during) == max(during), during
+    at_up = [accepted(d) for d in docs if d["t_wall"] <= t_up][-1]
     after = [(d["t_wall"] - t_up, accepted(d)) for d in docs if d["t_wall"] > t_up]
-    t_back, n_back = next((dt, n) for dt, n in after if n > during[-1])
-    recovered = n_back - during[-1]
+    t_back, n_back = next(((dt, n) for dt, n in after if n > at_up), (None, at_up))
+    assert t_back is not None, after
+    recovered = n_back - at_up
+    back = next(ln for ln in sim_log.splitlines() if "estimator (re)appeared" in ln)
+    t_seen = _log_time(back) - t_up  # the simulator's first step after link-up that reached the estimator
     assert recovered >= 3, after[:20]  # live fixes come one per second; a burst is the cache
 
     # every belief the simulator got from the estimator equals the in-process one: no fix was lost
@@ -178,7 +209,8 @@ def test_link_down_5s_between_source_and_estimator_loses_no_fix(
     for p in services.procs:
         assert "Traceback" not in p.log_text(), p.log_text(3000)
     print(
-        f"link down {OUTAGE_S:.0f} s: {n_published} fixes published and accepted; {recovered} recovered "
-        f"from the cache {t_back:.2f} s after link-up (status period 0.2 s); simulator fallbacks at t = "
+        f"{cut} down {OUTAGE_S:.0f} s: {n_published} fixes published and accepted; {recovered} recovered "
+        f"from the cache {t_back:.2f} s after link-up (status period 0.2 s); the "
+        f"simulator's next step reached it {t_seen:.2f} s after link-up; simulator fallbacks at t = "
         f"{sorted(fallback_t)}; degraded plans {degraded}; late_filled {totals.get('late_filled', 0)}"
     )
