@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -83,8 +84,6 @@ def watch_status(
     """Append every status of ``node/node_id`` to ``out_path`` as ``{"t_wall", "status"}`` JSON lines for
     ``duration_s`` seconds (a probe run as its own process where the test cannot reach, e.g. a namespace:
     ``python -c "from system_stack import watch_status; watch_status(...)"``)."""
-    import time
-
     from bridge.nodes.session import ZenohSettings, open_session
 
     settings = ZenohSettings(connect=(connect,), prefix=prefix)
@@ -103,11 +102,34 @@ def watch_status(
 
 
 def read_statuses(path: Path) -> list[dict[str, Any]]:
-    """The lines ``watch_status`` wrote (a partly written last line is skipped)."""
-    docs = []
+    """The lines ``watch_status`` wrote (a partly written last line is skipped; no file yet: none)."""
+    docs: list[dict[str, Any]] = []
+    if not Path(path).exists():
+        return docs
     for line in Path(path).read_text().splitlines():
         try:
             docs.append(json.loads(line))
         except json.JSONDecodeError:
             continue
     return docs
+
+
+def print_belief(connect: str, prefix: str, target_id: str) -> None:
+    """Print the estimator's latest belief of ``target_id`` as JSON ``{"t", "mean", "cov"}`` (a one-shot
+    probe run as its own process where the test cannot reach, like ``watch_status``)."""
+    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.wire import codecs
+
+    settings = ZenohSettings(connect=(connect,), prefix=prefix)
+    replies: list[Any] = []
+    with open_session(settings) as session:
+        deadline = time.monotonic() + 10.0  # the session's routes may need a moment after connecting
+        while not replies and time.monotonic() < deadline:
+            got = session.get(settings.keys.belief_at(target_id), timeout=2.0)
+            replies = [r for r in got if r.ok is not None]
+            if not replies:
+                time.sleep(0.2)
+    if not replies:
+        raise SystemExit(f"no belief of {target_id!r}")
+    b = codecs.decode_belief_single(replies[0].ok.payload.to_bytes())
+    print(json.dumps({"t": b.t, "mean": b.mean.tolist(), "cov": b.cov.tolist()}))

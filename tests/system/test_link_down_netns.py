@@ -181,7 +181,7 @@ def test_link_down_5s_during_an_episode_loses_no_fix(
     for name in ("missed", "missed_transport", "rejected", "dropped_oldest", "internal_error"):
         assert totals.get(name, 0) == 0, (name, totals)
 
-    # nothing reached it over the cut link; after link-up the cached fixes came as one burst
+    # nothing reached it over the cut link
     def accepted(doc: dict[str, Any]) -> int:
         return int(doc["status"]["per_target"].get(episode, {}).get("accepted", 0))
 
@@ -190,12 +190,15 @@ def test_link_down_5s_during_an_episode_loses_no_fix(
         assert during and min(during) == max(during), during
     at_up = [accepted(d) for d in docs if d["t_wall"] <= t_up][-1]
     after = [(d["t_wall"] - t_up, accepted(d)) for d in docs if d["t_wall"] > t_up]
-    t_back, n_back = next(((dt, n) for dt, n in after if n > at_up), (None, at_up))
+    # the fixes of the steps the simulator answered itself went only into the cache: several of them,
+    # and the estimator had them all afterwards (the port never sends one twice)
+    recovered = len(fallback_t)
+    assert recovered >= 3, fallback_t
+    target = min(at_up + recovered, n_published)
+    t_back = next((dt for dt, n in after if n >= target), None)
     assert t_back is not None, after
-    recovered = n_back - at_up
     back = next(ln for ln in sim_log.splitlines() if "estimator (re)appeared" in ln)
     t_seen = _log_time(back) - t_up  # the simulator's first step after link-up that reached the estimator
-    assert recovered >= 3, after[:20]  # live fixes come one per second; a burst is the cache
 
     # every belief the simulator got from the estimator equals the in-process one: no fix was lost
     for rem, loc in zip(remote["iterations"], local["iterations"], strict=True):
@@ -209,8 +212,118 @@ def test_link_down_5s_during_an_episode_loses_no_fix(
     for p in services.procs:
         assert "Traceback" not in p.log_text(), p.log_text(3000)
     print(
-        f"{cut} down {OUTAGE_S:.0f} s: {n_published} fixes published and accepted; {recovered} recovered "
-        f"from the cache {t_back:.2f} s after link-up (status period 0.2 s); the "
+        f"{cut} down {OUTAGE_S:.0f} s: {n_published} fixes published and accepted; the {recovered} of the "
+        f"outage (cache only) all in {t_back:.2f} s after link-up (status period 0.2 s); the "
         f"simulator's next step reached it {t_seen:.2f} s after link-up; simulator fallbacks at t = "
         f"{sorted(fallback_t)}; degraded plans {degraded}; late_filled {totals.get('late_filled', 0)}"
+    )
+
+
+REPLAY_HZ, REPLAY_ROWS = 100.0, 1500  # 15 s
+
+
+def _write_track(path: Path) -> None:
+    """A target at 0.5 m/s sampled at 100 Hz, noise bounded well inside the gate."""
+    rng = np.random.default_rng(3)
+    noise = np.clip(rng.normal(0.0, 0.05, (REPLAY_ROWS, 2)), -0.1, 0.1)
+    lines = ["t,x,y,sigma"]
+    for k in range(REPLAY_ROWS):
+        t = k / REPLAY_HZ
+        lines.append(
+            f"{t!r},{float(0.5 * t + noise[k, 0])!r},{float(0.2 * np.sin(0.3 * t) + noise[k, 1])!r},0.1"
+        )
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_link_down_5s_during_a_100hz_replay_loses_no_fix(
+    lan: NetnsLan, services: Any, tmp_path: Path
+) -> None:
+    """A live 100 Hz source (``replay``) keeps publishing through the outage: 500 fixes of it only in
+    its 10 s cache. The estimator gets every one, and its final belief is the one of a smoother fed the
+    whole file in one process."""
+    from bridge.tools.replay import read_rows
+    from estimator import SmootherConfig, make_smoother
+
+    csv = tmp_path / "track.csv"
+    _write_track(csv)
+    e_lan, e_direct = f"tcp/{lan.address(EST)}:7447", f"tcp/{lan.direct_address(SIM, EST)[1]}:7447"
+    est = services.start(
+        "estimator", "estimator", "--node-id", "e0", "--status-period", "0.2",
+        "--listen", e_lan, "--listen", e_direct, prefix=tuple(lan.exec_prefix(EST)),
+    )  # fmt: skip
+    statuses = tmp_path / "status.jsonl"
+    watch = _watcher(lan, services, e_lan, statuses, 120.0)
+    replay = services.start(
+        "replay", "replay", str(csv), "--target-id", "drone", "--rate", "realtime", "--connect", e_direct,
+        "--wait-subscriber", "20", prefix=tuple(lan.exec_prefix(SIM)),
+    )  # fmt: skip
+
+    def received() -> int:
+        docs = read_statuses(statuses)
+        return int(docs[-1]["status"]["per_target"].get("drone", {}).get("received", 0)) if docs else 0
+
+    deadline = time.monotonic() + 60
+    while received() < 300 and time.monotonic() < deadline and replay.running():
+        time.sleep(0.1)
+    assert received() >= 300, (watch.log_text(2000), replay.log_text(2000))
+    t_down = time.time()
+    lan.set_direct_link(SIM, EST, up=False)
+    try:
+        time.sleep(OUTAGE_S)
+    finally:
+        lan.set_direct_link(SIM, EST, up=True)
+    t_up = time.time()
+    assert replay.wait(60) == 0, replay.log_text(4000)
+    out = replay.log_text()
+    assert f"published {REPLAY_ROWS} of {REPLAY_ROWS}" in out, out
+    assert f"accepted {REPLAY_ROWS}, rejected 0" in out, out
+
+    docs = read_statuses(statuses)
+    final = docs[-1]["status"]
+    counts, totals = final["per_target"]["drone"], final["counters"]
+    assert counts == {"received": REPLAY_ROWS, "accepted": REPLAY_ROWS}, counts
+    for name in ("missed", "missed_transport", "rejected", "dropped_oldest", "internal_error"):
+        assert totals.get(name, 0) == 0, (name, totals)
+
+    def n_accepted(doc: dict[str, Any]) -> int:
+        return int(doc["status"]["per_target"].get("drone", {}).get("accepted", 0))
+
+    during = [n_accepted(d) for d in docs if t_down + 0.5 < d["t_wall"] <= t_up]
+    assert during and min(during) == max(during), during  # nothing came over the cut link
+    at_up = during[-1]
+    # after link-up: when the outage's 500 fixes had arrived (accepted or queued), and were processed
+    want = at_up + int(OUTAGE_S * REPLAY_HZ)
+    after = [d for d in docs if d["t_wall"] > t_up]
+    t_arrived = next(
+        (d["t_wall"] - t_up for d in after if n_accepted(d) + d["status"]["queued"] >= want), None
+    )
+    t_done = next((d["t_wall"] - t_up for d in after if n_accepted(d) >= want), None)
+    assert t_arrived is not None and t_done is not None, [
+        (n_accepted(d), d["status"]["queued"]) for d in after
+    ]
+    backlog = max(d["status"]["queued"] for d in after)
+
+    code = (
+        "import sys; sys.path[:0] = sys.argv[1:3]; "
+        "from system_stack import print_belief; print_belief(*sys.argv[3:])"
+    )
+    argv = [sys.executable, "-c", code, str(HERE), str(ROOT), e_lan, services.prefix, "drone"]
+    probe = lan.run_in(PLAN, argv, timeout_s=30)  # the test process cannot reach into the namespaces
+    assert probe.returncode == 0, probe.stderr[-2000:]
+    got = json.loads(probe.stdout.strip().splitlines()[-1])
+    rows, _ = read_rows(csv)
+    s = make_smoother(SmootherConfig())
+    for r in rows:
+        b = s.update(r.t, np.array([r.x, r.y]), sigma=r.sigma)
+    assert got["t"] == b.t
+    assert np.allclose(got["mean"], b.mean, rtol=0, atol=1e-9) and np.allclose(
+        got["cov"], b.cov, rtol=0, atol=1e-9
+    )
+    assert est.running(), est.log_text(3000)
+    for p in services.procs:
+        assert "Traceback" not in p.log_text(), p.log_text(3000)
+    print(
+        f"replay at 100 Hz, link down {OUTAGE_S:.0f} s: {REPLAY_ROWS} published and accepted; {at_up} before "
+        f"link-up, the outage's {want - at_up} arrived {t_arrived:.2f} s and were processed {t_done:.2f} s "
+        f"after it (largest queue {backlog}; status period 0.2 s); late_filled {totals.get('late_filled', 0)}"
     )
