@@ -18,7 +18,10 @@ belief the simulator got from the estimator equals the in-process one to 1e-9; n
 The fixes of the outage wait in the source's advanced publisher cache while the simulator answers its
 loop from its last belief predicted forward; after link-up the estimator's advanced subscriber fetches
 them (publisher detection and heartbeat recovery) and the simulator waits for that rebuild.
-Skipped with the reason where ``ip netns`` is not allowed.
+
+A third test cuts the direct pair under a live 100 Hz ``replay`` (a source that does not wait): all
+1,500 fixes accepted, and the final belief equals a smoother fed the whole file in one process.
+Skipped with the reason where ``ip netns`` is not allowed. Figures and the outage model: docs/outages.md.
 """
 
 from __future__ import annotations
