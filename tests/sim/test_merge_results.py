@@ -1,0 +1,57 @@
+"""benchmarks/merge_results.py: an experiment run in parts merges into what one run gives."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+from typing import Any
+
+from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
+from sim.report import strip_timing, write_report
+
+_SPEC = importlib.util.spec_from_file_location(
+    "merge_results", Path(__file__).parents[2] / "benchmarks" / "merge_results.py"
+)
+assert _SPEC is not None and _SPEC.loader is not None
+merge_results = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(merge_results)
+
+
+def _report(tmp: Path, name: str, methods: list[str] | None) -> Path:
+    exp = PRESETS["smoke"]
+    base = base_config(exp, {"sim": {"cache_dir": str(tmp / "cache")}, "episode": {"iterations": 1}})
+    runs = plan_runs(exp, base, seeds=2, methods=methods)
+    write_report(tmp / name, run_experiment(runs, workers=1, progress=False), base, experiment=exp.describe())
+    return tmp / name
+
+
+def _comparable(doc: dict[str, Any]) -> Any:
+    return strip_timing(
+        [{k: v for k, v in r.items() if k not in ("plan_ms", "registration_ms")} for r in doc["runs"]]
+    )
+
+
+def test_parts_merge_into_the_whole_grid(tmp_path: Path) -> None:
+    whole = _report(tmp_path, "whole", None)
+    a = _report(tmp_path, "a", ["tracking"])  # the second method first: the merge restores the order
+    b = _report(tmp_path, "b", ["mc10"])
+    assert merge_results.main(["--preset", "smoke", str(tmp_path / "merged"), str(a), str(b)]) == 0
+    merged = json.loads((tmp_path / "merged" / "results.json").read_text())
+    ref = json.loads((whole / "results.json").read_text())
+    assert [(r["run"], r["method"], r["seed"]) for r in merged["runs"]] == [
+        (r["run"], r["method"], r["seed"]) for r in ref["runs"]
+    ]
+    assert _comparable(merged) == _comparable(ref)
+    assert merged["paired"] == ref["paired"]  # completeness differences only: no timing in them
+    assert (tmp_path / "merged" / "table.md").read_text().startswith("# smoke")
+
+
+def test_overlapping_parts_are_refused(tmp_path: Path) -> None:
+    a = _report(tmp_path, "a", ["tracking"])
+    try:
+        merge_results.main(["--preset", "smoke", str(tmp_path / "m"), str(a), str(a)])
+    except SystemExit as exc:
+        assert "overlap" in str(exc)
+    else:
+        raise AssertionError("overlapping parts were merged")
