@@ -245,8 +245,14 @@ def _run(
     def report(m: Measurement) -> None:
         estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None, cov=m.cov if report_cov else None)
 
+    per_step = cfg.measurement.fixes_per_step
+
     def measure(t_s: float) -> tuple[Any, float]:
         t0 = time.perf_counter()
+        for j in range(per_step - 1, 0, -1):  # a faster source: the fixes of the step before t_s
+            extra = meas.measure(t_s - j * dt / per_step)
+            if extra is not None:
+                report(extra)
         m = meas.measure(t_s)
         if m is not None:
             report(m)

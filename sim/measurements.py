@@ -22,12 +22,15 @@ from sim.trajectories import Trajectory
 
 @dataclass(frozen=True)
 class MeasurementConfig:
-    """Measurement noise sigma (m), extra along-track std (m), dropout probability, delay (s)."""
+    """Measurement noise sigma (m), extra along-track std (m), dropout probability, delay (s), and
+    ``fixes_per_step``: fixes per planning step (1: one at each step, as in the paper; n: also n - 1
+    evenly spaced in the step before it, a faster position source)."""
 
     sigma_m: float = 0.10
     dropout_prob: float = 0.0
     delay_s: float = 0.0
     sigma_along_m: float = 0.0
+    fixes_per_step: int = 1
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sigma_m) and self.sigma_m >= 0.0):
@@ -41,6 +44,9 @@ class MeasurementConfig:
             raise SimConfigError(f"measurement.dropout_prob: must be in [0, 1), got {self.dropout_prob!r}")
         if not (math.isfinite(self.delay_s) and self.delay_s >= 0.0):
             raise SimConfigError(f"measurement.delay_s: must be >= 0, got {self.delay_s!r}")
+        n = self.fixes_per_step
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 100:
+            raise SimConfigError(f"measurement.fixes_per_step: must be an integer in 1..100, got {n!r}")
 
 
 @dataclass(frozen=True)
@@ -52,7 +58,6 @@ class Measurement:
     xy: np.ndarray
     sigma_m: float
     cov: np.ndarray
-
 
 
 class MeasurementSource:

@@ -78,3 +78,33 @@ def test_along_track_is_seeded_and_validated() -> None:
             MeasurementConfig(sigma_along_m=bad)
     with pytest.raises(SimConfigError, match="sigma_along_m"):
         MeasurementConfig(sigma_m=0.0, sigma_along_m=0.2)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 101, 2.5, True])
+def test_fixes_per_step_is_validated(bad: object) -> None:
+    with pytest.raises(SimConfigError, match="fixes_per_step"):
+        MeasurementConfig(fixes_per_step=bad)  # type: ignore[arg-type]
+
+
+def test_a_faster_source_sends_evenly_spaced_fixes_within_each_step() -> None:
+    from sim.episode import run_episode
+    from sim.local import local_ports
+    from sim.settings import system_config_from_mapping
+
+    cfg = system_config_from_mapping(
+        {"episode": {"iterations": 2}, "planner": {"n_samples": 5}, "measurement": {"fixes_per_step": 4}}
+    )
+    est, plan = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
+    times: list[float] = []
+    update = est.update
+
+    def counting(t_s: float, *args: object, **kwargs: object) -> None:
+        times.append(t_s)
+        update(t_s, *args, **kwargs)  # type: ignore[arg-type]
+
+    est.update = counting  # type: ignore[method-assign]
+    run_episode(cfg, est, plan, seed=0)
+    dt = cfg.episode.dt_s
+    boot = [-j * dt for j in range(cfg.episode.bootstrap_measurements, 0, -1)]
+    steps = [k * dt - j * dt / 4 for k in range(3) for j in (3, 2, 1, 0)]
+    assert times == pytest.approx(boot + steps)
