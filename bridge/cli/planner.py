@@ -38,6 +38,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy", default=None, choices=policy_names(), help="default policy (default: [planner] policy)"
     )
+    parser.add_argument(
+        "--pose-wait",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="how long a target waits for the estimator to confirm a published registration "
+        "(default: [planner_node] pose_wait_s, 1 s)",
+    )
     add_viewer_argument(parser)
     add_zenoh_arguments(parser)
 
@@ -99,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
     map_cfg, planner_cfg, node_cfg = planner_configs(data, args.config)
     if args.target_id is not None:
         node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
+    if args.pose_wait is not None:
+        node_cfg = dataclasses.replace(node_cfg, pose_wait_s=args.pose_wait)
     if args.policy is not None:
         planner_cfg = dataclasses.replace(planner_cfg, policy=args.policy)
     registration = registration_config(data, args.config)

@@ -7,6 +7,11 @@ latest time) are fused, older ones are dropped by the planner (counted), so a re
 starts again from the most recent frame. The plan query's attachment ``frames=<n>`` (frames sent this
 episode) lets the planner fuse all of them before it plans.
 
+``integrate`` waits (bounded, ``outcome_timeout_s``) for the planner's fusion outcome of the frame it
+sent (``robot/{id}/fusion``, matched on the robot id, seq and time) and returns it as the in-process
+``FusionOutcome``; a timeout, a dropped frame or a lost planner is a one-line warning, counted in
+``fusion``, and returns None (the frame's pose is then unknown to the caller).
+
 Only a reply from the planner this port is bound to counts, and only within the limits it sent
 (``bridge.clients.plan_checks``): others are refused, counted (``refused``) and the query retried.
 """
@@ -14,6 +19,7 @@ Only a reply from the planner this port is bound to counts, and only within the 
 from __future__ import annotations
 
 import logging
+import queue
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -28,8 +34,12 @@ if TYPE_CHECKING:
 
     from mapping import DepthFrame
     from planner import PlanRequest, PlanResult
+    from planner.map_frame import FusionOutcome
 
 log = logging.getLogger(__name__)
+
+#: fusion outcomes waiting to be read (only the port's own robot's arrive; past this, newest dropped)
+_OUTCOME_QUEUE = 64
 
 
 @dataclass
@@ -57,11 +67,14 @@ class ZenohPlannerPort:
         retry_backoff_s: float = 0.5,
         match_timeout_s: float = 10.0,
         planner_node_id: str | None = None,
+        outcome_timeout_s: float = 5.0,
     ) -> None:
-        if retries < 0 or timeout_s <= 0:
+        if retries < 0 or timeout_s <= 0 or not outcome_timeout_s >= 0:
             raise BridgeError(
-                f"planner port needs retries >= 0 and timeout_s > 0, got {retries}, {timeout_s}"
+                "planner port needs retries >= 0, timeout_s > 0 and outcome_timeout_s >= 0, got "
+                f"{retries}, {timeout_s}, {outcome_timeout_s}"
             )
+        self.outcome_timeout_s = outcome_timeout_s  # 0: integrate does not wait for the outcome
         self.session = session
         self.keys = keys
         self.timeout_s = timeout_s
@@ -75,6 +88,9 @@ class ZenohPlannerPort:
         self.log: list[PlanAttempt] = []
         self.robot_id = robot_id
         self._publisher: Any = None
+        self._outcome_sub: Any = None
+        self._outcomes: queue.Queue[bytes] = queue.Queue(maxsize=_OUTCOME_QUEUE)
+        self.fusion = {"received": 0, "timeout": 0, "dropped": 0, "malformed": 0, "overflow": 0}
         self._frames: list[bytes] = []
         self._generation = 0
         self.start_episode(robot_id)
@@ -82,10 +98,15 @@ class ZenohPlannerPort:
     def start_episode(self, episode_id: str) -> None:
         if self._publisher is not None:
             self._publisher.undeclare()
+        if self._outcome_sub is not None:
+            self._outcome_sub.undeclare()
         self.robot_id = episode_id
         import zenoh
 
         from bridge.wire.codecs import DEPTH_ENCODING
+
+        # Declared before the first frame goes out, so no outcome of this episode can be missed.
+        self._outcome_sub = self.session.declare_subscriber(self.keys.fusion(episode_id), self._on_outcome)
 
         # BLOCK: a dropped frame would change the map (the default congestion control drops).
         self._publisher = self.session.declare_publisher(
@@ -96,21 +117,68 @@ class ZenohPlannerPort:
         self._frames = []
         self._generation = self.presence.generation
 
-    def integrate(self, frame: DepthFrame) -> None:
+    def integrate(self, frame: DepthFrame) -> FusionOutcome | None:
         from bridge.wire.codecs import encode_depth
 
         payload = encode_depth(frame)
         self._frames.append(payload)  # kept: a restarted planner gets the episode's frames again
         if self._sync_frames():
-            return
+            return self._await_outcome(frame)
         if not self.presence.alive or not wait_matched(self._publisher, self.match_timeout_s):
             log.warning(
                 "planner port: no planner subscribes to %s; frame t=%r kept for resending",
                 self.keys.depth(self.robot_id),
                 frame.t_s,
             )
-            return
+            return None
         self._publisher.put(payload)
+        return self._await_outcome(frame)
+
+    def _on_outcome(self, sample: Any) -> None:  # zenoh thread: hand over only
+        try:
+            self._outcomes.put_nowait(sample.payload.to_bytes())
+        except queue.Full:
+            self.fusion["overflow"] += 1
+
+    def _await_outcome(self, frame: DepthFrame) -> FusionOutcome | None:
+        """The planner's outcome of ``frame`` (same robot, seq and time), or None (warned, counted)."""
+        from bridge.wire.fusion import decode_fusion
+
+        if self.outcome_timeout_s == 0:
+            return None
+        deadline = time.monotonic() + self.outcome_timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                payload = self._outcomes.get(timeout=min(left, 0.1))
+            except queue.Empty:
+                if not self.presence.alive:
+                    break  # the planner left: its outcome will not come
+                continue
+            try:
+                msg = decode_fusion(payload)
+            except CodecError as exc:
+                self.fusion["malformed"] += 1
+                log.warning("planner port: fusion outcome of %s refused: %s", self.robot_id, exc)
+                continue
+            if msg.robot_id != self.robot_id or msg.seq != frame.seq or msg.t != frame.t_s:
+                continue  # an earlier frame's (e.g. after a timeout, or frames sent again)
+            self.fusion["received"] += 1
+            if msg.dropped is not None:
+                self.fusion["dropped"] += 1
+                log.warning("planner port: frame seq %d dropped by the planner: %s", frame.seq, msg.dropped)
+                return None
+            key = f"pose.{msg.pose_status}"
+            self.fusion[key] = self.fusion.get(key, 0) + 1
+            return msg.outcome()
+        self.fusion["timeout"] += 1
+        log.warning(
+            "planner port: no fusion outcome of frame seq %d t=%r of %s within %.1f s",
+            frame.seq,
+            frame.t_s,
+            self.robot_id,
+            self.outcome_timeout_s,
+        )
+        return None
 
     def plan(self, request: PlanRequest) -> PlanResult:
         from bridge.wire.codecs import decode_error, decode_plan_reply, encode_plan_request
@@ -170,6 +238,9 @@ class ZenohPlannerPort:
         if self._publisher is not None:
             self._publisher.undeclare()
             self._publisher = None
+        if self._outcome_sub is not None:
+            self._outcome_sub.undeclare()
+            self._outcome_sub = None
         self.presence.close()
         self.binding.close()
 

@@ -335,6 +335,7 @@ class PlannerNode(FrameHandling):
             robot.frames_handled += self._inbox.pop_dropped(robot_id)
             if robot.pending:
                 self._inbox.touch(robot_id)  # a frame waiting for its belief: the robot is not idle
+        self._expire_poses(time.monotonic())
         self._answer_due_plans(time.monotonic())
         self._fuse_one(time.monotonic())
 

@@ -144,6 +144,7 @@ class FrameHandling(PlanHandling):
                     t,
                     target_id,
                 )
+                self._frame_dropped(robot_id, pf.frame, "no_belief")
                 continue
             robot.pending.pop(0)
             robot.frames_handled += 1
@@ -153,11 +154,11 @@ class FrameHandling(PlanHandling):
             except Exception as exc:  # a frame the map rejects must not stop the service
                 self.counters.incr("depth.fuse_failed")
                 log.warning("planner: robot %s frame t=%r not fused: %s", robot_id, t, exc)
+                self._frame_dropped(robot_id, pf.frame, "fuse_failed")
                 return True  # the attempt cost a fusion
             robot.frames_fused += 1
             self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
-            if outcome.pose_measurement is not None:
-                self._publish_pose(target_id, robot, t, outcome.pose_measurement)
+            self._frame_fused(robot_id, target_id, robot, pf.frame, outcome)
             return True
         return False
 

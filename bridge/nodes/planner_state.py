@@ -124,6 +124,7 @@ class PlannerNodeConfig:
     status_period_s: float = 1.0
     startup_wait_s: float = 3.0  # wait this long for the estimator's token before announcing ours
     estimator_silence_s: float = 3.0  # a token with nothing else from the estimator this long: lost
+    pose_wait_s: float = 1.0  # how long a target waits for the estimator to confirm a published pose
 
     def __post_init__(self) -> None:
         from bridge.errors import SettingsError
@@ -140,6 +141,7 @@ class PlannerNodeConfig:
             "startup_wait_s",
             "estimator_silence_s",
             "robot_idle_s",
+            "pose_wait_s",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):

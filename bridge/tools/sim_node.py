@@ -60,8 +60,8 @@ class _PacedPlanner:
     def start_episode(self, episode_id: str) -> None:
         self.inner.start_episode(episode_id)
 
-    def integrate(self, frame: DepthFrame) -> None:
-        self.inner.integrate(frame)
+    def integrate(self, frame: DepthFrame) -> Any:
+        return self.inner.integrate(frame)
 
     def plan(self, request: PlanRequest) -> PlanResult:
         wait = self._last + self.period_s - time.monotonic()

@@ -77,10 +77,10 @@ class ViewedPlanner:
             self._mirror = PlanningSession(self.map_config, self.planner_config)
             self._proxy = EllipsoidProxy.from_config(self.planner_config)
 
-    def integrate(self, frame: DepthFrame) -> None:
-        self.inner.integrate(frame)
+    def integrate(self, frame: DepthFrame) -> Any:
+        outcome = self.inner.integrate(frame)
         if self._mirror is None:
-            return
+            return outcome
         from planner.proxy import VoxelSets
 
         v = self.viewer
@@ -92,6 +92,7 @@ class ViewedPlanner:
         self._mirror.integrate_frame(frame, belief)
         v.voxel_map(self._mirror.fusion_pose(belief), self._mirror.voxel_map)
         v.proxy(self._proxy.fit(VoxelSets.from_map(self._mirror.voxel_map)))
+        return outcome
 
     def plan(self, request: PlanRequest) -> PlanResult:
         result = self.inner.plan(request)

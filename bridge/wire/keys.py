@@ -78,6 +78,10 @@ class Keys:
         """Queryable on the planner: plan request -> plan reply."""
         return self._robot(robot_id, "plan")
 
+    def fusion(self, robot_id: str) -> str:
+        """Per-frame fusion outcomes of a robot's depth frames (planner -> robot/sim)."""
+        return self._robot(robot_id, "fusion")
+
     def status(self, node: str, node_id: str) -> str:
         """Periodic JSON status counters of a node."""
         return f"{self.root}/status/{check_id(node, 'node')}/{check_id(node_id, 'node id')}"

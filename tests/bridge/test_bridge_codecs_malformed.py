@@ -388,3 +388,36 @@ def test_a_payload_that_is_not_bytes_is_a_codec_error() -> None:
         with pytest.raises(CodecError) as e:
             codecs.decode_belief(bad)  # type: ignore[arg-type]
         assert e.value.reason == "bad_type"
+
+
+def _fusion_payloads() -> list[bytes]:
+    from bridge.wire.fusion import dropped_msg, encode_fusion, fusion_msg
+    from mapping.geometry import planar_T
+    from mapping.registration import RegistrationResult
+    from mapping.voxel_map import IntegrateStats
+    from planner.map_frame import FusionOutcome
+
+    rng = np.random.default_rng(11)
+    out = [encode_fusion(dropped_msg("r1", 3, 2.5, "no_belief", "p0"))]
+    for i in range(6):
+        reason = "" if i % 2 else "jump"
+        reg = RegistrationResult(
+            rng.normal(size=3), np.diag(rng.uniform(1e-5, 1e-3, 3)), 0.8, 0.003, 6, 4.2, 700, 650, reason,
+            float("nan") if i % 3 == 0 else 1.5, 0.2,
+        )
+        stats = None if i == 4 else IntegrateStats(*(int(v) for v in rng.integers(0, 5000, 6)))
+        fo = FusionOutcome(stats, planar_T(*rng.normal(size=3)), None if i == 5 else reg)
+        status = "confirmed" if i % 2 else "none"
+        out.append(encode_fusion(fusion_msg(f"ep{i}", i, float(i), fo, status, i if i % 2 else None, "p0")))
+    return out
+
+
+FUSION_VALID = _fusion_payloads()
+
+
+@FUZZ
+@given(mutated_json(FUSION_VALID))
+def test_fusion_outcome_key(case: tuple[bytes, bool]) -> None:
+    from bridge.wire.fusion import decode_fusion
+
+    _check(decode_fusion, *case)

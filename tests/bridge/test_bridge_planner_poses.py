@@ -4,6 +4,7 @@ waits for the belief naming that pose, boundedly. Real zenoh sessions on loopbac
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import time
 from typing import Any, Literal
@@ -11,7 +12,6 @@ from typing import Any, Literal
 import numpy as np
 import pytest
 
-import bridge.nodes.planner_poses as planner_poses
 from bridge.nodes.planner import PlannerNode
 from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire.pose import decode_pose
@@ -32,7 +32,7 @@ def test_registration_mode_reaches_every_robot_map(endpoint: str) -> None:
     assert PlannerNode(ZenohSettings(connect=(endpoint,)))._planning_session().tracker is None
 
 
-def test_accepted_registration_is_published_and_awaited(endpoint: str, monkeypatch: Any) -> None:
+def test_accepted_registration_is_published_and_awaited(endpoint: str) -> None:
     got: queue.Queue[Any] = queue.Queue()
     with open_session(ZenohSettings(listen=(endpoint,))) as listener:
         sub = listener.declare_subscriber(ZenohSettings().keys.pose("t3"), got.put)
@@ -61,7 +61,7 @@ def test_accepted_registration_is_published_and_awaited(endpoint: str, monkeypat
             assert not node._pose_pending("t3", now) and node.counters["pose.confirmed"] == 1
 
             # A pose the estimator never confirms (refused, or lost) holds the target for a bounded time.
-            monkeypatch.setattr(planner_poses, "POSE_WAIT_S", 0.05)
+            node.cfg = dataclasses.replace(node.cfg, pose_wait_s=0.05)
             node._publish_pose("t3", robot, 3.0, (np.zeros(3), cov))
             assert node._pose_pending("t3", time.monotonic())
             assert not node._pose_pending("t3", time.monotonic() + 0.1)
