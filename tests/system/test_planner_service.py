@@ -25,7 +25,8 @@ def test_frame_waits_for_its_belief_then_is_fused(services, probe_factory) -> No
     probe = probe_factory([e_ep, p_ep])
     assert probe.wait_alive("estimator") and probe.wait_alive("planner")
     est = ZenohEstimatorPort(probe.session, probe.keys, "late", timeout_s=5.0)
-    plan = ZenohPlannerPort(probe.session, probe.keys, "late", timeout_s=20.0, retries=0)
+    # The frames go out ahead of their beliefs on purpose: integrate must not wait for their outcomes.
+    plan = ZenohPlannerPort(probe.session, probe.keys, "late", 20.0, 0, outcome_timeout_s=0.0)
 
     plan.integrate(synthetic_frame(t_s=0.0, object_xy=(0.0, 0.0)))  # no measurement of "late" yet
     time.sleep(1.2)  # the planner asks the estimator (unknown target) and keeps the frame
