@@ -91,6 +91,15 @@ def registration_config(data: dict[str, Any], path: str | Path | None = None) ->
     return from_mapping(RegistrationConfig, table(data, "registration", path), f"{where}registration")
 
 
+def with_node_flags(node_cfg: PlannerNodeConfig, args: argparse.Namespace) -> PlannerNodeConfig:
+    """``[planner_node]`` with the flags that override it (``--target-id``, ``--pose-wait``)."""
+    if args.target_id is not None:
+        node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
+    if args.pose_wait is not None:
+        node_cfg = dataclasses.replace(node_cfg, pose_wait_s=args.pose_wait)
+    return node_cfg
+
+
 def run(args: argparse.Namespace) -> int:
     import logging
     import sys
@@ -105,10 +114,7 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     data = load_tables(args.config)
     map_cfg, planner_cfg, node_cfg = planner_configs(data, args.config)
-    if args.target_id is not None:
-        node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
-    if args.pose_wait is not None:
-        node_cfg = dataclasses.replace(node_cfg, pose_wait_s=args.pose_wait)
+    node_cfg = with_node_flags(node_cfg, args)
     if args.policy is not None:
         planner_cfg = dataclasses.replace(planner_cfg, policy=args.policy)
     registration = registration_config(data, args.config)

@@ -21,6 +21,7 @@ Each frame is fused in the object frame estimated at the frame's time: the belie
 waits (bounded). A plan asks ``belief/at`` for the planning and the execution time. Those queries
 never block the loop (``bridge.nodes.belief_queries``): their answers come back through the same
 queue, and the frame or plan waiting for one goes ahead when it arrives, or degraded at its timeout.
+Each handled frame's fusion outcome goes back on ``robot/{id}/fusion`` once final (``planner_poses``).
 When the estimator is lost (liveliness) plans are answered from the last belief propagated to the
 planning / execution time, flagged ``degraded`` with the reason; when it is back the node returns to
 normal by itself.

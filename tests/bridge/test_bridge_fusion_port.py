@@ -245,3 +245,18 @@ def test_the_outcome_of_a_posed_frame_waits_for_its_belief(endpoint: str) -> Non
             assert node.counters["pose.superseded"] == 1 and node._pose_pending("t3", time.monotonic())
             assert node.counters["fusion.published"] == 4 and node.counters["pose.unconfirmed"] == 1
         sub.undeclare()
+
+
+def test_pose_wait_is_a_planner_node_value_with_a_flag() -> None:
+    from bridge.cli import parse_args
+    from bridge.cli.planner import with_node_flags
+    from bridge.errors import SettingsError
+
+    assert PlannerNodeConfig().pose_wait_s == 1.0
+    _, args = parse_args(["planner", "--pose-wait", "0.25"])
+    assert with_node_flags(PlannerNodeConfig(), args).pose_wait_s == 0.25
+    _, args = parse_args(["planner"])
+    assert with_node_flags(PlannerNodeConfig(pose_wait_s=3.0), args).pose_wait_s == 3.0  # the file's value
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(SettingsError, match="pose_wait_s"):
+            PlannerNodeConfig(pose_wait_s=bad)
