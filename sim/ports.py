@@ -51,7 +51,8 @@ class PlannerPort(Protocol):
 
     def integrate(self, frame: DepthFrame) -> FusionOutcome | None:
         """Fuse a depth frame into the object-centric map, in the object frame estimated at ``frame.t_s``
-        (with registration on: at the registered map pose). Returns the outcome when known locally."""
+        (with registration on: at the registered map pose). Returns the outcome, or None when the port
+        could not learn it (a remote planner that did not answer in time)."""
 
     def plan(self, request: PlanRequest) -> PlanResult:
         """Choose the next viewpoint."""

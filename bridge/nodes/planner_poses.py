@@ -77,9 +77,10 @@ class PoseHandling:
         robot.pose_seq += 1
         self._session.put(self.keys.pose(target_id), encode_pose(msg), encoding=POSE_JSON_ENCODING)
         earlier = self._awaited.get(target_id)
-        if earlier is not None and earlier.release is not None:
-            self.counters.incr("pose.superseded")  # a later pose of the target is awaited instead
-            earlier.release("unconfirmed")
+        if earlier is not None:  # a later pose of the target is awaited instead
+            self.counters.incr("pose.superseded")
+            if earlier.release is not None:
+                earlier.release("unconfirmed")
         self._awaited[target_id] = _Awaited(float(t_s), seq, time.monotonic() + self.cfg.pose_wait_s, release)
         self.counters.incr("pose.published")
 
