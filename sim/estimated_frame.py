@@ -55,7 +55,8 @@ class EstimatedReconstruction:
         """Add frame ``k``'s points (camera frame); returns the estimated ``T_world_obj`` (4, 4).
 
         ``belief`` is the one the frame was fused with; ``outcome`` the planner's fusion outcome (None
-        from a remote planner: the frame was fused at the predicted map pose); ``belief_after()`` the
+        when a remote planner's outcome did not arrive in time: taken as fused at the predicted map
+        pose); ``belief_after()`` the
         belief after this frame's measurements (registration on only)."""
         if not self.registering:
             T_world_obj = np.asarray(object_pose(belief), dtype=float)
