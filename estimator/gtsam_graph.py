@@ -38,9 +38,9 @@ from typing import Any
 import numpy as np
 
 from estimator.errors import ConfigError
-from estimator.gtsam_pose import augmentation, merge, motion, pose_factor, pose_keys
+from estimator.gtsam_pose import augmentation, lateral_factor, merge, motion, pose_factor, pose_keys
 from estimator.measurements import Fix, Measurement
-from estimator.pose_model import PoseParams
+from estimator.pose_model import PoseParams, lateral_prediction
 
 
 def load_gtsam() -> ModuleType:
@@ -202,6 +202,9 @@ class FixedLagCore:
                 values.insert(va)
                 stamps.update(st)
                 self._aug_from = k
+                # linearized at the augmented state: the heading prior and the current velocity (a new
+                # state's prediction keeps the previous velocity)
+                self._add_lateral(graph, k, m.start_heading_rad, self._mean[2:4].copy())
             elif self._aug_from is None:
                 raise ConfigError("the first pose measurement must start pose tracking")
             t_key, _, b_key = pose_keys(g, k)
@@ -248,7 +251,16 @@ class FixedLagCore:
             graph, values, stamps = merge(
                 g, [(graph, values, stamps), motion(g, self._k, self._t, k, t_s, self._mean, self._pose)]
             )
+            # with the motion factors: part of the state's prior, folded into its checkpoint
+            self._add_lateral(graph, k, *lateral_prediction(self._mean, dt))
         return graph, values, stamps, k
+
+    def _add_lateral(self, graph: Any, k: int, theta0: float, v0: np.ndarray) -> None:
+        """State ``k``'s lateral-velocity factor linearized at ``(theta0, v0)`` (nothing when off)."""
+        sigma = self._pose.lateral_sigma_mps
+        if sigma:
+            t_key = pose_keys(self._gtsam, k)[0]
+            graph.add(lateral_factor(self._gtsam, self._keys(k)[1], t_key, theta0, v0, sigma))
 
     def _run(self, graph: Any, values: Any, timestamps: dict[int, float], k: int, t_s: float) -> None:
         self._smoother.update(graph, values, timestamps)

@@ -4,7 +4,8 @@ Per augmented state k, besides ``X(k)`` (Point2) and ``V(k)`` (2-vector): ``T(k)
 ``W(k)`` yaw rate (1-vectors, the native 1-D ``WnoaMotionFactorPoint1`` links them), ``B(k)`` the
 anchor (3-vector, a ``BetweenFactorVector`` random walk). The pose measurement
 ``z = [px + bx, py + by, theta + btheta]`` is a linear factor on ``(X, T, B)`` with its constant
-closed-form Jacobians (``pose_factor``).
+closed-form Jacobians (``pose_factor``). The lateral-velocity factor (``lateral_factor``) is linear
+too, on ``(V, T)``, its Jacobians fixed at the state's prediction (``estimator.pose_model.lateral_row``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.pose_model import PoseParams, anchor_process_noise
+from estimator.pose_model import THETA, PoseParams, anchor_process_noise, lateral_row
 
 _H_X = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 _H_T = np.array([[0.0], [0.0], [1.0]])
@@ -54,6 +55,23 @@ def pose_factor(g: ModuleType, x_key: int, t_key: int, b_key: int, z: np.ndarray
     linear = g.JacobianFactor(
         x_key, W @ _H_X, t_key, W @ _H_T, b_key, W @ _H_B, W @ np.asarray(z, dtype=float),
         g.noiseModel.Unit.Create(3),
+    )
+    return g.LinearContainerFactor(linear, zero)
+
+
+def lateral_factor(
+    g: ModuleType, v_key: int, t_key: int, theta0: float, v0: np.ndarray, sigma_mps: float
+) -> Any:
+    """The lateral-velocity factor ``n0 . v - s0 theta = -s0 theta0`` linearized at ``(theta0, v0)``,
+    whitened by ``1 / sigma_mps``, as a ``JacobianFactor`` in absolute coordinates (like ``pose_factor``)."""
+    row, rhs = lateral_row(theta0, v0)
+    w = 1.0 / sigma_mps
+    zero = g.Values()
+    zero.insert(v_key, np.zeros(2))
+    zero.insert(t_key, np.zeros(1))
+    linear = g.JacobianFactor(
+        v_key, w * row[2:4].reshape(1, 2), t_key, w * row[THETA:THETA + 1].reshape(1, 1),
+        np.array([w * rhs]), g.noiseModel.Unit.Create(1),
     )
     return g.LinearContainerFactor(linear, zero)
 

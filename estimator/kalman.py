@@ -19,7 +19,7 @@ import numpy as np
 from estimator.errors import ConfigError
 from estimator.measurements import Fix, Measurement, Pose
 from estimator.motion import propagate
-from estimator.pose_model import H_MAP, PoseParams, augment, propagate_full
+from estimator.pose_model import H_MAP, PoseParams, augment, lateral_prediction, lateral_row, propagate_full
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,9 +103,11 @@ class KalmanCore:
         elif t_s > self._t:
             if self.pose_tracking:
                 p = self._pose
+                theta0, v0 = lateral_prediction(self._mean, t_s - self._t)
                 self._mean, self._cov = propagate_full(
                     self._mean, self._cov, t_s - self._t, self._q_c, p.q_yaw, p.q_anchor, p.q_anchor_yaw
                 )
+                self._apply_lateral(theta0, v0)  # part of the state's prior: before its checkpoint
             else:
                 self._mean, self._cov = propagate(self._mean, self._cov, t_s - self._t, self._q_c)
             self._t = t_s
@@ -133,6 +135,7 @@ class KalmanCore:
             if self.pose_tracking:
                 raise ConfigError("pose tracking has already started")
             self._mean, self._cov = augment(self._mean, self._cov, *self._pose.prior(m.start_heading_rad))
+            self._apply_lateral(m.start_heading_rad, self._mean[2:4].copy())
         elif not self.pose_tracking:
             raise ConfigError("the first pose measurement must start pose tracking")
         P = self._cov
@@ -141,4 +144,18 @@ class KalmanCore:
         K = PHt @ _inv_3x3(S)
         self._mean = self._mean + K @ (m.z - H_MAP @ self._mean)
         cov = P - K @ S @ K.T
+        self._cov = 0.5 * (cov + cov.T)
+
+    def _apply_lateral(self, theta0: float, v0: np.ndarray) -> None:
+        """The lateral-velocity factor linearized at ``(theta0, v0)`` (nothing when it is off)."""
+        sigma = self._pose.lateral_sigma_mps
+        if not sigma:
+            return
+        row, rhs = lateral_row(theta0, v0)
+        P = self._cov
+        Ph = P @ row
+        S = float(row @ Ph) + sigma**2
+        K = Ph / S
+        self._mean = self._mean + K * (rhs - float(row @ self._mean))
+        cov = P - S * np.outer(K, K)
         self._cov = 0.5 * (cov + cov.T)

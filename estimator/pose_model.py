@@ -12,6 +12,16 @@ measurement augments it to the 9-vector::
 
 A pose measurement (scan-to-map registration) observes the map frame's world pose
 ``z = H_MAP @ x = [px + bx, py + by, theta + btheta]``; a position fix still observes ``[px, py]``.
+
+Optionally (``lateral_sigma_mps``), every pose-tracking state carries one **lateral-velocity factor**:
+the object moves along its heading (ground vehicles, boats, animals; the simulator's paths), so the
+velocity perpendicular to it is ~0, ``h(theta, v) = -sin(theta) vx + cos(theta) vy = 0 + n``,
+``n ~ N(0, lateral_sigma_mps^2)`` (side-slip). It is what separates the heading from the anchor yaw
+(a registration sees only their sum). It is linearized once, at the state's prediction
+``(theta0, v0)`` (``lateral_row``), a deterministic function of the prior, so every backend builds
+the same linear factor and the model stays exactly Gaussian. The linear factor's error at a point
+``dtheta``, ``dv`` away from the linearization point is second order: at most ``s dtheta^2 / 2 +
+|dv| |dtheta|`` with ``s`` the speed (at a 20 deg heading error and 0.5 m/s, ~0.03 m/s).
 Everything is linear, so the Kalman reference and the GTSAM graphs compute the same Gaussian.
 """
 
@@ -115,6 +125,24 @@ def augment(
     return np.concatenate([mean4, prior_mean]), cov
 
 
+def lateral_row(theta0: float, v0: np.ndarray) -> tuple[np.ndarray, float]:
+    """The lateral-velocity factor linearized at ``(theta0, v0)``: ``(row (9,), rhs)`` of the linear
+    measurement ``row @ x = rhs``, i.e. ``n0 . v - s0 theta = -s0 theta0`` with the lateral direction
+    ``n0 = (-sin theta0, cos theta0)`` and the speed along the heading
+    ``s0 = cos theta0 v0x + sin theta0 v0y`` (at zero speed: ``n0 . v = 0``)."""
+    c, s = math.cos(theta0), math.sin(theta0)
+    s0 = c * float(v0[0]) + s * float(v0[1])
+    row = np.zeros(N_FULL)
+    row[2], row[3], row[THETA] = -s, c, -s0
+    return row, -s0 * theta0
+
+
+def lateral_prediction(mean_prev: np.ndarray, dt_s: float) -> tuple[float, np.ndarray]:
+    """``(theta0, v0)`` of the 9-state prediction ``dt_s`` after ``mean_prev`` (the linearization
+    point of a new state's lateral factor)."""
+    return float(mean_prev[THETA] + dt_s * mean_prev[OMEGA]), np.asarray(mean_prev[2:4], dtype=float).copy()
+
+
 @dataclass(frozen=True)
 class PoseParams:
     """The pose-tracking parameters a core needs (validated by ``SmootherConfig``)."""
@@ -126,6 +154,8 @@ class PoseParams:
     init_yaw_rate_var: float = 0.25
     anchor_sigma_xy_m: float = 0.15
     anchor_sigma_yaw_rad: float = 0.35
+    #: sigma of the lateral-velocity factor (m/s); None: no such factor
+    lateral_sigma_mps: float | None = None
 
     def prior(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
         """``augmentation_prior`` with these settings."""

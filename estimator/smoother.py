@@ -116,7 +116,9 @@ class SmootherConfig:
     heading with variance ``init_yaw_var`` (rad^2), the yaw rate 0 with ``init_yaw_rate_var``
     ((rad/s)^2), the anchor 0 with ``anchor_sigma_xy_m`` / ``anchor_sigma_yaw_rad``. A pose covariance
     with a position sigma below ``min_pose_sigma_m`` or a yaw sigma below ``min_pose_sigma_rad`` is
-    refused.
+    refused. ``lateral_sigma_mps`` (m/s; 0 or None: off) adds one lateral-velocity factor per
+    pose-tracking state (the object moves along its heading; ``estimator.pose_model``), which makes the
+    anchor's yaw observable.
     """
 
     backend: str = "isam2"
@@ -137,6 +139,7 @@ class SmootherConfig:
     anchor_sigma_yaw_rad: float = PoseParams.anchor_sigma_yaw_rad
     min_pose_sigma_m: float = 1e-4
     min_pose_sigma_rad: float = 1e-4
+    lateral_sigma_mps: float | None = PoseParams.lateral_sigma_mps
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -162,6 +165,8 @@ class SmootherConfig:
         for name in ("init_yaw_var", "init_yaw_rate_var", "anchor_sigma_xy_m", "anchor_sigma_yaw_rad",
                      "min_pose_sigma_m", "min_pose_sigma_rad"):
             _check_number(name, getattr(self, name))
+        if self.lateral_sigma_mps is not None:
+            _check_number("lateral_sigma_mps", self.lateral_sigma_mps, allow_zero=True)
 
     @property
     def pose_params(self) -> PoseParams:
@@ -171,6 +176,7 @@ class SmootherConfig:
             init_yaw_var=float(self.init_yaw_var), init_yaw_rate_var=float(self.init_yaw_rate_var),
             anchor_sigma_xy_m=float(self.anchor_sigma_xy_m),
             anchor_sigma_yaw_rad=float(self.anchor_sigma_yaw_rad),
+            lateral_sigma_mps=float(self.lateral_sigma_mps) if self.lateral_sigma_mps else None,
         )
 
 

@@ -20,6 +20,8 @@ params = st.fixed_dictionaries({
     "q_yaw": st.floats(1e-3, 0.5), "q_anchor": st.floats(1e-6, 1e-2), "q_anchor_yaw": st.floats(1e-7, 1e-3),
     "init_yaw_var": st.floats(0.1, 4.0), "init_yaw_rate_var": st.floats(0.01, 1.0),
     "anchor_sigma_xy_m": st.floats(0.01, 0.5), "anchor_sigma_yaw_rad": st.floats(0.01, 1.0),
+    # the lateral-velocity factor off (None, 0) or on, from loose to tight
+    "lateral_sigma_mps": st.one_of(st.none(), st.just(0.0), st.floats(0.005, 1.0)),
 })
 
 
@@ -120,3 +122,33 @@ def test_window_stays_bounded_with_poses_and_late_measurements(backend: str) -> 
             sm.update_pose(k - 0.5, [0.5 * k - 0.25, 0.0, 0.0], cov)  # late, between two states
     # 4 states of x, v, theta, omega, b after the last step
     assert sm.core.graph_size()["values"] == 5 * window  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_late_measurements_recompute_the_lateral_linearization_as_in_order_arrival(backend: str) -> None:
+    """Lateral factor on, a short window that has slid (its checkpoint holds lateral factors): a late
+    fix between two pose states and a late pose give what in-order arrival gives, and differ from the
+    factor off (so the factor is really there)."""
+    rng = np.random.default_rng(5)
+    cov = np.diag([1e-4, 1e-4, 1e-3])
+    meas = []
+    for k in range(12):
+        yaw = 0.3 + 0.2 * k
+        xy = np.array([np.cos(yaw), np.sin(yaw)]) * 2.0
+        meas.append((float(k), "fix", xy + rng.normal(0.0, 0.1, 2)))
+        if k >= 2:
+            meas.append((float(k), "pose", np.r_[xy + 0.05, yaw + np.pi / 2 + 0.3]))
+    late = [(9.5, "pose", np.array([-0.6, 1.9, 3.7])), (10.5, "fix", np.array([0.1, 2.0]))]
+
+    def run(sigma: float | None, items: list) -> object:
+        sm = make_smoother(config(backend, window=3, lateral_sigma_mps=sigma))
+        b = None
+        for t, kind, z in items:
+            b = sm.update(t, z) if kind == "fix" else sm.update_pose(t, z, cov)
+        return b
+
+    ordered = sorted([*meas, *late], key=lambda m: m[0])  # stable: equal times keep their order
+    got = run(0.05, [*meas, *late])
+    assert_full_match(got, run(0.05, ordered))  # type: ignore[arg-type]
+    off = run(None, [*meas, *late])
+    assert np.max(np.abs(got.full_mean - off.full_mean)) > 1e-3  # type: ignore[attr-defined]
