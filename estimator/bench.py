@@ -8,6 +8,7 @@ Run with ``mua-nbv bench estimator``. Targets: isam2 p50 <= 0.5 ms, batch p50 <=
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -15,8 +16,6 @@ import numpy as np
 from estimator.smoother import BACKENDS, SmootherConfig, make_smoother
 
 TARGET_P50_MS = {"isam2": 0.5, "batch": 1.0}
-#: the lateral-velocity factor's sigma in the "lateral factor" rows
-LATERAL_SIGMA_MPS = 0.1
 
 
 def _row(stage: str, samples_ns: list[int], **extra: Any) -> dict[str, Any]:
@@ -53,7 +52,9 @@ def _measure_pose(
 ) -> tuple[list[int], list[int]]:
     """``update_pose`` latencies (ns): in order (a fix then a pose per step), and late (the pose of each
     step arrives after the next step's fix, half a step back: out-of-order insertion)."""
-    cfg = SmootherConfig(backend=backend, lateral_sigma_mps=lateral_sigma_mps)
+    cfg = SmootherConfig(backend=backend)
+    if lateral_sigma_mps is not None:
+        cfg = replace(cfg, lateral_sigma_mps=lateral_sigma_mps)
     sm = make_smoother(cfg)
     cov3 = np.diag([1e-4, 1e-4, 1e-3])
     warmup = 2 * cfg.window
@@ -93,16 +94,16 @@ def run(quick: bool = False) -> dict[str, Any]:
         rows.append(_row(f"{backend}: update_pose + 9x9 cov", in_order, backend=backend))
         rows.append(_row(f"{backend}: late update_pose (re-applies the window)", late, backend=backend))
     for backend in BACKENDS:
-        in_order, late = _measure_pose(backend, n, rng, LATERAL_SIGMA_MPS)
-        rows.append(_row(f"{backend}: update_pose + 9x9 cov, lateral factor", in_order, backend=backend))
-        rows.append(_row(f"{backend}: late update_pose, lateral factor", late, backend=backend))
+        in_order, late = _measure_pose(backend, n, rng, lateral_sigma_mps=0.0)
+        rows.append(_row(f"{backend}: update_pose + 9x9 cov, no lateral factor", in_order, backend=backend))
+        rows.append(_row(f"{backend}: late update_pose, no lateral factor", late, backend=backend))
     notes = [
         "window 10, q_c 0.010, sigma 0.10 m, irregular dt in [0.5, 1.5] s; timed after 20 warm-up updates",
         "update includes validation, the GTSAM update, the 4x4 joint marginal and building the Belief",
         "update_pose rows: pose tracking on, a fix and a pose per 1 s step; late = the pose arrives after"
         " the next fix, 0.5 s back, so the window (10 states, ~20 measurements) is re-applied",
-        f"lateral factor rows: the same with lateral_sigma_mps = {LATERAL_SIGMA_MPS} (one more linear"
-        " factor per state); the other pose rows use the default config",
+        "update_pose rows use the default config (lateral-velocity factor on, one more linear factor per"
+        " state); 'no lateral factor': the same with lateral_sigma_mps = 0",
         "the machine is shared: other processes add noise, mostly to p99",
     ]
     if quick:

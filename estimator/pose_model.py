@@ -155,7 +155,7 @@ class PoseParams:
     anchor_sigma_xy_m: float = 0.15
     anchor_sigma_yaw_rad: float = 0.35
     #: sigma of the lateral-velocity factor (m/s); None: no such factor
-    lateral_sigma_mps: float | None = None
+    lateral_sigma_mps: float | None = 0.1
 
     def prior(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
         """``augmentation_prior`` with these settings."""

@@ -116,9 +116,9 @@ class SmootherConfig:
     heading with variance ``init_yaw_var`` (rad^2), the yaw rate 0 with ``init_yaw_rate_var``
     ((rad/s)^2), the anchor 0 with ``anchor_sigma_xy_m`` / ``anchor_sigma_yaw_rad``. A pose covariance
     with a position sigma below ``min_pose_sigma_m`` or a yaw sigma below ``min_pose_sigma_rad`` is
-    refused. ``lateral_sigma_mps`` (m/s; 0 or None: off) adds one lateral-velocity factor per
-    pose-tracking state (the object moves along its heading; ``estimator.pose_model``), which makes the
-    anchor's yaw observable.
+    refused. ``lateral_sigma_mps`` (m/s; default 0.1; 0 or None: off) adds one lateral-velocity factor
+    per pose-tracking state (the object moves along its heading; ``estimator.pose_model``), which makes
+    the anchor's yaw observable; it never applies without pose measurements.
     """
 
     backend: str = "isam2"

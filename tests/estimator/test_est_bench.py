@@ -14,8 +14,8 @@ def test_bench_quick_returns_rows_for_every_backend() -> None:
         assert f"{backend}: update + 4x4 cov" in stages and f"{backend}: predict" in stages
         assert f"{backend}: update_pose + 9x9 cov" in stages
         assert f"{backend}: late update_pose (re-applies the window)" in stages
-        assert f"{backend}: update_pose + 9x9 cov, lateral factor" in stages
-        assert f"{backend}: late update_pose, lateral factor" in stages
+        assert f"{backend}: update_pose + 9x9 cov, no lateral factor" in stages
+        assert f"{backend}: late update_pose, no lateral factor" in stages
     for row in result["rows"]:
         # pose rows alternate in-order and late poses: half the steps each
         assert row["n"] == (25 if "update_pose" in row["stage"] else 50)

@@ -100,7 +100,8 @@ def test_lateral_sigma_from_toml_and_zero_means_off() -> None:
 @pytest.mark.parametrize("backend", ["isam2", "kalman"])
 def test_without_pose_measurements_the_factor_changes_nothing(backend: str) -> None:
     rng = np.random.default_rng(3)
-    a, b = make_smoother(config(backend)), make_smoother(config(backend, lateral_sigma_mps=0.05))
+    a = make_smoother(config(backend, lateral_sigma_mps=None))
+    b = make_smoother(config(backend, lateral_sigma_mps=0.05))
     for k in range(15):
         z = np.array([0.4 * k, 0.1 * k]) + rng.normal(0.0, 0.1, 2)
         ba, bb = a.update(float(k), z), b.update(float(k), z)

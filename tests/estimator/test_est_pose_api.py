@@ -21,7 +21,7 @@ from estimator import (
     SmootherConfig,
     make_smoother,
 )
-from estimator.pose_model import H_MAP, full_process_noise, full_transition, wrap_angle
+from estimator.pose_model import H_MAP, full_process_noise, full_transition, lateral_row, wrap_angle
 
 ALL = (*GTSAM_BACKENDS, "kalman")
 COV = np.diag([1e-3, 1e-3, 1e-2])
@@ -82,10 +82,15 @@ def test_a_pose_before_any_fix_is_not_initialized(backend: str) -> None:
 
 
 @pytest.mark.parametrize("backend", ALL)
-def test_first_pose_is_the_closed_form_update_of_the_augmented_prior(backend: str) -> None:
-    """Posterior = (P0^-1 + H^T R^-1 H)^-1 with P0 = blockdiag(4-state belief, heading/anchor prior)."""
+@pytest.mark.parametrize("lateral", [None, 0.1])
+def test_first_pose_is_the_closed_form_update_of_the_augmented_prior(
+    backend: str, lateral: float | None
+) -> None:
+    """Posterior = (P0^-1 + H^T R^-1 H + l l^T / sigma_lat^2)^-1 with P0 = blockdiag(4-state belief,
+    heading/anchor prior) and, with the lateral factor, its row ``l`` linearized at the augmented mean."""
     cfg = config(
-        backend, init_yaw_var=0.8, init_yaw_rate_var=0.1, anchor_sigma_xy_m=0.2, anchor_sigma_yaw_rad=0.3
+        backend, init_yaw_var=0.8, init_yaw_rate_var=0.1, anchor_sigma_xy_m=0.2, anchor_sigma_yaw_rad=0.3,
+        lateral_sigma_mps=lateral,
     )
     sm = make_smoother(cfg)
     for k in range(4):
@@ -97,8 +102,13 @@ def test_first_pose_is_the_closed_form_update_of_the_augmented_prior(backend: st
     P0[:4, :4] = b4.cov
     P0[4:, 4:] = np.diag([0.8, 0.1, 0.04, 0.04, 0.09])
     info = np.linalg.inv(P0) + H_MAP.T @ np.linalg.solve(R, H_MAP)
+    vec = np.linalg.solve(P0, mu0) + H_MAP.T @ np.linalg.solve(R, z)
+    if lateral is not None:
+        row, rhs = lateral_row(b4.heading_rad, b4.mean[2:4])
+        info += np.outer(row, row) / lateral**2
+        vec += row * rhs / lateral**2
     P = np.linalg.inv(info)
-    mu = P @ (np.linalg.solve(P0, mu0) + H_MAP.T @ np.linalg.solve(R, z))
+    mu = P @ vec
     b = sm.update_pose(3.0, z, R)
     assert b.pose_tracking and sm.pose_tracking and b.t == 3.0
     np.testing.assert_allclose(b.full_mean, mu, atol=1e-10)

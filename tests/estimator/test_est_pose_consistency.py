@@ -21,7 +21,9 @@ from estimator import make_smoother
 from estimator.pose_model import H_MAP, full_process_noise, full_transition, wrap_angle
 
 RUNS, STEPS, FIRST_POSE = 100, 16, 3
-KW = dict(q_c=0.01, meas_sigma=0.1, q_yaw=0.05, q_anchor=1e-3, q_anchor_yaw=1e-4)
+# no lateral-velocity factor: this truth draws the heading independently of the velocity (the factor's
+# own consistency is tested on a path that moves along its heading, test_est_lateral.py)
+KW = dict(q_c=0.01, meas_sigma=0.1, q_yaw=0.05, q_anchor=1e-3, q_anchor_yaw=1e-4, lateral_sigma_mps=None)
 
 
 def _nees(err: np.ndarray, cov: np.ndarray) -> float:
