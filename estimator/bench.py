@@ -8,6 +8,7 @@ Run with ``mua-nbv bench estimator``. Targets: isam2 p50 <= 0.5 ms, batch p50 <=
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -46,10 +47,14 @@ def _measure(backend: str, n: int, rng: np.random.Generator) -> tuple[list[int],
     return updates, predicts
 
 
-def _measure_pose(backend: str, n: int, rng: np.random.Generator) -> tuple[list[int], list[int]]:
+def _measure_pose(
+    backend: str, n: int, rng: np.random.Generator, lateral_sigma_mps: float | None = None
+) -> tuple[list[int], list[int]]:
     """``update_pose`` latencies (ns): in order (a fix then a pose per step), and late (the pose of each
     step arrives after the next step's fix, half a step back: out-of-order insertion)."""
     cfg = SmootherConfig(backend=backend)
+    if lateral_sigma_mps is not None:
+        cfg = replace(cfg, lateral_sigma_mps=lateral_sigma_mps)
     sm = make_smoother(cfg)
     cov3 = np.diag([1e-4, 1e-4, 1e-3])
     warmup = 2 * cfg.window
@@ -88,11 +93,17 @@ def run(quick: bool = False) -> dict[str, Any]:
         in_order, late = _measure_pose(backend, n, rng)
         rows.append(_row(f"{backend}: update_pose + 9x9 cov", in_order, backend=backend))
         rows.append(_row(f"{backend}: late update_pose (re-applies the window)", late, backend=backend))
+    for backend in BACKENDS:
+        in_order, late = _measure_pose(backend, n, rng, lateral_sigma_mps=0.0)
+        rows.append(_row(f"{backend}: update_pose + 9x9 cov, no lateral factor", in_order, backend=backend))
+        rows.append(_row(f"{backend}: late update_pose, no lateral factor", late, backend=backend))
     notes = [
         "window 10, q_c 0.010, sigma 0.10 m, irregular dt in [0.5, 1.5] s; timed after 20 warm-up updates",
         "update includes validation, the GTSAM update, the 4x4 joint marginal and building the Belief",
         "update_pose rows: pose tracking on, a fix and a pose per 1 s step; late = the pose arrives after"
         " the next fix, 0.5 s back, so the window (10 states, ~20 measurements) is re-applied",
+        "update_pose rows use the default config (lateral-velocity factor on, one more linear factor per"
+        " state); 'no lateral factor': the same with lateral_sigma_mps = 0",
         "the machine is shared: other processes add noise, mostly to p99",
     ]
     if quick:
