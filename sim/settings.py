@@ -38,7 +38,8 @@ from sim.trajectories import TrajectoryConfig
 #: version of results.json: bump it whenever a field is added, removed or changes meaning (a test holds
 #: the field list of every version: tests/sim/results_schema.json)
 #: 3: runs gain completeness_aligned, position/heading error, registration records.
-#: 4: registration max_inlier_rmse_m and max_hypotheses; runs gain registration_outcomes (vs the truth).
+#: 4: registration max_inlier_rmse_m, max_hypotheses; estimator lateral_sigma_mps; measurement
+#:    fixes_per_step; runs gain registration_outcomes (registrations scored against the truth).
 SCHEMA_VERSION = 4
 
 
