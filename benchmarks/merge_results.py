@@ -7,6 +7,11 @@ Each PART is a report folder of the same preset, object and trajectory, run with
 merged runs are exactly those one invocation of the whole grid gives; they are renumbered in that
 invocation's order (setting, then method, then seed), and the summary, the paired comparisons,
 table.md, the plots and the PLYs are written again. Parts of another schema version are refused.
+
+``--fill-config-defaults``: a part run before a config key existed gets that key at the code's
+default in its run configs (listed in the report's notes). Use it only when that default leaves the
+part's episodes unchanged, and check it: re-run a few of its episodes at the current code and
+compare.
 """
 
 from __future__ import annotations
@@ -21,10 +26,22 @@ from typing import Any
 from sim import tables
 from sim.presets import PRESETS
 from sim.report import plot_completeness, table_document
-from sim.settings import SCHEMA_VERSION
+from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict
 
 
-def merge(preset: str, parts: list[Path]) -> dict[str, Any]:
+def _fill(cfg: dict[str, Any], defaults: dict[str, Any], prefix: str = "") -> list[str]:
+    """Add the keys of ``defaults`` missing from ``cfg`` (in place); returns their dotted names."""
+    filled = []
+    for k, v in defaults.items():
+        if k not in cfg:
+            cfg[k] = v
+            filled.append(prefix + k)
+        elif isinstance(v, dict) and isinstance(cfg[k], dict):
+            filled += _fill(cfg[k], v, f"{prefix}{k}.")
+    return filled
+
+
+def merge(preset: str, parts: list[Path], fill_defaults: bool = False) -> dict[str, Any]:
     exp = PRESETS[preset].describe()
     docs = [json.loads((p / "results.json").read_text()) for p in parts]
     for p, d in zip(parts, docs, strict=True):
@@ -40,6 +57,16 @@ def merge(preset: str, parts: list[Path]) -> dict[str, Any]:
     unknown = {r["setting"] for r in runs} - set(settings)
     if unknown:
         raise SystemExit(f"settings not in preset {preset}: {sorted(unknown)}")
+    if fill_defaults:
+        defaults = system_config_to_dict(SystemConfig())
+        filled = sorted({k for r in runs for k in _fill(r["config"], defaults)})
+        for d in docs:
+            filled = sorted(set(filled) | set(_fill(d["config"], defaults)))
+        if filled:
+            exp["notes"] = [
+                *exp["notes"],
+                f"Keys filled at their defaults in parts run before they existed: {', '.join(filled)}.",
+            ]
     runs.sort(key=lambda r: (settings.index(r["setting"]), methods.index(r["method"]), r["seed"]))
     for i, r in enumerate(runs):
         r["run"], r["episode_id"] = i, f"run-{i}"
@@ -61,8 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", required=True, choices=sorted(PRESETS))
     ap.add_argument("out", type=Path)
     ap.add_argument("parts", type=Path, nargs="+")
+    ap.add_argument("--fill-config-defaults", action="store_true", help="see the module docstring")
     args = ap.parse_args(argv)
-    doc = merge(args.preset, args.parts)
+    doc = merge(args.preset, args.parts, args.fill_config_defaults)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     for part in args.parts:

@@ -55,3 +55,18 @@ def test_overlapping_parts_are_refused(tmp_path: Path) -> None:
         assert "overlap" in str(exc)
     else:
         raise AssertionError("overlapping parts were merged")
+
+
+def test_a_part_from_before_a_config_key_gets_it_only_when_asked(tmp_path: Path) -> None:
+    a = _report(tmp_path, "a", ["tracking"])
+    doc = json.loads((a / "results.json").read_text())
+    for cfg in [doc["config"], *(r["config"] for r in doc["runs"])]:
+        del cfg["measurement"]["fixes_per_step"]  # as written before the key existed
+    (a / "results.json").write_text(json.dumps(doc))
+    merge_results.main(["--preset", "smoke", str(tmp_path / "plain"), str(a)])
+    plain = json.loads((tmp_path / "plain" / "results.json").read_text())
+    assert all("fixes_per_step" not in r["config"]["measurement"] for r in plain["runs"])
+    merge_results.main(["--preset", "smoke", "--fill-config-defaults", str(tmp_path / "filled"), str(a)])
+    filled = json.loads((tmp_path / "filled" / "results.json").read_text())
+    assert all(r["config"]["measurement"]["fixes_per_step"] == 1 for r in filled["runs"])
+    assert "measurement.fixes_per_step" in filled["experiment"]["notes"][-1]
