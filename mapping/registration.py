@@ -7,203 +7,52 @@ camera pose) are aligned to the map's occupied surface over the planar unknowns 
 
 1. Source: the frame's returns inside the map box (at the predicted pose, plus a margin) and above the
    ground, down-sampled to one point per ``source_voxel_m`` cell.
-2. Target: the occupied voxel centres of the map with PCA normals (radius ``normal_radius_m``).
+2. Target: ``mapping.surface.MapSurface``, one point per occupied voxel (the mean of the points fused
+   into it) with the normal of their scatter.
 3. ``mapping.planar_icp.align_planar``: point-to-plane Gauss-Newton with a Tukey kernel, coarse to fine.
 4. Covariance from the problem's own Hessian: ``cov_inflation * sigma^2 * H^-1`` plus a floor, where
    sigma^2 is the weighted residual variance. Directions the geometry does not constrain get a large
    variance (H is near singular there).
 5. The gate: refuse with a reason rather than return a pose that would corrupt the map (see
-   ``Refusal``). A registration is a measurement for the smoother to weigh, never a pose to overwrite.
+   ``Refusal``); a fit in a wrong local minimum is told by its residuals (``poor_fit``). With an
+   uncertain predicted yaw, the best-ranked of several yaw starts that passes the gate is taken
+   (hypothesize and verify). A registration is a measurement for the smoother to weigh, never a pose
+   to overwrite.
+
+The configuration, result and refusal types live in ``mapping.registration_types`` (re-exported).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
-from enum import StrEnum
-from typing import Literal
+from dataclasses import replace
 
 import numpy as np
 
 from mapping.errors import InvalidInputError
 from mapping.fusion import depth_to_points
 from mapping.planar_icp import PlanarFit, align_planar, estimate_normals
+from mapping.registration_types import (
+    Refusal,
+    RegistrationConfig,
+    RegistrationInputError,
+    RegistrationResult,
+)
 from mapping.surface import MapSurface
 from mapping.voxel_map import VoxelMap
 
-
-class Refusal(StrEnum):
-    """Why a registration was refused (the frame is then fused at the predicted map pose)."""
-
-    NO_SURFACE = "no_surface"  # the map has (almost) no occupied surface yet
-    TOO_FEW_POINTS = "too_few_points"  # the frame has too few returns on the object
-    LOW_OVERLAP = "low_overlap"  # too few frame points land near the known surface
-    NO_CONVERGENCE = "no_convergence"  # Gauss-Newton did not settle in the finest stage
-    POOR_FIT = "poor_fit"  # the inliers' residuals are wider than a correct alignment leaves them
-    DEGENERATE = "degenerate"  # a direction is unconstrained (a sphere's yaw, a plane's slide)
-    JUMP = "jump"  # beyond the predicted 3 sigma (prediction + registration covariance)
-
-
-class RegistrationInputError(InvalidInputError):
-    """A malformed pose, covariance or point set was given to the registration."""
-
-
-@dataclass(frozen=True)
-class RegistrationConfig:
-    """Registration parameters (metres, radians). ``mode`` switches registration before fusion on or
-    off (off: frames are fused at the estimated object pose, as without registration). ``gate_sigma``
-    is the Mahalanobis bound of the jump gate; ``max_sigma_*`` bound the registration's own standard
-    deviations and ``min_conditioning`` the Hessian's (see ``conditioning``): beyond, ``degenerate``."""
-
-    mode: Literal["off", "on"] = "off"
-    source_voxel_m: float = 0.02
-    #: "voxel": each voxel's own point scatter (cheap); "neighbours": PCA over ``normal_radius_m``.
-    normals: Literal["voxel", "neighbours"] = "voxel"
-    normal_radius_m: float = 0.08
-    max_correspondence_m: tuple[float, ...] = (0.15, 0.08, 0.04, 0.02)
-    tukey_ratio: float = 0.5
-    max_iterations: int = 10
-    box_margin_m: float = 0.2
-    ground_clearance_m: float = 0.03
-    min_source_points: int = 100
-    min_target_points: int = 50
-    min_fitness: float = 0.3
-    cov_inflation: float = 10.0
-    residual_sigma_floor_m: float = 0.002
-    min_sigma_xy_m: float = 0.001
-    min_sigma_yaw_rad: float = math.radians(0.1)
-    min_conditioning: float = 0.003
-    #: RMSE of the finest stage's inlier residuals above which the fit is a wrong local minimum: a
-    #: correct alignment leaves the per-cell sensor noise (1.3-1.9 mm at 2 mm depth noise, 320x240,
-    #: 1.7 m), a wrong one residuals spread over the Tukey window (3-5.5 mm). Raise it with the noise.
-    max_inlier_rmse_m: float = 0.0025
-    max_sigma_xy_m: float = 0.05
-    max_sigma_yaw_rad: float = math.radians(5.0)
-    #: 4, not 3: the fit-quality gate (``max_inlier_rmse_m``) already refuses wrong minima, and a 3-DoF
-    #: gate at 3 refused ~3 % of correct registrations behind an overconfident yaw-rate prediction.
-    gate_sigma: float = 4.0
-    #: Added to the predicted covariance while the belief has no pose tracking yet: the map frame sits
-    #: where the first, uncertain object pose put it (the estimator's anchor prior, same defaults).
-    prior_sigma_xy_m: float = 0.15
-    prior_sigma_yaw_rad: float = 0.35
-    #: Yaw offsets (deg) from the prediction tried by a coarse fit when within 3 sigma of it; the
-    #: ``max_hypotheses`` best by mean Tukey weight are refined in turn and the first that passes the
-    #: gate is taken (hypothesize and verify). A tracked, certain yaw leaves only the 0 offset.
-    yaw_starts_deg: tuple[float, ...] = (
-        0.0,
-        30.0,
-        -30.0,
-        60.0,
-        -60.0,
-        90.0,
-        -90.0,
-        120.0,
-        -120.0,
-        150.0,
-        -150.0,
-        180.0,
-    )
-    max_hypotheses: int = 3
-    #: A refused frame is fused at the predicted map pose only when that prediction is this certain
-    #: (1 sigma); otherwise it is not fused, so a poor prediction cannot smear the map.
-    fuse_refused_sigma_xy_m: float = 0.03
-    fuse_refused_sigma_yaw_rad: float = math.radians(3.0)
-
-    def __post_init__(self) -> None:
-        positive = (
-            "source_voxel_m",
-            "normal_radius_m",
-            "tukey_ratio",
-            "cov_inflation",
-            "residual_sigma_floor_m",
-            "min_conditioning",
-            "max_inlier_rmse_m",
-            "min_sigma_xy_m",
-            "min_sigma_yaw_rad",
-            "max_sigma_xy_m",
-            "max_sigma_yaw_rad",
-            "gate_sigma",
-            "prior_sigma_xy_m",
-            "prior_sigma_yaw_rad",
-            "fuse_refused_sigma_xy_m",
-            "fuse_refused_sigma_yaw_rad",
-        )
-        for name in positive:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"registration.{name}: expected a finite number > 0, got {v!r}")
-        for name in ("box_margin_m", "ground_clearance_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise InvalidInputError(f"registration.{name}: expected a finite number >= 0, got {v!r}")
-        if self.mode not in ("off", "on"):
-            raise InvalidInputError(f"registration.mode: expected off|on, got {self.mode!r}")
-        if self.normals not in ("voxel", "neighbours"):
-            raise InvalidInputError(f"registration.normals: expected voxel|neighbours, got {self.normals!r}")
-        stages = tuple(float(v) for v in self.max_correspondence_m)
-        if not stages or not all(math.isfinite(v) and v > 0 for v in stages):
-            raise InvalidInputError("registration.max_correspondence_m: expected positive distances")
-        object.__setattr__(self, "max_correspondence_m", stages)
-        starts = tuple(float(v) for v in self.yaw_starts_deg)
-        if not starts or not all(math.isfinite(v) for v in starts):
-            raise InvalidInputError("registration.yaw_starts_deg: expected finite degrees")
-        object.__setattr__(self, "yaw_starts_deg", starts)
-        for name in ("max_iterations", "min_source_points", "min_target_points", "max_hypotheses"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InvalidInputError(f"registration.{name}: expected an integer >= 1, got {v!r}")
-        if not (0.0 <= self.min_fitness <= 1.0):
-            raise InvalidInputError(f"registration.min_fitness: expected 0..1, got {self.min_fitness!r}")
-
-
-@dataclass(frozen=True)
-class RegistrationResult:
-    """One registration: ``pose`` (3,) = T_world_map (x_m, y_m, yaw_rad), ``cov`` (3, 3) in the same
-    order, fitness (inlier fraction of the source), inlier RMSE (m), iterations, time (ms), the number
-    of source and target points, and ``reason`` (a ``Refusal`` value) when refused, else "".
-
-    A refused result still carries the pose and covariance when the solver ran (for diagnostics);
-    ``accepted`` says whether a caller may use them."""
-
-    pose: np.ndarray
-    cov: np.ndarray
-    fitness: float
-    inlier_rmse_m: float
-    iterations: int
-    time_ms: float
-    n_source: int
-    n_target: int
-    reason: str = ""
-    mahalanobis: float = math.nan
-    conditioning: float = math.nan
-
-    @property
-    def accepted(self) -> bool:
-        return not self.reason
-
-    def to_record(self) -> dict[str, object]:
-        """JSON-ready summary (floats, lists)."""
-        return {
-            "accepted": self.accepted,
-            "reason": self.reason or None,
-            "pose": [_finite(v) for v in self.pose],
-            "sigma": [_finite(math.sqrt(v)) if v >= 0 else None for v in np.diag(self.cov)],
-            "fitness": _finite(self.fitness),
-            "inlier_rmse_m": _finite(self.inlier_rmse_m),
-            "iterations": int(self.iterations),
-            "time_ms": _finite(self.time_ms),
-            "n_source": int(self.n_source),
-            "n_target": int(self.n_target),
-            "mahalanobis": _finite(self.mahalanobis),
-            "conditioning": _finite(self.conditioning),
-        }
-
-
-def _finite(v: float) -> float | None:
-    """``float(v)`` when finite, else None (JSON has no NaN)."""
-    f = float(v)
-    return f if math.isfinite(f) else None
+__all__ = [
+    "Refusal",
+    "RegistrationConfig",
+    "RegistrationInputError",
+    "RegistrationResult",
+    "check_pose_cov",
+    "conditioning",
+    "register_frame",
+    "register_points",
+    "source_points",
+]
 
 
 def check_pose_cov(pose: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
