@@ -32,7 +32,8 @@ from estimator.errors import ConfigError
 
 @dataclass(frozen=True, eq=False)
 class BeliefMsg:
-    """Published by the estimator after each accepted measurement: current and one-step predictive belief;
+    """Published by the estimator after each accepted measurement (a backlog of one target's fixes is
+    folded into one belief, after its last fix): current and one-step predictive belief;
     ``measurement`` = ``(kind, t, seq)`` of the measurement it follows (``"position"`` or ``"pose"``)."""
 
     current: Belief
