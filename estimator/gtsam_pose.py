@@ -2,7 +2,9 @@
 
 Per augmented state k, besides ``X(k)`` (Point2) and ``V(k)`` (2-vector): ``T(k)`` heading and
 ``W(k)`` yaw rate (1-vectors, the native 1-D ``WnoaMotionFactorPoint1`` links them), ``B(k)`` the
-anchor (3-vector, a ``BetweenFactorVector`` random walk). The pose measurement
+anchor (3-vector, a ``BetweenFactorVector`` random walk; with ``anchor_turns`` a linear factor
+``B(k) = Phi_b B(k-1) + w`` whose ``Phi_b`` turns the translation by the predicted yaw rate,
+``anchor_factor``). The pose measurement
 ``z = [px + bx, py + by, theta + btheta]`` is a linear factor on ``(X, T, B)`` with its constant
 closed-form Jacobians (``pose_factor``). The lateral-velocity factor (``lateral_factor``) is linear
 too, on ``(V, T)``, its Jacobians fixed at the state's prediction (``estimator.pose_model.lateral_row``).
@@ -15,7 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from estimator.pose_model import THETA, PoseParams, anchor_process_noise, lateral_row
+from estimator.pose_model import (
+    THETA,
+    PoseParams,
+    anchor_process_noise,
+    anchor_rate,
+    anchor_transition,
+    lateral_row,
+)
 
 _H_X = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 _H_T = np.array([[0.0], [0.0], [1.0]])
@@ -76,6 +85,17 @@ def lateral_factor(
     return g.LinearContainerFactor(linear, zero)
 
 
+def anchor_factor(g: ModuleType, bp_key: int, bn_key: int, phi: np.ndarray, var: np.ndarray) -> Any:
+    """The linear anchor transition ``B(n) - phi B(p) = w``, ``w ~ N(0, diag(var))``, whitened, as a
+    ``JacobianFactor`` in absolute coordinates (like ``pose_factor``)."""
+    W = np.diag(1.0 / np.sqrt(var))
+    zero = g.Values()
+    zero.insert(bp_key, np.zeros(3))
+    zero.insert(bn_key, np.zeros(3))
+    linear = g.JacobianFactor(bp_key, -W @ phi, bn_key, W, np.zeros(3), g.noiseModel.Unit.Create(3))
+    return g.LinearContainerFactor(linear, zero)
+
+
 def augmentation(
     g: ModuleType, k: int, heading_rad: float, params: PoseParams
 ) -> tuple[Any, Any, dict[int, float]]:
@@ -97,8 +117,8 @@ def augmentation(
 def motion(
     g: ModuleType, k_prev: int, t_prev: float, k: int, t_s: float, mean_prev: np.ndarray, params: PoseParams
 ) -> tuple[Any, Any, dict[int, float]]:
-    """Heading WNOA and anchor random-walk factors from state ``k_prev`` to ``k``, and the new keys'
-    initial values at the prediction from ``mean_prev`` (9,)."""
+    """Heading WNOA and anchor factors (random walk, or turning: ``anchor_factor``) from state
+    ``k_prev`` to ``k``, and the new keys' initial values at the prediction from ``mean_prev`` (9,)."""
     tp, wp, bp = pose_keys(g, k_prev)
     tn, wn, bn = pose_keys(g, k)
     dt = t_s - t_prev
@@ -107,11 +127,16 @@ def motion(
         g.StateData(tp, wp, t_prev), g.StateData(tn, wn, t_s), np.array([params.q_yaw]),
     ))
     var = np.diag(anchor_process_noise(dt, params.q_anchor, params.q_anchor_yaw))
-    graph.add(g.BetweenFactorVector(bp, bn, np.zeros(3), g.noiseModel.Diagonal.Variances(var)))
+    omega0 = anchor_rate(mean_prev, params.anchor_turns)  # from the same prior as the lateral factor's
+    phi_b = anchor_transition(dt, omega0)
+    if omega0 is None:
+        graph.add(g.BetweenFactorVector(bp, bn, np.zeros(3), g.noiseModel.Diagonal.Variances(var)))
+    else:
+        graph.add(anchor_factor(g, bp, bn, phi_b, var))
     values = g.Values()
     values.insert(tn, np.array([mean_prev[4] + dt * mean_prev[5]]))
     values.insert(wn, np.array([mean_prev[5]]))
-    values.insert(bn, np.asarray(mean_prev[6:9], dtype=float).copy())
+    values.insert(bn, phi_b @ np.asarray(mean_prev[6:9], dtype=float))
     return graph, values, {tn: float(k), wn: float(k), bn: float(k)}
 
 

@@ -19,7 +19,15 @@ import numpy as np
 from estimator.errors import ConfigError
 from estimator.measurements import Fix, Measurement, Pose
 from estimator.motion import propagate
-from estimator.pose_model import H_MAP, PoseParams, augment, lateral_prediction, lateral_row, propagate_full
+from estimator.pose_model import (
+    H_MAP,
+    PoseParams,
+    anchor_rate,
+    augment,
+    lateral_prediction,
+    lateral_row,
+    propagate_full,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,8 +112,10 @@ class KalmanCore:
             if self.pose_tracking:
                 p = self._pose
                 theta0, v0 = lateral_prediction(self._mean, t_s - self._t)
+                omega0 = anchor_rate(self._mean, p.anchor_turns)  # from the same prior as theta0, v0
                 self._mean, self._cov = propagate_full(
-                    self._mean, self._cov, t_s - self._t, self._q_c, p.q_yaw, p.q_anchor, p.q_anchor_yaw
+                    self._mean, self._cov, t_s - self._t, self._q_c, p.q_yaw, p.q_anchor, p.q_anchor_yaw,
+                    omega0,
                 )
                 self._apply_lateral(theta0, v0)  # part of the state's prior: before its checkpoint
             else:

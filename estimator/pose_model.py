@@ -9,6 +9,13 @@ measurement augments it to the 9-vector::
   yaw rate (rad/s), a 1-D WNOA process of its own with PSD ``q_yaw`` (rad^2/s^3);
 - ``b = (bx, by, btheta)``: the anchor, the world-frame offset of the map frame from the object frame,
   a random walk with PSD ``q_anchor`` (m^2/s, on bx and by) and ``q_anchor_yaw`` (rad^2/s, on btheta).
+  With ``anchor_turns`` the translation also turns with the object (the true offset is body-fixed,
+  ``b_xy = R(theta) a``): ``b_xy(t + dt) = R(omega0 dt) b_xy(t) + w``, ``omega0`` the yaw rate of the
+  state's prediction (``anchor_rate``; the WNOA prediction's yaw rate is constant over the step, so
+  this is exact for a constant turn rate). ``omega0`` is a deterministic function of the prior, taken
+  where the lateral factor's linearization point is taken, so the transition is a known linear map
+  that every backend builds identically. Its error is first order in the yaw-rate error:
+  ``|b| |domega| dt`` per step (0.15 m x 0.05 rad/s x 1 s ~ 8 mm), which the random walk absorbs.
 
 A pose measurement (scan-to-map registration) observes the map frame's world pose
 ``z = H_MAP @ x = [px + bx, py + by, theta + btheta]``; a position fix still observes ``[px, py]``.
@@ -74,11 +81,30 @@ def anchor_process_noise(dt_s: float, q_anchor: float, q_anchor_yaw: float) -> n
     return np.diag([q_anchor * dt_s, q_anchor * dt_s, q_anchor_yaw * dt_s])
 
 
-def full_transition(dt_s: float) -> np.ndarray:
-    """State transition of the 9-state (9, 9): block-diagonal WNOA, heading WNOA, identity anchor."""
+def anchor_transition(dt_s: float, omega0: float | None) -> np.ndarray:
+    """Transition (3, 3) of the anchor over ``dt_s``: identity (``omega0`` None), else the translation
+    rotated by ``omega0 dt_s`` and the yaw unchanged."""
+    phi = np.eye(3)
+    if omega0 is not None:
+        c, s = math.cos(omega0 * dt_s), math.sin(omega0 * dt_s)
+        phi[0, 0], phi[0, 1], phi[1, 0], phi[1, 1] = c, -s, s, c
+    return phi
+
+
+def anchor_rate(mean_prev: np.ndarray, turns: bool) -> float | None:
+    """``omega0`` of the anchor transition from ``mean_prev`` (9,) to the next state: the yaw rate of
+    the prediction (constant over the step under the WNOA prior), or None when the anchor does not turn."""
+    return float(mean_prev[OMEGA]) if turns else None
+
+
+def full_transition(dt_s: float, omega0: float | None = None) -> np.ndarray:
+    """State transition of the 9-state (9, 9): block-diagonal WNOA, heading WNOA, and the anchor
+    (identity, or its translation rotated by ``omega0 dt_s``; ``anchor_transition``)."""
     phi = np.eye(N_FULL)
     phi[:4, :4] = transition(dt_s)
     phi[THETA, OMEGA] = dt_s
+    if omega0 is not None:
+        phi[ANCHOR, ANCHOR] = anchor_transition(dt_s, omega0)
     return phi
 
 
@@ -95,10 +121,11 @@ def full_process_noise(
 
 def propagate_full(
     mean: np.ndarray, cov: np.ndarray, dt_s: float, q_c: float, q_yaw: float, q_anchor: float,
-    q_anchor_yaw: float,
+    q_anchor_yaw: float, omega0: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form prediction of the 9-state over ``dt_s``."""
-    phi = full_transition(dt_s)
+    """Closed-form prediction of the 9-state over ``dt_s`` (the anchor turning by ``omega0 dt_s``
+    unless ``omega0`` is None)."""
+    phi = full_transition(dt_s, omega0)
     new_cov = phi @ cov @ phi.T + full_process_noise(dt_s, q_c, q_yaw, q_anchor, q_anchor_yaw)
     return phi @ mean, 0.5 * (new_cov + new_cov.T)
 
@@ -156,6 +183,8 @@ class PoseParams:
     anchor_sigma_yaw_rad: float = 0.35
     #: sigma of the lateral-velocity factor (m/s); None: no such factor
     lateral_sigma_mps: float | None = 0.1
+    #: the anchor's translation turns with the predicted yaw rate (``anchor_transition``)
+    anchor_turns: bool = False
 
     def prior(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
         """``augmentation_prior`` with these settings."""

@@ -118,7 +118,9 @@ class SmootherConfig:
     with a position sigma below ``min_pose_sigma_m`` or a yaw sigma below ``min_pose_sigma_rad`` is
     refused. ``lateral_sigma_mps`` (m/s; default 0.1; 0 or None: off) adds one lateral-velocity factor
     per pose-tracking state (the object moves along its heading; ``estimator.pose_model``), which makes
-    the anchor's yaw observable; it never applies without pose measurements.
+    the anchor's yaw observable; it never applies without pose measurements. ``anchor_turns`` turns
+    the anchor's translation with the predicted yaw rate from state to state (the map frame is fixed
+    to the object's body; ``estimator.pose_model``) instead of a pure world-frame random walk.
     """
 
     backend: str = "isam2"
@@ -140,6 +142,7 @@ class SmootherConfig:
     min_pose_sigma_m: float = 1e-4
     min_pose_sigma_rad: float = 1e-4
     lateral_sigma_mps: float | None = PoseParams.lateral_sigma_mps
+    anchor_turns: bool = PoseParams.anchor_turns
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -167,6 +170,8 @@ class SmootherConfig:
             _check_number(name, getattr(self, name))
         if self.lateral_sigma_mps is not None:
             _check_number("lateral_sigma_mps", self.lateral_sigma_mps, allow_zero=True)
+        if not isinstance(self.anchor_turns, bool):
+            raise ConfigError(f"smoother.anchor_turns: must be true or false, got {self.anchor_turns!r}")
 
     @property
     def pose_params(self) -> PoseParams:
@@ -177,6 +182,7 @@ class SmootherConfig:
             anchor_sigma_xy_m=float(self.anchor_sigma_xy_m),
             anchor_sigma_yaw_rad=float(self.anchor_sigma_yaw_rad),
             lateral_sigma_mps=float(self.lateral_sigma_mps) if self.lateral_sigma_mps else None,
+            anchor_turns=self.anchor_turns,
         )
 
 

@@ -22,6 +22,8 @@ params = st.fixed_dictionaries({
     "anchor_sigma_xy_m": st.floats(0.01, 0.5), "anchor_sigma_yaw_rad": st.floats(0.01, 1.0),
     # the lateral-velocity factor off (None, 0) or on, from loose to tight
     "lateral_sigma_mps": st.one_of(st.none(), st.just(0.0), st.floats(0.005, 1.0)),
+    # the anchor's translation a world-frame random walk, or turning with the predicted yaw rate
+    "anchor_turns": st.booleans(),
 })
 
 
@@ -152,3 +154,35 @@ def test_late_measurements_recompute_the_lateral_linearization_as_in_order_arriv
     assert_full_match(got, run(0.05, ordered))  # type: ignore[arg-type]
     off = run(None, [*meas, *late])
     assert np.max(np.abs(got.full_mean - off.full_mean)) > 1e-3  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_late_measurements_recompute_the_anchor_turn_rate_as_in_order_arrival(backend: str) -> None:
+    """Turning anchor, a short window that has slid (its checkpoint holds turning anchor factors): a late
+    fix and a late pose give what in-order arrival gives, and differ from the random-walk anchor."""
+    rng = np.random.default_rng(6)
+    cov = np.diag([1e-4, 1e-4, 1e-3])
+    a = np.array([0.12, -0.09])
+    meas = []
+    for k in range(12):
+        yaw = 0.3 + 0.25 * k
+        c, s = np.cos(yaw), np.sin(yaw)
+        xy = np.array([c, s]) * 2.0
+        meas.append((float(k), "fix", xy + rng.normal(0.0, 0.1, 2)))
+        if k >= 2:
+            b_xy = np.array([[c, -s], [s, c]]) @ a
+            meas.append((float(k), "pose", np.r_[xy + b_xy, yaw + np.pi / 2 + 0.3]))
+    late = [(9.5, "pose", np.array([-0.6, 1.9, 3.7])), (10.5, "fix", np.array([0.1, 2.0]))]
+
+    def run(turns: bool, items: list) -> object:
+        sm = make_smoother(config(backend, window=3, anchor_turns=turns))
+        b = None
+        for t, kind, z in items:
+            b = sm.update(t, z) if kind == "fix" else sm.update_pose(t, z, cov)
+        return b
+
+    ordered = sorted([*meas, *late], key=lambda m: m[0])
+    got = run(True, [*meas, *late])
+    assert_full_match(got, run(True, ordered))  # type: ignore[arg-type]
+    still = run(False, [*meas, *late])
+    assert np.max(np.abs(got.full_mean[6:8] - still.full_mean[6:8])) > 1e-3  # type: ignore[attr-defined]
