@@ -184,7 +184,7 @@ class PoseParams:
     #: sigma of the lateral-velocity factor (m/s); None: no such factor
     lateral_sigma_mps: float | None = 0.1
     #: the anchor's translation turns with the predicted yaw rate (``anchor_transition``)
-    anchor_turns: bool = False
+    anchor_turns: bool = True
 
     def prior(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
         """``augmentation_prior`` with these settings."""

@@ -31,8 +31,9 @@ def test_anchor_transition_rotates_the_translation_and_keeps_the_yaw() -> None:
     mean = np.array([0.0, 0.0, 0.3, -0.2, 1.0, 0.5, 0.1, 0.0, 0.1])
     assert anchor_rate(mean, True) == 0.5 and anchor_rate(mean, False) is None
     # exact for a constant turn rate: two steps of dt equal one of 2 dt
-    np.testing.assert_allclose(anchor_transition(0.7, 0.3) @ anchor_transition(0.7, 0.3),
-                               anchor_transition(1.4, 0.3), atol=1e-15)
+    np.testing.assert_allclose(
+        anchor_transition(0.7, 0.3) @ anchor_transition(0.7, 0.3), anchor_transition(1.4, 0.3), atol=1e-15
+    )
 
 
 @pytest.mark.parametrize("bad", [1, 0, "true", None, 1.0])

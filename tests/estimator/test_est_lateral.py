@@ -134,8 +134,9 @@ def _circle_run(
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """An object on a circle (heading tangent, or ``crab_rad`` off it), fixes sigma 0.1 m at 1 Hz, and
     from the fourth state on a map pose (1 cm, 0.3 deg) with a constant ``anchor`` offset (drawn from
-    the estimator's anchor prior when None). Returns ``(truth (9,), mean (9,), cov (9, 9))`` per pose."""
-    cfg = config(backend, lateral_sigma_mps=lateral)
+    the estimator's anchor prior when None), fixed in the world frame. Returns
+    ``(truth (9,), mean (9,), cov (9, 9))`` per pose."""
+    cfg = config(backend, lateral_sigma_mps=lateral, anchor_turns=False)  # a world-fixed anchor here
     if anchor is None:
         anchor = rng.normal(0.0, [cfg.anchor_sigma_xy_m, cfg.anchor_sigma_xy_m, cfg.anchor_sigma_yaw_rad])
     radius, speed, phase = rng.uniform(1.5, 3.0), rng.uniform(0.3, 0.7), rng.uniform(-math.pi, math.pi)

@@ -23,7 +23,11 @@ from estimator.pose_model import H_MAP, full_process_noise, full_transition, wra
 RUNS, STEPS, FIRST_POSE = 100, 16, 3
 # no lateral-velocity factor: this truth draws the heading independently of the velocity (the factor's
 # own consistency is tested on a path that moves along its heading, test_est_lateral.py)
-KW = dict(q_c=0.01, meas_sigma=0.1, q_yaw=0.05, q_anchor=1e-3, q_anchor_yaw=1e-4, lateral_sigma_mps=None)
+# The anchor is the world-frame random walk this truth draws (the turning anchor: test_est_anchor_turns.py).
+KW = dict(
+    q_c=0.01, meas_sigma=0.1, q_yaw=0.05, q_anchor=1e-3, q_anchor_yaw=1e-4, lateral_sigma_mps=None,
+    anchor_turns=False,
+)
 
 
 def _nees(err: np.ndarray, cov: np.ndarray) -> float:
