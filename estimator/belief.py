@@ -67,6 +67,8 @@ class Belief:
     q_yaw: float = 0.0
     q_anchor: float = 0.0
     q_anchor_yaw: float = 0.0
+    #: The anchor's translation turns with the mean yaw rate over a prediction (``anchor_turns``).
+    anchor_turns: bool = False
 
     def __post_init__(self) -> None:
         mean = np.array(self.mean, dtype=float).reshape(-1)
@@ -100,6 +102,8 @@ class Belief:
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"belief {name} must be finite and >= 0, got {value!r}")
             object.__setattr__(self, name, value)
+        if not isinstance(self.anchor_turns, bool):
+            raise ConfigError(f"belief anchor_turns must be true or false, got {self.anchor_turns!r}")
 
     @property
     def pose_tracking(self) -> bool:
@@ -143,9 +147,11 @@ class Belief:
                 min_speed_mps=self.min_speed_mps,
                 backend=self.backend,
             )
+        # The smoother's own transition: the anchor turns by the mean yaw rate, as between states.
+        omega0 = float(self.full_mean[5]) if self.anchor_turns else None
         fm, fc = propagate_full(
             self.full_mean, self.full_cov, t_s - self.t, self.q_c, self.q_yaw, self.q_anchor,
-            self.q_anchor_yaw,
+            self.q_anchor_yaw, omega0,
         )
         return replace(
             self, t=t_s, mean=fm[:4], cov=fc[:4, :4], full_mean=fm, full_cov=fc,
@@ -241,7 +247,7 @@ class Belief:
         if self.full_mean is not None and self.full_cov is not None:
             out.update(
                 full_mean=self.full_mean.tolist(), full_cov=self.full_cov.tolist(), q_yaw=self.q_yaw,
-                q_anchor=self.q_anchor, q_anchor_yaw=self.q_anchor_yaw,
+                q_anchor=self.q_anchor, q_anchor_yaw=self.q_anchor_yaw, anchor_turns=self.anchor_turns,
             )
         return out
 
@@ -251,7 +257,7 @@ class Belief:
         required = {"t", "mean", "cov"}
         optional = {
             "q_c", "prev_heading_rad", "min_speed_mps", "backend", "full_mean", "full_cov", "q_yaw",
-            "q_anchor", "q_anchor_yaw",
+            "q_anchor", "q_anchor_yaw", "anchor_turns",
         }
         unknown = set(data) - required - optional
         if unknown or not required <= set(data):

@@ -328,7 +328,8 @@ class Smoother:
             return Belief(mean=mean, cov=P, **common)  # type: ignore[arg-type]
         return Belief(
             mean=mean[:4], cov=P[:4, :4], full_mean=mean, full_cov=P, q_yaw=float(cfg.q_yaw),
-            q_anchor=float(cfg.q_anchor), q_anchor_yaw=float(cfg.q_anchor_yaw), **common,  # type: ignore[arg-type]
+            q_anchor=float(cfg.q_anchor), q_anchor_yaw=float(cfg.q_anchor_yaw), anchor_turns=cfg.anchor_turns,
+            **common,  # type: ignore[arg-type]
         )
 
     def predict(self, t_s: float) -> Belief:

@@ -15,6 +15,7 @@ from bridge.wire.fields import (
     MAX_ABS_TIME_S,
     MAX_JSON_BYTES,
     WIRE_VERSION,
+    as_bool,
     as_float,
     as_float_array,
     as_int,
@@ -64,7 +65,12 @@ def _belief_from_obj(obj: Any, what: str) -> Belief:
     if not isinstance(obj, dict):
         raise CodecError("bad_type", f"{what} must be an object")
     tracked = bool(_POSE_TRACKING_FIELDS & obj.keys())
-    check_keys(obj, _BELIEF_FIELDS | (_POSE_TRACKING_FIELDS if tracked else set()), set(), what)
+    check_keys(
+        obj,
+        _BELIEF_FIELDS | (_POSE_TRACKING_FIELDS if tracked else set()),
+        {"anchor_turns"} if tracked else set(),
+        what,
+    )
     t = as_float(obj["t"], f"{what}.t", MAX_ABS_TIME_S)
     mean = as_float_array(obj["mean"], (4,), f"{what}.mean", MAX_ABS_COORD_M)
     cov = as_float_array(obj["cov"], (4, 4), f"{what}.cov")
@@ -87,9 +93,17 @@ def _belief_from_obj(obj: Any, what: str) -> Belief:
             extra[name] = as_float(obj[name], f"{what}.{name}", 1e6)
             if extra[name] < 0.0:
                 raise CodecError("bad_value", f"{what}.{name} must be non-negative")
+        if "anchor_turns" in obj:  # optional: a belief without it holds the anchor over a prediction
+            extra["anchor_turns"] = as_bool(obj["anchor_turns"], f"{what}.anchor_turns")
     try:
         return Belief(
-            t=t, mean=mean, cov=cov, q_c=q_c, prev_heading_rad=prev, min_speed_mps=min_speed, backend=backend,
+            t=t,
+            mean=mean,
+            cov=cov,
+            q_c=q_c,
+            prev_heading_rad=prev,
+            min_speed_mps=min_speed,
+            backend=backend,
             **extra,
         )
     except ConfigError as exc:
