@@ -26,7 +26,7 @@ demo: setup
 	$(BIN)/mua-nbv demo --out $(OUT) --viewer save $(OUT)/session.rrd --record $(OUT)/session.mcap
 
 lint: setup
-	$(BIN)/ruff check mua_config estimator mapping planner bridge sim tests
+	$(BIN)/ruff check mua_config estimator mapping planner bridge sim mua_bench tests
 	$(BIN)/mypy
 
 bench: setup

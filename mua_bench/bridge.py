@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from bridge.nodes.presence import wait_matched
 from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.tools.procs import ServiceProcess, bridge_command, running
 from bridge.wire import codecs
@@ -62,9 +63,7 @@ def _publisher_main(endpoint: str, n: int, period_s: float) -> None:
     payload = _sample_belief_payload()
     with open_session(ZenohSettings(connect=(endpoint,))) as session:
         pub = session.declare_publisher(keys.belief("bench"))
-        deadline = time.monotonic() + 20.0
-        while not pub.matching_status and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_matched(pub, 20.0)
         for _ in range(n):
             pub.put(payload, encoding=codecs.BELIEF_ENCODING, attachment=_STAMP.pack(time.monotonic_ns()))
             time.sleep(period_s)
@@ -119,7 +118,8 @@ def stage_position_to_belief(ctx: Context) -> dict[str, Any]:
         encoding=codecs.POSITION_JSON_ENCODING,
         congestion_control=zenoh.CongestionControl.BLOCK,
     )
-    _wait(lambda: pub.matching_status, 20.0, "estimator position subscriber")
+    if not wait_matched(pub, 20.0):
+        raise TimeoutError("bench: timed out waiting for the estimator's position subscriber")
     lat = []
     try:
         for k in range(ctx.n + ctx.warmup):

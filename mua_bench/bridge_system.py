@@ -11,7 +11,7 @@ processes, shared memory off, peers with explicit endpoints):
 
 With ``ip netns`` permitted, the same stages run with estimator, planner and client in three network
 namespaces joined by veth pairs on a bridge (``bridge.tools.netns.NetnsLan``), i.e. over a real link.
-The client is ``python -m bridge.tools.bench_system client ...`` and prints its samples as JSON.
+The client is ``python -m mua_bench.bridge_system client ...`` and prints its samples as JSON.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from bridge.tools.bench import latency_row
 from bridge.tools.netns import NetnsLan, netns_unavailable_reason
 from bridge.tools.procs import ServiceProcess, bridge_command
+from mua_bench.bridge import latency_row
 
 STAGES = ("plan(tracking)", "plan(mc)", "frame+plan(tracking)")
 
@@ -138,7 +138,7 @@ def _measure(n: int, warmup: int, lan: NetnsLan | None, workdir: Path) -> dict[s
             *pre[2],
             sys.executable,
             "-m",
-            "bridge.tools.bench_system",
+            "mua_bench.bridge_system",
             "client",
             "--connect",
             e_ep,
@@ -194,7 +194,7 @@ if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "client":
         sys.exit(client_main(sys.argv[2:]))
     print(
-        "usage: python -m bridge.tools.bench_system client --connect EP ..."
+        "usage: python -m mua_bench.bridge_system client --connect EP ..."
         "  (or: mua-nbv bench bridge-system)"
     )
     sys.exit(2)

@@ -1,7 +1,7 @@
 """Estimator service under load: many targets at a high fix rate, and the overload point.
 
 A real ``mua-nbv estimator`` process and a load-generator process (``python -m
-bridge.tools.bench_estimator gen ...``) on loopback, shared memory off. The generator publishes ``targets``
+mua_bench.estimator_load gen ...``) on loopback, shared memory off. The generator publishes ``targets``
 tracks at ``rate`` Hz each through the advanced publishers the real sources use, subscribes to the
 beliefs, and times each fix from its put to the belief carrying its time (one clock: the generator's).
 The estimator's CPU time and RSS come from ``/proc``; its own counters say what it dropped or missed.
@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from bridge.tools.bench import latency_row
 from bridge.tools.procs import ServiceProcess, bridge_command
+from mua_bench.bridge import latency_row
 
 OVERLOAD_MS = 100.0
 RAMP_HZ = (20.0, 40.0, 60.0, 80.0, 100.0, 150.0, 200.0, 300.0)  # per target, 10 targets
@@ -189,7 +189,7 @@ def _one(workdir: Path, targets: int, rate: float, duration: float) -> dict[str,
             [
                 sys.executable,
                 "-m",
-                "bridge.tools.bench_estimator",
+                "mua_bench.estimator_load",
                 "gen",
                 "--connect",
                 endpoint,
@@ -271,5 +271,5 @@ def run(quick: bool = False) -> dict[str, Any]:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "gen":
         sys.exit(gen_main(sys.argv[2:]))
-    print("usage: python -m bridge.tools.bench_estimator gen ... (or: mua-nbv bench estimator-load)")
+    print("usage: python -m mua_bench.estimator_load gen ... (or: mua-nbv bench estimator-load)")
     sys.exit(2)

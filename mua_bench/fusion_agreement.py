@@ -3,7 +3,7 @@
 Runs in-process episodes (pybullet, default config, camera at 640x480 and 1280x720 with the default
 field of view), records every depth frame the planner fuses, replays them into two fresh maps -- the
 pooled rule (default above 320x240) and the exact rule -- and prints the share of observed voxels whose
-label differs. Usage: ``.venv/bin/python benchmarks/fusion_agreement.py [--seeds 3] [--iterations 10]``.
+label differs. Usage: ``.venv/bin/python -m mua_bench.fusion_agreement [--seeds 3] [--iterations 10]``.
 """
 
 from __future__ import annotations

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from bridge.tools.bench import latency_row
 from bridge.tools.procs import ServiceProcess, bridge_command
+from mua_bench.bridge import latency_row
 
 FPS = 30.0
 

@@ -1,6 +1,6 @@
 """Merge the results.json of experiments run in parts (e.g. one setting per machine) into one report.
 
-``.venv/bin/python benchmarks/merge_results.py --preset depth-registration OUT PART [PART ...]``
+``.venv/bin/python -m mua_bench.merge_results --preset depth-registration OUT PART [PART ...]``
 
 Each PART is a report folder of the same preset, object and trajectory, run with a narrowed
 ``[experiment]`` grid (``--config``). Episodes depend on their (setting, method, seed) only, so the

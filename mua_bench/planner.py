@@ -11,18 +11,17 @@ and area agreement of the fast scorer against the rasterizing reference. ``run``
 
 from __future__ import annotations
 
-import importlib.util
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from estimator.belief import Belief
 from mapping.camera import Camera
-from mapping.geometry import invert_T, planar_T, planar_T_batch
+from mapping.geometry import planar_T_batch
+from mua_bench.scenes import BUNNY_SIZE_M, bunny_scene, render_depth, view_on_circle
 from planner import kernels
 from planner.clustering import select_gmm
 from planner.config import PlannerConfig
@@ -35,52 +34,6 @@ from planner.score import _stack, expected_scores, relative_poses
 from planner.threads import single_threaded_blas
 
 NAME = "planner"
-BUNNY_SIZE_M = 0.9
-
-
-def _open3d() -> Any:
-    """open3d, imported lazily (heavy; only the benchmark and tests need it) and untyped on purpose."""
-    return importlib.import_module("open3d")
-
-
-def bunny_path() -> Path:
-    """``bunny.obj`` of the pybullet_data package, located without importing pybullet."""
-    spec = importlib.util.find_spec("pybullet_data")
-    if spec is None or not spec.submodule_search_locations:
-        raise FileNotFoundError("pybullet_data is not installed")
-    return Path(next(iter(spec.submodule_search_locations))) / "bunny.obj"
-
-
-def _bunny_scene() -> Any:
-    """open3d RaycastingScene of the bunny scaled to 0.9 m, standing on the ground at the object origin."""
-    o3d = _open3d()
-    mesh = o3d.io.read_triangle_mesh(str(bunny_path()))  # z-up mesh
-    v = np.asarray(mesh.vertices)
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    scale = BUNNY_SIZE_M / float((hi - lo).max())
-    centred = (v - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])) * scale
-    mesh.vertices = o3d.utility.Vector3dVector(centred + np.array([0.0, 0.0, 0.03]))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
-    return scene
-
-
-def render_depth(scene: Any, cam: Camera, T_world_cam: np.ndarray) -> np.ndarray:
-    """z-depth image (H, W) float32 of the open3d scene from an optical-frame pose; 0 = no return."""
-    o3d = _open3d()
-
-    rays = scene.create_rays_pinhole(
-        o3d.core.Tensor(cam.K), o3d.core.Tensor(invert_T(T_world_cam)), cam.width, cam.height
-    )
-    t_hit = scene.cast_rays(rays)["t_hit"].numpy()
-    # the pinhole directions have unit z in the camera frame, so t_hit is the z-depth
-    depth = np.where(np.isfinite(t_hit) & (t_hit <= cam.max_depth_m), t_hit, 0.0)
-    return depth.astype(np.float32)
-
-
-def _view(azimuth_rad: float, radius_m: float, cam: Camera) -> np.ndarray:
-    x, y = radius_m * np.cos(azimuth_rad), radius_m * np.sin(azimuth_rad)
-    return planar_T(x, y, azimuth_rad + np.pi) @ cam.T_base_cam
 
 
 @dataclass
@@ -204,10 +157,10 @@ def _run(quick: bool) -> dict[str, Any]:
     reps = 3 if quick else 30
     cfg = PlannerConfig()
     cam = cfg.camera
-    scene = _bunny_scene()
+    scene = bunny_scene()
     vmap = VoxelMap()
     for az in (0.0, 2.0, 4.0):  # three views at the stand-off distance
-        T = _view(az, cfg.r_off_m, cam)
+        T = view_on_circle(az, cfg.r_off_m, cam)
         vmap.integrate(render_depth(scene, cam, T), cam.K, T)
     sets = VoxelSets.from_map(vmap)
     notes = [
@@ -288,7 +241,7 @@ def _run(quick: bool) -> dict[str, Any]:
         same.call(lambda i=i: planner.plan_sets(perturbed[-1], current, predicted, *wide, rng_seed=i))  # type: ignore[misc]
     changed = _Timings()
     for az in (1.0, 3.0, 5.0)[: 1 if quick else 3]:
-        T = _view(az, cfg.r_off_m, cam)
+        T = view_on_circle(az, cfg.r_off_m, cam)
         vmap.integrate(render_depth(scene, cam, T), cam.K, T)
         changed.call(lambda: planner.plan(vmap, current, predicted, *wide, rng_seed=7))
     rows += [

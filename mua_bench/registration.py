@@ -23,7 +23,7 @@ from mapping.geometry import planar_T
 from mapping.registration import RegistrationConfig, register_points
 from mapping.surface import MapSurface
 from mapping.voxel_map import VoxelMap
-from planner.bench import _bunny_scene, _view, render_depth
+from mua_bench.scenes import bunny_scene, render_depth, view_on_circle
 
 _TRUTH = np.array([1.5, -0.7, 0.6])  # T_world_map of the registered frames
 _START = _TRUTH + np.array([0.05, -0.04, math.radians(6.0)])
@@ -51,16 +51,16 @@ def run(quick: bool = False) -> dict[str, Any]:
     """Time registration of 320x240 bunny frames against a three-view map."""
     n = 5 if quick else 100
     cam = Camera()
-    scene = _bunny_scene()
+    scene = bunny_scene()
     surface = MapSurface(VoxelMap())
     for a in (0.0, 0.5, 1.0):
-        T = _view(a, 1.7, cam)
+        T = view_on_circle(a, 1.7, cam)
         depth = render_depth(scene, cam, T)
         surface.voxel_map.integrate(depth, cam.K, T)
         surface.add(depth_to_points(depth, cam.K, T))
     frames = []
     for a in np.linspace(1.35, 1.7, 8):
-        T_obj_cam = _view(float(a), 1.7, cam)
+        T_obj_cam = view_on_circle(float(a), 1.7, cam)
         depth = render_depth(scene, cam, T_obj_cam)
         frames.append(depth_to_points(depth, cam.K, planar_T(*_TRUTH) @ T_obj_cam, cam.max_depth_m))
     plain, search = RegistrationConfig(yaw_starts_deg=(0.0,)), RegistrationConfig()

@@ -1,6 +1,6 @@
 """Rewrite every ``table.md`` under a results folder from its ``results.json`` (no episode is re-run).
 
-Use after a change to how tables are written: ``.venv/bin/python benchmarks/render_tables.py results``.
+Use after a change to how tables are written: ``.venv/bin/python -m mua_bench.render_tables results``.
 """
 
 from __future__ import annotations

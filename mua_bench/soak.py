@@ -1,7 +1,7 @@
 """Soak: the estimator and planner services under a fixed, realistic load for ``--minutes`` (default 30).
 
 Real ``mua-nbv estimator`` and ``mua-nbv planner`` processes and a load-generator process (``python -m
-bridge.tools.bench_soak gen ...``) on loopback, shared memory off. The generator publishes 10 targets at
+mua_bench.soak gen ...``) on loopback, shared memory off. The generator publishes 10 targets at
 20 Hz each through the advanced publishers the real sources use and times every fix to the first belief
 of its target that includes it (``bench_estimator.cover_latencies``); every ``plan_period`` seconds it
 also publishes one 640x480 depth frame and asks the planner for a plan (the robot's own target gets a
@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from bridge.tools.bench_estimator import _proc_stats, belief_recorder, cover_latencies
 from bridge.tools.procs import ServiceProcess, bridge_command
+from mua_bench.estimator_load import _proc_stats, belief_recorder, cover_latencies
 
 TARGETS, RATE_HZ, PLAN_PERIOD_S = 10, 20.0, 5.0
 RSS_RISE_MB = 5.0  # fitted RSS rise over the run below this: flat
@@ -153,8 +153,8 @@ class _Planner:
         self._thread.start()
 
     def _run(self) -> None:
-        from bridge.tools.bench_ingest import _vga_frame
         from bridge.wire import codecs
+        from mua_bench.ingest import _vga_frame
         from planner import PlanRequest
 
         n = 0
@@ -290,7 +290,7 @@ def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
                 [
                     sys.executable,
                     "-m",
-                    "bridge.tools.bench_soak",
+                    "mua_bench.soak",
                     "gen",
                     "--connect",
                     e_ep,
@@ -362,5 +362,5 @@ def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "gen":
         sys.exit(gen_main(sys.argv[2:]))
-    print("usage: python -m bridge.tools.bench_soak gen ... (or: mua-nbv bench soak --minutes N)")
+    print("usage: python -m mua_bench.soak gen ... (or: mua-nbv bench soak --minutes N)")
     sys.exit(2)

@@ -14,11 +14,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FORBIDDEN = {
-    "estimator": {"zenoh", "pybullet", "bridge", "sim", "mapping", "planner"},
-    "mapping": {"zenoh", "pybullet", "bridge", "sim", "estimator", "planner"},
-    "planner": {"zenoh", "pybullet", "bridge", "sim"},
-    "sim": {"zenoh", "bridge"},
-    "mua_config": {"zenoh", "pybullet", "bridge", "sim", "estimator", "mapping", "planner", "numpy"},
+    "estimator": {"zenoh", "pybullet", "bridge", "sim", "mapping", "planner", "mua_bench"},
+    "mapping": {"zenoh", "pybullet", "bridge", "sim", "estimator", "planner", "mua_bench"},
+    "planner": {"zenoh", "pybullet", "bridge", "sim", "mua_bench"},
+    "sim": {"zenoh", "bridge", "mua_bench"},
+    "mua_config": {
+        "zenoh", "pybullet", "bridge", "sim", "estimator", "mapping", "planner", "numpy", "mua_bench"
+    },
 }
 
 #: Modules of bridge that must run without the simulator, and what else each must not load.

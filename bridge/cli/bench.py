@@ -23,17 +23,17 @@ DESCRIPTION = (
 )
 
 TARGETS: dict[str, str] = {
-    "estimator": "estimator.bench",
-    "mapping": "mapping.bench",
-    "planner": "planner.bench",
-    "registration": "planner.bench_registration",
-    "loop": "sim.bench_loop",
-    "bridge": "bridge.tools.bench",
-    "bridge-system": "bridge.tools.bench_system",
-    "planner-ingest": "bridge.tools.bench_ingest",
-    "estimator-load": "bridge.tools.bench_estimator",
-    "experiment": "sim.bench_experiment",
-    "soak": "bridge.tools.bench_soak",
+    "estimator": "mua_bench.estimator",
+    "mapping": "mua_bench.mapping",
+    "planner": "mua_bench.planner",
+    "registration": "mua_bench.registration",
+    "loop": "mua_bench.loop",
+    "bridge": "mua_bench.bridge",
+    "bridge-system": "mua_bench.bridge_system",
+    "planner-ingest": "mua_bench.ingest",
+    "estimator-load": "mua_bench.estimator_load",
+    "experiment": "mua_bench.experiment",
+    "soak": "mua_bench.soak",
 }
 #: Not part of ``all``: they run for as long as they are told (``--minutes``).
 LONG_TARGETS = ("soak",)

@@ -7,8 +7,8 @@ from typing import Any
 
 import pytest
 
-from bridge.tools.bench_estimator import cover_latencies
-from bridge.tools.bench_soak import slope_per_min, verdict
+from mua_bench.estimator_load import cover_latencies
+from mua_bench.soak import slope_per_min, verdict
 
 
 def test_a_fix_is_answered_by_the_first_belief_at_or_past_it_received_after_its_put() -> None:

@@ -104,10 +104,10 @@ def test_a_real_registration_round_trips_to_the_same_outcome() -> None:
     from mapping import MapConfig
     from mapping.camera import Camera
     from mapping.registration import RegistrationConfig
+    from mua_bench.scenes import bunny_scene, render_depth
     from planner import PlannerConfig, PlanningSession
-    from planner.bench import _bunny_scene, render_depth
 
-    scene, cam = _bunny_scene(), Camera()
+    scene, cam = bunny_scene(), Camera()
     session = PlanningSession(MapConfig(), PlannerConfig(n_samples=10), RegistrationConfig(mode="on"))
     belief = Belief(t=1.0, mean=np.array([0.3, -0.2, 0.5, 0.0]), cov=np.eye(4) * 1e-4, q_c=0.01)
     T_world_true = planar_T(0.32, -0.21, 0.03)  # a little off the belief: registration has work to do

@@ -68,9 +68,9 @@ def planner_node(endpoint: str, estimator: Any) -> Iterator[tuple[PlannerNode, s
 
 def _episode() -> list[tuple[float, np.ndarray, DepthFrame]]:
     """Six steps of a bunny moving along +x: a fix (seeded noise) and a depth frame of it at each."""
-    from planner.bench import _bunny_scene, render_depth
+    from mua_bench.scenes import bunny_scene, render_depth
 
-    scene, cam, rng = _bunny_scene(), Camera(), np.random.default_rng(5)
+    scene, cam, rng = bunny_scene(), Camera(), np.random.default_rng(5)
     steps = []
     for k in range(6):
         t = float(k)

@@ -191,7 +191,7 @@ def test_replay_cli_fast_cdr(endpoint: str, tmp_path: Path) -> None:
 
 
 def test_bench_quick_returns_rows_for_every_stage() -> None:
-    from bridge.tools.bench import STAGES, run
+    from mua_bench.bridge import STAGES, run
 
     result = run(quick=True)
     assert result["name"] == "bridge" and len(result["rows"]) == len(STAGES)

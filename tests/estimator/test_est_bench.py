@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from estimator import BACKENDS
-from estimator.bench import run
+from mua_bench.estimator import run
 
 
 def test_bench_quick_returns_rows_for_every_backend() -> None:

@@ -234,7 +234,7 @@ def test_heading_continuity_flows_through_the_returned_beliefs(backend: str) -> 
 
 def test_importing_the_package_does_not_load_gtsam() -> None:
     code = (
-        "import sys, estimator, estimator.smoother, estimator.isam2, estimator.batch, estimator.bench\n"
+        "import sys, estimator, estimator.smoother, estimator.isam2, estimator.batch, mua_bench.estimator\n"
         "print('gtsam' in sys.modules)"
     )
     root = Path(__file__).resolve().parents[2]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from planner import bench_registration
+from mua_bench import registration as bench_registration
 
 
 def test_quick_registration_bench() -> None:

@@ -9,13 +9,14 @@ from planner_helpers import CAM
 from estimator.belief import Belief
 from mapping import Label, MapConfig
 from mapping.geometry import planar_T
+from mua_bench.planner import run
+from mua_bench.scenes import bunny_scene, open3d_module, render_depth
 from planner import InvalidInputError, Planner, PlannerConfig, PlanningSession, PlanRequest, object_pose
-from planner.bench import _bunny_scene, _open3d, render_depth, run
 
 
 @pytest.fixture(scope="module")
 def scene() -> object:
-    return _bunny_scene()
+    return bunny_scene()
 
 
 def _belief(x: float, y: float, heading: float) -> Belief:
@@ -42,7 +43,7 @@ def test_session_fuses_in_the_estimated_object_frame_and_plans(scene: object) ->
     occupied = session.voxel_map.centers(Label.OCCUPIED)
     assert occupied.shape[0] > 100
     # occupied voxels lie on the bunny (object frame), so the frame composition is right
-    o3d = _open3d()
+    o3d = open3d_module()
     dist = scene.compute_distance(o3d.core.Tensor(occupied.astype(np.float32))).numpy()  # type: ignore[attr-defined]
     assert np.percentile(dist, 95) <= 0.03
     predicted = belief.predict(4.0)

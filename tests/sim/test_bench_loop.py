@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim import bench_loop
+from mua_bench import loop as bench_loop
 
 
 def test_bench_loop_quick_reports_every_stage() -> None:

@@ -1,21 +1,14 @@
-"""benchmarks/merge_results.py: an experiment run in parts merges into what one run gives."""
+"""mua_bench.merge_results: an experiment run in parts merges into what one run gives."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from typing import Any
 
+from mua_bench import merge_results
 from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
 from sim.report import strip_timing, write_report
-
-_SPEC = importlib.util.spec_from_file_location(
-    "merge_results", Path(__file__).parents[2] / "benchmarks" / "merge_results.py"
-)
-assert _SPEC is not None and _SPEC.loader is not None
-merge_results = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(merge_results)
 
 
 def _report(tmp: Path, name: str, methods: list[str] | None) -> Path:

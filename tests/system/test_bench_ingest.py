@@ -8,7 +8,7 @@ pytestmark = [pytest.mark.system, pytest.mark.timeout(300)]
 
 
 def test_bench_ingest_quick_returns_the_three_rows_with_frame_counts() -> None:
-    from bridge.tools.bench_ingest import run
+    from mua_bench.ingest import run
 
     result = run(quick=True)
     rows = {r["stage"]: r for r in result["rows"]}

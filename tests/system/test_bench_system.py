@@ -8,7 +8,7 @@ pytestmark = [pytest.mark.system, pytest.mark.timeout(120)]
 
 
 def test_bench_system_quick_returns_rows_for_every_stage() -> None:
-    from bridge.tools.bench_system import STAGES, run
+    from mua_bench.bridge_system import STAGES, run
 
     result = run(quick=True)
     assert result["name"] == "bridge-system"
