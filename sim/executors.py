@@ -31,6 +31,7 @@ from typing import Any
 from mua_config import ConfigFileError
 from sim.errors import SimConfigError
 from sim.experiments import FailedRun, RunSpec, run_one_safely
+from sim.worker_memory import with_tuned_malloc
 
 log = logging.getLogger(__name__)
 
@@ -159,9 +160,13 @@ def run_local_pool(runs: Sequence[RunSpec], fn: WorkFn, workers: int, tick: Tick
 def run_dask(
     runs: Sequence[RunSpec], fn: WorkFn, scheduler: str | None, workers: int, tick: Tick
 ) -> dict[int, Any]:
-    """``runs`` as Dask tasks on ``scheduler`` (or on a LocalCluster of ``workers`` processes)."""
+    """``runs`` as Dask tasks on ``scheduler`` (or on a LocalCluster of ``workers`` processes).
+
+    A worker that dies takes the scheduler's suspicion to every task it held, so an innocent run queued
+    beside a crashing one can end in ``KilledWorker`` too: such runs are retried one at a time, and only
+    a run that kills its worker alone is reported failed (as the local pool does)."""
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
     except ImportError as exc:  # the optional extra
         raise SimConfigError("executor 'dask' needs the dask extra: pip install 'mua-nbv[dask]'") from exc
 
@@ -183,21 +188,44 @@ def run_dask(
                 )
             )
             client = stack.enter_context(Client(cluster))
-        tag = uuid.uuid4().hex[:8]
-        futures: dict[Any, RunSpec] = {
-            client.submit(fn, spec, pure=False, key=f"mua-nbv-run-{spec.index}-{tag}"): spec for spec in runs
-        }
-        for fut in as_completed(list(futures)):
-            spec = futures.pop(fut)
-            if fut.status == "finished":
-                index, result = fut.result()
-            else:  # the task itself raised, or its workers kept dying (KilledWorker)
-                error = fut.exception()
-                index, result = spec.index, failed(spec, f"{type(error).__name__}: {error}")
-            out[index] = result
-            fut.release()  # a finished future kept alive would be recomputed if its worker goes
-            tick(spec)
+        killed = _dask_pass(client, runs, fn, out, tick, retry_killed=True)
+        if killed:
+            log.warning("a dask worker died; retrying the %d run(s) it held, one at a time", len(killed))
+        for spec in killed:
+            _dask_pass(client, [spec], fn, out, tick, retry_killed=False)
     return out
+
+
+def _dask_pass(
+    client: Any, runs: Sequence[RunSpec], fn: WorkFn, out: dict[int, Any], tick: Tick, retry_killed: bool
+) -> list[RunSpec]:
+    """Submit ``runs`` and collect them into ``out``; with ``retry_killed`` the runs lost with a worker
+    (``KilledWorker``, or a result gone with its worker) are returned for a retry instead."""
+    from distributed import as_completed
+
+    tag = uuid.uuid4().hex[:8]
+    # with_tuned_malloc: the nanny's MALLOC_TRIM_THRESHOLD_ slows numpy-heavy episodes (sim.worker_memory)
+    futures: dict[Any, RunSpec] = {
+        client.submit(with_tuned_malloc, fn, spec, pure=False, key=f"mua-nbv-{spec.index}-{tag}"): spec
+        for spec in runs
+    }
+    killed: list[RunSpec] = []
+    for fut in as_completed(list(futures)):
+        spec = futures.pop(fut)
+        if fut.status == "finished":
+            index, result = fut.result()
+        else:  # the task raised, its workers kept dying (KilledWorker), or its result died with one
+            error = fut.exception() if fut.status == "error" else None
+            fut.release()
+            if retry_killed and (error is None or type(error).__name__ == "KilledWorker"):
+                killed.append(spec)
+                continue
+            reason = f"{type(error).__name__}: {error}" if error is not None else f"task {fut.status}"
+            index, result = spec.index, failed(spec, reason)
+        out[index] = result
+        fut.release()  # a finished future kept alive would be recomputed if its worker goes
+        tick(spec)
+    return killed
 
 
 def execute(

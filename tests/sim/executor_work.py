@@ -20,3 +20,10 @@ def square_or_raise(spec: RunSpec) -> tuple[int, Any]:
     if spec.seed == 1:
         raise RuntimeError("boom in seed 1")
     return spec.index, {"seed": spec.seed, "value": spec.seed**2}
+
+
+def malloc_tuned(spec: RunSpec) -> tuple[int, Any]:
+    """Whether the task ran after ``tune_malloc`` in its worker process."""
+    from sim import worker_memory
+
+    return spec.index, {"tuned": worker_memory._tuned, "pid": os.getpid()}

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from executor_work import square_or_die, square_or_raise
+from executor_work import malloc_tuned, square_or_die, square_or_raise
 
 from mua_config import ConfigFileError
 from sim.errors import SimConfigError
@@ -38,6 +38,24 @@ def test_dask_raising_task_is_reported_with_its_run() -> None:
     assert isinstance(out[1], FailedRun) and "boom in seed 1" in out[1].error and out[1].seed == 1
     assert [out[i]["value"] for i in (0, 2, 3)] == [0, 4, 9]
     assert sorted(ticks) == [0, 1, 2, 3]
+
+
+def test_dask_worker_killed_by_its_task_fails_that_run_only() -> None:
+    import dask
+
+    # the scheduler lives in this process (LocalCluster): one retry, then KilledWorker
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        out = execute(_specs(4), ExecutorConfig("dask", workers=2), fn=square_or_die)
+    assert isinstance(out[1], FailedRun) and out[1].seed == 1 and "KilledWorker" in out[1].error
+    assert [out[i]["value"] for i in (0, 2, 3)] == [0, 4, 9]
+
+
+def test_dask_tasks_run_with_tuned_malloc() -> None:
+    from sim.worker_memory import tune_malloc
+
+    assert tune_malloc() is True  # glibc here; the thresholds are set once per process
+    out = execute(_specs(2), ExecutorConfig("dask", workers=1), fn=malloc_tuned)
+    assert out[0]["tuned"] is True and out[1]["tuned"] is True
 
 
 def test_dask_and_local_pool_give_identical_episodes(tmp_path: Path) -> None:
