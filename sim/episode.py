@@ -46,7 +46,7 @@ from sim.metrics import RevealedVoxels, voxel_centers
 from sim.ports import DepthFrame, EstimatorPort, PlannerPort, PlanRequest
 from sim.registration_truth import MapTruth, outcome_counts
 from sim.settings import SystemConfig
-from sim.trajectories import make_trajectory
+from sim.trajectories import episode_time_range, make_trajectory
 from sim.world import World
 
 log = logging.getLogger(__name__)
@@ -222,7 +222,7 @@ def _run(
     traj = make_trajectory(
         cfg.trajectory,
         _rng(seed, _STREAM_TRAJECTORY),
-        (-(ep.bootstrap_measurements + 2) * dt, (K + 2) * dt),
+        episode_time_range(ep.bootstrap_measurements, K, dt),
         phase=float(phase_u) if cfg.trajectory.random_phase else 0.0,
     )
     meas = MeasurementSource(traj, cfg.measurement, _rng(seed, _STREAM_MEASUREMENT))

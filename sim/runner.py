@@ -56,8 +56,32 @@ def _flag_tables(req: ExperimentRequest) -> dict[str, dict[str, Any]]:
     if req.target is not None:
         flags.setdefault("sim", {})["target"] = req.target
     if req.trajectory is not None:
-        flags.setdefault("trajectory", {})["kind"] = req.trajectory
+        if req.trajectory.lower().endswith(".csv"):  # a recorded track (absolute: workers may run elsewhere)
+            path = str(Path(req.trajectory).expanduser().resolve())
+            flags.setdefault("trajectory", {}).update(kind="csv", csv_path=path)
+        else:
+            flags.setdefault("trajectory", {}).update(kind=req.trajectory, csv_path="")
     return flags
+
+
+def _check_tracks(configs: Sequence[Mapping[str, Any]]) -> None:
+    """Read every csv track the runs use, on each run's time range: a malformed or short file is one
+    line now, not a failure in every run."""
+    from sim.track_csv import load_track
+    from sim.trajectories import episode_time_range
+
+    seen: set[tuple[str, float, float]] = set()
+    for c in configs:
+        if c["trajectory"]["kind"] != "csv":
+            continue
+        ep = c["episode"]
+        t_range = episode_time_range(
+            int(ep["bootstrap_measurements"]), int(ep["iterations"]), float(ep["dt_s"])
+        )
+        key = (str(c["trajectory"]["csv_path"]), *t_range)
+        if key not in seen:
+            seen.add(key)
+            load_track(key[0], t_range)
 
 
 def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = None) -> ExperimentOutcome:
@@ -94,6 +118,7 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
     runs = plan_runs(exp, base, seeds=req.seeds, methods=methods)
     for target in sorted({str(r.config["sim"]["target"]) for r in runs}):
         resolve_target(target)  # a bad target is one line now, not a failure in every run
+    _check_tracks([r.config for r in runs])
     out = req.out or Path("reports") / exp.name
     where = executor.scheduler or f"{executor.workers} worker(s)"
     (announce or log.info)(f"{exp.name}: {len(runs)} runs, {executor.kind} executor on {where} -> {out}")

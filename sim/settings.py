@@ -40,7 +40,9 @@ from sim.trajectories import TrajectoryConfig
 #: 3: runs gain completeness_aligned, position/heading error, registration records.
 #: 4: registration max_inlier_rmse_m, max_hypotheses; estimator lateral_sigma_mps; measurement
 #:    fixes_per_step; runs gain registration_outcomes (registrations scored against the truth).
-SCHEMA_VERSION = 4
+#: 5: trajectory box_half_m, turn_radius_m, go_s, stop_s, ramp_s, heading, csv_path (the box
+#:    families and recorded tracks).
+SCHEMA_VERSION = 5
 
 
 @dataclass(frozen=True)

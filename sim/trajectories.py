@@ -8,6 +8,9 @@ and extend naturally to negative times (bootstrap measurements).
 ``cv_random`` is a seeded sample of the white-noise-on-acceleration prior with spectral density ``q_c``
 (the motion model the estimator assumes), with a weak pull back to the nominal speed and into a disc
 arena so that long episodes stay plausible.
+``bounce``, ``stop_and_go``, ``forward_backward`` and ``curved_bounce`` move inside the box
+``|x|, |y| <= box_half_m``, seeded like ``cv_random`` (``sim.motions``); ``csv`` replays a recorded
+track, ``csv_path`` (``sim.track_csv``).
 """
 
 from __future__ import annotations
@@ -21,9 +24,33 @@ import numpy as np
 
 from estimator.motion import process_noise
 from sim.errors import SimConfigError
+from sim.motions import MIN_SPEED_MPS, MOTION_KINDS, make_motion
+from sim.track_csv import load_track
 
-TrajectoryKind = Literal["cv_random", "circle", "figure8", "line", "wiggle", "s_curve"]
-TRAJECTORY_KINDS: tuple[str, ...] = ("cv_random", "circle", "figure8", "line", "wiggle", "s_curve")
+TrajectoryKind = Literal[
+    "cv_random",
+    "circle",
+    "figure8",
+    "line",
+    "wiggle",
+    "s_curve",
+    "bounce",
+    "stop_and_go",
+    "forward_backward",
+    "curved_bounce",
+    "csv",
+]
+TRAJECTORY_KINDS: tuple[str, ...] = (
+    "cv_random",
+    "circle",
+    "figure8",
+    "line",
+    "wiggle",
+    "s_curve",
+    *MOTION_KINDS,
+    "csv",
+)
+HEADINGS = ("velocity", "path")
 
 
 @dataclass(frozen=True)
@@ -42,6 +69,21 @@ class TrajectoryConfig:
     #: geometric paths: start each episode at a point of the path drawn uniformly over one period from
     #: the episode seed (False: every episode passes through the origin at t = 0)
     random_phase: bool = False
+    #: bounce, stop_and_go, forward_backward, curved_bounce: the box |x|, |y| <= box_half_m (m)
+    box_half_m: float = 2.0
+    #: curved_bounce: radius of the free circle (m)
+    turn_radius_m: float = 3.0
+    #: stop_and_go: seconds moving between stops; forward_backward: seconds per leg
+    go_s: float = 4.0
+    #: stop_and_go: seconds standing still
+    stop_s: float = 2.0
+    #: stop_and_go, forward_backward: raised-cosine ramp at each start and stop (a reversal takes 2x)
+    ramp_s: float = 0.5
+    #: the box families' yaw: "velocity" (x along the velocity, held when slow) or "path" (x along
+    #: the path's forward tangent: a reversing object backs up instead of turning round)
+    heading: str = "velocity"
+    #: kind = "csv": the track file, rows t,x,y[,yaw] (sim.track_csv)
+    csv_path: str = ""
 
     def __post_init__(self) -> None:
         if self.kind not in TRAJECTORY_KINDS:
@@ -55,12 +97,38 @@ class TrajectoryConfig:
             "wavelength_m",
             "arena_radius_m",
             "cv_dt_s",
+            "box_half_m",
+            "turn_radius_m",
+            "go_s",
+            "stop_s",
+            "ramp_s",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise SimConfigError(f"trajectory.{name}: must be a positive number, got {value!r}")
         if not (math.isfinite(self.q_c) and self.q_c >= 0.0) or not (self.speed_gain >= 0.0):
             raise SimConfigError("trajectory.q_c and trajectory.speed_gain must be >= 0")
+        self._check_motion_keys()
+
+    def _check_motion_keys(self) -> None:
+        if self.heading not in HEADINGS:
+            raise SimConfigError(
+                f"trajectory.heading: expected one of {list(HEADINGS)}, got {self.heading!r}"
+            )
+        if not self.go_s > 2.0 * self.ramp_s:
+            raise SimConfigError(
+                f"trajectory.go_s: must exceed 2 x ramp_s = {2.0 * self.ramp_s!r}, got {self.go_s!r}"
+            )
+        if self.kind in MOTION_KINDS and not self.speed_mps > MIN_SPEED_MPS:
+            raise SimConfigError(
+                f"trajectory.speed_mps: {self.kind} needs more than {MIN_SPEED_MPS} m/s, "
+                f"got {self.speed_mps!r}"
+            )
+        if (self.kind == "csv") != bool(self.csv_path):
+            raise SimConfigError(
+                "trajectory.csv_path: set it exactly when kind = 'csv' "
+                f"(kind {self.kind!r}, csv_path {self.csv_path!r})"
+            )
 
 
 class Trajectory(Protocol):
@@ -202,16 +270,24 @@ class CvRandomPath:
         return np.array([p[0], p[1], v[0], v[1], yaw])
 
 
+def episode_time_range(bootstrap_measurements: int, iterations: int, dt_s: float) -> tuple[float, float]:
+    """The times (s) an episode may ask a trajectory for: its bootstrap fixes before t = 0 and its
+    iterations after, with two steps of margin on each side (a measurement delay, faster fixes)."""
+    return (-(bootstrap_measurements + 2) * dt_s, (iterations + 2) * dt_s)
+
+
 def make_trajectory(
     cfg: TrajectoryConfig,
     rng: np.random.Generator | None = None,
     t_range_s: tuple[float, float] = (-10.0, 60.0),
     phase: float = 0.0,
 ) -> Trajectory:
-    """Build the configured trajectory, valid for times in ``t_range_s`` (cv_random needs ``rng``).
+    """Build the configured trajectory, valid for times in ``t_range_s`` (cv_random and the box
+    families need ``rng``; a csv track must last the range).
 
     ``phase`` in [0, 1): where on one period of a geometric path the object is at t = 0 (0: the
-    origin); ignored by ``line`` (no period) and ``cv_random`` (random by construction)."""
+    origin); ignored by ``line`` (no period), ``cv_random`` and the box families (random by
+    construction) and ``csv``."""
     if not t_range_s[0] < 0.0 < t_range_s[1]:
         raise SimConfigError(f"trajectory time range must contain 0, got {t_range_s}")
     v = cfg.speed_mps
@@ -219,6 +295,14 @@ def make_trajectory(
         if rng is None:
             raise SimConfigError("trajectory.kind = cv_random needs an explicit np.random.Generator")
         return CvRandomPath(cfg, rng, t_range_s)
+    if cfg.kind in MOTION_KINDS:
+        if rng is None:
+            raise SimConfigError(f"trajectory.kind = {cfg.kind} needs an explicit np.random.Generator")
+        return make_motion(
+            cfg.kind, rng, v, cfg.box_half_m, cfg.turn_radius_m, cfg.go_s, cfg.stop_s, cfg.ramp_s, cfg.heading
+        )
+    if cfg.kind == "csv":
+        return load_track(cfg.csv_path, t_range_s)
     curves = {
         "line": _line,
         "circle": _circle(cfg.radius_m),

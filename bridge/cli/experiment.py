@@ -39,7 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--trajectory",
         default=None,
-        help="cv_random, circle, figure8, line, wiggle or s_curve (default: %(default)s = the preset's)",
+        help="a trajectory kind (cv_random, circle, figure8, line, wiggle, s_curve, bounce, stop_and_go, "
+        "forward_backward, curved_bounce) or a recorded track PATH.csv with rows t,x,y[,yaw] (header "
+        "optional; t in s, x y in m, yaw in rad; see docs/experiments.md) (default: %(default)s = the "
+        "preset's)",
     )
     p.add_argument(
         "--methods", default=None, help="comma-separated methods (default: %(default)s = the preset's)"
