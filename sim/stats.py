@@ -4,6 +4,8 @@
 ``paired`` compares two methods run on the same seeds: the per-seed difference, its mean with a 95 %
 t interval, and the two-sided Wilcoxon signed-rank p-value (scipy). With n = 1 the spread, the
 interval and the test are undefined and come back as NaN (tables print "n = 1").
+``paired_t_power`` / ``paired_t_seeds`` / ``t_half_width`` plan how many seeds a paired comparison
+needs: exact two-sided paired-t power from the noncentral t distribution (scipy.stats.nct).
 """
 
 from __future__ import annotations
@@ -123,3 +125,53 @@ def format_paired(p: Paired, digits: int = 1) -> str:
         f"{p.mean_diff:+.{digits}f} [{p.ci_low:+.{digits}f}, {p.ci_high:+.{digits}f}], "
         f"p = {p.p_wilcoxon:.3g}, {p.n_better}/{p.n_worse}"
     )
+
+
+def paired_t_power(n: int, effect: float, alpha: float = 0.05) -> float:
+    """Power of the two-sided paired t test with ``n`` pairs for a standardized effect ``effect`` =
+    δ/σ (σ: the SD of the paired differences): P(|T| > t_{1-α/2, n-1}) where T follows the noncentral
+    t with n - 1 degrees of freedom and noncentrality ``effect·√n``. Equals ``alpha`` at effect 0."""
+    from scipy import stats
+
+    if n < 2:
+        raise ValueError(f"paired t power needs n >= 2 pairs, got {n}")
+    df, nc = n - 1, float(effect) * math.sqrt(n)
+    t_crit = float(stats.t.ppf(1.0 - alpha / 2.0, df))
+    return float(stats.nct.sf(t_crit, df, nc) + stats.nct.cdf(-t_crit, df, nc))
+
+
+def paired_t_seeds(
+    delta: float, sigma: float, alpha: float = 0.05, power: float = 0.8, n_max: int = 100_000
+) -> int:
+    """Smallest number of paired seeds n >= 2 whose two-sided paired t test at level ``alpha``
+    detects a true mean difference ``delta`` with probability >= ``power``, when the paired
+    differences have SD ``sigma`` (exact noncentral t, n iterated from a normal-approximation start).
+    ``n_max`` + 1 when even ``n_max`` is not enough (σ = 0 with δ ≠ 0 needs 2)."""
+    from scipy import stats
+
+    if not (0.0 < alpha < 1.0 and alpha / 2.0 < power < 1.0):
+        raise ValueError(f"need 0 < alpha < 1 and alpha/2 < power < 1, got alpha {alpha}, power {power}")
+    if not (math.isfinite(delta) and math.isfinite(sigma) and sigma >= 0.0 and delta != 0.0):
+        raise ValueError(f"need a finite delta != 0 and sigma >= 0, got delta {delta}, sigma {sigma}")
+    if sigma == 0.0:
+        return 2
+    effect = abs(delta) / sigma
+    z = float(stats.norm.ppf(1.0 - alpha / 2.0) + stats.norm.ppf(power))
+    # The normal approximation never overestimates n, so start a little below it and step up.
+    n = max(2, int((z / effect) ** 2) - 2)
+    while n <= n_max:
+        if paired_t_power(n, effect, alpha) >= power:
+            while n > 2 and paired_t_power(n - 1, effect, alpha) >= power:
+                n -= 1  # (safety: the start was already low enough)
+            return n
+        n += 1
+    return n_max + 1
+
+
+def t_half_width(sigma: float, n: int, confidence: float = CONFIDENCE) -> float:
+    """Half-width of the ``confidence`` t interval of a mean of ``n`` values with SD ``sigma``."""
+    from scipy import stats
+
+    if n < 2:
+        return math.nan
+    return float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sigma / math.sqrt(n)

@@ -1,6 +1,7 @@
 """``mua-nbv experiment``: run one of the paper's experiments in pybullet and write its report folder.
 
-A thin wrapper over ``sim.runner`` (in-process ports, no Zenoh).
+A thin wrapper over ``sim.runner`` (in-process ports, no Zenoh). ``--power RESULTS.json`` instead
+prints the seeds each pre-stated comparison needs, from a pilot's paired differences (``sim.power``).
 """
 
 from __future__ import annotations
@@ -20,12 +21,17 @@ def description() -> str:
         "Run an experiment preset over seeds and methods (local processes or a Dask cluster) and write "
         "results.json, completeness.png, table.md, PLY reconstructions and the effective config.toml "
         f"into --out. Presets: {', '.join(PRESETS)}. Methods: {', '.join(METHOD_NAMES)}. "
-        "Example: mua-nbv experiment --preset smoke --out reports/smoke"
+        "Example: mua-nbv experiment --preset smoke --out reports/smoke. "
+        "With --power RESULTS.json (no --preset): the seeds a paired t test needs per comparison "
+        "(mc40 vs nonpredictive, tracking, mean) from that pilot, e.g. mua-nbv experiment --power "
+        "results/paper-process-noise/results.json --delta 2,3 --power-seeds 40"
     )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", required=True, help="experiment preset name (see above)")
+    p.add_argument(
+        "--preset", default=None, help="experiment preset name (see above); required unless --power"
+    )
     p.add_argument(
         "--seeds",
         type=int,
@@ -75,11 +81,74 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="dask: address of an existing scheduler (tcp://HOST:8786); none: a LocalCluster here",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = p.add_argument_group("power (seed counts from a pilot; runs nothing)")
+    g.add_argument(
+        "--power",
+        type=Path,
+        action="append",
+        default=None,
+        metavar="RESULTS_JSON",
+        help="a pilot's results.json (repeat for several): print per setting and comparison the SD of the "
+        "paired differences and the seeds needed",
+    )
+    g.add_argument(
+        "--endpoint",
+        action="append",
+        default=None,
+        help="run field to compare (a number, or a per-iteration curve: its mean over iterations 1..K); "
+        "repeatable (default: mean_completeness = area under the completeness curve, plus every "
+        "per-iteration F-score curve the runs have)",
+    )
+    g.add_argument("--delta", default="2,3", help="detectable differences in points (default: %(default)s)")
+    g.add_argument(
+        "--power-seeds",
+        type=int,
+        default=30,
+        help="seeds for the 95 %% half-width column (default: %(default)s)",
+    )
+    g.add_argument("--alpha", type=float, default=0.05, help="two-sided level (default: %(default)s)")
+    g.add_argument("--target-power", type=float, default=0.8, help="power (default: %(default)s)")
+
+
+def run_power(args: argparse.Namespace) -> int:
+    """Print the power tables of every ``--power`` pilot."""
+    import json
+
+    from sim.errors import SimConfigError
+    from sim.power import default_endpoints, markdown, power_rows
+
+    try:
+        deltas = [float(x) for x in args.delta.split(",") if x.strip()]
+    except ValueError:
+        raise SimConfigError(f"--delta: expected comma-separated numbers, got {args.delta!r}") from None
+    if not deltas or any(not d > 0 for d in deltas) or args.power_seeds < 2:
+        raise SimConfigError("--delta must be positive numbers and --power-seeds >= 2")
+    if not (0.0 < args.alpha < 1.0 and args.alpha / 2.0 < args.target_power < 1.0):
+        raise SimConfigError(
+            f"--alpha must be in (0, 1) and --target-power in (alpha/2, 1), got {args.alpha}, "
+            f"{args.target_power}"
+        )
+    for path in args.power:
+        try:
+            runs = json.loads(Path(path).read_text())["runs"]
+        except (ValueError, KeyError, TypeError):
+            raise SimConfigError(f"{path}: not a results.json with runs") from None
+        endpoints = args.endpoint or default_endpoints(runs)
+        rows = power_rows(runs, endpoints, deltas, args.power_seeds, args.alpha, args.target_power)
+        print(f"## {path}\n")
+        print(markdown(rows, args.alpha, args.target_power))
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from bridge.cli.launcher import SERVICE_TABLES, load_tables
+    from sim.errors import SimConfigError
     from sim.runner import ExperimentRequest, run_preset
+
+    if args.power:
+        return run_power(args)
+    if args.preset is None:
+        raise SimConfigError("--preset is required (or --power RESULTS.json for seed counts)")
 
     tables = {k: v for k, v in load_tables(args.config).items() if k not in SERVICE_TABLES}
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
