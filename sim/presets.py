@@ -44,6 +44,32 @@ _S_CURVE_REAL = merge(
     _S_CURVE, {"episode": {"dt_s": 3.0}, "estimator": {"window": 5}, "trajectory": {"speed_mps": 0.5 / 3.0}}
 )
 _THREE = ("mc40", "nonpredictive", "tracking")
+#: the box families of moving-target active-mapping benchmarks (sim.motions): label, kind, what it stresses
+_MOTIONS = (
+    ("bounce", "bounce", "straight runs reflected at the walls of a 4 m x 4 m box"),
+    ("stop-and-go", "stop_and_go", "4 s moving (0.5 s ramps), 2 s standing still, along a bounce"),
+    ("forward-backward", "forward_backward", "4 s forward, 4 s back on one line; heading flips at reversal"),
+    ("curved-bounce", "curved_bounce", "a 3 m circle folded into the box (turning sense flips at walls)"),
+)
+#: the pre-stated comparisons of docs/experiments.md: mc40 against each of these, paired by seed
+_PLAN = ("mc40", "nonpredictive", "tracking", "mean")
+
+
+def _motion_preset(label: str, kind: str, what: str) -> ExperimentConfig:
+    return ExperimentConfig(
+        f"motion-{label}",
+        f"Motion family {kind}: {what}; mc40 against nonpredictive, tracking and mean",
+        _PLAN,
+        (Setting(kind),),
+        30,
+        merge(_BASE, {"trajectory": {"kind": kind}}),
+        notes=(
+            "The object moves inside the box |x|, |y| <= trajectory.box_half_m (2 m; virtual walls) from a "
+            "seeded start point and heading at 0.5 m per 1 s step while moving; the estimator keeps the "
+            "paper's constant-velocity prior (q_c = 0.010), which stops, reversals and reflections violate.",
+        ),
+    )
+
 
 PRESETS: dict[str, ExperimentConfig] = {
     p.name: p
@@ -189,6 +215,7 @@ PRESETS: dict[str, ExperimentConfig] = {
                 "Depth noise 2 mm; estimator q_yaw 0.5 rad^2/s^3 (the heading of these paths jitters).",
             ),
         ),
+        *(_motion_preset(*m) for m in _MOTIONS),
         ExperimentConfig(
             "smoke",
             "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
