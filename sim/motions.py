@@ -77,9 +77,11 @@ class Segment:
             return x_s
         if self.f0 == self.f1:
             return None
-        # Before x_s the factor was larger in magnitude only on the side it came from.
-        target = level if self.f0 > self.f1 else -level
-        if (self.f0 - target) * (1.0 if self.f0 > self.f1 else -1.0) < 0.0:
+        # Before x_s the factor was beyond ±level only on the side it came from: above +level for a
+        # falling piece, below -level for a rising one (if it started there at all).
+        falling = self.f0 > self.f1
+        target = level if falling else -level
+        if (self.f0 < target) if falling else (self.f0 > target):
             return None
         c = 1.0 - 2.0 * (target - self.f0) / (self.f1 - self.f0)
         x = self.duration_s / math.pi * math.acos(max(-1.0, min(1.0, c)))
