@@ -135,3 +135,38 @@ def test_experiment_refuses_a_bad_track_in_one_line_before_running(tmp_path: Pat
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("mua-nbv experiment:")]
     assert len(lines) == 1 and f"{bad}:3: y is not a number: 'zero'" in lines[0]
     assert not (tmp_path / "r").exists()
+
+
+def test_an_episode_on_a_family_and_on_its_recorded_track_are_the_same(tmp_path: Path) -> None:
+    from sim.episode import _STREAM_TRAJECTORY, _rng, make_scene, run_episode
+    from sim.local import local_ports
+    from sim.settings import system_config_from_mapping
+
+    tables = {
+        "sim": {"cache_dir": str(tmp_path / "cache")},
+        "episode": {"iterations": 2},
+        "planner": {"policy": "tracking"},
+        "trajectory": {"kind": "stop_and_go"},
+    }
+    cfg = system_config_from_mapping(tables)
+    ep = cfg.episode
+    t_range = episode_time_range(ep.bootstrap_measurements, ep.iterations, ep.dt_s)
+    family = make_trajectory(cfg.trajectory, _rng(3, _STREAM_TRAJECTORY), t_range)  # the episode's own
+    ts = np.arange(t_range[0], t_range[1] + 1e-9, 0.5)
+    path = write_track(tmp_path / "track.csv", np.array([family.state(float(t)) for t in ts]), ts)
+    replay = system_config_from_mapping({**tables, "trajectory": {"kind": "csv", "csv_path": str(path)}})
+    scene = make_scene(cfg)
+    try:
+        records = []
+        for c in (cfg, replay):
+            est, plan = local_ports(c.estimator, c.map, c.planner)
+            records.append(run_episode(c, est, plan, seed=3, scene=scene).to_record())
+    finally:
+        scene.close()
+    a, b = records
+    # The same fixes (positions at the rows) and the same object poses: the same reconstruction.
+    assert a["completeness"] == b["completeness"]
+    for ia, ib in zip(a["iterations"], b["iterations"], strict=True):
+        sa, sb = ia["object_state"], ib["object_state"]
+        np.testing.assert_allclose([sa[0], sa[1]], [sb[0], sb[1]], atol=1e-9)
+        assert abs(float(wrap(sa[4] - sb[4]))) < 1e-9
