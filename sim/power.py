@@ -8,8 +8,9 @@ and the 95 % interval half-width at a given number of seeds (``sim.stats.t_half_
 An endpoint is a field of a run record, a dotted path into nested tables allowed (``a.b``): a number
 is used as it is; a list is a per-iteration curve (iterations 0..K, like ``completeness``) whose
 area is its mean over iterations 1..K, the rule of ``mean_completeness`` (the area under the
-completeness curve). ``default_endpoints`` adds to ``mean_completeness`` every top-level per-iteration
-field whose name contains "fscore" or "f_score", whatever else it is called.
+completeness curve). ``default_endpoints`` adds to ``mean_completeness`` every per-iteration field
+whose name contains "fscore" or "f_score", whatever else it is called, at the top level of a run or
+one table down (``fscore.2cm``).
 """
 
 from __future__ import annotations
@@ -64,11 +65,18 @@ def endpoint_value(record: Mapping[str, Any], endpoint: str) -> float | None:
 def default_endpoints(records: Iterable[Mapping[str, Any]]) -> list[str]:
     """``mean_completeness`` and every per-iteration F-score curve the records have."""
     found: dict[str, None] = {PRIMARY: None}
+
+    def fscore(name: str) -> bool:
+        return "fscore" in name.lower() or "f_score" in name.lower()
+
     for r in records:
         for key, value in r.items():
-            name = key.lower()
-            if ("fscore" in name or "f_score" in name) and isinstance(value, list):
+            if isinstance(value, list) and fscore(key):
                 found[key] = None
+            elif isinstance(value, Mapping):
+                for sub, inner in value.items():
+                    if isinstance(inner, list) and (fscore(key) or fscore(str(sub))):
+                        found[f"{key}.{sub}"] = None
     return list(found)
 
 

@@ -102,6 +102,7 @@ def pilot(n_seeds: int = 12) -> list[dict[str, object]]:
                         "mean_completeness": float(np.mean(curve[1:])),
                         "fscore_2cm": [0.0] + [0.5 * v for v in curve[1:]],
                         "nested": {"auc": base + shift},
+                        "metrics": {"fscore_curve": [0.0, base]},
                     }
                 )
     return runs
@@ -110,8 +111,8 @@ def pilot(n_seeds: int = 12) -> list[dict[str, object]]:
 def test_power_rows_from_a_pilot() -> None:
     runs = pilot()
     endpoints = default_endpoints(runs)
-    assert endpoints == ["mean_completeness", "fscore_2cm"]
-    rows = power_rows(runs, endpoints, deltas=(2.0, 3.0), at_n=40)
+    assert endpoints == ["mean_completeness", "fscore_2cm", "metrics.fscore_curve"]
+    rows = power_rows(runs, endpoints[:2], deltas=(2.0, 3.0), at_n=40)
     assert [(r.setting, r.a, r.b, r.endpoint) for r in rows] == [
         ("s1", "mc40", "nonpredictive", "mean_completeness"),
         ("s1", "mc40", "nonpredictive", "fscore_2cm"),
