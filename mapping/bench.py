@@ -6,7 +6,7 @@ default field of view at every resolution), so the timed code sees real depth im
 timed. Each fusion row also times the exact per-pixel rule (``pool=1``), octomap's ``insertPointCloud``
 (``octomap-python``, the map of the paper's authors; only the insert is timed, back-projection is not)
 and open3d's TSDF ``VoxelBlockGrid`` (block coordinates + integrate; a surface band only, no free
-space), each when installed (``pip install -e .[bench]``), and how many labels the pooled and the exact
+space), each when installed (``pip install 'mua-nbv[bench]'``), and how many labels the pooled and the exact
 rule disagree on after the eight views. Targets: fusion <= 10 ms, frontier <= 5 ms per call (p50).
 """
 
@@ -24,6 +24,7 @@ from mapping.fusion import depth_to_points, pool_size
 from mapping.geometry import invert_T
 from mapping.metrics import completeness
 from mapping.voxel_map import Label, VoxelMap
+from mua_config.extras import install_hint
 
 _SPHERE_CENTER = np.array([0.0, 0.0, 0.4])
 _SPHERE_RADIUS = 0.25
@@ -163,7 +164,7 @@ def _fusion_row(width: int, height: int, quick: bool, notes: list[str]) -> dict[
             other = fn(views, cam, reps)
             row[f"{name}_p50_ms"], row[f"{name}_cpu_p50_ms"] = other["p50_ms"], other["cpu_p50_ms"]
         except ImportError as exc:
-            notes.append(f"{name} skipped at {width}x{height}: {exc} (pip install -e .[bench])")
+            notes.append(f"{name} skipped at {width}x{height}: {exc} ({install_hint('bench')})")
     return row
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from estimator.belief import Belief
 from mapping.camera import Camera
 from mapping.geometry import invert_T, planar_T, planar_T_batch
+from mua_config.extras import install_hint
 from planner import kernels
 from planner.clustering import select_gmm
 from planner.config import PlannerConfig
@@ -150,7 +151,7 @@ def _clustering_vs_sklearn(
     try:
         from sklearn.mixture import GaussianMixture
     except ImportError as exc:
-        notes.append(f"scikit-learn comparison skipped: {exc} (pip install -e .[bench])")
+        notes.append(f"scikit-learn comparison skipped: {exc} ({install_hint('bench')})")
         return []
     reg = sets.resolution_m**2 / 12.0
     k_hi = 4 if quick else cfg.k_max_frontier

@@ -160,10 +160,10 @@ def run_dask(
     runs: Sequence[RunSpec], fn: WorkFn, scheduler: str | None, workers: int, tick: Tick
 ) -> dict[int, Any]:
     """``runs`` as Dask tasks on ``scheduler`` (or on a LocalCluster of ``workers`` processes)."""
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError as exc:  # the optional extra
-        raise SimConfigError("executor 'dask' needs the dask extra: pip install 'mua-nbv[dask]'") from exc
+    from mua_config.extras import require_extra
+
+    require_extra("dask", "executor 'dask'")
+    from distributed import Client, LocalCluster, as_completed
 
     out: dict[int, Any] = {}
     with ExitStack() as stack:

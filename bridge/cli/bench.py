@@ -35,6 +35,10 @@ TARGETS: dict[str, str] = {
     "experiment": "sim.bench_experiment",
     "soak": "bridge.tools.bench_soak",
 }
+#: The extra a target cannot run without (checked for every target before the first one starts) ...
+REQUIRED_EXTRAS: dict[str, str] = {"experiment": "dask"}
+#: ... and the extra whose absence only drops the comparison rows (said once, up front).
+OPTIONAL_EXTRAS: dict[str, str] = {"mapping": "bench", "planner": "bench"}
 #: Not part of ``all``: they run for as long as they are told (``--minutes``).
 LONG_TARGETS = ("soak",)
 
@@ -91,12 +95,29 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _check_extras(names: list[str]) -> None:
+    """Stop before any benchmark runs if one needs a missing extra; say which comparisons are skipped."""
+    from mua_config.extras import install_hint, missing_modules, require_extra
+
+    for name in names:
+        if name in REQUIRED_EXTRAS:
+            require_extra(REQUIRED_EXTRAS[name], f"bench {name}")
+    for name in names:
+        extra = OPTIONAL_EXTRAS.get(name)
+        if extra and missing_modules(extra):
+            print(
+                f"bench {name}: comparison rows skipped without the {extra} extra: {install_hint(extra)}",
+                file=sys.stderr,
+            )
+
+
 def run(args: argparse.Namespace) -> int:
     names = [n for n in TARGETS if n not in LONG_TARGETS] if args.target == "all" else [args.target]
     minutes = getattr(args, "minutes", None)
     if minutes is not None and not (0 < minutes <= 24 * 60):
         print(f"--minutes must be in (0, 1440], got {minutes!r}", file=sys.stderr)
         return 2
+    _check_extras(names)
     info = machine_info()
     print(
         f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}"

@@ -79,6 +79,11 @@ def run(args: argparse.Namespace) -> int:
     from sim.runner import ExperimentRequest, run_preset
 
     tables = {k: v for k, v in load_tables(args.config).items() if k not in SERVICE_TABLES}
+    executor = args.executor or dict(tables.get("experiment") or {}).get("executor")
+    if executor == "dask":  # before any run starts, not after the first ones
+        from mua_config.extras import require_extra
+
+        require_extra("dask", "executor 'dask'")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
     request = ExperimentRequest(
         preset=args.preset,

@@ -28,6 +28,7 @@ log = logging.getLogger(__name__)
 ERROR_BASES: tuple[tuple[str, str], ...] = (
     ("bridge.errors", "BridgeError"),
     ("mua_config.loader", "ConfigFileError"),
+    ("mua_config.extras", "MissingExtraError"),
     ("estimator.errors", "EstimatorError"),
     ("mapping.errors", "MappingError"),
     ("planner.errors", "PlannerError"),

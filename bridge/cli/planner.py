@@ -111,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     from bridge.viewer import ViewerSpec, make_viewer
     from bridge.wire.ros_keys import ros_config
 
+    viewer_spec = ViewerSpec.parse(args.viewer)  # a missing viewer extra stops here, before any work
     settings = settings_from_args(args)
     data = load_tables(args.config)
     map_cfg, planner_cfg, node_cfg = planner_configs(data, args.config)
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     node = PlannerNode(
         settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id, registration=registration
     )
-    viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
+    viewer = make_viewer(viewer_spec, recording_id=args.viewer_recording)
     node.outputs = PlanOutputs(settings.keys, ros_config(data, args.config), viewer, args.node_id)
     print(
         f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "

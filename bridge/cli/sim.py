@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from bridge.viewer import ViewerSpec, make_viewer
     from sim.settings import system_config_from_mapping
 
+    viewer_spec = ViewerSpec.parse(args.viewer)  # a missing viewer extra stops here, before any work
     settings = settings_from_args(args)
     data = load_tables(args.config)
     config = system_config_from_mapping({k: v for k, v in data.items() if k in SIM_TABLES})
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
         flush=True,
     )
-    viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
+    viewer = make_viewer(viewer_spec, recording_id=args.viewer_recording)
     try:
         result, net = run_sim(
             settings, config, options, Path(args.out) if args.out else None, progress, viewer

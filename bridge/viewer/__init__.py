@@ -35,6 +35,10 @@ class ViewerSpec:
             )
         if self.kind in ("off", "spawn") and self.target:
             raise SettingsError(f"--viewer {self.kind} takes no argument, got {self.target!r}")
+        if self.kind != "off":  # every mode logs through rerun's SDK, connect and save too
+            from mua_config.extras import require_extra
+
+            require_extra("viewer", f"--viewer {self.kind}")
 
     @staticmethod
     def parse(tokens: list[str] | None) -> ViewerSpec:
