@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml constraints.txt scripts/setup-system.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade "pip>=24"
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev,bench]'
+	$(BIN)/mua-nbv warmup
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -8,15 +8,21 @@
 Both follow the numpy code operation by operation (no fastmath), so they agree with it to rounding
 (tested). numba is imported on first use only (the kernels live in ``planner._numba_kernels``);
 ``MUA_NBV_NUMBA=0`` in the environment, or numba missing, selects the numpy code. Compiled code is
-cached on disk next to that module (``cache=True``): the first process ever compiles (about 5 s on
-the 2-core machine), later ones import numba and load the cache (about 0.35 s).
+cached on disk (``cache=True``) in ``cache_dir()``: ``NUMBA_CACHE_DIR`` when set, else
+``$XDG_CACHE_HOME/mua-nbv/numba`` (``~/.cache/mua-nbv/numba``), a folder the user can write even when
+the package itself is installed read-only. The first process ever compiles (about 5 s on the 2-core
+machine, more under load); ``mua-nbv warmup`` (run by ``make setup`` and the Docker image) does it
+ahead of time, and the planner service does it before it declares itself alive, so no first plan
+waits for the compiler. Later processes import numba and load the cache (about 0.35 s).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -43,7 +49,20 @@ def get() -> dict[str, Callable[..., Any]] | None:
     return _KERNELS
 
 
+def cache_dir() -> Path:
+    """Where compiled kernels are cached: ``NUMBA_CACHE_DIR``, else the user's cache folder."""
+    explicit = os.environ.get("NUMBA_CACHE_DIR")
+    if explicit:
+        return Path(explicit).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path("~/.cache").expanduser())
+    return Path(base) / "mua-nbv" / "numba"
+
+
 def _build() -> dict[str, Callable[..., Any]]:
+    # numba reads NUMBA_CACHE_DIR once, when it is first imported: set it before that
+    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+    if "numba" in sys.modules:
+        log.debug("numba was imported before the planner kernels: its own cache dir applies")
     from planner import _numba_kernels as nk  # imports numba
 
     return {

@@ -34,7 +34,11 @@ def run_blocked(blocked: tuple[str, ...], argv: list[str], cwd: Path) -> subproc
         (("rerun",), ["demo", "--viewer", "save", "v.rrd", "--out", "r"], "mua-nbv demo: --viewer save"),
         (("rerun",), ["sim", "--viewer", "connect", "rerun+http://127.0.0.1:9/proxy"], "mua-nbv sim:"),
         (("rerun",), ["planner", "--viewer", "spawn"], "mua-nbv planner: --viewer spawn"),
-        (("distributed",), ["experiment", "--preset", "smoke", "--executor", "dask", "--out", "r"], "mua-nbv experiment: executor"),
+        (
+            ("distributed",),
+            ["experiment", "--preset", "smoke", "--executor", "dask", "--out", "r"],
+            "mua-nbv experiment: executor",
+        ),
         (("distributed",), ["bench", "experiment", "--quick"], "mua-nbv bench: bench experiment"),
     ],
 )

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "experiment": "bridge.cli.experiment",
     "bench": "bridge.cli.bench",
     "certs": "bridge.cli.certs",
+    "warmup": "bridge.cli.warmup",
 }
 
 _VERBOSE_HELP = "more logging (-v info, -vv debug)"

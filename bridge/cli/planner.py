@@ -131,6 +131,11 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    # compiled before the session opens (so before the ready file and the liveliness token): a first
+    # plan never waits for numba, whose cold compile can outlast the client's plan timeout
+    from planner.warmup import warmup
+
+    warmup()
     with stop_on_signals() as stop:
         logging.getLogger(__name__).info("planner %s starting", args.node_id)
         try:
