@@ -105,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     parser, args = parse_args(sys.argv[1:] if argv is None else argv)
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from bridge.zenoh_log import set_verbosity
+
+    set_verbosity(args.verbose)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2

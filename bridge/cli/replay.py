@@ -99,6 +99,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"  line {s.line}: {s.reason}", file=sys.stderr)
     if len(skipped) > 20:
         print(f"  ... and {len(skipped) - 20} more", file=sys.stderr)
+    nobody = stats.nobody_reason()
+    if nobody is not None:
+        print(f"mua-nbv replay: reached nobody: {nobody}", file=sys.stderr)
+        return 1
+    if stats.refused_as_seen():
+        return 1
     return 0 if stats.published or not rows else 1
 
 
@@ -109,6 +115,7 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
     from bridge.cli.launcher import stop_on_signals
     from bridge.nodes.session import open_session
     from bridge.tools.replay_mcap import replay_mcap
+    from bridge.tools.replay_seen import SeenWatch
     from mua_config import ConfigFileError
 
     if not Path(args.file).is_file():
@@ -120,10 +127,23 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
             for node in ("estimator", "planner"):
                 presence = Presence(session, settings.keys, node)
                 try:
-                    presence.wait_alive(args.wait_subscriber)
+                    alive = presence.wait_alive(args.wait_subscriber)
                 finally:
                     presence.close()
-        stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop)
+                if not alive:
+                    print(
+                        f"mua-nbv replay: reached nobody: no {node} alive after {args.wait_subscriber:g} s "
+                        f"(connect={list(settings.connect)}; -v shows zenoh's reason)",
+                        file=sys.stderr,
+                    )
+                    return 1
+        watch = SeenWatch(session, settings.keys)
+        try:
+            stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop)
+            watch.settle()  # the services' status after the replay: what they refused as already seen
+            seen = watch.lines()
+        finally:
+            watch.close()
     same = sum(p.same for p in stats.plans)
     print(
         f"replay {args.file}: {stats.positions} positions, {stats.frames} depth frames, "
@@ -140,4 +160,6 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
                 f"replayed {p.replayed_index} {p.replayed_pose} {p.error}",
                 file=sys.stderr,
             )
+    for line in seen:
+        print(f"  {line}", file=sys.stderr)
     return 0 if same == len(stats.plans) else 1

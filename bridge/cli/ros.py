@@ -21,7 +21,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ros-mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode"
     )
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="rmw_zenoh: the ROS domain (default: [ros] domain_id, else $ROS_DOMAIN_ID, else 0)",
+    )
     parser.add_argument("--node-id", default="ros0", help="id of this gateway (its publisher GIDs)")
+    parser.add_argument(
+        "--wait-connect",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="with --connect: exit 1 if no zenoh peer or router is reached within S seconds (s)",
+    )
     add_zenoh_arguments(parser)
 
 
@@ -32,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bridge.cli.launcher import load_tables, stop_on_signals
     from bridge.nodes.session import open_session, settings_from_args
+    from bridge.tools.reach import wait_connected
     from bridge.tools.ros_gateway import RosGateway
     from bridge.wire.ros_keys import ros_config
     from mua_config import ConfigFileError
@@ -40,12 +54,26 @@ def run(args: argparse.Namespace) -> int:
     ros = ros_config(load_tables(args.config), args.config)
     if args.ros_mode is not None:
         ros = dataclasses.replace(ros, mode=args.ros_mode)
+    if args.domain_id is not None:
+        try:
+            ros = dataclasses.replace(ros, domain_id=args.domain_id)
+        except ValueError as exc:
+            raise ConfigFileError(f"--domain-id: {exc}") from None
     if ros.mode == "off":
         raise ConfigFileError("ros: mode is off; give --ros-mode ros2dds|rmw_zenoh or [ros] mode in --config")
     print(
         f"ros gateway {args.node_id}: mode={ros.mode} prefix={settings.prefix}", file=sys.stderr, flush=True
     )
     with stop_on_signals() as stop, open_session(settings) as session:
+        if settings.connect and not wait_connected(session, args.wait_connect, stop):
+            if stop.is_set():
+                return 0
+            print(
+                f"mua-nbv ros: reached nobody at {list(settings.connect)} in {args.wait_connect:g} s "
+                "(is the router or bridge running? -v shows zenoh's reason)",
+                file=sys.stderr,
+            )
+            return 1
         gateway = RosGateway(session, settings.keys, ros, args.node_id)
         gateway.run(stop)
     logging.getLogger(__name__).info("ros gateway stopped: %s", dict(gateway.counters))

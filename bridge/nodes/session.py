@@ -289,6 +289,9 @@ def open_session(s: ZenohSettings) -> zenoh.Session:
     """
     import zenoh
 
+    from bridge.zenoh_log import init_once
+
+    init_once()  # zenoh's own log at -v (TLS, refused connections, access control)
     config = to_zenoh_config(s)
     requested = _listen_endpoints(config)
     if not requested and not s.connect and not s.multicast_scouting and not s.zenoh_config:

@@ -28,6 +28,7 @@ from typing import Any
 
 from bridge.clients.position_source import PositionSource, cache_samples
 from bridge.errors import BridgeError
+from bridge.tools.reach import connected_nodes
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 
@@ -76,11 +77,28 @@ class ReplayStats:
     wall_s: float = 0.0
     stopped_early: bool = False
     estimators: list[EstimatorAck] = field(default_factory=list)
+    matched: bool = False  # a subscriber of the position key was seen
+    peers: int = 0  # zenoh peers and routers the session was connected to
+
+    def nobody_reason(self) -> str | None:
+        """Why no estimator reported (None: one did, or nothing was published): the reached-nobody line."""
+        if self.estimators or not self.published:
+            return None
+        if not self.peers:
+            return "no zenoh peer or router connected (check --connect and the certificates; -v shows why)"
+        if not self.matched:
+            return f"connected to {self.peers} zenoh node(s), but none subscribes to the position key"
+        return "a subscriber took the fixes, but no estimator reported on this target"
+
+    def refused_as_seen(self) -> bool:
+        """True when every estimator that reported refused every fix it got as already seen."""
+        return bool(self.estimators) and all(
+            a.accepted == 0 and a.rejected.get("duplicate", 0) + a.rejected.get("time_order", 0) > 0
+            for a in self.estimators
+        )
 
     def estimator_lines(self) -> list[str]:
-        """One line per estimator, or a warning that none reported."""
-        if not self.estimators:
-            return ["no estimator reported on this target (is one running and reachable?)"]
+        """One line per estimator (with a hint when it refused the fixes as already seen)."""
         out = []
         for a in self.estimators:
             why = ", ".join(f"{k} {v}" for k, v in sorted(a.rejected.items()))
@@ -89,6 +107,12 @@ class ReplayStats:
                 f"{sum(a.rejected.values())}{f' ({why})' if why else ''}"
                 f"{f', dropped under overload {a.dropped}' if a.dropped else ''}"
             )
+            seen = a.rejected.get("duplicate", 0) + a.rejected.get("time_order", 0)
+            if seen and seen >= a.received - a.accepted > 0:
+                out.append(
+                    f"  {seen} fix(es) refused as already seen (duplicate seq or older than the track): "
+                    "this estimator saw this source before; restart it or replay under another --target-id"
+                )
         return out
 
 
@@ -203,7 +227,8 @@ def replay(
     )
     stats = ReplayStats()
     try:
-        if wait_subscriber_s > 0 and not source.wait_matched(wait_subscriber_s, stop):
+        stats.matched = wait_subscriber_s > 0 and source.wait_matched(wait_subscriber_s, stop)
+        if wait_subscriber_s > 0 and not stats.matched:
             log.warning(
                 "replay: no subscriber on %s after %.1f s; publishing anyway (a late one gets the cache)",
                 keys.position(target_id),
@@ -228,6 +253,8 @@ def replay(
         stats.wall_s = time.monotonic() - t_wall0
         if ack_timeout_s > 0 and stats.published:
             stats.estimators = _acks(statuses, target_id, stats.published, ack_timeout_s, stop)
+        stats.peers = connected_nodes(session)
+        stats.matched = stats.matched or bool(stats.estimators)
     finally:
         source.close()
         status_sub.undeclare()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 import re
 import struct
 from dataclasses import dataclass
@@ -93,10 +94,17 @@ class RosConfig:
 
 def ros_config(tables: dict[str, Any], path: Any = None) -> RosConfig:
     """The ``[ros]`` table of a shared config file (defaults without one); a bad key is one line."""
-    from mua_config import from_mapping
+    from mua_config import ConfigFileError, from_mapping
 
     where = f"{path}: " if path else ""
-    return from_mapping(RosConfig, tables.get("ros", {}), f"{where}ros")
+    table = dict(tables.get("ros", {}))
+    env = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if "domain_id" not in table and env:  # ROS 2's own variable, as every ROS tool reads it
+        try:
+            table["domain_id"] = int(env)
+        except ValueError:
+            raise ConfigFileError(f"ROS_DOMAIN_ID must be an integer, got {env!r}") from None
+    return from_mapping(RosConfig, table, f"{where}ros")
 
 
 class RosKeys:

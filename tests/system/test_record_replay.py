@@ -156,6 +156,11 @@ def test_a_replay_into_fresh_services_gives_the_same_plans(recorded: Path, servi
         seqs.append(seq)
     assert seqs == sorted(seqs) and len(set(seqs)) == 6
 
+    # The same recording again into the same services: they refuse it as already seen, and say so.
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert "refused as already seen: depth.rejected.duplicate" in again.stderr, again.stderr[-3000:]
+    assert "replay into freshly started services" in again.stderr
+
     plan.stop(10.0)  # SIGTERM: the service closes its view, so the .rrd gets its footer
     paths = set(RrdReader(str(rrd)).store().schema().entity_paths())
     for p in (
