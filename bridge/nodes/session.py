@@ -159,10 +159,14 @@ def load_zenoh_file(path: str | Path) -> zenoh.Config:
 
     if not Path(path).is_file():
         raise SettingsError(f"--zenoh-config {path}: no such file")
+    from bridge.zenoh_files import resolve_tls_paths
+
     try:
-        return zenoh.Config.from_file(str(path))
+        config = zenoh.Config.from_file(str(path))
+        resolve_tls_paths(config, path)  # certificate paths relative to the file's own folder
     except (zenoh.ZError, ValueError) as exc:
         raise SettingsError(f"--zenoh-config {path}: {_human(exc)}") from None
+    return config
 
 
 def settings_from_args(args: argparse.Namespace) -> ZenohSettings:

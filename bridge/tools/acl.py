@@ -186,15 +186,17 @@ def role_config(
     """A zenoh configuration for one role: mTLS with its certificate, the shared access control.
 
     Endpoints come from the command line (``--listen tls/HOST:PORT``, ``--connect tls/HOST:PORT``).
+    The certificate paths are file names relative to the folder of the file (``<role>.json5`` lies
+    beside them; ``bridge.zenoh_files`` resolves them there), so the folder can be copied anywhere.
     """
-    d = Path(cert_dir).resolve()
+    del cert_dir  # the configuration lies in the certificates' folder: names alone locate them
     tls = {
-        "root_ca_certificate": str(d / "ca.pem"),
+        "root_ca_certificate": "ca.pem",
         "enable_mtls": True,
-        "listen_certificate": str(d / f"{role}.pem"),
-        "listen_private_key": str(d / f"{role}.key"),
-        "connect_certificate": str(d / f"{role}.pem"),
-        "connect_private_key": str(d / f"{role}.key"),
+        "listen_certificate": f"{role}.pem",
+        "listen_private_key": f"{role}.key",
+        "connect_certificate": f"{role}.pem",
+        "connect_private_key": f"{role}.key",
         "verify_name_on_connect": True,
     }
     return {
