@@ -1,6 +1,6 @@
 # One image for every mua-nbv service; the command picks the service:
-#   docker run --rm --network host mua-nbv estimator --listen tcp/0.0.0.0:7447
-#   docker run --rm --network host mua-nbv planner   --listen tcp/0.0.0.0:7448 --connect tcp/HOST_A:7447
+#   docker run --rm --network host mua-nbv estimator --listen tcp/0.0.0.0:7460
+#   docker run --rm --network host mua-nbv planner   --listen tcp/0.0.0.0:7461 --connect tcp/HOST_A:7460
 # Build from the repository root:  docker build -f docker/Dockerfile -t mua-nbv .
 FROM python:3.11-slim-bookworm
 
@@ -26,6 +26,6 @@ USER mua
 WORKDIR /home/mua
 
 # The ports the compose file gives the estimator and the planner (each service is told with --listen).
-EXPOSE 7447/tcp 7448/tcp
+EXPOSE 7460/tcp 7461/tcp
 ENTRYPOINT ["mua-nbv"]
 CMD ["--help"]

@@ -31,11 +31,11 @@ services:
   estimator:
     <<: *service
     ports:            # published for a second host; MUA_BIND=0.0.0.0 opens them beyond this machine
-      - "${MUA_BIND:-127.0.0.1}:${MUA_ESTIMATOR_PORT:-7447}:${MUA_ESTIMATOR_PORT:-7447}"
+      - "${MUA_BIND:-127.0.0.1}:${MUA_ESTIMATOR_PORT:-7460}:${MUA_ESTIMATOR_PORT:-7460}"
     command:
       - estimator
       - --listen
-      - tcp/0.0.0.0:${MUA_ESTIMATOR_PORT:-7447}
+      - tcp/0.0.0.0:${MUA_ESTIMATOR_PORT:-7460}
       - --prefix
       - ${MUA_PREFIX:-mua}
 
@@ -43,13 +43,13 @@ services:
     <<: *service
     depends_on: [estimator]
     ports:
-      - "${MUA_BIND:-127.0.0.1}:${MUA_PLANNER_PORT:-7448}:${MUA_PLANNER_PORT:-7448}"
+      - "${MUA_BIND:-127.0.0.1}:${MUA_PLANNER_PORT:-7461}:${MUA_PLANNER_PORT:-7461}"
     command:
       - planner
       - --listen
-      - tcp/0.0.0.0:${MUA_PLANNER_PORT:-7448}
+      - tcp/0.0.0.0:${MUA_PLANNER_PORT:-7461}
       - --connect
-      - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7447}}
+      - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7460}}
       - --prefix
       - ${MUA_PREFIX:-mua}
 
@@ -67,9 +67,9 @@ services:
     command:
       - sim
       - --connect
-      - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7447}}
+      - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7460}}
       - --connect
-      - ${MUA_PLANNER_ENDPOINT:-tcp/planner:${MUA_PLANNER_PORT:-7448}}
+      - ${MUA_PLANNER_ENDPOINT:-tcp/planner:${MUA_PLANNER_PORT:-7461}}
       - --prefix
       - ${MUA_PREFIX:-mua}
       - --seed

@@ -40,9 +40,9 @@ def test_endpoints_and_published_ports_follow_the_port_variables() -> None:
     assert c["estimator"]["ports"] == ["127.0.0.1:7500:7500"] and c["planner"]["ports"] == [
         "127.0.0.1:7600:7600"
     ]
-    two_hosts = compose({"MUA_BIND": "0.0.0.0", "MUA_ESTIMATOR_ENDPOINT": "tcp/10.0.0.1:7447"})["services"]
-    assert two_hosts["estimator"]["ports"] == ["0.0.0.0:7447:7447"]
-    assert "tcp/10.0.0.1:7447" in two_hosts["sim"]["command"]
+    two_hosts = compose({"MUA_BIND": "0.0.0.0", "MUA_ESTIMATOR_ENDPOINT": "tcp/10.0.0.1:7460"})["services"]
+    assert two_hosts["estimator"]["ports"] == ["0.0.0.0:7460:7460"]
+    assert "tcp/10.0.0.1:7460" in two_hosts["sim"]["command"]
 
 
 def test_reports_folder_is_made_writable_before_the_simulator_starts() -> None:

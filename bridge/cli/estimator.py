@@ -15,7 +15,7 @@ DESCRIPTION = (
     "current + one-step predictive belief and a ROS 2 Odometry mirror after every accepted measurement "
     "(under a backlog, after the last of a target's queued fixes: --coalesce), "
     "and answer <prefix>/v1/target/<id>/belief/at?t=<s>. Smoother settings: defaults, then the [estimator] "
-    "table of --config, then flags. Example: mua-nbv estimator --listen tcp/127.0.0.1:7447"
+    "table of --config, then flags. Example: mua-nbv estimator --listen tcp/127.0.0.1:7460"
 )
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ DESCRIPTION = (
     "Publish the rows of FILE.csv (columns t, x, y and optionally sigma; an optional header line names "
     "them; '#' starts a comment) on <prefix>/v1/target/<id>/position, as JSON or ROS 2 CDR PointStamped. "
     "Malformed lines are skipped and reported at the end. "
-    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7447. "
+    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7460. "
     "FILE.mcap (from `mua-nbv record` or `sim --record`): its positions, depth frames and plan queries go "
     "back in log-time order (--rate: realtime, fast or a factor), each plan reply compared with the "
     "recorded choice; exit 1 if any differs."

@@ -40,7 +40,7 @@ listen_log = logging.getLogger("bridge.listening")
 listen_log.setLevel(logging.INFO)
 
 MODES = ("peer", "client", "router")
-# proto/address, e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream//tmp/sock
+# proto/address, e.g. tcp/127.0.0.1:7460, udp/[::1]:7460, unixsock-stream//tmp/sock
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 _PORT_ZERO = re.compile(r":0(?:#.*)?$")
 
@@ -77,7 +77,7 @@ class ZenohSettings:
         for ep in (*self.listen, *self.connect):
             if not isinstance(ep, str) or not _ENDPOINT.match(ep):
                 raise SettingsError(
-                    f"zenoh endpoint {ep!r} is not of the form proto/address, e.g. tcp/127.0.0.1:7447"
+                    f"zenoh endpoint {ep!r} is not of the form proto/address, e.g. tcp/127.0.0.1:7460"
                 )
         if self.mode == "client" and not self.connect and not self.zenoh_config:
             raise SettingsError("zenoh client mode needs at least one --connect endpoint (a router or peer)")
@@ -117,7 +117,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="EP",
         default=argparse.SUPPRESS,
-        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447; port 0: any free port, reported once bound "
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7460; port 0: any free port, reported once bound "
         "(repeatable; without it the process listens nowhere)",
     )
     g.add_argument(
@@ -125,7 +125,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="EP",
         default=argparse.SUPPRESS,
-        help="endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
+        help="endpoint to connect to, e.g. tcp/10.0.0.2:7460 (repeatable)",
     )
     g.add_argument(
         "--mode", choices=MODES, default=argparse.SUPPRESS, help="zenoh session mode (default: peer)"

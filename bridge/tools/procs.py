@@ -32,7 +32,7 @@ class ServiceStartError(RuntimeError):
 
 
 def tcp_endpoint(host: str, port: int) -> str:
-    """Zenoh endpoint string, e.g. ``tcp/127.0.0.1:7447``."""
+    """Zenoh endpoint string, e.g. ``tcp/127.0.0.1:7460``."""
     return f"tcp/{host}:{port}"
 
 

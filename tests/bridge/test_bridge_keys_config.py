@@ -99,18 +99,18 @@ def test_toml_table_then_flags(tmp_path: Path) -> None:
                 "--zenoh-config",
                 str(f),
                 "--connect",
-                "tcp/10.0.0.2:7447",
+                "tcp/10.0.0.2:7460",
                 "--connect",
-                "tcp/10.0.0.3:7447",
+                "tcp/10.0.0.3:7460",
                 "--prefix",
                 "mua",
             ]
         )
     )
-    assert s2.connect == ("tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447") and s2.prefix == "mua"
+    assert s2.connect == ("tcp/10.0.0.2:7460", "tcp/10.0.0.3:7460") and s2.prefix == "mua"
     assert s2.listen == ("tcp/127.0.0.1:7001",) and s2.lease_ms == 3000  # untouched by the flags
     c = to_zenoh_config(s2)
-    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]
+    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/10.0.0.2:7460", "tcp/10.0.0.3:7460"]
     assert json.loads(c.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7001"]
 
 
@@ -135,7 +135,7 @@ def test_bad_toml_is_one_line_naming_the_key(tmp_path: Path, toml: str, needle: 
     "kwargs",
     [
         {"mode": "ship"},
-        {"listen": ("127.0.0.1:7447",)},
+        {"listen": ("127.0.0.1:7460",)},
         {"mode": "client"},
         {"lease_ms": 0},
         {"retry_period_init_ms": 600},
@@ -182,7 +182,7 @@ def test_a_peer_listens_only_where_told_and_gossip_is_off() -> None:
 ZENOH_JSON5 = """{
   // zenoh's own format: comments, unquoted keys, trailing commas
   mode: "client",
-  connect: { endpoints: ["tls/10.0.0.9:7447"], },
+  connect: { endpoints: ["tls/10.0.0.9:7460"], },
   scouting: { gossip: { enabled: true } },
   transport: {
     link: {
@@ -201,7 +201,7 @@ def test_zenoh_json5_file_then_flags(tmp_path: Path) -> None:
     s = settings_from_args(_args(["--zenoh-config", str(f)]))
     assert s.mode == "client" and s.zenoh_config == str(f) and s.connect == ()
     c = to_zenoh_config(s)
-    assert json.loads(c.get_json("connect/endpoints")) == ["tls/10.0.0.9:7447"]  # the file's
+    assert json.loads(c.get_json("connect/endpoints")) == ["tls/10.0.0.9:7460"]  # the file's
     assert json.loads(c.get_json("scouting/gossip/enabled")) is True  # configured: kept
     assert json.loads(c.get_json("transport/link/tx/lease")) == 4000
     assert json.loads(c.get_json("transport/link/tls/enable_mtls")) is True
@@ -212,17 +212,17 @@ def test_zenoh_json5_file_then_flags(tmp_path: Path) -> None:
         "--zenoh-config",
         str(f),
         "--connect",
-        "tls/10.0.0.2:7447",
+        "tls/10.0.0.2:7460",
         "--mode",
         "peer",
         "--listen",
-        "tls/0.0.0.0:7447",
+        "tls/0.0.0.0:7460",
     ]
     s2 = settings_from_args(_args(flags))
     c2 = to_zenoh_config(s2)
     assert json.loads(c2.get_json("mode")) == "peer"
-    assert json.loads(c2.get_json("connect/endpoints")) == ["tls/10.0.0.2:7447"]
-    assert json.loads(c2.get_json("listen/endpoints")) == ["tls/0.0.0.0:7447"]
+    assert json.loads(c2.get_json("connect/endpoints")) == ["tls/10.0.0.2:7460"]
+    assert json.loads(c2.get_json("listen/endpoints")) == ["tls/0.0.0.0:7460"]
     assert json.loads(c2.get_json("transport/link/tx/lease")) == 4000  # untouched by the flags
 
 

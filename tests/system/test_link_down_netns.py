@@ -118,8 +118,8 @@ def test_link_down_5s_during_an_episode_loses_no_fix(
     cfg_path = tmp_path / "episode.toml"
     cfg_path.write_text(FAST_CONFIG.read_text().replace("iterations = 6", f"iterations = {ITERATIONS}"))
     cfg = str(cfg_path)
-    e_lan, e_direct = f"tcp/{lan.address(EST)}:7447", f"tcp/{lan.direct_address(SIM, EST)[1]}:7447"
-    p_lan = f"tcp/{lan.address(PLAN)}:7448"
+    e_lan, e_direct = f"tcp/{lan.address(EST)}:7460", f"tcp/{lan.direct_address(SIM, EST)[1]}:7460"
+    p_lan = f"tcp/{lan.address(PLAN)}:7461"
     est = services.start(
         "estimator", "-v", "estimator", "--node-id", "e0", "--status-period", "0.2",
         "--listen", e_lan, "--listen", e_direct, "--config", cfg, prefix=tuple(lan.exec_prefix(EST)),
@@ -249,7 +249,7 @@ def test_link_down_5s_during_a_100hz_replay_loses_no_fix(
 
     csv = tmp_path / "track.csv"
     _write_track(csv)
-    e_lan, e_direct = f"tcp/{lan.address(EST)}:7447", f"tcp/{lan.direct_address(SIM, EST)[1]}:7447"
+    e_lan, e_direct = f"tcp/{lan.address(EST)}:7460", f"tcp/{lan.direct_address(SIM, EST)[1]}:7460"
     est = services.start(
         "estimator", "estimator", "--node-id", "e0", "--status-period", "0.2",
         "--listen", e_lan, "--listen", e_direct, prefix=tuple(lan.exec_prefix(EST)),

@@ -30,7 +30,7 @@ def lan() -> Iterator[NetnsLan]:
 
 
 def test_episode_across_three_network_namespaces(lan: NetnsLan, services, tmp_path: Path) -> None:
-    e_ep, p_ep = f"tcp/{lan.address(0)}:7447", f"tcp/{lan.address(1)}:7448"
+    e_ep, p_ep = f"tcp/{lan.address(0)}:7460", f"tcp/{lan.address(1)}:7461"
     cfg = str(FAST_CONFIG)
     services.start(
         "estimator", "estimator", "--listen", e_ep, "--config", cfg, prefix=tuple(lan.exec_prefix(0))
@@ -68,7 +68,7 @@ def _log_time(line: str) -> float:
 
 def test_planner_notices_a_dead_link_within_two_seconds(lan: NetnsLan, services) -> None:
     """No FIN, no RST: the estimator's link goes down, only the 1 s lease can tell. Then it comes back."""
-    e_ep, p_ep = f"tcp/{lan.address(0)}:7447", f"tcp/{lan.address(1)}:7448"
+    e_ep, p_ep = f"tcp/{lan.address(0)}:7460", f"tcp/{lan.address(1)}:7461"
     services.start("estimator", "estimator", "--listen", e_ep, prefix=tuple(lan.exec_prefix(0)))
     plan = services.start(
         "planner", "-v", "planner", "--listen", p_ep, "--connect", e_ep, prefix=tuple(lan.exec_prefix(1))
