@@ -216,7 +216,7 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.grid(alpha=0.3)
             if col == 0:
-                ax.set_ylabel("completeness (%)")
+                ax.set_ylabel("completeness (%), mean ± 1 SD")
     axes[0][0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=150)
@@ -252,6 +252,13 @@ def write_plys(results: Sequence[Any], out_dir: Path) -> list[Path]:
     return paths
 
 
+#: what a setting label's numbers mean (the labels stay short; their units are said once under the table)
+UNITS_NOTE = (
+    "Units: q_c is the power spectral density of the white-noise acceleration (m²/s³), the same for "
+    "the object's motion and the smoother's prior; σ is the position-fix standard deviation (m)."
+)
+
+
 def table_document(
     records: Sequence[Mapping[str, Any]],
     failed: Sequence[Mapping[str, Any]] = (),
@@ -266,6 +273,8 @@ def table_document(
             for f in failed
         )
     notes = "".join(f"\nNote: {n}\n" for n in exp.get("notes", []))
+    if any("q_c" in str(r.get("setting", "")) for r in records):
+        notes += f"\n{UNITS_NOTE}\n"
     return f"# {exp.get('name', 'episodes')}\n\n{exp.get('description', '')}\n\n{table}{notes}"
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -31,7 +32,33 @@ COMMANDS: dict[str, str] = {
     "warmup": "bridge.cli.warmup",
 }
 
-_VERBOSE_HELP = "more logging (-v info, -vv debug)"
+_VERBOSE_HELP = "more logging (-v info and zenoh's own warnings and connection errors, -vv debug)"
+_DEFAULT_SAID = re.compile(r"\(default[:\s]", re.IGNORECASE)
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends ``(default: X)`` once: not where the help already says its default, and not for a
+    default that means "unset" (None, False, an empty list, a count) — those say what happens in words."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        unset = action.default in (None, False, argparse.SUPPRESS) or action.default in ([], ())
+        if _DEFAULT_SAID.search(text) or unset:
+            return text
+        if isinstance(action, argparse._CountAction | argparse._VersionAction | argparse._HelpAction):
+            return text
+        return str(super()._get_help_string(action))
+
+
+def version() -> str:
+    """The installed package's version (``unknown`` in a source tree that was never installed)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("mua-nbv")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def _load(module_name: str) -> ModuleType | None:
@@ -66,6 +93,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help=_VERBOSE_HELP)
+    parser.add_argument("--version", action="version", version=f"mua-nbv {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     full = _selected(argv)
     for name, module_name in COMMANDS.items():
@@ -81,7 +109,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
             help=module.HELP,
             description=description,
             allow_abbrev=False,
-            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            formatter_class=HelpFormatter,
         )
         # -v after the command too; counted apart and added to the top-level count
         p.add_argument("-v", "--verbose", dest="verbose_sub", action="count", default=0, help=_VERBOSE_HELP)

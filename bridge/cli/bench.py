@@ -49,8 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="a few iterations only (a smoke run, not a measurement)"
     )
     p.add_argument("--out", type=Path, default=None, help="folder for one JSON file per target")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (none when not a terminal)")
     p.add_argument(
-        "--minutes", type=float, default=None, help="how long the soak runs (default 30); soak only"
+        "--minutes", type=float, default=None, help="how long the soak runs (min; default: 30); soak only"
     )
 
 
@@ -123,7 +124,12 @@ def run(args: argparse.Namespace) -> int:
         f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}"
     )
     status = 0
-    for name in names:
+    from tqdm import tqdm
+
+    show = len(names) > 1 and not args.no_progress and sys.stderr.isatty()
+    bar = tqdm(names, unit="target", disable=not show, dynamic_ncols=True)
+    for name in bar:
+        bar.set_postfix_str(name)
         try:
             module = importlib.import_module(TARGETS[name])
         except ModuleNotFoundError as exc:
@@ -138,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             + (" --quick" if args.quick else "")
             + (f" --minutes {minutes:g}" if long_run and minutes is not None else "")
         )
-        print(format_result(result))
+        tqdm.write(format_result(result))
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)
             (args.out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")

@@ -29,9 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="extra host name or IP address in every certificate (repeatable; localhost and 127.0.0.1 "
         "are always in)",
     )
-    p.add_argument("--days", type=int, default=365, help="validity in days (default 365)")
+    p.add_argument("--days", type=int, default=365, help="validity of every certificate (days)")
     p.add_argument(
-        "--prefix", default="mua", help="key-expression prefix the access control covers (default: mua)"
+        "--prefix", default="mua", help="key-expression prefix the access control covers"
     )
     p.add_argument(
         "--no-zenoh-configs", action="store_true", help="write the certificates only, no <role>.json5"

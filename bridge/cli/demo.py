@@ -24,13 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="one TOML file for all three services (each reads its own tables)",
     )
     parser.add_argument("--host", default="127.0.0.1", help="loopback address the services listen on")
-    parser.add_argument("--timeout-s", type=float, default=110.0, help="give up after this long")
+    parser.add_argument("--timeout-s", type=float, default=110.0, help="give up after this long (s)")
     parser.add_argument("--prefix", default="mua", help="key-expression prefix")
     parser.add_argument(
         "--step-period-s",
         type=float,
         default=0.0,
-        help="minimum wall time per planning step, to watch the loop in robot time (0: as fast as possible)",
+        help="minimum wall time per planning step (s; 0: as fast as possible), to watch it in robot time",
     )
     parser.add_argument(
         "--record",

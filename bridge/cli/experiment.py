@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--seeds",
         type=int,
         default=None,
-        help="seeds per setting and method (default: %(default)s = the preset's)",
+        help="seeds per setting and method (default: the preset's)",
     )
     p.add_argument("--iterations", type=int, default=None, help="planning iterations per episode")
     p.add_argument(
@@ -39,13 +39,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--trajectory",
         default=None,
-        help="cv_random, circle, figure8, line, wiggle or s_curve (default: %(default)s = the preset's)",
+        help="cv_random, circle, figure8, line, wiggle or s_curve (default: the preset's)",
     )
     p.add_argument(
-        "--methods", default=None, help="comma-separated methods (default: %(default)s = the preset's)"
+        "--methods", default=None, help="comma-separated methods (default: the preset's)"
     )
     p.add_argument(
-        "--out", type=Path, default=None, help="report folder (default: %(default)s = reports/<preset>)"
+        "--out", type=Path, default=None, help="report folder (default: reports/<preset>)"
     )
     p.add_argument(
         "--config",

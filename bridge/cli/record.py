@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
     parser.add_argument(
-        "--duration-s", type=float, default=None, help="stop after this long (default: Ctrl-C)"
+        "--duration-s", type=float, default=None, help="stop after this long (s; default: at Ctrl-C)"
     )
     add_zenoh_arguments(parser)
 

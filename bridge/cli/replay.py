@@ -58,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait up to S seconds for a subscriber before publishing",
     )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (none when not a terminal)")
     add_zenoh_arguments(p)
 
 
@@ -85,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
             frame=args.frame,
             wait_subscriber_s=args.wait_subscriber,
             stop=stop,
+            progress=not args.no_progress and sys.stderr.isatty(),
         )
     stats.skipped = skipped
     print(
@@ -139,7 +141,8 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
                     return 1
         watch = SeenWatch(session, settings.keys)
         try:
-            stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop)
+            bar = not args.no_progress and sys.stderr.isatty()
+            stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop, progress=bar)
             watch.settle()  # the services' status after the replay: what they refused as already seen
             seen = watch.lines()
         finally:

@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=10.0,
         metavar="S",
-        help="with --connect: exit 1 if no zenoh peer or router is reached within S seconds (s)",
+        help="with --connect: exit 1 if no zenoh peer or router is reached within S (s)",
     )
     add_zenoh_arguments(parser)
 

@@ -22,25 +22,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
     parser.add_argument("--out", default=None, help="report folder (none: no report written)")
     parser.add_argument("--episode-id", default=None, help="episode id (default: fresh per run)")
-    parser.add_argument("--plan-timeout-s", type=float, default=10.0, help="timeout of one plan query")
+    parser.add_argument("--plan-timeout-s", type=float, default=10.0, help="timeout of one plan query (s)")
     parser.add_argument("--plan-retries", type=int, default=3, help="plan query retries after a timeout")
     parser.add_argument(
         "--estimator-timeout-s",
         type=float,
         default=5.0,
-        help="how long to wait for the belief of a measurement",
+        help="how long to wait for the belief of a measurement (s)",
     )
     parser.add_argument(
         "--wait-services-s",
         type=float,
         default=30.0,
-        help="how long to wait for the estimator and planner to appear",
+        help="how long to wait for the estimator and planner to appear (s)",
     )
     parser.add_argument(
         "--step-period-s",
         type=float,
         default=0.0,
-        help="minimum wall time between planning steps (0: as fast as possible)",
+        help="minimum wall time between planning steps (s; 0: as fast as possible)",
     )
     parser.add_argument(
         "--record", metavar="FILE.mcap", default=None, help="record the session as ROS 2 MCAP (see `record`)"

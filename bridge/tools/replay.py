@@ -207,10 +207,14 @@ def replay(
     wait_subscriber_s: float = 5.0,
     ack_timeout_s: float = 10.0,
     stop: threading.Event | None = None,
+    progress: bool = False,
 ) -> ReplayStats:
     """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor.
 
-    Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received."""
+    Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received.
+    ``progress``: a bar of the rows published (stderr)."""
+    from tqdm import tqdm
+
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
     encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
@@ -236,7 +240,7 @@ def replay(
             )
         t_wall0 = time.monotonic()
         t_src0 = rows[0].t if rows else 0.0
-        for seq, row in enumerate(rows):
+        for seq, row in enumerate(tqdm(rows, unit="row", disable=not progress, leave=False)):
             if stop is not None and stop.is_set():
                 stats.stopped_early = True
                 break

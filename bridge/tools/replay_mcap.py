@@ -155,8 +155,12 @@ def replay_mcap(
     stop: threading.Event | None = None,
     belief_wait_s: float = 2.0,
     plan_timeout_s: float = 20.0,
+    progress: bool = False,
 ) -> McapReplayStats:
-    """Put the inputs of a recording back (see the module docstring); returns counts and plan checks."""
+    """Put the inputs of a recording back (see the module docstring); returns counts and plan checks.
+    ``progress``: a bar of the messages put back (on stderr)."""
+    from tqdm import tqdm
+
     stats = McapReplayStats()
     messages = replay_order(read_messages(path))
     beliefs = _Beliefs()
@@ -164,8 +168,9 @@ def replay_mcap(
     parts: dict[str, dict[str, bytes]] = {}
     frames: dict[str, int] = {}
     t0_wall, t0_log = time.monotonic(), messages[0][3] if messages else 0
+    bar = tqdm(messages, unit="msg", disable=not progress, dynamic_ncols=True, leave=False)
     try:
-        for topic, _schema, data, log_ns in messages:
+        for topic, _schema, data, log_ns in bar:
             if stop is not None and stop.is_set():
                 break
             if rate is not None:
@@ -183,6 +188,7 @@ def replay_mcap(
                 stats.skipped += 1
                 log.warning("replay: skipped a message on %s: %s", topic, exc)
     finally:
+        bar.close()
         sub.undeclare()
     stats.wall_s = time.monotonic() - t0_wall
     return stats

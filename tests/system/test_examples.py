@@ -50,6 +50,7 @@ def test_the_track_replays_into_an_estimator(tmp_path: Path, prefix: str) -> Non
         )
         assert done.returncode == 0, done.stderr
         assert "received 61, accepted 61, rejected 0" in done.stderr
+        assert "\r" not in done.stderr and "row/s" not in done.stderr  # no progress bar into a pipe
     finally:
         est.stop(5.0)
 
