@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= reports/demo
 
-.PHONY: setup test demo lint bench experiments clean
+.PHONY: setup test demo lint bench experiments compose clean
 
 $(STAMP): pyproject.toml constraints.txt scripts/setup-system.sh
 	bash scripts/setup-system.sh
@@ -35,6 +35,10 @@ bench: setup
 
 experiments: setup
 	bash benchmarks/run_experiments.sh
+
+# the three services in containers; the stack's exit code is the simulator's (docker/README.md)
+compose:
+	docker compose -f docker/compose.yaml up --build --abort-on-container-exit --exit-code-from sim
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

@@ -1,11 +1,14 @@
 # Estimator, planner and simulator as three containers talking Zenoh peer-to-peer with explicit
 # endpoints (multicast scouting, gossip and shared memory are off by default in mua-nbv).
 #
-#   docker compose -f docker/compose.yaml up --build --abort-on-container-exit
+#   docker compose -f docker/compose.yaml up --build --abort-on-container-exit --exit-code-from sim
 #
-# The report of the episode (with session.mcap, a ROS 2 recording) lands in ./reports/compose (bind
-# mount, made writable for MUA_UID by the one-shot `reports` service). Endpoints and published ports
-# follow the port variables, so the same file runs a split deployment: see docker/README.md.
+# (or `make compose`): the stack's exit code is the simulator's, 0 once the episode is done. The report
+# (with session.mcap, a ROS 2 recording) lands in ./reports/compose (bind mount; the one-shot `reports`
+# service makes that one folder writable for MUA_UID). Endpoints and published ports follow the port
+# variables, so the same file runs a split deployment: see docker/README.md. Publishing the ports beyond
+# loopback (MUA_BIND=0.0.0.0) without mTLS exposes plain zenoh: add docker/compose.tls.yaml
+# (docs/security.md, "Containers").
 name: mua-nbv
 
 x-service: &service
@@ -16,14 +19,26 @@ x-service: &service
   restart: "no"
   init: true          # forwards SIGTERM so the nodes shut down cleanly
   stop_grace_period: 10s
+  user: "${MUA_UID:-1000}:${MUA_GID:-1000}"
+
+# alive once the service listens (the planner: after its kernels are loaded); see --ready-file
+x-ready: &ready
+  test: ["CMD", "test", "-s", "/tmp/ready.json"]
+  interval: 2s
+  timeout: 2s
+  retries: 3
+  start_period: 120s
 
 services:
   # Docker creates a missing bind-mount folder as root; the simulator runs as MUA_UID. This one-shot
-  # service creates the folder and hands it over before the simulator starts.
+  # service creates reports/compose and hands that folder (only) over before the simulator starts.
   reports:
     <<: *service
     user: "0:0"
-    entrypoint: ["sh", "-c", "mkdir -p /reports/compose && chown ${MUA_UID:-1000}:${MUA_GID:-1000} /reports /reports/compose"]
+    entrypoint:
+      - sh
+      - -c
+      - mkdir -p /reports/compose && chown ${MUA_UID:-1000}:${MUA_GID:-1000} /reports/compose
     command: []
     volumes:
       - ../reports:/reports
@@ -32,18 +47,22 @@ services:
     <<: *service
     ports:            # published for a second host; MUA_BIND=0.0.0.0 opens them beyond this machine
       - "${MUA_BIND:-127.0.0.1}:${MUA_ESTIMATOR_PORT:-7460}:${MUA_ESTIMATOR_PORT:-7460}"
+    healthcheck: *ready
     command:
       - estimator
       - --listen
       - tcp/0.0.0.0:${MUA_ESTIMATOR_PORT:-7460}
       - --prefix
       - ${MUA_PREFIX:-mua}
+      - --ready-file
+      - /tmp/ready.json
 
   planner:
     <<: *service
     depends_on: [estimator]
     ports:
       - "${MUA_BIND:-127.0.0.1}:${MUA_PLANNER_PORT:-7461}:${MUA_PLANNER_PORT:-7461}"
+    healthcheck: *ready
     command:
       - planner
       - --listen
@@ -52,14 +71,15 @@ services:
       - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7460}}
       - --prefix
       - ${MUA_PREFIX:-mua}
+      - --ready-file
+      - /tmp/ready.json
 
   sim:
     <<: *service
     depends_on:
-      estimator: {condition: service_started}
-      planner: {condition: service_started}
+      estimator: {condition: service_healthy}
+      planner: {condition: service_healthy}
       reports: {condition: service_completed_successfully}
-    user: "${MUA_UID:-1000}:${MUA_GID:-1000}"
     environment:
       HOME: /tmp            # ground-truth cache (~/.cache/mua-nbv) writable for any MUA_UID
     volumes:
