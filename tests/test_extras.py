@@ -77,3 +77,25 @@ def test_the_extras_table_follows_pyproject() -> None:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
     declared = set(project["optional-dependencies"])
     assert set(EXTRAS) - {"ros"} <= declared  # ros: the native node's rclpy comes from a ROS 2 install
+
+
+@pytest.mark.math
+def test_bench_says_once_up_front_which_comparisons_a_missing_bench_extra_drops(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from bridge.cli.bench import _check_extras
+
+    monkeypatch.setitem(sys.modules, "octomap", None)
+    _check_extras(["estimator", "mapping"])
+    assert capsys.readouterr().err.splitlines() == [
+        "bench mapping: comparison rows skipped without the bench extra: pip install 'mua-nbv[bench]'"
+    ]
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(MissingExtraError, match=r"^bench experiment needs the dask extra"):
+        _check_extras(["estimator", "experiment"])
+
+
+@pytest.mark.math
+def test_no_hint_anywhere_uses_an_editable_install() -> None:
+    for path in [*ROOT.glob("*/bench*.py"), *ROOT.glob("bridge/**/*.py"), *ROOT.glob("sim/*.py")]:
+        assert "pip install -e" not in path.read_text(encoding="utf-8"), path
