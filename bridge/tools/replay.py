@@ -21,7 +21,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -213,8 +213,6 @@ def replay(
 
     Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received.
     ``progress``: a bar of the rows published (stderr)."""
-    from tqdm import tqdm
-
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
     encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
@@ -239,21 +237,12 @@ def replay(
                 wait_subscriber_s,
             )
         t_wall0 = time.monotonic()
-        t_src0 = rows[0].t if rows else 0.0
-        for seq, row in enumerate(tqdm(rows, unit="row", disable=not progress, leave=False)):
-            if stop is not None and stop.is_set():
-                stats.stopped_early = True
-                break
-            if rate is not None:
-                due = t_wall0 + (row.t - t_src0) / rate
-                while (wait := due - time.monotonic()) > 0:
-                    if stop is not None and stop.is_set():
-                        break
-                    time.sleep(min(wait, 0.1))
+        for seq, row in _paced(rows, rate, t_wall0, stop, progress):
             source.put(
                 encode(codecs.PositionMsg(t=row.t, x=row.x, y=row.y, sigma=row.sigma, seq=seq, frame=frame))
             )
             stats.published += 1
+        stats.stopped_early = stats.published < len(rows)
         stats.wall_s = time.monotonic() - t_wall0
         if ack_timeout_s > 0 and stats.published:
             stats.estimators = _acks(statuses, target_id, stats.published, ack_timeout_s, stop)
@@ -263,6 +252,25 @@ def replay(
         source.close()
         status_sub.undeclare()
     return stats
+
+
+def _paced(
+    rows: list[Row], rate: float | None, t_wall0: float, stop: threading.Event | None, progress: bool
+) -> Iterator[tuple[int, Row]]:
+    """``(seq, row)`` when each row is due at ``rate`` (None: at once), until ``stop`` is set."""
+    from tqdm import tqdm
+
+    t_src0 = rows[0].t if rows else 0.0
+    for seq, row in enumerate(tqdm(rows, unit="row", disable=not progress, leave=False)):
+        if stop is not None and stop.is_set():
+            return
+        if rate is not None:
+            due = t_wall0 + (row.t - t_src0) / rate
+            while (wait := due - time.monotonic()) > 0:
+                if stop is not None and stop.is_set():
+                    return
+                time.sleep(min(wait, 0.1))
+        yield seq, row
 
 
 def _acks(
