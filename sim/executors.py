@@ -165,10 +165,10 @@ def run_dask(
     A worker that dies takes the scheduler's suspicion to every task it held, so an innocent run queued
     beside a crashing one can end in ``KilledWorker`` too: such runs are retried one at a time, and only
     a run that kills its worker alone is reported failed (as the local pool does)."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:  # the optional extra
-        raise SimConfigError("executor 'dask' needs the dask extra: pip install 'mua-nbv[dask]'") from exc
+    from mua_config.extras import require_extra
+
+    require_extra("dask", "executor 'dask'")
+    from distributed import Client, LocalCluster
 
     out: dict[int, Any] = {}
     with ExitStack() as stack:

@@ -35,6 +35,10 @@ TARGETS: dict[str, str] = {
     "experiment": "mua_bench.experiment",
     "soak": "mua_bench.soak",
 }
+#: The extra a target cannot run without (checked for every target before the first one starts) ...
+REQUIRED_EXTRAS: dict[str, str] = {"experiment": "dask"}
+#: ... and the extra whose absence only drops the comparison rows (said once, up front).
+OPTIONAL_EXTRAS: dict[str, str] = {"mapping": "bench", "planner": "bench"}
 #: Not part of ``all``: they run for as long as they are told (``--minutes``).
 LONG_TARGETS = ("soak",)
 
@@ -45,8 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="a few iterations only (a smoke run, not a measurement)"
     )
     p.add_argument("--out", type=Path, default=None, help="folder for one JSON file per target")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (none when not a terminal)")
     p.add_argument(
-        "--minutes", type=float, default=None, help="how long the soak runs (default 30); soak only"
+        "--minutes", type=float, default=None, help="how long the soak runs (min; default: 30); soak only"
     )
 
 
@@ -91,18 +96,40 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _check_extras(names: list[str]) -> None:
+    """Stop before any benchmark runs if one needs a missing extra; say which comparisons are skipped."""
+    from mua_config.extras import install_hint, missing_modules, require_extra
+
+    for name in names:
+        if name in REQUIRED_EXTRAS:
+            require_extra(REQUIRED_EXTRAS[name], f"bench {name}")
+    for name in names:
+        extra = OPTIONAL_EXTRAS.get(name)
+        if extra and missing_modules(extra):
+            print(
+                f"bench {name}: comparison rows skipped without the {extra} extra: {install_hint(extra)}",
+                file=sys.stderr,
+            )
+
+
 def run(args: argparse.Namespace) -> int:
     names = [n for n in TARGETS if n not in LONG_TARGETS] if args.target == "all" else [args.target]
     minutes = getattr(args, "minutes", None)
     if minutes is not None and not (0 < minutes <= 24 * 60):
         print(f"--minutes must be in (0, 1440], got {minutes!r}", file=sys.stderr)
         return 2
+    _check_extras(names)
     info = machine_info()
     print(
         f"machine: {info['cpu']} x{info['cores']} cores, python {info['python']}, load {info['loadavg_1m']}"
     )
     status = 0
-    for name in names:
+    from tqdm import tqdm
+
+    show = len(names) > 1 and not args.no_progress and sys.stderr.isatty()
+    bar = tqdm(names, unit="target", disable=not show, dynamic_ncols=True)
+    for name in bar:
+        bar.set_postfix_str(name)
         try:
             module = importlib.import_module(TARGETS[name])
         except ModuleNotFoundError as exc:
@@ -117,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             + (" --quick" if args.quick else "")
             + (f" --minutes {minutes:g}" if long_run and minutes is not None else "")
         )
-        print(format_result(result))
+        tqdm.write(format_result(result))
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)
             (args.out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")

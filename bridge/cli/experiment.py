@@ -36,7 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--seeds",
         type=int,
         default=None,
-        help="seeds per setting and method (default: %(default)s = the preset's)",
+        help="seeds per setting and method (default: the preset's)",
     )
     p.add_argument("--iterations", type=int, default=None, help="planning iterations per episode")
     p.add_argument(
@@ -47,14 +47,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="a trajectory kind (cv_random, circle, figure8, line, wiggle, s_curve, bounce, stop_and_go, "
         "forward_backward, curved_bounce) or a recorded track PATH.csv with rows t,x,y[,yaw] (header "
-        "optional; t in s, x y in m, yaw in rad; see docs/experiments.md) (default: %(default)s = the "
-        "preset's)",
+        "optional; t in s, x y in m, yaw in rad; see docs/experiments.md) (default: the preset's)",
     )
     p.add_argument(
-        "--methods", default=None, help="comma-separated methods (default: %(default)s = the preset's)"
+        "--methods", default=None, help="comma-separated methods (default: the preset's)"
     )
     p.add_argument(
-        "--out", type=Path, default=None, help="report folder (default: %(default)s = reports/<preset>)"
+        "--out", type=Path, default=None, help="report folder (default: reports/<preset>)"
     )
     p.add_argument(
         "--config",
@@ -151,6 +150,11 @@ def run(args: argparse.Namespace) -> int:
         raise SimConfigError("--preset is required (or --power RESULTS.json for seed counts)")
 
     tables = {k: v for k, v in load_tables(args.config).items() if k not in SERVICE_TABLES}
+    executor = args.executor or dict(tables.get("experiment") or {}).get("executor")
+    if executor == "dask":  # before any run starts, not after the first ones
+        from mua_config.extras import require_extra
+
+        require_extra("dask", "executor 'dask'")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
     request = ExperimentRequest(
         preset=args.preset,

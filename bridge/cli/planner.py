@@ -111,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     from bridge.viewer import ViewerSpec, make_viewer
     from bridge.wire.ros_keys import ros_config
 
+    viewer_spec = ViewerSpec.parse(args.viewer)  # a missing viewer extra stops here, before any work
     settings = settings_from_args(args)
     data = load_tables(args.config)
     map_cfg, planner_cfg, node_cfg = planner_configs(data, args.config)
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     node = PlannerNode(
         settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id, registration=registration
     )
-    viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
+    viewer = make_viewer(viewer_spec, recording_id=args.viewer_recording)
     node.outputs = PlanOutputs(settings.keys, ros_config(data, args.config), viewer, args.node_id)
     print(
         f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
@@ -130,6 +131,11 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    # compiled before the session opens (so before the ready file and the liveliness token): a first
+    # plan never waits for numba, whose cold compile can outlast the client's plan timeout
+    from planner.warmup import warmup
+
+    warmup()
     with stop_on_signals() as stop:
         logging.getLogger(__name__).info("planner %s starting", args.node_id)
         try:

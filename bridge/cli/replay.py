@@ -11,7 +11,7 @@ DESCRIPTION = (
     "Publish the rows of FILE.csv (columns t, x, y and optionally sigma; an optional header line names "
     "them; '#' starts a comment) on <prefix>/v1/target/<id>/position, as JSON or ROS 2 CDR PointStamped. "
     "Malformed lines are skipped and reported at the end. "
-    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7447. "
+    "Example: mua-nbv replay track.csv --target-id drone1 --rate fast --connect tcp/127.0.0.1:7460. "
     "FILE.mcap (from `mua-nbv record` or `sim --record`): its positions, depth frames and plan queries go "
     "back in log-time order (--rate: realtime, fast or a factor), each plan reply compared with the "
     "recorded choice; exit 1 if any differs."
@@ -58,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait up to S seconds for a subscriber before publishing",
     )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (none when not a terminal)")
     add_zenoh_arguments(p)
 
 
@@ -85,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
             frame=args.frame,
             wait_subscriber_s=args.wait_subscriber,
             stop=stop,
+            progress=not args.no_progress and sys.stderr.isatty(),
         )
     stats.skipped = skipped
     print(
@@ -99,6 +101,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"  line {s.line}: {s.reason}", file=sys.stderr)
     if len(skipped) > 20:
         print(f"  ... and {len(skipped) - 20} more", file=sys.stderr)
+    nobody = stats.nobody_reason()
+    if nobody is not None:
+        print(f"mua-nbv replay: reached nobody: {nobody}", file=sys.stderr)
+        return 1
+    if stats.refused_as_seen():
+        return 1
     return 0 if stats.published or not rows else 1
 
 
@@ -109,6 +117,7 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
     from bridge.cli.launcher import stop_on_signals
     from bridge.nodes.session import open_session
     from bridge.tools.replay_mcap import replay_mcap
+    from bridge.tools.replay_seen import SeenWatch
     from mua_config import ConfigFileError
 
     if not Path(args.file).is_file():
@@ -120,10 +129,24 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
             for node in ("estimator", "planner"):
                 presence = Presence(session, settings.keys, node)
                 try:
-                    presence.wait_alive(args.wait_subscriber)
+                    alive = presence.wait_alive(args.wait_subscriber)
                 finally:
                     presence.close()
-        stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop)
+                if not alive:
+                    print(
+                        f"mua-nbv replay: reached nobody: no {node} alive after {args.wait_subscriber:g} s "
+                        f"(connect={list(settings.connect)}; -v shows zenoh's reason)",
+                        file=sys.stderr,
+                    )
+                    return 1
+        watch = SeenWatch(session, settings.keys)
+        try:
+            bar = not args.no_progress and sys.stderr.isatty()
+            stats = replay_mcap(session, settings.keys, args.file, rate=args.rate, stop=stop, progress=bar)
+            watch.settle()  # the services' status after the replay: what they refused as already seen
+            seen = watch.lines()
+        finally:
+            watch.close()
     same = sum(p.same for p in stats.plans)
     print(
         f"replay {args.file}: {stats.positions} positions, {stats.frames} depth frames, "
@@ -140,4 +163,6 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
                 f"replayed {p.replayed_index} {p.replayed_pose} {p.error}",
                 file=sys.stderr,
             )
+    for line in seen:
+        print(f"  {line}", file=sys.stderr)
     return 0 if same == len(stats.plans) else 1

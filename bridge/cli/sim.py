@@ -22,25 +22,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
     parser.add_argument("--out", default=None, help="report folder (none: no report written)")
     parser.add_argument("--episode-id", default=None, help="episode id (default: fresh per run)")
-    parser.add_argument("--plan-timeout-s", type=float, default=10.0, help="timeout of one plan query")
+    parser.add_argument("--plan-timeout-s", type=float, default=10.0, help="timeout of one plan query (s)")
     parser.add_argument("--plan-retries", type=int, default=3, help="plan query retries after a timeout")
     parser.add_argument(
         "--estimator-timeout-s",
         type=float,
         default=5.0,
-        help="how long to wait for the belief of a measurement",
+        help="how long to wait for the belief of a measurement (s)",
     )
     parser.add_argument(
         "--wait-services-s",
         type=float,
         default=30.0,
-        help="how long to wait for the estimator and planner to appear",
+        help="how long to wait for the estimator and planner to appear (s)",
     )
     parser.add_argument(
         "--step-period-s",
         type=float,
         default=0.0,
-        help="minimum wall time between planning steps (0: as fast as possible)",
+        help="minimum wall time between planning steps (s; 0: as fast as possible)",
     )
     parser.add_argument(
         "--record", metavar="FILE.mcap", default=None, help="record the session as ROS 2 MCAP (see `record`)"
@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from bridge.viewer import ViewerSpec, make_viewer
     from sim.settings import system_config_from_mapping
 
+    viewer_spec = ViewerSpec.parse(args.viewer)  # a missing viewer extra stops here, before any work
     settings = settings_from_args(args)
     data = load_tables(args.config)
     config = system_config_from_mapping({k: v for k, v in data.items() if k in SIM_TABLES})
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         f"[sim] seed {args.seed}: waiting for estimator and planner (connect={list(settings.connect)})",
         flush=True,
     )
-    viewer = make_viewer(ViewerSpec.parse(args.viewer), recording_id=args.viewer_recording)
+    viewer = make_viewer(viewer_spec, recording_id=args.viewer_recording)
     try:
         result, net = run_sim(
             settings, config, options, Path(args.out) if args.out else None, progress, viewer

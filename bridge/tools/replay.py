@@ -21,13 +21,14 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from bridge.clients.position_source import PositionSource, cache_samples
 from bridge.errors import BridgeError
+from bridge.tools.reach import connected_nodes
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 
@@ -76,11 +77,28 @@ class ReplayStats:
     wall_s: float = 0.0
     stopped_early: bool = False
     estimators: list[EstimatorAck] = field(default_factory=list)
+    matched: bool = False  # a subscriber of the position key was seen
+    peers: int = 0  # zenoh peers and routers the session was connected to
+
+    def nobody_reason(self) -> str | None:
+        """Why no estimator reported (None: one did, or nothing was published): the reached-nobody line."""
+        if self.estimators or not self.published:
+            return None
+        if not self.peers:
+            return "no zenoh peer or router connected (check --connect and the certificates; -v shows why)"
+        if not self.matched:
+            return f"connected to {self.peers} zenoh node(s), but none subscribes to the position key"
+        return "a subscriber took the fixes, but no estimator reported on this target"
+
+    def refused_as_seen(self) -> bool:
+        """True when every estimator that reported refused every fix it got as already seen."""
+        return bool(self.estimators) and all(
+            a.accepted == 0 and a.rejected.get("duplicate", 0) + a.rejected.get("time_order", 0) > 0
+            for a in self.estimators
+        )
 
     def estimator_lines(self) -> list[str]:
-        """One line per estimator, or a warning that none reported."""
-        if not self.estimators:
-            return ["no estimator reported on this target (is one running and reachable?)"]
+        """One line per estimator (with a hint when it refused the fixes as already seen)."""
         out = []
         for a in self.estimators:
             why = ", ".join(f"{k} {v}" for k, v in sorted(a.rejected.items()))
@@ -89,6 +107,12 @@ class ReplayStats:
                 f"{sum(a.rejected.values())}{f' ({why})' if why else ''}"
                 f"{f', dropped under overload {a.dropped}' if a.dropped else ''}"
             )
+            seen = a.rejected.get("duplicate", 0) + a.rejected.get("time_order", 0)
+            if seen and seen >= a.received - a.accepted > 0:
+                out.append(
+                    f"  {seen} fix(es) refused as already seen (duplicate seq or older than the track): "
+                    "this estimator saw this source before; restart it or replay under another --target-id"
+                )
         return out
 
 
@@ -183,10 +207,12 @@ def replay(
     wait_subscriber_s: float = 5.0,
     ack_timeout_s: float = 10.0,
     stop: threading.Event | None = None,
+    progress: bool = False,
 ) -> ReplayStats:
     """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor.
 
-    Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received."""
+    Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received.
+    ``progress``: a bar of the rows published (stderr)."""
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
     encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
@@ -203,35 +229,48 @@ def replay(
     )
     stats = ReplayStats()
     try:
-        if wait_subscriber_s > 0 and not source.wait_matched(wait_subscriber_s, stop):
+        stats.matched = wait_subscriber_s > 0 and source.wait_matched(wait_subscriber_s, stop)
+        if wait_subscriber_s > 0 and not stats.matched:
             log.warning(
                 "replay: no subscriber on %s after %.1f s; publishing anyway (a late one gets the cache)",
                 keys.position(target_id),
                 wait_subscriber_s,
             )
         t_wall0 = time.monotonic()
-        t_src0 = rows[0].t if rows else 0.0
-        for seq, row in enumerate(rows):
-            if stop is not None and stop.is_set():
-                stats.stopped_early = True
-                break
-            if rate is not None:
-                due = t_wall0 + (row.t - t_src0) / rate
-                while (wait := due - time.monotonic()) > 0:
-                    if stop is not None and stop.is_set():
-                        break
-                    time.sleep(min(wait, 0.1))
+        for seq, row in _paced(rows, rate, t_wall0, stop, progress):
             source.put(
                 encode(codecs.PositionMsg(t=row.t, x=row.x, y=row.y, sigma=row.sigma, seq=seq, frame=frame))
             )
             stats.published += 1
+        stats.stopped_early = stats.published < len(rows)
         stats.wall_s = time.monotonic() - t_wall0
         if ack_timeout_s > 0 and stats.published:
             stats.estimators = _acks(statuses, target_id, stats.published, ack_timeout_s, stop)
+        stats.peers = connected_nodes(session)
+        stats.matched = stats.matched or bool(stats.estimators)
     finally:
         source.close()
         status_sub.undeclare()
     return stats
+
+
+def _paced(
+    rows: list[Row], rate: float | None, t_wall0: float, stop: threading.Event | None, progress: bool
+) -> Iterator[tuple[int, Row]]:
+    """``(seq, row)`` when each row is due at ``rate`` (None: at once), until ``stop`` is set."""
+    from tqdm import tqdm
+
+    t_src0 = rows[0].t if rows else 0.0
+    for seq, row in enumerate(tqdm(rows, unit="row", disable=not progress, leave=False)):
+        if stop is not None and stop.is_set():
+            return
+        if rate is not None:
+            due = t_wall0 + (row.t - t_src0) / rate
+            while (wait := due - time.monotonic()) > 0:
+                if stop is not None and stop.is_set():
+                    return
+                time.sleep(min(wait, 0.1))
+        yield seq, row
 
 
 def _acks(
