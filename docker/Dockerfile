@@ -22,6 +22,7 @@ COPY mapping ./mapping
 COPY planner ./planner
 COPY bridge ./bridge
 COPY sim ./sim
+COPY mua_bench ./mua_bench
 # configs/ (every key at its default) and examples/ are read with --config /opt/mua-nbv/configs/...
 COPY configs ./configs
 COPY examples ./examples
