@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from bridge.cli.launcher import KNOWN_TABLES
+from bridge.net.session import ZenohSettings
 from bridge.nodes.planner_state import PlannerNodeConfig
-from bridge.nodes.session import ZenohSettings
 from bridge.wire.ros_keys import RosConfig
 from mua_config import load_toml, to_dict
 from sim.settings import SystemConfig

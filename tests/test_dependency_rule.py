@@ -92,7 +92,7 @@ def test_service_commands_load_no_simulator(command: str, forbidden: set[str]) -
     then = (
         "from bridge.cli import parse_args\n"
         f"_, args = parse_args([{command!r}])\n"
-        f"import bridge.cli.{command} as c, bridge.cli.launcher, bridge.nodes.{command}, bridge.nodes.session"
+        f"import bridge.cli.{command} as c, bridge.cli.launcher, bridge.nodes.{command}, bridge.net.session"
     )
     loaded = _loaded_after(["bridge.cli"], then)
     assert not loaded & forbidden, f"mua-nbv {command} pulls in {sorted(loaded & forbidden)}"

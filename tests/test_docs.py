@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.net.session import ZenohSettings, settings_from_mapping
 from bridge.nodes.planner_state import PlannerNodeConfig
-from bridge.nodes.session import ZenohSettings, settings_from_mapping
 from bridge.wire.ros_keys import RosConfig
 from mapping import Camera
 from mapping.geometry import invert_T, planar_T

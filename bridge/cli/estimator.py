@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from bridge.nodes.session import add_zenoh_arguments
+    from bridge.net.session import add_zenoh_arguments
 
     p.add_argument(
         "--config",
@@ -147,8 +147,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from bridge.cli.launcher import stop_on_signals
+    from bridge.net.session import settings_from_args
     from bridge.nodes.estimator import EstimatorNode
-    from bridge.nodes.session import settings_from_args
 
     settings = settings_from_args(args)
     smoother_config = smoother_config_from_args(args)

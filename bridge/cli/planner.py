@@ -24,7 +24,7 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bridge.nodes.session import add_zenoh_arguments
+    from bridge.net.session import add_zenoh_arguments
     from bridge.viewer import add_viewer_argument
     from planner import policy_names
 
@@ -105,9 +105,9 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from bridge.cli.launcher import load_tables, stop_on_signals
+    from bridge.net.session import settings_from_args
     from bridge.nodes.plan_outputs import PlanOutputs
     from bridge.nodes.planner import PlannerNode
-    from bridge.nodes.session import settings_from_args
     from bridge.viewer import ViewerSpec, make_viewer
     from bridge.wire.ros_keys import ros_config
 

@@ -17,7 +17,7 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bridge.nodes.session import add_zenoh_arguments
+    from bridge.net.session import add_zenoh_arguments
 
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
     parser.add_argument(
@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from bridge.cli.launcher import stop_on_signals
-    from bridge.nodes.session import open_session, settings_from_args
+    from bridge.net.session import open_session, settings_from_args
     from bridge.tools.record import record
 
     settings = settings_from_args(args)

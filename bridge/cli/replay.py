@@ -36,7 +36,7 @@ def parse_rate(text: str) -> float | None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from bridge.nodes.session import add_zenoh_arguments
+    from bridge.net.session import add_zenoh_arguments
 
     p.add_argument(
         "file", metavar="FILE.csv|FILE.mcap", help="rows t, x, y[, sigma] (s, m, m, m), or a recording"
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from bridge.cli.launcher import stop_on_signals
-    from bridge.nodes.session import open_session, settings_from_args
+    from bridge.net.session import open_session, settings_from_args
     from bridge.tools.replay import read_rows, replay
     from bridge.wire.keys import check_id
 
@@ -107,7 +107,7 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
     from pathlib import Path
 
     from bridge.cli.launcher import stop_on_signals
-    from bridge.nodes.session import open_session
+    from bridge.net.session import open_session
     from bridge.tools.replay_mcap import replay_mcap
     from mua_config import ConfigFileError
 
@@ -115,7 +115,7 @@ def _run_mcap(args: argparse.Namespace, settings: Any) -> int:
         raise ConfigFileError(f"{args.file}: no such file")
     with stop_on_signals() as stop, open_session(settings) as session:
         if args.wait_subscriber > 0:
-            from bridge.nodes.presence import Presence
+            from bridge.net.presence import Presence
 
             for node in ("estimator", "planner"):
                 presence = Presence(session, settings.keys, node)

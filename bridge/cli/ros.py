@@ -15,7 +15,7 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bridge.nodes.session import add_zenoh_arguments
+    from bridge.net.session import add_zenoh_arguments
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config with a [ros] table")
     parser.add_argument(
@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from bridge.cli.launcher import load_tables, stop_on_signals
-    from bridge.nodes.session import open_session, settings_from_args
+    from bridge.net.session import open_session, settings_from_args
     from bridge.tools.ros_gateway import RosGateway
     from bridge.wire.ros_keys import ros_config
     from mua_config import ConfigFileError

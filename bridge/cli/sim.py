@@ -15,7 +15,7 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bridge.nodes.session import add_zenoh_arguments
+    from bridge.net.session import add_zenoh_arguments
     from bridge.viewer import add_viewer_argument
 
     parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config file")
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bridge.cli.launcher import SIM_TABLES, load_tables
     from bridge.errors import BridgeError
-    from bridge.nodes.session import settings_from_args
+    from bridge.net.session import settings_from_args
     from bridge.tools.sim_node import SimNodeOptions, run_sim
     from bridge.viewer import ViewerSpec, make_viewer
     from sim.settings import system_config_from_mapping

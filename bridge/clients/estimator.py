@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import BridgeError, CodecError, EstimatorTimeoutError
-from bridge.nodes.presence import Presence, error_text
+from bridge.net.presence import Presence, error_text
 from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:

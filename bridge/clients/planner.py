@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 from bridge.clients.plan_checks import PlannerBinding, out_of_reach
 from bridge.errors import BridgeError, CodecError, PlanRemoteError, PlanTimeoutError
-from bridge.nodes.presence import Presence, wait_matched
+from bridge.net.presence import Presence, wait_matched
 from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:

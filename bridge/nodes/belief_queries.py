@@ -14,8 +14,8 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import BridgeError, CodecError
+from bridge.net.presence import error_text
 from bridge.nodes.counters import Counters
-from bridge.nodes.presence import error_text
 from bridge.wire.keys import Keys
 
 if TYPE_CHECKING:

@@ -33,8 +33,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from bridge.clients.position_source import MAX_CACHE_SAMPLES
 from bridge.errors import CodecError
+from bridge.net.history import MAX_CACHE_SAMPLES
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_checks import chi2_threshold
 from bridge.nodes.estimator_fixes import FixProcessor, FixRules, estimator_reason
@@ -42,7 +43,6 @@ from bridge.nodes.estimator_inbox import Inbox, Position
 from bridge.nodes.estimator_queries import answer, parse_time_parameter
 from bridge.nodes.estimator_tracks import Policy, TargetCounters, TrackBook
 from bridge.nodes.log_limit import RateLimitedLog
-from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 from estimator import SmootherConfig

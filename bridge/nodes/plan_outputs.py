@@ -9,7 +9,9 @@
   what a recording needs to ask the same questions again on replay.
 
 With a ``[ros]`` mode the view, goal and map also go out on their ROS 2 keys (``bridge.wire.ros_keys``),
-with rmw_zenoh's attachment. ``viewer`` (``bridge.viewer``) draws the map, proxy and plan of the service.
+with rmw_zenoh's attachment. ``viewer`` draws the map, proxy and plan of the service: any object with
+the ``PlanView`` methods, passed in by the caller (the CLI gives ``bridge.viewer``'s); a node never imports
+a viewer, and without one ``NoView`` does nothing.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import json
 import logging
 import math
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -50,18 +52,49 @@ def map_cloud(voxel_map: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([occ.reshape(-1, 3), fr.reshape(-1, 3)]), labels.astype(np.uint8)
 
 
+class PlanView(Protocol):
+    """What the planner's outputs draw on: the calls ``_draw`` makes (``bridge.viewer``'s viewers)."""
+
+    enabled: bool
+
+    def step(self, k: int, t_s: float) -> None: ...
+    def voxel_map(self, T_world_obj: Any, voxel_map: Any) -> None: ...
+    def proxy(self, proxy: Any) -> None: ...
+    def belief(self, name: str, belief: Any, samples_xy: Any = None) -> None: ...
+    def plan(self, result: Any, K: Any, size_wh: tuple[int, int]) -> None: ...
+
+
+class NoView:
+    """The view when none is given: ``enabled`` False, so nothing is drawn."""
+
+    enabled = False
+
+    def step(self, k: int, t_s: float) -> None:
+        pass
+
+    def voxel_map(self, T_world_obj: Any, voxel_map: Any) -> None:
+        pass
+
+    def proxy(self, proxy: Any) -> None:
+        pass
+
+    def belief(self, name: str, belief: Any, samples_xy: Any = None) -> None:
+        pass
+
+    def plan(self, result: Any, K: Any, size_wh: tuple[int, int]) -> None:
+        pass
+
+
 class PlanOutputs:
     """Called by the planner node's loop after each answered plan (one thread; never raises)."""
 
     def __init__(
-        self, keys: Keys, ros: RosConfig | None = None, viewer: Any = None, node_id: str = "p0"
+        self, keys: Keys, ros: RosConfig | None = None, viewer: PlanView | None = None, node_id: str = "p0"
     ) -> None:
-        from bridge.viewer import NullViewer
-
         self.keys = keys
         self.ros = ros or RosConfig()
         self.ros_keys = RosKeys(self.ros) if self.ros.mode != "off" else None
-        self.viewer = viewer if viewer is not None else NullViewer()
+        self.viewer: PlanView = viewer if viewer is not None else NoView()
         self.node_id = node_id
         self._last_map: dict[str, float] = {}
         self._seq = 0

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.nodes.belief_queries import BeliefQueries, Replies
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_watch import EstimatorWatch
@@ -50,7 +51,6 @@ from bridge.nodes.planner_state import (
     PlannerNodeConfig,
     RobotState,
 )
-from bridge.nodes.session import ZenohSettings, listening, open_session
 
 if TYPE_CHECKING:
     import zenoh

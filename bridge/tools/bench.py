@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.nodes.session import ZenohSettings, listening, open_session
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.tools.procs import ServiceProcess, bridge_command, running
 from bridge.wire import codecs
 from bridge.wire.keys import Keys

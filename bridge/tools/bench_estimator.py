@@ -47,8 +47,9 @@ def gen_main(argv: list[str]) -> int:
     p.add_argument("--duration", type=float, default=60.0)
     args = p.parse_args(argv)
 
-    from bridge.clients.position_source import PositionSource, cache_samples
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.clients.position_source import PositionSource
+    from bridge.net.history import cache_samples
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.wire import codecs
 
     settings = ZenohSettings(connect=(args.connect,), prefix=args.prefix)
@@ -147,7 +148,7 @@ def _proc_stats(pid: int) -> tuple[float, float, float]:
 
 
 def _status(endpoint: str, prefix: str) -> dict[str, Any]:
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     settings = ZenohSettings(connect=(endpoint,), prefix=prefix)
     with open_session(settings) as session:

@@ -106,7 +106,7 @@ def _planner_counters(session: Any, keys: Any) -> dict[str, int]:
 
 def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]], dict[str, Any]]:
     from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.tools.sim_node import wait_for_services
     from planner import PlanRequest
 

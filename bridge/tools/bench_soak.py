@@ -52,8 +52,9 @@ def gen_main(argv: list[str]) -> int:
     p.add_argument("--plan-period", type=float, default=PLAN_PERIOD_S)
     args = p.parse_args(argv)
 
-    from bridge.clients.position_source import PositionSource, cache_samples
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.clients.position_source import PositionSource
+    from bridge.net.history import cache_samples
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.tools.sim_node import wait_for_services
     from bridge.wire import codecs
 

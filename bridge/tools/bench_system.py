@@ -58,7 +58,7 @@ def client_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
 
     from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.tools.sim_node import wait_for_services
     from planner import PlanRequest
 

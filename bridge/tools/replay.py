@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bridge.clients.position_source import PositionSource, cache_samples
+from bridge.clients.position_source import PositionSource
 from bridge.errors import BridgeError
+from bridge.net.history import cache_samples
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
 from bridge.errors import BridgeError
-from bridge.nodes.presence import Presence
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.presence import Presence
+from bridge.net.session import ZenohSettings, open_session
 
 if TYPE_CHECKING:
     from mapping import DepthFrame

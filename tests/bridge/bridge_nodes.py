@@ -5,8 +5,8 @@ from __future__ import annotations
 import threading
 from typing import Any
 
+from bridge.net.session import ZenohSettings
 from bridge.nodes.estimator import EstimatorNode
-from bridge.nodes.session import ZenohSettings
 from estimator import SmootherConfig
 
 

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from bridge_nodes import RunningNode, start_node
 
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.session import ZenohSettings, open_session
 
 
 @pytest.fixture

@@ -20,8 +20,8 @@ from bridge_nodes import start_node
 from bridge_strategies import same_bits
 
 from bridge.clients.position_source import PositionSource
+from bridge.net.session import ZenohSettings, open_session
 from bridge.nodes.estimator_inbox import Inbox, Position
-from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire import codecs
 from bridge.wire.codecs import BeliefMsg, PositionMsg
 from bridge.wire.keys import Keys

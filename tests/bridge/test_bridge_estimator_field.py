@@ -19,7 +19,7 @@ from bridge_nodes import RunningNode, start_node
 from bridge_strategies import same_bits
 
 from bridge.clients.position_source import PositionSource
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.session import ZenohSettings, open_session
 from bridge.wire import codecs
 from bridge.wire.codecs import PositionMsg
 from bridge.wire.keys import Keys

@@ -236,7 +236,7 @@ def test_time_going_backwards_is_rejected_and_counted(estimator: RunningNode, cl
 
 
 def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     running = start_node(endpoint, status_period_s=0.1)
     try:
@@ -267,8 +267,8 @@ def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
 
 
 def test_node_settings_are_validated() -> None:
+    from bridge.net.session import ZenohSettings
     from bridge.nodes.estimator import EstimatorNode
-    from bridge.nodes.session import ZenohSettings
 
     with pytest.raises(ValueError):
         EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", predict_dt_s=float("nan"))
@@ -291,7 +291,7 @@ def test_node_settings_are_validated() -> None:
 
 
 def test_kalman_backend_through_the_node(endpoint: str) -> None:
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     cfg = SmootherConfig(backend="kalman", q_c=0.005, meas_sigma=0.15)
     running = start_node(endpoint, cfg, predict_dt_s=2.0)
@@ -335,7 +335,7 @@ def test_a_flood_of_random_garbage_is_counted_and_changes_nothing(
 
 def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: str) -> None:
     """The connect retry settings redial a restarted peer (the wait below is only a finiteness bound)."""
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     first = start_node(endpoint)
     with open_session(ZenohSettings(connect=(endpoint,))) as session:
@@ -364,7 +364,7 @@ def test_a_restarted_estimator_is_found_again_by_the_connecting_side(endpoint: s
 def test_the_least_recently_active_idle_target_is_forgotten_beyond_max_targets(endpoint: str) -> None:
     import time
 
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     running = start_node(endpoint, max_targets=2, track_timeout_s=0.3)
     try:

@@ -13,7 +13,7 @@ from bridge_helpers import BeliefStream, position_publisher, put_position
 from bridge_nodes import RunningNode
 from bridge_strategies import same_bits
 
-from bridge.nodes.presence import wait_matched
+from bridge.net.presence import wait_matched
 from bridge.wire.codecs import PositionMsg
 from bridge.wire.keys import Keys
 from bridge.wire.pose import (

@@ -17,9 +17,9 @@ import pytest
 from test_bridge_fusion_codec import assert_outcomes_identical
 
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
+from bridge.net.session import ZenohSettings, open_session
 from bridge.nodes.planner import PlannerNode
 from bridge.nodes.planner_state import PlannerNodeConfig
-from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire import codecs
 from bridge.wire.fusion import FUSION_ENCODING, decode_fusion, dropped_msg, encode_fusion, fusion_msg
 from estimator import SmootherConfig

@@ -11,8 +11,8 @@ from bridge_strategies import IDS
 from hypothesis import given, settings
 
 from bridge.errors import CodecError, SettingsError
+from bridge.net.session import ZenohSettings, add_zenoh_arguments, settings_from_args, to_zenoh_config
 from bridge.nodes.counters import Counters
-from bridge.nodes.session import ZenohSettings, add_zenoh_arguments, settings_from_args, to_zenoh_config
 from bridge.wire.keys import Keys
 from sim.config import ConfigFileError
 

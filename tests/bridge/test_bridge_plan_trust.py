@@ -14,8 +14,8 @@ import pytest
 
 from bridge.clients import PlanTimeoutError, ZenohPlannerPort
 from bridge.clients.plan_checks import out_of_reach
+from bridge.net.session import ZenohSettings, open_session
 from bridge.nodes.estimator_watch import EstimatorWatch
-from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire.plans import encode_plan_reply
 from planner import Candidate, PlanRequest, PlanResult
 

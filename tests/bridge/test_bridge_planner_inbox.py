@@ -178,9 +178,9 @@ def test_memory_held_is_bounded_under_a_flood(n_robots: int) -> None:
 
 
 def test_the_event_queue_refuses_peer_inputs_past_its_bound() -> None:
+    from bridge.net.session import ZenohSettings
     from bridge.nodes.planner import PlannerNode, _Event
     from bridge.nodes.planner_state import PlannerNodeConfig
-    from bridge.nodes.session import ZenohSettings
 
     class Sample:  # what the belief subscriber hands over: only its payload's length is read here
         def __init__(self, n: int) -> None:
@@ -214,7 +214,7 @@ def test_zenoh_max_message_bytes_reaches_the_config() -> None:
     import json
 
     from bridge.errors import SettingsError
-    from bridge.nodes.session import ZenohSettings, to_zenoh_config
+    from bridge.net.session import ZenohSettings, to_zenoh_config
 
     c = to_zenoh_config(ZenohSettings(max_message_bytes=33 * 1024 * 1024))
     assert json.loads(c.get_json("transport/link/rx/max_message_size")) == 33 * 1024 * 1024

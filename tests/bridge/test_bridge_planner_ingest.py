@@ -19,9 +19,9 @@ import pytest
 import zenoh
 
 from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
+from bridge.net.session import ZenohSettings, open_session
 from bridge.nodes.planner import PlannerNode
 from bridge.nodes.planner_state import PlannerNodeConfig
-from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire import codecs
 from mapping import DepthFrame
 from mapping.camera import Camera

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from bridge.net.session import ZenohSettings, open_session
 from bridge.nodes.planner import PlannerNode
 from bridge.nodes.planner_state import PlannerNodeConfig
-from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire import codecs
 from estimator.belief import Belief
 from planner import PlannerConfig, PlanRequest, Policy

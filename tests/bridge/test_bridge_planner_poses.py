@@ -12,8 +12,8 @@ from typing import Any, Literal
 import numpy as np
 import pytest
 
+from bridge.net.session import ZenohSettings, open_session
 from bridge.nodes.planner import PlannerNode
-from bridge.nodes.session import ZenohSettings, open_session
 from bridge.wire.pose import decode_pose
 from mapping.registration import RegistrationConfig
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import threading
 
-from bridge.nodes.presence import wait_matched
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.presence import wait_matched
+from bridge.net.session import ZenohSettings, open_session
 
 
 def test_wait_matched_waits_for_a_real_subscriber(endpoint: str) -> None:

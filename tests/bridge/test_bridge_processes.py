@@ -16,7 +16,7 @@ from bridge_helpers import BeliefStream, position_publisher, put_position
 from bridge_nodes import start_node
 from bridge_strategies import same_bits
 
-from bridge.nodes.session import ZenohSettings, listening, open_session
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.tools.replay import parse_lines, read_rows, replay
 from bridge.wire.codecs import PositionMsg
 from bridge.wire.keys import Keys

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from bridge_nodes import RunningNode
 
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.session import ZenohSettings, open_session
 from bridge.tools.ros_gateway import RosGateway
 from bridge.wire import codecs, ros
 from bridge.wire import ros_sensors as rs

@@ -179,7 +179,7 @@ def test_estimator_accepts_a_bridge_put_without_encoding(endpoint: str, estimato
     """What zenoh-bridge-ros2dds does with a ROS 2 drone's PointStamped: a raw put, no encoding."""
     import zenoh
 
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.wire.keys import Keys
 
     keys = Keys()

@@ -7,7 +7,7 @@ import argparse
 import queue
 from pathlib import Path
 
-from bridge.nodes.session import (
+from bridge.net.session import (
     ZenohSettings,
     add_zenoh_arguments,
     listening,

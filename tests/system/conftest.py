@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.session import ZenohSettings, open_session
 from bridge.tools.procs import ServiceProcess, ServiceStartError, bridge_command
 
 

@@ -84,7 +84,7 @@ def watch_status(
     """Append every status of ``node/node_id`` to ``out_path`` as ``{"t_wall", "status"}`` JSON lines for
     ``duration_s`` seconds (a probe run as its own process where the test cannot reach, e.g. a namespace:
     ``python -c "from system_stack import watch_status; watch_status(...)"``)."""
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     settings = ZenohSettings(connect=(connect,), prefix=prefix)
     with open(out_path, "a", encoding="utf-8") as out, open_session(settings) as session:
@@ -117,7 +117,7 @@ def read_statuses(path: Path) -> list[dict[str, Any]]:
 def print_belief(connect: str, prefix: str, target_id: str) -> None:
     """Print the estimator's latest belief of ``target_id`` as JSON ``{"t", "mean", "cov"}`` (a one-shot
     probe run as its own process where the test cannot reach, like ``watch_status``)."""
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.wire import codecs
 
     settings = ZenohSettings(connect=(connect,), prefix=prefix)

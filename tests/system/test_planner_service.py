@@ -13,7 +13,7 @@ from system_payloads import synthetic_frame
 
 from bridge.clients import PlanTimeoutError, ZenohEstimatorPort, ZenohPlannerPort
 from bridge.errors import PlanRemoteError
-from bridge.nodes.session import ZenohSettings, open_session
+from bridge.net.session import ZenohSettings, open_session
 from sim.ports import PlanRequest
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(90)]

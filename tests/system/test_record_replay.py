@@ -107,7 +107,7 @@ def test_a_replay_into_fresh_services_gives_the_same_plans(recorded: Path, servi
     """Also: the planner service's own view (--viewer save) and its ROS 2 outputs through rmw_zenoh keys."""
     from rerun.chunk import RrdReader
 
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
     from bridge.wire.ros_keys import decode_attachment
     from bridge.wire.ros_sensors import decode_pose_stamped
 

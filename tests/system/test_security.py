@@ -15,7 +15,7 @@ import pytest
 from system_stack import FAST_CONFIG, read_run
 
 from bridge.clients import ZenohPlannerPort
-from bridge.nodes.session import ZenohSettings, listening, open_session
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.tools.acl import write_role_configs
 from bridge.tools.certs import make_certs
 from bridge.wire.codecs import POSITION_JSON_ENCODING, PositionMsg, encode_position

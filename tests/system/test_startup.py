@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from bridge.nodes.session import ZenohSettings, listening, open_session
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.tools.procs import ServiceProcess, ServiceStartError, bridge_command, wait_for_log
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(90)]
