@@ -14,8 +14,10 @@ import os
 import time
 from typing import Any
 
-from sim.experiments import PRESETS, FailedRun, base_config, plan_runs, prepare_ground_truth, run_experiment
+from sim.experiments import base_config, plan_runs, prepare_ground_truth, run_experiment
+from sim.presets import PRESETS
 from sim.report import strip_timing
+from sim.runs import FailedRun
 
 WORKERS = 2
 

@@ -1,7 +1,7 @@
 """Where experiment episodes run: this process, a local process pool, or a Dask cluster.
 
 Every executor calls one work function per run (``fn(spec) -> (spec.index, result)``, by default
-``sim.experiments.run_one_safely``) and returns the results keyed by run index; a run that cannot
+``sim.runs.run_one_safely``) and returns the results keyed by run index; a run that cannot
 finish comes back as a ``FailedRun`` naming its run id and loses nothing else.
 
 - ``local``: ``concurrent.futures.ProcessPoolExecutor`` with ``spawn`` workers (pybullet and Zenoh do
@@ -30,7 +30,7 @@ from typing import Any
 
 from mua_config import ConfigFileError
 from sim.errors import SimConfigError
-from sim.experiments import FailedRun, RunSpec, run_one_safely
+from sim.runs import FailedRun, RunSpec, run_one_safely
 
 log = logging.getLogger(__name__)
 

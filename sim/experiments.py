@@ -1,14 +1,15 @@
-"""The paper's experiments as presets, and a runner that spreads episodes over processes.
+"""Experiments as grids of runs, and a runner that spreads the runs over processes.
 
 An experiment is a grid: settings (the independent variable, as config overrides) × methods (planner
 overrides) × seeds. Config layers, later wins: defaults → the preset's ``base`` → a user TOML file →
 command-line flags → the setting's overrides → the method's overrides. All methods of one seed share
 the trajectory and the measurement realisations (``sim.episode``).
 
-Runs go to an executor (``sim.executors``: a ``spawn`` process pool, or a Dask cluster); each worker
-builds its own world and reads the ground truth from the disk cache that the parent fills first (or
-renders it, on a host without that cache). Results come back in run order whatever the executor or
-the worker count, so the output is reproducible.
+The paper's presets are in ``sim.presets``; one run (its spec, its failure record, the work
+function) is ``sim.runs``. Runs go to an executor (``sim.executors``: a ``spawn`` process pool, or a
+Dask cluster); each worker builds its own world and reads the ground truth from the disk cache that
+the parent fills first (or renders it, on a host without that cache). Results come back in run order
+whatever the executor or the worker count, so the output is reproducible.
 As with any ``spawn`` pool, a script that calls ``run_experiment`` must guard its entry point with
 ``if __name__ == "__main__":`` (the ``mua-nbv`` command does).
 """
@@ -18,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
-import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +26,7 @@ from typing import Any
 from mua_config import ConfigFileError
 from planner.policies import POLICIES
 from sim.errors import SimConfigError
+from sim.runs import RunSpec
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict
 
 log = logging.getLogger(__name__)
@@ -92,14 +93,6 @@ class ExperimentConfig:
             "paper": {k: {m: list(v) for m, v in d.items()} for k, d in self.paper.items()},
             "notes": list(self.notes),
         }
-
-
-def __getattr__(name: str) -> Any:
-    if name == "PRESETS":  # defined in sim.presets, which builds on the classes above
-        from sim.presets import PRESETS
-
-        return PRESETS
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
@@ -169,17 +162,6 @@ def customize(exp: ExperimentConfig, table: Mapping[str, Any]) -> ExperimentConf
     return dataclasses.replace(exp, **changes)
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    """One episode of an experiment (picklable: the config travels as plain data)."""
-
-    index: int
-    setting: str
-    method: str
-    seed: int
-    config: dict[str, Any]
-
-
 def base_config(exp: ExperimentConfig, user: Mapping[str, Any] | None = None) -> SystemConfig:
     """Defaults → preset base → ``user`` overrides (config file + flags, already merged)."""
     return system_config_from_mapping(_merge(exp.base, user or {}))
@@ -206,58 +188,6 @@ def plan_runs(
             for seed in range(n_seeds):
                 runs.append(RunSpec(len(runs), setting.label, method, seed, data))
     return runs
-
-
-@dataclass(frozen=True)
-class FailedRun:
-    """A run that raised: kept (with its traceback) so that one broken episode does not discard the
-    rest of a long experiment, and reported next to the results."""
-
-    run: int
-    setting: str
-    method: str
-    seed: int
-    error: str
-    traceback: str
-
-    def to_record(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def run_one(spec: RunSpec) -> Any:
-    """Run one episode in this process (the pool's work function); returns its ``EpisodeResult``."""
-    from sim.episode import make_scene, run_episode
-    from sim.local import local_ports
-
-    cfg = system_config_from_mapping(spec.config)
-    estimator, planner = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
-    scene = make_scene(cfg)
-    try:
-        result = run_episode(
-            cfg, estimator, planner, seed=spec.seed, episode_id=f"run-{spec.index}", scene=scene
-        )
-    finally:
-        scene.close()
-    result.labels = {"run": spec.index, "setting": spec.setting, "method": spec.method, "config": spec.config}
-    return result
-
-
-def run_one_safely(spec: RunSpec) -> tuple[int, Any]:
-    """``(spec.index, EpisodeResult or FailedRun)``: the pool's work function."""
-    try:
-        return spec.index, run_one(spec)
-    except Exception as exc:  # any failure of one episode is reported, not fatal to the experiment
-        log.error(
-            "run %d (%s, %s, seed %d) failed: %s", spec.index, spec.setting, spec.method, spec.seed, exc
-        )
-        return spec.index, FailedRun(
-            spec.index,
-            spec.setting,
-            spec.method,
-            spec.seed,
-            f"{type(exc).__name__}: {exc}",
-            traceback.format_exc(),
-        )
 
 
 def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:

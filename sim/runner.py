@@ -69,9 +69,11 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
     worker starts; a run that fails while running is recorded in the outcome and the report.
     """
     from sim.executors import ExecutorConfig, pop_executor_table
-    from sim.experiments import PRESETS, FailedRun, base_config, customize, plan_runs, run_experiment
+    from sim.experiments import base_config, customize, plan_runs, run_experiment
     from sim.meshes import resolve_target
+    from sim.presets import PRESETS
     from sim.report import write_report
+    from sim.runs import FailedRun
 
     exp = PRESETS.get(req.preset)
     if exp is None:

@@ -53,7 +53,8 @@ def test_bench_rejects_unknown_target() -> None:
 
 
 def test_experiment_help_lists_every_preset_and_method() -> None:
-    from sim.experiments import METHOD_NAMES, PRESETS
+    from sim.experiments import METHOD_NAMES
+    from sim.presets import PRESETS
 
     out = _cli("experiment", "--help")
     assert out.returncode == 0, out.stderr

@@ -14,7 +14,8 @@ HELP = "run a paper experiment preset in pybullet (results.json, plots, table.md
 
 def description() -> str:
     """The help text, with the presets and methods read from their registries."""
-    from sim.experiments import METHOD_NAMES, PRESETS
+    from sim.experiments import METHOD_NAMES
+    from sim.presets import PRESETS
 
     return (
         "Run an experiment preset over seeds and methods (local processes or a Dask cluster) and write "

@@ -8,46 +8,12 @@ later (``rerun FILE.rrd``). rerun is imported only when a viewer is asked for (t
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bridge.errors import SettingsError
+from bridge.viewer.spec import KINDS, ViewerSpec
 
-KINDS = ("off", "spawn", "connect", "save")
-
-
-@dataclass(frozen=True)
-class ViewerSpec:
-    """Where the view goes: ``kind`` in ``KINDS``; ``target`` the address (connect) or file (save)."""
-
-    kind: str = "off"
-    target: str = ""
-
-    def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise SettingsError(
-                f"--viewer must be one of spawn, connect ADDR, save FILE.rrd, got {self.kind!r}"
-            )
-        if self.kind in ("connect", "save") and not self.target:
-            raise SettingsError(
-                f"--viewer {self.kind} needs an argument ({'ADDR' if self.kind == 'connect' else 'FILE.rrd'})"
-            )
-        if self.kind in ("off", "spawn") and self.target:
-            raise SettingsError(f"--viewer {self.kind} takes no argument, got {self.target!r}")
-
-    @staticmethod
-    def parse(tokens: list[str] | None) -> ViewerSpec:
-        """From the ``--viewer`` tokens (None: off)."""
-        if not tokens:
-            return ViewerSpec()
-        if len(tokens) > 2:
-            raise SettingsError(f"--viewer takes at most two words, got {tokens!r}")
-        return ViewerSpec(tokens[0], tokens[1] if len(tokens) == 2 else "")
-
-    def as_args(self) -> list[str]:
-        """The command-line words that give this spec (for child processes)."""
-        return [] if self.kind == "off" else ["--viewer", self.kind, *([self.target] if self.target else [])]
+__all__ = ["KINDS", "NullViewer", "ViewerSpec", "add_viewer_argument", "make_viewer"]
 
 
 def add_viewer_argument(parser: argparse.ArgumentParser) -> None:

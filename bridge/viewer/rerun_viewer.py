@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.viewer import ViewerSpec
+from bridge.viewer.spec import ViewerSpec
 
 log = logging.getLogger(__name__)
 

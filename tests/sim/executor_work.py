@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from sim.experiments import RunSpec
+from sim.runs import RunSpec
 
 
 def square_or_die(spec: RunSpec) -> tuple[int, Any]:

@@ -14,8 +14,9 @@ import pytest
 from mua_config import ConfigFileError
 from planner.config import Policy
 from sim.episode import make_scene, plan_seed, run_episode
-from sim.experiments import PRESETS, base_config, method_overrides, plan_runs
+from sim.experiments import base_config, method_overrides, plan_runs
 from sim.local import local_ports
+from sim.presets import PRESETS
 from sim.report import strip_timing, write_report
 from sim.settings import SystemConfig, system_config_from_mapping, system_config_to_dict, to_toml
 

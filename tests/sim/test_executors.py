@@ -11,8 +11,10 @@ from executor_work import square_or_die, square_or_raise
 from mua_config import ConfigFileError
 from sim.errors import SimConfigError
 from sim.executors import ExecutorConfig, execute, pop_executor_table
-from sim.experiments import PRESETS, FailedRun, RunSpec, base_config, plan_runs, run_experiment
+from sim.experiments import base_config, plan_runs, run_experiment
+from sim.presets import PRESETS
 from sim.report import strip_timing
+from sim.runs import FailedRun, RunSpec
 
 pytestmark = pytest.mark.timeout(300)
 

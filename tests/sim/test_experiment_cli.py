@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from mapping import read_points_ply
-from sim.experiments import RunSpec, run_one
 from sim.report import strip_timing
+from sim.runs import RunSpec, run_one
 from sim.settings import SCHEMA_VERSION, system_config_from_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -114,8 +114,9 @@ def test_cli_rejects_bad_input_with_one_line(tmp_path: Path) -> None:
 
 
 def test_a_failing_run_is_reported_and_does_not_discard_the_others(tmp_path: Path) -> None:
-    from sim.experiments import FailedRun, run_experiment
+    from sim.experiments import run_experiment
     from sim.report import write_report
+    from sim.runs import FailedRun
     from sim.settings import system_config_from_mapping, system_config_to_dict
 
     good = system_config_to_dict(

@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
+from sim.experiments import base_config, plan_runs, run_experiment
+from sim.presets import PRESETS
 from sim.report import strip_timing, write_report
 
 _SPEC = importlib.util.spec_from_file_location(

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.experiments import PRESETS, RunSpec, base_config, method_overrides, plan_runs, run_one
+from sim.experiments import base_config, method_overrides, plan_runs
+from sim.presets import PRESETS
+from sim.runs import RunSpec, run_one
 from sim.settings import system_config_from_mapping, system_config_to_dict
 from sim.tables import comparisons, paired_rows, reference_method
 from sim.trajectories import TrajectoryConfig, make_trajectory

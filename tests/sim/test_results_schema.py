@@ -17,8 +17,10 @@ from typing import Any
 
 import pytest
 
-from sim.experiments import PRESETS, FailedRun, base_config, plan_runs, run_experiment
+from sim.experiments import base_config, plan_runs, run_experiment
+from sim.presets import PRESETS
 from sim.report import write_report
+from sim.runs import FailedRun
 from sim.settings import SCHEMA_VERSION
 
 REGISTRY = Path(__file__).with_name("results_schema.json")

@@ -14,7 +14,8 @@ import pytest
 
 from bridge.tools.netns import NetnsLan, netns_unavailable_reason
 from bridge.tools.procs import ServiceProcess, wait_for_log
-from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
+from sim.experiments import base_config, plan_runs, run_experiment
+from sim.presets import PRESETS
 from sim.report import strip_timing
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(240)]
