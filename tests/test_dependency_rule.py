@@ -1,6 +1,8 @@
-"""The dependency rule: the cores never import zenoh, pybullet, bridge or sim; only bridge imports
-zenoh, only sim imports pybullet; the wire, the services and the port clients carry no simulator (a
-service deployed on a robot needs only the cores). Each import runs in a fresh interpreter."""
+"""The dependency rule, on full module names: each layer of the README's package table imports only
+what its row allows (every import statement of every module, read with ``ast``: top level, inside
+functions, under ``TYPE_CHECKING``); no import circle anywhere in the source tree; and, in a fresh
+interpreter, what importing each layer actually loads (the cores never load zenoh, pybullet, bridge or
+sim; the wire, the network layer, the services and the port clients carry no simulator)."""
 
 from __future__ import annotations
 
@@ -11,8 +13,45 @@ import sys
 from pathlib import Path
 
 import pytest
+from import_rules import Import, cycles, import_graph, layer_of, layer_violations
 
 ROOT = Path(__file__).resolve().parents[1]
+SOURCE = ("mua_config", "estimator", "mapping", "planner", "bridge", "sim")
+CORES = ("estimator", "mapping", "planner")
+_BRIDGE_BASE = ("bridge.errors", "mua_config", *CORES)
+
+#: What each layer may import besides itself (the README's package table). ``bridge`` alone is the
+#: package's own ``__init__``/``__main__``, which only start the CLI.
+LAYERS: dict[str, tuple[str, ...]] = {
+    "mua_config": (),
+    "estimator": (),
+    "mapping": (),
+    "planner": ("mapping", "estimator.belief"),
+    "sim": ("mua_config", *CORES),
+    "bridge": ("bridge.cli",),
+    "bridge.errors": (),
+    "bridge.wire": _BRIDGE_BASE,
+    "bridge.net": ("bridge.errors", "bridge.wire", "mua_config"),
+    "bridge.nodes": (*_BRIDGE_BASE, "bridge.wire", "bridge.net"),
+    "bridge.clients": (*_BRIDGE_BASE, "bridge.wire", "bridge.net"),
+    "bridge.viewer": (*_BRIDGE_BASE, "bridge.wire"),
+    "bridge.tools": (*_BRIDGE_BASE, "bridge.wire", "bridge.net", "bridge.nodes", "bridge.clients",
+                     "bridge.viewer", "sim"),
+    "bridge.cli": (*_BRIDGE_BASE, "bridge.wire", "bridge.net", "bridge.nodes", "bridge.clients",
+                   "bridge.viewer", "bridge.tools", "sim"),
+}  # fmt: skip
+#: Third-party packages only some layers may import.
+THIRD_PARTY = {
+    "zenoh": ("bridge.net", "bridge.nodes", "bridge.clients", "bridge.tools", "bridge.cli"),
+    "pybullet": ("sim",),
+    "rerun": ("bridge.viewer",),
+}
+#: Import circles known and being removed. The estimator service's fix and pose stages import each
+#: other; the rewrite of that service into composed stages removes the circle: delete this entry then.
+KNOWN_CYCLES: set[frozenset[str]] = {
+    frozenset({"bridge.nodes.estimator_fixes", "bridge.nodes.estimator_poses"})
+}
+
 FORBIDDEN = {
     "estimator": {"zenoh", "pybullet", "bridge", "sim", "mapping", "planner"},
     "mapping": {"zenoh", "pybullet", "bridge", "sim", "estimator", "planner"},
@@ -24,11 +63,52 @@ FORBIDDEN = {
 #: Modules of bridge that must run without the simulator, and what else each must not load.
 NO_SIMULATOR = {"sim", "pybullet"}
 SERVICE_FORBIDDEN = {
-    "bridge.wire": NO_SIMULATOR,
+    "bridge.wire": NO_SIMULATOR | {"zenoh"},
+    "bridge.net": NO_SIMULATOR,
     "bridge.nodes.estimator": NO_SIMULATOR | {"planner", "gtsam"},  # the smoother backend loads lazily
     "bridge.nodes.planner": NO_SIMULATOR,
     "bridge.clients": NO_SIMULATOR,
 }
+
+
+@pytest.fixture(scope="module")
+def graph() -> list[Import]:
+    return import_graph(ROOT, SOURCE)
+
+
+def test_every_layer_imports_only_what_its_row_allows(graph: list[Import]) -> None:
+    bad = layer_violations(graph, LAYERS, SOURCE, THIRD_PARTY)
+    assert bad == [], "\n".join(bad)
+
+
+def test_no_import_circles(graph: list[Import]) -> None:
+    found = cycles(graph)
+    unknown = [" -> ".join(c) for c in found if frozenset(c) not in KNOWN_CYCLES]
+    assert unknown == [], "import circles:\n" + "\n".join(unknown)
+    gone = KNOWN_CYCLES - {frozenset(c) for c in found}
+    assert not gone, f"no longer a circle, remove from KNOWN_CYCLES: {sorted(sorted(c) for c in gone)}"
+
+
+def test_the_checker_reports_a_bad_import_and_a_circle(tmp_path: Path) -> None:
+    """A constructed package with one import against the rule (inside a function) and one circle
+    (closed under ``TYPE_CHECKING``): both are reported, with where they are."""
+    low, high = tmp_path / "low", tmp_path / "high"
+    for d in (low, high):
+        d.mkdir()
+        (d / "__init__.py").write_text("")
+    (low / "core.py").write_text("import json\n\n\ndef f():\n    from high import shell\n    return shell\n")
+    (high / "shell.py").write_text("from low import core\nfrom . import view\nimport zenoh\n")
+    (high / "view.py").write_text(
+        "from typing import TYPE_CHECKING\n\nif TYPE_CHECKING:\n    from high.shell import x\n"
+    )
+    imports = import_graph(tmp_path, ["low", "high"])
+    bad = layer_violations(imports, {"low": (), "high": ("low",)}, ["low", "high"], {"zenoh": ("low",)})
+    assert bad == [
+        "high.shell imports zenoh (line 3): only low may import zenoh",
+        "low.core imports high.shell (line 5) breaks the layer rule of low",
+    ]
+    assert cycles(imports) == [["high.shell", "high.view", "high.shell"]]
+    assert layer_violations(imports, {"low": ("high",), "high": ("low",)}, ["low", "high"]) == []
 
 
 def _package_modules(package: str) -> list[str]:
@@ -44,14 +124,15 @@ def _modules_loaded_by(package: str) -> set[str]:
     return _loaded_after(_package_modules(package))
 
 
-def _loaded_after(names: list[str], then: str = "") -> set[str]:
-    """Top-level names in ``sys.modules`` after importing ``names`` (and running ``then``)."""
+def _loaded_after(names: list[str], then: str = "", full: bool = False) -> set[str]:
+    """Top-level names (``full``: module names) in ``sys.modules`` after importing ``names`` (and
+    running ``then``)."""
     code = (
         "import importlib, json, sys\n"
         f"for n in {names!r}:\n"
         "    importlib.import_module(n)\n"
         f"{then}\n"
-        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))\n"
+        f"print(json.dumps(sorted({{m if {full!r} else m.split('.')[0] for m in sys.modules}})))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
@@ -96,3 +177,26 @@ def test_service_commands_load_no_simulator(command: str, forbidden: set[str]) -
     )
     loaded = _loaded_after(["bridge.cli"], then)
     assert not loaded & forbidden, f"mua-nbv {command} pulls in {sorted(loaded & forbidden)}"
+
+
+def _below(layer: str) -> set[str]:
+    """``layer`` and every layer its rule reaches, transitively (what importing it may load)."""
+    seen, todo = set(), [layer]
+    while todo:
+        here = todo.pop()
+        if here not in seen:
+            seen.add(here)
+            todo += [layer_of(entry, LAYERS) or entry for entry in LAYERS[here]]
+    return seen
+
+
+@pytest.mark.parametrize(
+    "layer", ["bridge.wire", "bridge.net", "bridge.nodes", "bridge.clients", "bridge.viewer"]
+)
+def test_importing_a_bridge_layer_loads_only_what_it_may_import(layer: str) -> None:
+    """At run time too: e.g. no service module loads a port client or the viewer."""
+    allowed = _below(layer) | {"bridge"}  # the package's own (empty) __init__ runs first
+    loaded = _loaded_after(_package_modules(layer), full=True)
+    first_party = {m for m in loaded if m.split(".")[0] in SOURCE}
+    outside = sorted(m for m in first_party if layer_of(m, LAYERS) not in allowed)
+    assert outside == [], f"importing {layer} loads {outside}"
