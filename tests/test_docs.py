@@ -67,3 +67,17 @@ def test_readme_python_api_example_runs() -> None:
     assert plan.best.feasible and plan.best.T_world_cam.shape == (4, 4)
     assert np.isfinite(plan.expected_score)
     assert len(namespace["frontier"]) > 0
+
+
+def test_the_wire_docs_hold_the_current_message_table() -> None:
+    """docs/wire.md's message table is ``bridge.wire.messages.markdown_table()``, and every message's
+    key has its row in the payload table below it."""
+    from bridge.wire.messages import MESSAGES, markdown_table
+
+    text = (ROOT / "docs" / "wire.md").read_text()
+    block = text.split("<!-- messages:begin -->\n", 1)[1].split("<!-- messages:end -->", 1)[0]
+    assert block == markdown_table(), "stale: paste bridge.wire.messages.markdown_table() into docs/wire.md"
+    payloads = text.split("## Payloads", 1)[1].split("\n## ", 1)[0]
+    for m in MESSAGES:
+        leaf = m.key.replace("{id}", "").replace("{node}", "").rstrip("/").rsplit("/", 1)[-1]
+        assert leaf in payloads, f"{m.name}: no payload row mentions {leaf!r}"

@@ -16,7 +16,6 @@ a viewer, and without one ``NoView`` does nothing.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -127,7 +126,7 @@ class PlanOutputs:
     def _publish(
         self, session: Any, plan: Any, robot: Any, current: Any, predicted: Any, result: Any
     ) -> None:
-        from bridge.wire.codecs import encode_plan_request
+        from bridge.wire.plans import PlanLog, encode_plan_log
         from mapping.geometry import planar_T
 
         rid, req = plan.robot_id, plan.request
@@ -149,20 +148,17 @@ class PlanOutputs:
             POSE_STAMPED,
             t_exec,
         )
-        score = float(result.expected_score)
-        log_obj = {
-            "v": 1,
-            "kind": "plan_log",
-            "frames": plan.frames_expected,
-            "request": json.loads(encode_plan_request(req, plan.episode_id)),
-            "best_index": int(result.best_index),
-            "base_pose": [x, y, yaw],
-            "expected_score": score if math.isfinite(score) else None,
-            "degraded": bool(result.degraded),
-        }
-        session.put(
-            robot_key(self.keys, rid, "plan/log"), json.dumps(log_obj).encode(), encoding="application/json"
+        log_entry = PlanLog(
+            frames=plan.frames_expected,
+            request=req,
+            episode_id=plan.episode_id,
+            best_index=int(result.best_index),
+            base_pose=(x, y, yaw),
+            expected_score=float(result.expected_score),
+            degraded=bool(result.degraded),
         )
+        log_key = robot_key(self.keys, rid, "plan/log")
+        session.put(log_key, encode_plan_log(log_entry), encoding="application/json")
         now = time.monotonic()
         if self.ros.map_period_s > 0 and now - self._last_map.get(rid, -math.inf) >= self.ros.map_period_s:
             self._last_map[rid] = now

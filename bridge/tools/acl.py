@@ -2,20 +2,11 @@
 
 Zenoh checks a message twice, at each end of a link: on *egress* against the receiver's subject and on
 *ingress* against the sender's. Every node here allows all egress (the receiver decides) and checks
-ingress by the sender's role, so a node accepts from a peer only what that peer's role may send:
-
-    positions (put, and replies from a source's cache)  from: drone, sim, ros
-    depth frames and ROS 2 depth parts (put)            from: robot, sim, ros
-    plan queries                                        from: robot, sim
-    plan replies                                        from: planner
-    beliefs, odometry (put), belief/at replies          from: estimator
-    the estimator's / the planner's liveliness token    from: estimator / planner
-    belief/at queries                                   from: planner, robot, sim
-    planner outputs: view, goal, map, plan log, fusion  from: planner
-      outcome, the map pose (target/*/pose)
-    odometry on its ROS 2 key (rmw_zenoh)               from: ros
-    status, other tokens, declarations, ROS 2 graph     from: every role
-      tokens (rmw_zenoh's @ros2_lv)
+ingress by the sender's role, so a node accepts from a peer only what that peer's role may send: for
+each row of the message table (``bridge.wire.messages``), what its producers send on its key (and on
+its ROS 2 key), and the queries of those who may query it; everyone may declare subscribers,
+queryables and liveliness subscribers inside our keys and send on zenoh's advanced pub/sub keys and
+rmw_zenoh's graph tokens.
 
 Everything else is denied (``default_permission: deny``). Roles are certificate common names
 (``cert_common_names``); ``sim`` is a simulator playing both the drone and the robot; ``ros`` is what
@@ -32,12 +23,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from bridge.wire import ros as ros_msgs
-from bridge.wire import ros_sensors as sensors
 from bridge.wire.keys import Keys
+from bridge.wire.messages import EVERY, MESSAGES, ROLES, Message
 from bridge.wire.ros_keys import RosConfig, RosKeys, dds_type_name
 
-ROLES = ("drone", "robot", "estimator", "planner", "sim", "ros")
+__all__ = ["ROLES", "access_control", "role_config", "ros_key_exprs", "write_role_configs"]
+
 _ALL_MESSAGES = [
     "put",
     "delete",
@@ -55,11 +46,6 @@ _DECLARATIONS = [
     "declare_liveliness_subscriber",
     "liveliness_query",
 ]
-_DEPTH_PARTS = {
-    "image": sensors.IMAGE,
-    "camera_info": sensors.CAMERA_INFO,
-    "camera_pose": sensors.POSE_STAMPED,
-}
 #: rmw_zenoh's graph: every node, publisher and subscriber is a liveliness token under this key
 _ROS_GRAPH = "@ros2_lv/**"
 
@@ -85,32 +71,39 @@ def ros_key_exprs(key: str, msgtype: str, ros: RosConfig | None = None) -> list[
     return [] if ros_key == key else [ros_key]
 
 
+def _ros_keys_of(m: Message, root: str, ros: RosConfig | None, rmw: bool) -> list[str]:
+    if m.ros_key is None or m.ros_type is None or (m.ros_key.rmw_only and not rmw):
+        return []
+    return ros_key_exprs(m.key_expr(root), m.ros_type, ros)
+
+
 def access_control(
     prefix: str = "mua", roles: tuple[str, ...] = ROLES, ros: RosConfig | None = None
 ) -> dict[str, Any]:
     """The ``access_control`` table for the key prefix ``prefix`` (the same table on every node) and
-    the ROS 2 keys of ``ros``'s bridge (both bridges when None)."""
-    k = Keys(prefix)
-    root = k.root
-
-    def ros_of(key: str, msgtype: str) -> list[str]:
-        return ros_key_exprs(key, msgtype, ros)
-
+    the ROS 2 keys of ``ros``'s bridge (both bridges when None): one rule per message of the table
+    (and one for its queries), each for the roles the table names."""
+    root = Keys(prefix).root
     # Zenoh's ``**`` never matches a chunk starting with '@': the advanced pub/sub keys are named apart.
     adv = ["@adv/**", f"{root}/**/@adv/**"]
     graph = [_ROS_GRAPH] if ros is None or ros.mode == "rmw_zenoh" else []
-    ros_positions = ros_of(k.position("*"), ros_msgs.POINT_STAMPED)
-    parts = [f"{root}/robot/*/depth/{part}" for part in _DEPTH_PARTS]
-    ros_parts = [x for part, t in _DEPTH_PARTS.items() for x in ros_of(f"{root}/robot/*/depth/{part}", t)]
-    planner_leaves = ("view", "goal", "map", "plan/log", "fusion")
-    ros_planner = [
-        *ros_of(f"{root}/robot/*/view", sensors.POSE_STAMPED),
-        *ros_of(f"{root}/robot/*/goal", sensors.POSE_STAMPED),
-        *ros_of(f"{root}/robot/*/map", sensors.POINT_CLOUD2),
-    ]
-    # Only rmw_zenoh needs the gateway to put odometry (zenoh-bridge-ros2dds routes our key as it is).
-    ros_odom = ros_of(k.odom("*"), ros_msgs.ODOMETRY) if graph else []
-    ros_keys = [*ros_positions, *ros_parts, *ros_planner, *ros_odom]
+    every: list[dict[str, Any]] = []  # rules for every role
+    own: list[tuple[dict[str, Any], tuple[str, ...]]] = []  # rules for some roles
+    all_ros_keys: list[str] = []
+    for m in MESSAGES:
+        ros_keys = _ros_keys_of(m, root, ros, bool(graph))
+        all_ros_keys += ros_keys
+        ours = _ingress(m.name, list(m.sends), [m.key_expr(root)])
+        if m.ros_key is not None and m.ros_key.producers != m.producers:  # another role puts the ROS key
+            own.append((_ingress(f"{m.name}_ros", ["put"], ros_keys), m.ros_key.producers))
+        else:
+            ours["key_exprs"] += ros_keys
+        if m.producers == EVERY:
+            every.append(ours)
+        else:
+            own.append((ours, m.producers))
+        if m.queriers:
+            own.append((_ingress(f"{m.name}_query", ["query"], [m.key_expr(root)]), m.queriers))
     rules = [
         {
             "id": "egress",
@@ -119,54 +112,20 @@ def access_control(
             "messages": _ALL_MESSAGES,
             "key_exprs": ["**", *adv, *graph],
         },
-        _ingress("declarations", _DECLARATIONS, [f"{root}/**", *adv, *ros_keys, *graph]),
-        _ingress(
-            "common",
-            ["put", "liveliness_token", "reply"],
-            [f"{root}/status/**", f"{root}/alive/sim/*", f"{root}/alive/replay/*", *adv, *graph],
-        ),
-        _ingress("positions", ["put", "reply"], [k.position("*"), *ros_positions]),
-        _ingress("depth", ["put"], [k.depth("*"), *parts, *ros_parts]),
-        _ingress("plan_queries", ["query"], [k.plan("*")]),
-        _ingress("belief_at_query", ["query"], [k.belief_at("*")]),
-        _ingress("plan_replies", ["reply"], [k.plan("*")]),
-        _ingress(
-            "planner_outputs",
-            ["put", "liveliness_token"],
-            [
-                *(f"{root}/robot/*/{leaf}" for leaf in planner_leaves),
-                *ros_planner,
-                k.pose("*"),
-                k.alive("planner", "*"),
-            ],
-        ),
-        _ingress(
-            "estimator_outputs",
-            ["put", "reply", "liveliness_token"],
-            [k.belief("*"), k.odom("*"), k.belief_at("*"), k.alive("estimator", "*")],
-        ),
-        _ingress("ros_outputs", ["put"], ros_odom),
+        _ingress("declarations", _DECLARATIONS, [f"{root}/**", *adv, *all_ros_keys, *graph]),
+        _ingress("common", ["put", "liveliness_token", "reply"], [*adv, *graph]),
+        *every,
+        *(rule for rule, _ in own),
     ]
-    rules = [r for r in rules if r["key_exprs"]]  # ros_outputs is empty without rmw_zenoh
+    present = {r["id"] for r in rules if r["key_exprs"]}  # a ROS 2 rule is empty without its bridge
+    rules = [r for r in rules if r["id"] in present]
     subjects = [{"id": r, "cert_common_names": [r]} for r in roles]
-    everyone = list(roles)
-
-    def only(*names: str) -> list[str]:
-        return [n for n in names if n in roles]
-
-    policies = [
-        {"id": "everyone", "rules": ["egress", "declarations", "common"], "subjects": everyone},
-        {"id": "sources", "rules": ["positions"], "subjects": only("drone", "sim", "ros")},
-        {"id": "cameras", "rules": ["depth"], "subjects": only("robot", "sim", "ros")},
-        {"id": "robots", "rules": ["plan_queries"], "subjects": only("robot", "sim")},
-        {"id": "belief_readers", "rules": ["belief_at_query"], "subjects": only("planner", "robot", "sim")},
-        {"id": "planner", "rules": ["plan_replies", "planner_outputs"], "subjects": only("planner")},
-        {"id": "estimator", "rules": ["estimator_outputs"], "subjects": only("estimator")},
-        {"id": "ros", "rules": ["ros_outputs"], "subjects": only("ros")},
-    ]
-    present = {r["id"] for r in rules}
-    policies = [{**p, "rules": [r for r in p["rules"] if r in present]} for p in policies if p["subjects"]]
-    policies = [p for p in policies if p["rules"]]
+    everyone = ["egress", "declarations", "common", *(r["id"] for r in every)]
+    policies = [{"id": "everyone", "rules": [r for r in everyone if r in present], "subjects": list(roles)}]
+    for rule, who in own:
+        names = [n for n in who if n in roles]
+        if rule["id"] in present and names:
+            policies.append({"id": rule["id"], "rules": [rule["id"]], "subjects": names})
     return {
         "enabled": True,
         "default_permission": "deny",

@@ -3,17 +3,8 @@
 Every channel is a ROS 2 topic (our key with a leading ``/``) with its ``ros2msg`` schema and CDR
 messages; the log time is the wall time of arrival (ns), the publish time the message's own stamp.
 
-| our key | channel(s) | type |
-|---|---|---|
-| ``target/{id}/position`` (JSON or CDR) | ``.../position`` | ``geometry_msgs/msg/PointStamped`` |
-| ``target/{id}/belief`` (JSON) | ``.../belief`` | ``std_msgs/msg/String`` (the JSON, exact) |
-| ``target/{id}/odom`` | ``.../odom`` | ``nav_msgs/msg/Odometry`` |
-| ``target/{id}/pose`` (CDR or JSON) | ``.../pose`` | ``PoseWithCovarianceStamped`` or ``String`` |
-| ``robot/{id}/depth`` | ``depth/{image,camera_info,camera_pose}`` | Image, CameraInfo, PoseStamped |
-| ``robot/{id}/view``, ``.../goal`` | same | ``geometry_msgs/msg/PoseStamped`` |
-| ``robot/{id}/map`` | same | ``sensor_msgs/msg/PointCloud2`` |
-| ``robot/{id}/plan/log`` (JSON) | same | ``std_msgs/msg/String`` |
-
+Which keys are recorded, on which channels and with which types, is the message table's
+(``bridge.wire.messages``, its ``record`` column; docs/wire.md).
 Status and liveliness keys are not recorded. Zenoh callbacks only queue the samples; the writer runs
 in the recorder's own thread. A sample that cannot be converted is counted and skipped.
 """
@@ -25,20 +16,21 @@ import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from bridge.errors import CodecError
+from bridge.wire import messages
 from bridge.wire import ros as ros_msgs
 from bridge.wire import ros_sensors as sensors
 from bridge.wire.keys import Keys
 
 log = logging.getLogger(__name__)
 
-STRING = "std_msgs/msg/String"
+STRING = messages.STRING
 POSE_COV = "geometry_msgs/msg/PoseWithCovarianceStamped"
-_ROBOT_CDR = {"view": sensors.POSE_STAMPED, "goal": sensors.POSE_STAMPED, "map": sensors.POINT_CLOUD2}
 
 
 def encode_string(text: str) -> bytes:
@@ -51,43 +43,70 @@ def decode_string(payload: bytes) -> str:
     return str(ros_msgs._deserialize(bytes(payload), STRING).data)
 
 
-def convert(keys: Keys, key: str, payload: bytes, encoding: str) -> list[tuple[str, str, bytes]]:
-    """``[(topic, msgtype, cdr)]`` for one sample of ours ([] for keys that are not recorded)."""
+def _position(payload: bytes, encoding: str) -> list[tuple[str, bytes]]:
     from bridge.wire import codecs
 
-    root = keys.root + "/"
-    if not key.startswith(root):
-        return []
-    rest = key[len(root) :]
-    kind, _, tail = rest.partition("/")
-    _ident, _, leaf = tail.partition("/")
-    topic = "/" + key
+    m = codecs.decode_position(payload, encoding)
+    return [(ros_msgs.POINT_STAMPED, ros_msgs.encode_point_stamped(m.t, m.x, m.y, m.frame))]
+
+
+def _belief(payload: bytes, encoding: str) -> list[tuple[str, bytes]]:
+    from bridge.wire import codecs
+
+    codecs.decode_belief(payload)  # only valid beliefs are recorded
+    return [(STRING, encode_string(payload.decode()))]
+
+
+def _odom(payload: bytes, encoding: str) -> list[tuple[str, bytes]]:
+    ros_msgs.decode_odometry(payload)
+    return [(ros_msgs.ODOMETRY, payload)]
+
+
+def _pose(payload: bytes, encoding: str) -> list[tuple[str, bytes]]:
     cdr = encoding.startswith("application/cdr")
-    if kind == "target":
-        if leaf == "position":
-            m = codecs.decode_position(payload, encoding)
-            return [(topic, ros_msgs.POINT_STAMPED, ros_msgs.encode_point_stamped(m.t, m.x, m.y, m.frame))]
-        if leaf == "belief":
-            codecs.decode_belief(payload)  # only valid beliefs are recorded
-            return [(topic, STRING, encode_string(payload.decode()))]
-        if leaf == "odom":
-            ros_msgs.decode_odometry(payload)
-            return [(topic, ros_msgs.ODOMETRY, payload)]
-        if leaf == "pose":
-            return [(topic, POSE_COV, payload) if cdr else (topic, STRING, encode_string(payload.decode()))]
-    elif kind == "robot":
-        if leaf == "depth":
-            image, info, pose = sensors.depth_frame_to_ros(codecs.decode_depth(payload))
-            return [
-                (f"{topic}/image", sensors.IMAGE, image),
-                (f"{topic}/camera_info", sensors.CAMERA_INFO, info),
-                (f"{topic}/camera_pose", sensors.POSE_STAMPED, pose),
-            ]
-        if leaf in _ROBOT_CDR:
-            return [(topic, _ROBOT_CDR[leaf], payload)]
-        if leaf == "plan/log":
-            return [(topic, STRING, encode_string(payload.decode()))]
-    return []
+    return [(POSE_COV, payload) if cdr else (STRING, encode_string(payload.decode()))]
+
+
+def _depth(payload: bytes, encoding: str) -> list[tuple[str, bytes]]:
+    from bridge.wire import codecs
+
+    image, info, pose = sensors.depth_frame_to_ros(codecs.decode_depth(payload))
+    return [(sensors.IMAGE, image), (sensors.CAMERA_INFO, info), (sensors.POSE_STAMPED, pose)]
+
+
+def _as_is(msgtype: str) -> Converter:
+    return lambda payload, encoding: [(msgtype, payload)]
+
+
+def _text(payload: bytes, encoding: str) -> list[tuple[str, bytes]]:
+    return [(STRING, encode_string(payload.decode()))]
+
+
+Converter = Callable[[bytes, str], list[tuple[str, bytes]]]
+#: per recorded message (``bridge.wire.messages``: the rows with ``record`` channels), its messages in
+#: the order of the row's channels
+CONVERTERS: dict[str, Converter] = {
+    "position": _position,
+    "belief": _belief,
+    "odom": _odom,
+    "pose": _pose,
+    "depth": _depth,
+    "view": _as_is(sensors.POSE_STAMPED),
+    "goal": _as_is(sensors.POSE_STAMPED),
+    "map": _as_is(sensors.POINT_CLOUD2),
+    "plan_log": _text,
+}
+
+
+def convert(keys: Keys, key: str, payload: bytes, encoding: str) -> list[tuple[str, str, bytes]]:
+    """``[(topic, msgtype, cdr)]`` for one sample of ours ([] for keys that are not recorded): the
+    channels of its row of the message table, each a ROS 2 topic (our key with a leading ``/``)."""
+    row = messages.match(keys.root, key)
+    if row is None or not row.record:
+        return []
+    out = CONVERTERS[row.name](payload, encoding)
+    suffixes = list(dict.fromkeys(suffix for suffix, _ in row.record))
+    return [(f"/{key}{suffix}", msgtype, cdr) for suffix, (msgtype, cdr) in zip(suffixes, out, strict=True)]
 
 
 @dataclass

@@ -3,10 +3,14 @@
 A reply carries the chosen pose, the expected score, every candidate (base pose, 4x4 camera pose,
 feasibility, score), timing per stage and the degraded flag. Scores may be NaN ("not scored") or
 infinite; JSON has no such numbers, so those travel as the strings ``"nan"``, ``"inf"``, ``"-inf"``.
+The plan log (``plan/log``) is what was asked and what was chosen.
 """
 
 from __future__ import annotations
 
+import json
+import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -219,3 +223,60 @@ def decode_error(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> str:
     check_version(obj, "error reply")
     check_kind(obj, "error")
     return _error_reason(obj)
+
+
+# ---------------------------------------------------------------------------------------------- plan log
+@dataclass(frozen=True)
+class PlanLog:
+    """What the planner chose for one answered plan, with the request as it came (``plan/log``): what a
+    recording needs to ask the same question again on replay."""
+
+    frames: int
+    request: PlanRequest
+    episode_id: str
+    best_index: int
+    base_pose: tuple[float, float, float]
+    expected_score: float | None  # None: not finite
+    degraded: bool
+
+
+_PLAN_LOG_KEYS = {"v", "kind", "frames", "request", "best_index", "base_pose", "expected_score", "degraded"}
+
+
+def encode_plan_log(log: PlanLog) -> bytes:
+    """JSON ``{"v", "kind": "plan_log", "frames", "request", "best_index", "base_pose", "expected_score",
+    "degraded"}`` (``json.dumps``' default separators: the bytes recordings already hold)."""
+    score = log.expected_score
+    obj = {
+        "v": WIRE_VERSION,
+        "kind": "plan_log",
+        "frames": log.frames,
+        "request": json.loads(encode_plan_request(log.request, log.episode_id)),
+        "best_index": int(log.best_index),
+        "base_pose": [float(v) for v in log.base_pose],
+        "expected_score": score if score is not None and math.isfinite(score) else None,
+        "degraded": bool(log.degraded),
+    }
+    return json.dumps(obj).encode()
+
+
+def decode_plan_log(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> PlanLog:
+    """The plan log (``CodecError`` for anything else)."""
+    obj = load_json_object(payload, max_bytes)
+    check_version(obj, "plan log")
+    check_kind(obj, "plan_log")
+    check_keys(obj, _PLAN_LOG_KEYS, set(), "plan log")
+    if not isinstance(obj["request"], dict):
+        raise CodecError("bad_type", "plan log request must be an object")
+    request, episode_id = decode_plan_request(dump_json(obj["request"]))
+    pose = as_float_array(obj["base_pose"], (3,), "base_pose", MAX_ABS_COORD_M)
+    score = obj["expected_score"]
+    return PlanLog(
+        frames=as_int(obj["frames"], "frames"),
+        request=request,
+        episode_id=episode_id,
+        best_index=as_int(obj["best_index"], "best_index", 0, MAX_CANDIDATES),
+        base_pose=(float(pose[0]), float(pose[1]), float(pose[2])),
+        expected_score=None if score is None else as_float(score, "expected_score"),
+        degraded=as_bool(obj["degraded"], "degraded"),
+    )

@@ -230,23 +230,22 @@ def test_the_acl_names_the_ros_keys_of_the_configured_bridge() -> None:
         return {r["id"]: r["key_exprs"] for r in table["rules"]}
 
     both = rules(None)
-    assert "*/mua/v1/target/*/position/geometry_msgs::msg::dds_::PointStamped_/*" in both["positions"]
-    assert "@ros2_lv/**" in both["common"] and both["ros_outputs"]
+    assert "*/mua/v1/target/*/position/geometry_msgs::msg::dds_::PointStamped_/*" in both["position"]
+    assert "@ros2_lv/**" in both["common"] and both["odom_ros"]
     ns = rules(RosConfig(mode="ros2dds", namespace="fleet"))
-    assert "fleet/mua/v1/target/*/position" in ns["positions"] and "ros_outputs" not in ns
-    assert "fleet/mua/v1/robot/*/map" in ns["planner_outputs"] and "@ros2_lv/**" not in ns["common"]
+    assert "fleet/mua/v1/target/*/position" in ns["position"] and "odom_ros" not in ns
+    assert "fleet/mua/v1/robot/*/map" in ns["map"] and "@ros2_lv/**" not in ns["common"]
     dom = rules(RosConfig(mode="rmw_zenoh", domain_id=3))
-    assert dom["ros_outputs"] == ["3/mua/v1/target/*/odom/nav_msgs::msg::dds_::Odometry_/*"]
+    assert dom["odom_ros"] == ["3/mua/v1/target/*/odom/nav_msgs::msg::dds_::Odometry_/*"]
     off = rules(RosConfig())
     outside = [k for ks in off.values() for k in ks if not k.startswith(("mua/v1/", "@adv/", "**"))]
-    assert outside == [] and "ros_outputs" not in off
-    for table in (both, ns, dom, off):  # the map pose and the fusion outcome: the planner's outputs only
-        assert "mua/v1/target/*/pose" in table["planner_outputs"]
-        assert "mua/v1/robot/*/fusion" in table["planner_outputs"]
+    assert outside == [] and "odom_ros" not in off
+    for table in (both, ns, dom, off):  # the map pose and the fusion outcome: their own rules only
+        assert table["pose"] == ["mua/v1/target/*/pose"] and table["fusion"] == ["mua/v1/robot/*/fusion"]
         assert not any(
             k.endswith(("/pose", "/fusion"))
             for r, ks in table.items()
-            if r not in ("planner_outputs", "declarations", "egress")
+            if r not in ("pose", "fusion", "declarations", "egress")
             for k in ks
         )
 
