@@ -280,7 +280,7 @@ def write_report(
     """Write results.json, completeness.png/.svg, advantage.png/.svg (paired differences, when there is
     a reference method to compare with), table.md, PLYs and config.toml into ``out_dir``.
 
-    ``failures`` (``sim.experiments.FailedRun`` or their records) are listed in results.json ("failed")
+    ``failures`` (``sim.runs.FailedRun`` or their records) are listed in results.json ("failed")
     and under the table; they take no part in any statistic.
     """
     out = Path(out_dir)

@@ -167,3 +167,26 @@ def test_the_access_control_lets_exactly_the_producers_send_each_message(message
 
 def test_the_recorder_converts_exactly_the_recorded_messages() -> None:
     assert sorted(record.CONVERTERS) == sorted(m.name for m in MESSAGES if m.record)
+
+
+def test_the_plan_log_codec_writes_the_bytes_recordings_hold() -> None:
+    """``json.dumps`` of the log object as the planner wrote it before the codec existed."""
+    import json
+
+    from bridge.wire.plans import encode_plan_log, encode_plan_request
+    from planner import PlanRequest
+
+    req = PlanRequest(t_s=2.0, dt_s=1.0, robot_pose=(0.0, -1.7, 1.57), limits=(1.0, 1.6), rng_seed=4)
+    for score, expected in ((3.25, 3.25), (float("nan"), None), (float("inf"), None)):
+        old = {
+            "v": 1,
+            "kind": "plan_log",
+            "frames": 2,
+            "request": json.loads(encode_plan_request(req, "ep-9")),
+            "best_index": 5,
+            "base_pose": [0.5, -1.0, 1.25],
+            "expected_score": expected,
+            "degraded": False,
+        }
+        log = PlanLog(2, req, "ep-9", 5, (0.5, -1.0, 1.25), score, False)
+        assert encode_plan_log(log) == json.dumps(old).encode()
