@@ -20,6 +20,7 @@ from bridge.tools.acl import write_role_configs
 from bridge.tools.certs import make_certs
 from bridge.wire.codecs import POSITION_JSON_ENCODING, PositionMsg, encode_position
 from bridge.wire.keys import Keys
+from bridge.wire.messages import EVERY, MESSAGES, Message
 from bridge.wire.plans import encode_plan_request
 from bridge.wire.pose import POSE_JSON_ENCODING, PoseMsg, encode_pose
 from bridge.wire.ros_keys import RosConfig, RosKeys
@@ -215,6 +216,21 @@ def test_ros_keys_and_planner_outputs_only_from_their_roles(certs: Path, prefix:
     ]
     for key, roles, allowed in rows:
         assert _heard_from(certs, prefix, key, roles) == allowed, key
+
+
+def _put_rows() -> list[Message]:
+    return [m for m in MESSAGES if "put" in m.sends and m.producers != EVERY]
+
+
+@pytest.mark.parametrize("message", _put_rows(), ids=[m.name for m in _put_rows()])
+def test_each_message_of_the_table_gets_through_only_from_its_producers(
+    message: Message, certs: Path, prefix: str
+) -> None:
+    """Real mTLS sessions with the written configs: one producer and one other role put on the key."""
+    key = message.key_expr(Keys(prefix).root).replace("*", "x1")
+    producer = message.producers[0]
+    outsider = next(r for r in ROLES if r not in message.producers)
+    assert _heard_from(certs, prefix, key, (outsider, producer)) == [producer], key
 
 
 def test_the_acl_names_the_ros_keys_of_the_configured_bridge() -> None:
