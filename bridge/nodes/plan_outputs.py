@@ -9,16 +9,17 @@
   what a recording needs to ask the same questions again on replay.
 
 With a ``[ros]`` mode the view, goal and map also go out on their ROS 2 keys (``bridge.wire.ros_keys``),
-with rmw_zenoh's attachment. ``viewer`` (``bridge.viewer``) draws the map, proxy and plan of the service.
+with rmw_zenoh's attachment. ``viewer`` draws the map, proxy and plan of the service: any object with
+the ``PlanView`` methods, passed in by the caller (the CLI gives ``bridge.viewer``'s); a node never imports
+a viewer, and without one ``NoView`` does nothing.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -50,18 +51,49 @@ def map_cloud(voxel_map: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([occ.reshape(-1, 3), fr.reshape(-1, 3)]), labels.astype(np.uint8)
 
 
+class PlanView(Protocol):
+    """What the planner's outputs draw on: the calls ``_draw`` makes (``bridge.viewer``'s viewers)."""
+
+    enabled: bool
+
+    def step(self, k: int, t_s: float) -> None: ...
+    def voxel_map(self, T_world_obj: Any, voxel_map: Any) -> None: ...
+    def proxy(self, proxy: Any) -> None: ...
+    def belief(self, name: str, belief: Any, samples_xy: Any = None) -> None: ...
+    def plan(self, result: Any, K: Any, size_wh: tuple[int, int]) -> None: ...
+
+
+class NoView:
+    """The view when none is given: ``enabled`` False, so nothing is drawn."""
+
+    enabled = False
+
+    def step(self, k: int, t_s: float) -> None:
+        pass
+
+    def voxel_map(self, T_world_obj: Any, voxel_map: Any) -> None:
+        pass
+
+    def proxy(self, proxy: Any) -> None:
+        pass
+
+    def belief(self, name: str, belief: Any, samples_xy: Any = None) -> None:
+        pass
+
+    def plan(self, result: Any, K: Any, size_wh: tuple[int, int]) -> None:
+        pass
+
+
 class PlanOutputs:
     """Called by the planner node's loop after each answered plan (one thread; never raises)."""
 
     def __init__(
-        self, keys: Keys, ros: RosConfig | None = None, viewer: Any = None, node_id: str = "p0"
+        self, keys: Keys, ros: RosConfig | None = None, viewer: PlanView | None = None, node_id: str = "p0"
     ) -> None:
-        from bridge.viewer import NullViewer
-
         self.keys = keys
         self.ros = ros or RosConfig()
         self.ros_keys = RosKeys(self.ros) if self.ros.mode != "off" else None
-        self.viewer = viewer if viewer is not None else NullViewer()
+        self.viewer: PlanView = viewer if viewer is not None else NoView()
         self.node_id = node_id
         self._last_map: dict[str, float] = {}
         self._seq = 0
@@ -94,7 +126,7 @@ class PlanOutputs:
     def _publish(
         self, session: Any, plan: Any, robot: Any, current: Any, predicted: Any, result: Any
     ) -> None:
-        from bridge.wire.codecs import encode_plan_request
+        from bridge.wire.plans import PlanLog, encode_plan_log
         from mapping.geometry import planar_T
 
         rid, req = plan.robot_id, plan.request
@@ -116,20 +148,17 @@ class PlanOutputs:
             POSE_STAMPED,
             t_exec,
         )
-        score = float(result.expected_score)
-        log_obj = {
-            "v": 1,
-            "kind": "plan_log",
-            "frames": plan.frames_expected,
-            "request": json.loads(encode_plan_request(req, plan.episode_id)),
-            "best_index": int(result.best_index),
-            "base_pose": [x, y, yaw],
-            "expected_score": score if math.isfinite(score) else None,
-            "degraded": bool(result.degraded),
-        }
-        session.put(
-            robot_key(self.keys, rid, "plan/log"), json.dumps(log_obj).encode(), encoding="application/json"
+        log_entry = PlanLog(
+            frames=plan.frames_expected,
+            request=req,
+            episode_id=plan.episode_id,
+            best_index=int(result.best_index),
+            base_pose=(x, y, yaw),
+            expected_score=float(result.expected_score),
+            degraded=bool(result.degraded),
         )
+        log_key = robot_key(self.keys, rid, "plan/log")
+        session.put(log_key, encode_plan_log(log_entry), encoding="application/json")
         now = time.monotonic()
         if self.ros.map_period_s > 0 and now - self._last_map.get(rid, -math.inf) >= self.ros.map_period_s:
             self._last_map[rid] = now

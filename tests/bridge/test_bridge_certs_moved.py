@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bridge.nodes.session import ZenohSettings, listening, load_zenoh_file, open_session
+from bridge.net.session import ZenohSettings, listening, load_zenoh_file, open_session
 from bridge.tools.acl import write_role_configs
 from bridge.tools.certs import make_certs
 

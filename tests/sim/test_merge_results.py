@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from mua_bench import merge_results
-from sim.experiments import PRESETS, base_config, plan_runs, run_experiment
+from sim.experiments import base_config, plan_runs, run_experiment
+from sim.presets import PRESETS
 from sim.report import strip_timing, write_report
 
 

@@ -80,7 +80,7 @@ def test_read_only_install_compiles_before_alive_and_answers_the_first_plan(
 
 
 def _first_plan(connect: list[str], prefix: str) -> None:
-    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.net.session import ZenohSettings, open_session
 
     settings = ZenohSettings(connect=tuple(connect), prefix=prefix)
     with open_session(settings) as session:

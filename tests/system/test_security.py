@@ -15,11 +15,12 @@ import pytest
 from system_stack import FAST_CONFIG, read_run
 
 from bridge.clients import ZenohPlannerPort
-from bridge.nodes.session import ZenohSettings, listening, open_session
+from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.tools.acl import write_role_configs
 from bridge.tools.certs import make_certs
 from bridge.wire.codecs import POSITION_JSON_ENCODING, PositionMsg, encode_position
 from bridge.wire.keys import Keys
+from bridge.wire.messages import EVERY, MESSAGES, Message
 from bridge.wire.plans import encode_plan_request
 from bridge.wire.pose import POSE_JSON_ENCODING, PoseMsg, encode_pose
 from bridge.wire.ros_keys import RosConfig, RosKeys
@@ -217,6 +218,21 @@ def test_ros_keys_and_planner_outputs_only_from_their_roles(certs: Path, prefix:
         assert _heard_from(certs, prefix, key, roles) == allowed, key
 
 
+def _put_rows() -> list[Message]:
+    return [m for m in MESSAGES if "put" in m.sends and m.producers != EVERY]
+
+
+@pytest.mark.parametrize("message", _put_rows(), ids=[m.name for m in _put_rows()])
+def test_each_message_of_the_table_gets_through_only_from_its_producers(
+    message: Message, certs: Path, prefix: str
+) -> None:
+    """Real mTLS sessions with the written configs: one producer and one other role put on the key."""
+    key = message.key_expr(Keys(prefix).root).replace("*", "x1")
+    producer = message.producers[0]
+    outsider = next(r for r in ROLES if r not in message.producers)
+    assert _heard_from(certs, prefix, key, (outsider, producer)) == [producer], key
+
+
 def test_the_acl_names_the_ros_keys_of_the_configured_bridge() -> None:
     import zenoh
 
@@ -230,23 +246,22 @@ def test_the_acl_names_the_ros_keys_of_the_configured_bridge() -> None:
         return {r["id"]: r["key_exprs"] for r in table["rules"]}
 
     both = rules(None)
-    assert "*/mua/v1/target/*/position/geometry_msgs::msg::dds_::PointStamped_/*" in both["positions"]
-    assert "@ros2_lv/**" in both["common"] and both["ros_outputs"]
+    assert "*/mua/v1/target/*/position/geometry_msgs::msg::dds_::PointStamped_/*" in both["position"]
+    assert "@ros2_lv/**" in both["common"] and both["odom_ros"]
     ns = rules(RosConfig(mode="ros2dds", namespace="fleet"))
-    assert "fleet/mua/v1/target/*/position" in ns["positions"] and "ros_outputs" not in ns
-    assert "fleet/mua/v1/robot/*/map" in ns["planner_outputs"] and "@ros2_lv/**" not in ns["common"]
+    assert "fleet/mua/v1/target/*/position" in ns["position"] and "odom_ros" not in ns
+    assert "fleet/mua/v1/robot/*/map" in ns["map"] and "@ros2_lv/**" not in ns["common"]
     dom = rules(RosConfig(mode="rmw_zenoh", domain_id=3))
-    assert dom["ros_outputs"] == ["3/mua/v1/target/*/odom/nav_msgs::msg::dds_::Odometry_/*"]
+    assert dom["odom_ros"] == ["3/mua/v1/target/*/odom/nav_msgs::msg::dds_::Odometry_/*"]
     off = rules(RosConfig())
     outside = [k for ks in off.values() for k in ks if not k.startswith(("mua/v1/", "@adv/", "**"))]
-    assert outside == [] and "ros_outputs" not in off
-    for table in (both, ns, dom, off):  # the map pose and the fusion outcome: the planner's outputs only
-        assert "mua/v1/target/*/pose" in table["planner_outputs"]
-        assert "mua/v1/robot/*/fusion" in table["planner_outputs"]
+    assert outside == [] and "odom_ros" not in off
+    for table in (both, ns, dom, off):  # the map pose and the fusion outcome: their own rules only
+        assert table["pose"] == ["mua/v1/target/*/pose"] and table["fusion"] == ["mua/v1/robot/*/fusion"]
         assert not any(
             k.endswith(("/pose", "/fusion"))
             for r, ks in table.items()
-            if r not in ("planner_outputs", "declarations", "egress")
+            if r not in ("pose", "fusion", "declarations", "egress")
             for k in ks
         )
 

@@ -159,7 +159,7 @@ def load_zenoh_file(path: str | Path) -> zenoh.Config:
 
     if not Path(path).is_file():
         raise SettingsError(f"--zenoh-config {path}: no such file")
-    from bridge.zenoh_files import resolve_tls_paths
+    from bridge.net.zenoh_files import resolve_tls_paths
 
     try:
         config = zenoh.Config.from_file(str(path))
@@ -293,7 +293,7 @@ def open_session(s: ZenohSettings) -> zenoh.Session:
     """
     import zenoh
 
-    from bridge.zenoh_log import init_once
+    from bridge.net.zenoh_log import init_once
 
     init_once()  # zenoh's own log at -v (TLS, refused connections, access control)
     config = to_zenoh_config(s)
