@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-HELP = "translate between the project's keys and ROS 2 topics (zenoh-bridge-ros2dds or rmw_zenoh)"
+HELP = "join a ROS 2 graph natively (--rmw dds) or translate keys for zenoh-bridge-ros2dds / rmw_zenoh"
 DESCRIPTION = (
+    "--rmw dds: a native rclpy node on the ROS 2 graph (needs pip install 'mua-nbv[ros]'): PointStamped "
+    "positions and depth triples in, Odometry beliefs, views, goals, the map and plan markers out, the plan "
+    "as the nav_msgs/srv/GetPlan service /<prefix>/v1/robot/<id>/plan; settings are the [ros] table, each "
+    "also a ROS parameter (--ros-args -p plan_timeout_s:=5.0, always last). Without --rmw: "
     "Reads the [ros] table of --config (mode = ros2dds | rmw_zenoh, domain_id, namespace, distro). "
     "In: ROS 2 PointStamped positions (rmw_zenoh keys) and depth as Image + CameraInfo + camera "
     "PoseStamped on <prefix>/v1/robot/<id>/depth/{image,camera_info,camera_pose}, joined into our depth "
@@ -21,7 +26,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ros-mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode"
     )
+    parser.add_argument(
+        "--rmw", choices=("dds",), default=None,
+        help="dds: run the native ROS 2 node (rclpy; RMW_IMPLEMENTATION picks the middleware, Fast DDS by default)",
+    )
     parser.add_argument("--node-id", default="ros0", help="id of this gateway (its publisher GIDs)")
+    parser.add_argument(
+        "--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+        help="the rest is ROS's own (-p name:=value, -r from:=to); only with --rmw dds",
+    )
     add_zenoh_arguments(parser)
 
 
@@ -38,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
 
     settings = settings_from_args(args)
     ros = ros_config(load_tables(args.config), args.config)
+    if args.rmw == "dds":
+        return _run_native(args, settings, ros)
     if args.ros_mode is not None:
         ros = dataclasses.replace(ros, mode=args.ros_mode)
     if ros.mode == "off":
@@ -49,4 +64,24 @@ def run(args: argparse.Namespace) -> int:
         gateway = RosGateway(session, settings.keys, ros, args.node_id)
         gateway.run(stop)
     logging.getLogger(__name__).info("ros gateway stopped: %s", dict(gateway.counters))
+    return 0
+
+
+def _run_native(args: argparse.Namespace, settings: Any, ros: Any) -> int:
+    import logging
+    import sys
+
+    from bridge.cli.launcher import stop_on_signals
+    from bridge.nodes.session import open_session
+    from bridge.ros import load_rclpy
+
+    load_rclpy()  # the missing extra is one line before any session opens
+    from bridge.ros.node import NativeRosNode
+
+    ros_args = ["--ros-args", *args.ros_args] if args.ros_args else []
+    print(f"ros node {args.node_id}: rmw=dds prefix={settings.prefix}", file=sys.stderr, flush=True)
+    with stop_on_signals() as stop, open_session(settings) as session:
+        node = NativeRosNode(session, settings.keys, ros, args.node_id, ros_args)
+        node.run(stop)
+    logging.getLogger(__name__).info("ros node stopped: %s", dict(node.counters))
     return 0

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import re
 import struct
 from dataclasses import dataclass
@@ -75,6 +76,17 @@ class RosConfig:
     namespace: str = ""  # ros2dds: the bridge's --namespace (empty: none)
     distro: str = "jazzy"  # rmw_zenoh: humble keys carry no type hash
     map_period_s: float = 2.0  # planner: the map as PointCloud2 at most this often (0: never)
+    # the native node (``mua-nbv ros --rmw dds``); each is also its ROS parameter of the same name
+    targets: tuple[str, ...] = ("target0",)  # target ids whose topics it carries (DDS has no wildcards)
+    robots: tuple[str, ...] = ("robot0",)  # robot ids: depth triples in, view/goal/map/markers out, plan
+    sensor_depth: int = 5  # history depth of the best-effort sensor topics (positions, depth triples)
+    sync_tolerance_s: float = 0.0  # depth triple: stamps of image, info and pose within this (0: equal)
+    sync_window_s: float = 1.0  # a part with no partners this far behind the newest stamp is dropped
+    max_image_bytes: int = 16 * 1024 * 1024  # a larger Image is refused (counted) before decoding
+    plan_timeout_s: float = 10.0  # one plan query; the service answers within this plus 2 s, always
+    plan_dt_s: float = 1.0  # a GetPlan whose goal carries no stamp executes this far after start
+    plan_limits: tuple[float, float] = (0.5, 1.5708)  # (v_max_mps, omega_max_radps) of a GetPlan
+    plan_seed: int = 0  # rng_seed of a plan = plan_seed + the robot's call count
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -89,6 +101,14 @@ class RosConfig:
             check_ros_token(chunk, "ros.namespace chunk")
         if not self.map_period_s >= 0.0:
             raise ValueError(f"ros.map_period_s must be >= 0, got {self.map_period_s!r}")
+        for ident in (*self.targets, *self.robots):
+            check_ros_token(ident, "ros target/robot id")
+        if not (self.sensor_depth >= 1 and self.max_image_bytes >= 1):
+            raise ValueError("ros.sensor_depth and ros.max_image_bytes must be >= 1")
+        for name in ("sync_tolerance_s", "sync_window_s", "plan_timeout_s", "plan_dt_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0) or (name != "sync_tolerance_s" and value == 0.0):
+                raise ValueError(f"ros.{name} must be a finite number > 0 (tolerance: >= 0), got {value!r}")
 
 
 def ros_config(tables: dict[str, Any], path: Any = None) -> RosConfig:
