@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--rmw", choices=("dds",), default=None,
-        help="dds: run the native ROS 2 node (rclpy; RMW_IMPLEMENTATION picks the middleware, Fast DDS by default)",
+        help="dds: the native ROS 2 node (rclpy; RMW_IMPLEMENTATION picks the middleware, default Fast DDS)",
     )
     parser.add_argument("--node-id", default="ros0", help="id of this gateway (its publisher GIDs)")
     parser.add_argument(

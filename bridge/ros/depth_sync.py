@@ -66,7 +66,7 @@ class DepthSync:
                 near = [j for j, (t, _) in enumerate(kept[part]) if abs(t - t_img) <= self.tolerance_s]
                 if not near:
                     break
-                others.append(min(near, key=lambda j, p=part: abs(kept[p][j][0] - t_img)))
+                others.append(min(near, key=lambda j, p=part: abs(kept[p][j][0] - t_img)))  # type: ignore[misc]
             else:
                 j_info, j_pose = others
                 (K, hw), T = kept["camera_info"][j_info][1], kept["camera_pose"][j_pose][1]
@@ -87,5 +87,8 @@ class DepthSync:
                 self.counters["depth.unmatched"] += len(stale)
                 log.warning(
                     "ros node: %d %s part(s) of robot %s matched no partner within %.3f s; dropped",
-                    len(stale), part, robot_id, self.tolerance_s,
+                    len(stale),
+                    part,
+                    robot_id,
+                    self.tolerance_s,
                 )

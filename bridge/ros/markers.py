@@ -44,7 +44,9 @@ def _point(xyz: Any) -> Any:
     return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
 
 
-def frustum_corners(T_world_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, int], depth_m: float) -> np.ndarray:
+def frustum_corners(
+    T_world_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, int], depth_m: float
+) -> np.ndarray:
     """The 4 far corners (4, 3) of a pinhole frustum in world, at z = ``depth_m`` in the optical frame."""
     w, h = size_wh
     uv = np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]])
@@ -53,8 +55,9 @@ def frustum_corners(T_world_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, 
     return pts_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
-def plan_markers(result: Any, t_s: float, camera: tuple[np.ndarray, tuple[int, int]] | None,
-                 depth_m: float = 1.0) -> Any:
+def plan_markers(
+    result: Any, t_s: float, camera: tuple[np.ndarray, tuple[int, int]] | None, depth_m: float = 1.0
+) -> Any:
     """``MarkerArray`` of one ``PlanResult`` (see the module docstring)."""
     from std_msgs.msg import ColorRGBA
     from visualization_msgs.msg import Marker, MarkerArray

@@ -31,9 +31,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bridge.errors import BridgeError, CodecError
-from bridge.ros import load_rclpy
+from bridge.ros import load_rclpy, plan_service
 from bridge.ros import markers as ros_markers
-from bridge.ros import plan_service
 from bridge.ros.depth_sync import PARTS, DepthSync
 from bridge.ros.params import declare_config
 from bridge.wire.codecs import POSITION_CDR_ENCODING, decode_position
@@ -72,7 +71,12 @@ class NativeRosNode:
     """rclpy node + our Zenoh session; ``run(stop)`` blocks until ``stop`` is set, then cleans up."""
 
     def __init__(
-        self, session: Any, keys: Keys, table: RosConfig, node_id: str = "ros0", ros_args: list[str] | None = None
+        self,
+        session: Any,
+        keys: Keys,
+        table: RosConfig,
+        node_id: str = "ros0",
+        ros_args: list[str] | None = None,
     ) -> None:
         rclpy = load_rclpy()
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -120,8 +124,14 @@ class NativeRosNode:
         reliable, latched = _qos(rclpy, False, 10), _qos(rclpy, False, 1, latched=True)
 
         def sub(msgtype: Any, key: str, kind: str, ident: str, box: Any) -> None:
-            n.create_subscription(msgtype, topic_of_key(key), self._hand(kind, ident, box), sensor,
-                                  callback_group=self._subs_group, raw=True)
+            n.create_subscription(
+                msgtype,
+                topic_of_key(key),
+                self._hand(kind, ident, box),
+                sensor,
+                callback_group=self._subs_group,
+                raw=True,
+            )
 
         for tid in cfg.targets:
             sub(PointStamped, k.position(tid), "position", tid, self._inbox)
@@ -131,12 +141,19 @@ class NativeRosNode:
             root = f"{k.root}/robot/{rid}"
             for part, msgtype in zip(PARTS, (Image, CameraInfo, PoseStamped), strict=True):
                 sub(msgtype, f"{root}/depth/{part}", part, rid, self._robot_inbox)
-            for leaf, msgtype, qos in (("view", PoseStamped, reliable), ("goal", PoseStamped, reliable),
-                                       ("map", PointCloud2, latched), ("plan/markers", MarkerArray, reliable),
-                                       ("plan/status", String, latched)):
-                self._pubs[f"{root}/{leaf}"] = n.create_publisher(msgtype, topic_of_key(f"{root}/{leaf}"), qos)
-            n.create_service(GetPlan, topic_of_key(k.plan(rid)), self._service(rid),
-                             callback_group=exclusive_group())
+            for leaf, msgtype, qos in (
+                ("view", PoseStamped, reliable),
+                ("goal", PoseStamped, reliable),
+                ("map", PointCloud2, latched),
+                ("plan/markers", MarkerArray, reliable),
+                ("plan/status", String, latched),
+            ):
+                self._pubs[f"{root}/{leaf}"] = n.create_publisher(
+                    msgtype, topic_of_key(f"{root}/{leaf}"), qos
+                )
+            n.create_service(
+                GetPlan, topic_of_key(k.plan(rid)), self._service(rid), callback_group=exclusive_group()
+            )
 
     def _service(self, robot_id: str) -> Any:
         def on_call(request: Any, response: Any) -> Any:  # executor thread: hand over, wait bounded
@@ -174,9 +191,16 @@ class NativeRosNode:
             self._zsubs.append(s.declare_subscriber(k.odom(tid), self._on_zenoh("out")))
         for rid in self.cfg.robots:
             for leaf in ("view", "goal", "map"):
-                self._zsubs.append(s.declare_subscriber(f"{k.root}/robot/{rid}/{leaf}", self._on_zenoh("out")))
+                self._zsubs.append(
+                    s.declare_subscriber(f"{k.root}/robot/{rid}/{leaf}", self._on_zenoh("out"))
+                )
             self._ports[rid] = ZenohPlannerPort(
-                s, k, rid, timeout_s=self.cfg.plan_timeout_s, retries=0, outcome_timeout_s=0.0,
+                s,
+                k,
+                rid,
+                timeout_s=self.cfg.plan_timeout_s,
+                retries=0,
+                outcome_timeout_s=0.0,
                 match_timeout_s=1.0,
             )
         self._token = s.liveliness().declare_token(k.alive(NODE, self.node_id))
@@ -195,7 +219,9 @@ class NativeRosNode:
             while not stop.is_set():
                 if time.monotonic() >= next_status:
                     next_status = time.monotonic() + _STATUS_PERIOD_S
-                    self._status_pub.put(json.dumps({"node_id": self.node_id, "counters": dict(self.counters)}))
+                    self._status_pub.put(
+                        json.dumps({"node_id": self.node_id, "counters": dict(self.counters)})
+                    )
                 try:
                     kind, ident, data = self._inbox.get(timeout=0.05)
                 except queue.Empty:
@@ -258,10 +284,15 @@ class NativeRosNode:
             req = plan_service.plan_request_from_ros(job.request, iteration, self.cfg)
             t_exec = req.t_exec_s
             result = self._ports[rid].plan(req)
-        except (BridgeError, ValueError) as exc:  # refused, timed out or a bad request: an answer all the same
+        except (
+            BridgeError,
+            ValueError,
+        ) as exc:  # refused, timed out or a bad request: an answer all the same
             self.counters["plan.failed"] += 1
             log.warning("ros node: plan %d of robot %s failed: %s", iteration, rid, exc)
-            self._status(rid, plan_service.status_json(iteration, t_exec, None, f"{type(exc).__name__}: {exc}"))
+            self._status(
+                rid, plan_service.status_json(iteration, t_exec, None, f"{type(exc).__name__}: {exc}")
+            )
             job.path = plan_service.empty_path(t_exec)
             job.done.set()
             return

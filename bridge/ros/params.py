@@ -20,8 +20,9 @@ def _ros_value(value: Any) -> Any:
 
 def declare_config(node: Any, table: RosConfig) -> RosConfig:
     """Declare every ``RosConfig`` field on ``node`` (defaults from ``table``); the config in force."""
-    from mua_config import from_mapping
     from rcl_interfaces.msg import ParameterDescriptor
+
+    from mua_config import from_mapping
 
     # dynamic typing: `-p plan_timeout_s:=5` (an integer) must not be a type error for a float field
     loose = ParameterDescriptor(dynamic_typing=True)

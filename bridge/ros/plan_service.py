@@ -79,14 +79,18 @@ def pose_stamped(T: np.ndarray, t_s: float, frame_id: str = "world") -> Any:
 
 def path_of_result(result: Any, t_exec_s: float) -> Any:
     """``nav_msgs/Path`` [base goal, camera view] of a ``PlanResult``."""
-    from mapping.geometry import planar_T
     from nav_msgs.msg import Path
+
+    from mapping.geometry import planar_T
 
     path = Path()
     path.header.stamp.sec, path.header.stamp.nanosec = stamp_from_seconds(max(t_exec_s, 0.0))
     path.header.frame_id = "world"
     x, y, yaw = (float(v) for v in result.best.base_pose)
-    path.poses = [pose_stamped(planar_T(x, y, yaw), t_exec_s), pose_stamped(result.best.T_world_cam, t_exec_s)]
+    path.poses = [
+        pose_stamped(planar_T(x, y, yaw), t_exec_s),
+        pose_stamped(result.best.T_world_cam, t_exec_s),
+    ]
     return path
 
 
@@ -103,10 +107,22 @@ def empty_path(t_exec_s: float) -> Any:
 def status_json(iteration: int, t_exec_s: float, result: Any = None, reason: str = "") -> str:
     """The ``plan/status`` text of one answer (a result, or ``None`` and the reason it failed)."""
     if result is None:
-        obj = {"iteration": iteration, "t_exec_s": t_exec_s, "ok": False, "degraded": True,
-               "reason": reason, "expected_score": None}
+        obj = {
+            "iteration": iteration,
+            "t_exec_s": t_exec_s,
+            "ok": False,
+            "degraded": True,
+            "reason": reason,
+            "expected_score": None,
+        }
     else:
         score = float(result.expected_score)
-        obj = {"iteration": iteration, "t_exec_s": t_exec_s, "ok": True, "degraded": bool(result.degraded),
-               "reason": str(result.degraded_reason), "expected_score": score if math.isfinite(score) else None}
+        obj = {
+            "iteration": iteration,
+            "t_exec_s": t_exec_s,
+            "ok": True,
+            "degraded": bool(result.degraded),
+            "reason": str(result.degraded_reason),
+            "expected_score": score if math.isfinite(score) else None,
+        }
     return json.dumps(obj)
