@@ -6,20 +6,18 @@ Namespaces (each replaces its previous markers: ``DELETEALL`` first):
 - ``chosen``: an ``ARROW`` from the chosen camera along its optical axis (z of the optical frame);
 - ``frustum``: a ``LINE_LIST`` of the chosen view's frustum to ``depth_m``, from the last ``CameraInfo``
   of the robot (K and size); none before the first one arrived;
-- ``belief``: a ``SPHERE`` scaled to the 2-sigma ellipse of the target's position belief (the estimator's
-  ``Odometry`` covariance), at z = 0 -- the uncertainty the planner's ellipsoid proxy is propagated with.
-  The proxy itself is internal to the planner service and not on the wire.
+
+The planner's ellipsoid proxy is internal to the planner service (not in its reply), so it is not drawn;
+the target's uncertainty is in the ``Odometry`` covariance, which RViz draws itself.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from bridge.wire.ros import stamp_from_seconds
-from bridge.wire.ros_sensors import quaternion_from_R
 
 _FEASIBLE = (0.2, 0.8, 0.2, 0.9)
 _INFEASIBLE = (0.5, 0.5, 0.5, 0.4)
@@ -88,19 +86,3 @@ def plan_markers(
             lines.points += [_point(corners[i]), _point(corners[(i + 1) % 4])]
         out.markers.append(lines)
     return out
-
-
-def belief_marker(x_m: float, y_m: float, cov_xy: np.ndarray, t_s: float) -> Any:
-    """A flat ``SPHERE`` on the 2-sigma ellipse of a position covariance (2, 2)."""
-    from visualization_msgs.msg import Marker
-
-    evals, evecs = np.linalg.eigh(np.asarray(cov_xy, dtype=float))
-    evals = np.clip(evals, 1e-12, None)
-    yaw = math.atan2(evecs[1, 1], evecs[0, 1])  # the major axis (largest eigenvalue last)
-    m = _marker("belief", 0, Marker.SPHERE, t_s, (0.2, 0.4, 1.0, 0.4))
-    m.pose.position.x, m.pose.position.y = float(x_m), float(y_m)
-    R = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
-    qx, qy, qz, qw = quaternion_from_R(R)
-    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = qx, qy, qz, qw
-    m.scale.x, m.scale.y, m.scale.z = 4 * math.sqrt(evals[1]), 4 * math.sqrt(evals[0]), 0.01
-    return m

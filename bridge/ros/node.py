@@ -16,7 +16,8 @@ zenoh-bridge-ros2dds gives them, so both deployments look alike (``--ros-args -r
 Threads: the rclpy executor spins in its own thread; its callbacks only hand bytes to a queue. The
 caller's thread runs ``run(stop)``, the loop that decodes and forwards; a second loop owned by the node
 handles depth frames and plans in arrival order (a plan takes seconds and must not hold up beliefs). A
-service callback waits for its plan at most ``plan_timeout_s + 2`` s, then answers "timeout" itself.
+service callback waits for its plan at most ``plan_timeout_s + 6`` s (the query, and up to 5 s of finding
+the planner first), then answers "timeout" itself.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ log = logging.getLogger(__name__)
 NODE = "ros"
 _INBOX = 10_000
 _STATUS_PERIOD_S = 0.5
-_SERVICE_MARGIN_S = 2.0
+_SERVICE_MARGIN_S = 6.0  # the planner port looks for its planner (<= 5 s) before the query
 
 
 @dataclass
@@ -54,6 +55,7 @@ class _PlanJob:
     request: Any
     done: threading.Event = field(default_factory=threading.Event)
     path: Any = None
+    abandoned: bool = False  # the service answered "timeout" already: a late result says nothing more
 
 
 def _qos(rclpy: Any, sensor: bool, depth: int, latched: bool = False) -> Any:
@@ -165,8 +167,9 @@ class NativeRosNode:
             if job.done.wait(self.cfg.plan_timeout_s + _SERVICE_MARGIN_S) and job.path is not None:
                 response.plan = job.path
                 return response
+            job.abandoned = True
             self.counters["plan.service_timeout"] += 1
-            t_exec = plan_service._stamp(request.goal.header)
+            t_exec = plan_service.stamp_s(request.goal.header)
             self._status(robot_id, plan_service.status_json(-1, t_exec, None, "no answer within the timeout"))
             response.plan = plan_service.empty_path(t_exec)
             return response
@@ -279,7 +282,7 @@ class NativeRosNode:
         rid = job.robot_id
         iteration = self._iteration[rid]
         self._iteration[rid] += 1
-        t_exec = plan_service._stamp(job.request.goal.header)
+        t_exec = plan_service.stamp_s(job.request.goal.header)
         try:
             req = plan_service.plan_request_from_ros(job.request, iteration, self.cfg)
             t_exec = req.t_exec_s
@@ -290,23 +293,24 @@ class NativeRosNode:
         ) as exc:  # refused, timed out or a bad request: an answer all the same
             self.counters["plan.failed"] += 1
             log.warning("ros node: plan %d of robot %s failed: %s", iteration, rid, exc)
-            self._status(
-                rid, plan_service.status_json(iteration, t_exec, None, f"{type(exc).__name__}: {exc}")
-            )
+            why = f"{type(exc).__name__}: {exc}"
+            self._status(rid, plan_service.status_json(iteration, t_exec, None, why), job)
             job.path = plan_service.empty_path(t_exec)
             job.done.set()
             return
         self.counters["plan.answered"] += 1
-        self._status(rid, plan_service.status_json(iteration, t_exec, result))
+        self._status(rid, plan_service.status_json(iteration, t_exec, result), job)
         job.path = plan_service.path_of_result(result, t_exec)
         job.done.set()
         self._pubs[f"{self.keys.root}/robot/{rid}/plan/markers"].publish(
             ros_markers.plan_markers(result, t_exec, self._cameras.get(rid))
         )
 
-    def _status(self, robot_id: str, text: str) -> None:
+    def _status(self, robot_id: str, text: str, job: _PlanJob | None = None) -> None:
         from std_msgs.msg import String
 
+        if job is not None and job.abandoned:
+            return
         self._pubs[f"{self.keys.root}/robot/{robot_id}/plan/status"].publish(String(data=text))
 
     def close(self) -> None:

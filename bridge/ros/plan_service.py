@@ -10,7 +10,8 @@ Response: ``plan`` (``nav_msgs/Path``, frame ``world``, stamped at the execution
 ``poses[0]`` the chosen base goal (z = 0, yaw), ``poses[1]`` the chosen camera view (optical frame, the
 same pose as ``robot/<id>/view``). GetPlan has no field for "degraded" or "why": every answer (also a
 failure) is published on ``robot/<id>/plan/status`` as ``std_msgs/String`` JSON ``{"iteration",
-"t_exec_s", "ok", "degraded", "reason", "expected_score"}``, reliable and transient-local, before the
+"t_exec_s", "ok", "degraded", "reason", "expected_score"}`` (``iteration`` -1: the call timed out before
+the node took it up), reliable and transient-local, before the
 response is returned, so a caller reads it right after its call. A failed or timed-out plan answers with an
 empty path (no poses) and ``ok: false`` with the reason; the service never leaves a call hanging.
 """
@@ -31,7 +32,8 @@ from bridge.wire.ros_sensors import R_from_quaternion, quaternion_from_R
 MAX_ABS_M = 1e6
 
 
-def _stamp(msg_header: Any) -> float:
+def stamp_s(msg_header: Any) -> float:
+    """Seconds of a ROS header's stamp."""
     return seconds_from_stamp(int(msg_header.stamp.sec), int(msg_header.stamp.nanosec))
 
 
@@ -49,8 +51,8 @@ def plan_request_from_ros(req: Any, iteration: int, cfg: RosConfig, policy: str 
         raise CodecError("bad_value", f"GetPlan start orientation has norm {n!r:.20}, not about 1")
     R = R_from_quaternion(*(q / n))
     yaw = math.atan2(R[1, 0], R[0, 0])
-    t_s = _stamp(req.start.header)
-    t_goal = _stamp(req.goal.header)
+    t_s = stamp_s(req.start.header)
+    t_goal = stamp_s(req.goal.header)
     dt_s = t_goal - t_s if t_goal > t_s else cfg.plan_dt_s
     return PlanRequest(
         t_s=t_s,

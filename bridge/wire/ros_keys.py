@@ -83,7 +83,7 @@ class RosConfig:
     sync_tolerance_s: float = 0.0  # depth triple: stamps of image, info and pose within this (0: equal)
     sync_window_s: float = 1.0  # a part with no partners this far behind the newest stamp is dropped
     max_image_bytes: int = 16 * 1024 * 1024  # a larger Image is refused (counted) before decoding
-    plan_timeout_s: float = 10.0  # one plan query; the service answers within this plus 2 s, always
+    plan_timeout_s: float = 10.0  # one plan query; the service answers within this plus 6 s, always
     plan_dt_s: float = 1.0  # a GetPlan whose goal carries no stamp executes this far after start
     plan_limits: tuple[float, float] = (0.5, 1.5708)  # (v_max_mps, omega_max_radps) of a GetPlan
     plan_seed: int = 0  # rng_seed of a plan = plan_seed + the robot's call count

@@ -282,3 +282,26 @@ def _bad_input_is_counted(side: RosSide, probe, root: str, pubs: dict) -> None: 
             st = None
     assert st is not None, json.dumps(probe.status("ros", "ros0"))
     assert st["counters"]["position.relayed"] >= 18  # and the node kept going
+
+
+def test_a_plan_with_no_planner_is_an_answer_not_a_hang(services, tmp_path: Path, ros_domain: int) -> None:
+    e_ep = services.start_service("estimator", "estimator", "--node-id", "e0").endpoints[0]
+    cfg = tmp_path / "ros.toml"
+    cfg.write_text(f'[ros]\ntargets = ["{ID}"]\nrobots = ["{ID}"]\nplan_timeout_s = 2.0\n')
+    services.start_service("ros", "ros", "--rmw", "dds", "--connect", e_ep, "--config", str(cfg))
+    side = RosSide("lonely_robot")
+    try:
+        status = side.collect(String, f"/{services.prefix}/v1/robot/{ID}/plan/status")
+        req = GetPlan.Request()
+        req.start.header.stamp.sec = 1
+        req.start.pose.orientation.w = 1.0
+        t0 = time.monotonic()
+        resp = side.call(GetPlan, f"/{services.prefix}/v1/robot/{ID}/plan", req, timeout_s=30.0)
+        assert resp is not None, "no answer at all"
+        assert time.monotonic() - t0 < 30.0 and resp.plan.poses == []
+        st = json.loads(deserialize_message(drain(status, 1, 5.0)[0], String).data)
+        # the port's own timeout, or the service's bound when finding no planner took longer: both answers
+        assert not st["ok"] and st["degraded"], st
+        assert "PlanTimeoutError" in st["reason"] or "no answer within" in st["reason"], st
+    finally:
+        side.close()
