@@ -11,6 +11,9 @@ In (ROS 2 -> ours):
 Out (ours -> ROS 2): the estimator's ``odom`` on rmw_zenoh's key, with its attachment (zenoh-bridge-
 ros2dds routes our CDR key as it is). The planner service publishes the chosen view, goal and map itself.
 
+In rmw_zenoh mode it also declares the liveliness tokens ROS 2 tools read and serves the plan as the
+``nav_msgs/srv/GetPlan`` service (``bridge.tools.ros_rmw_zenoh``).
+
 Zenoh peers do not forward for each other: run this gateway where both sides reach it, e.g. every
 participant connected to rmw_zenoh's router (``zenohd``), or to the zenoh-bridge-ros2dds.
 Callbacks only hand samples to the gateway's loop, which converts and publishes them.
@@ -78,6 +81,13 @@ class RosGateway:
     def run(self, stop: threading.Event) -> None:
         if not self._subs:
             self.declare()
+        face = None
+        if self.config.mode == "rmw_zenoh":  # graph tokens and the plan service (bridge.tools.ros_rmw_zenoh)
+            from bridge.tools.ros_rmw_zenoh import RmwZenohFace
+
+            face = RmwZenohFace(self.session, self.keys, self.config, self.node_id)
+            face.counters = self.counters
+            face.start(stop)
         try:
             while not stop.is_set():
                 try:
@@ -86,6 +96,9 @@ class RosGateway:
                     continue
                 self.handle(kind, key, payload)
         finally:
+            stop.set()
+            if face is not None:
+                face.close()
             for sub in self._subs:
                 sub.undeclare()
             self._subs.clear()
