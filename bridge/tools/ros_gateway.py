@@ -81,6 +81,7 @@ class RosGateway:
     def run(self, stop: threading.Event) -> None:
         if not self._subs:
             self.declare()
+        token = self.session.liveliness().declare_token(self.keys.alive("ros", self.node_id))
         face = None
         if self.config.mode == "rmw_zenoh":  # graph tokens and the plan service (bridge.tools.ros_rmw_zenoh)
             from bridge.tools.ros_rmw_zenoh import RmwZenohFace
@@ -99,6 +100,7 @@ class RosGateway:
             stop.set()
             if face is not None:
                 face.close()
+            token.undeclare()
             for sub in self._subs:
                 sub.undeclare()
             self._subs.clear()

@@ -136,7 +136,8 @@ class RmwZenohFace:
                 self._inbox.put_nowait((robot_id, q))
             except queue.Full:
                 self.counters["plan.overflow"] += 1
-                q.drop()
+                with q:
+                    pass
 
         return on_query
 
@@ -146,13 +147,12 @@ class RmwZenohFace:
                 rid, q = self._inbox.get(timeout=0.05)
             except queue.Empty:
                 continue
-            try:
-                self._answer(rid, q)
-            except CodecError as exc:
-                self.counters[f"plan.rejected.{exc.reason}"] += 1
-                log.warning("ros gateway: plan call for %s refused: %s", rid, exc)
-            finally:
-                q.drop()
+            with q:  # finalized here, whatever happens: the caller never waits on a dropped call
+                try:
+                    self._answer(rid, q)
+                except CodecError as exc:
+                    self.counters[f"plan.rejected.{exc.reason}"] += 1
+                    log.warning("ros gateway: plan call for %s refused: %s", rid, exc)
 
     def _answer(self, robot_id: str, q: Any) -> None:
         from bridge.ros import plan_service
