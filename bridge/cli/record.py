@@ -19,7 +19,10 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
 
-    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    parser.add_argument(
+        "--out", required=True, metavar="FILE.mcap|DIR",
+        help="FILE.mcap: one MCAP file; any other path: a new rosbag2 directory (metadata.yaml + .mcap)",
+    )
     parser.add_argument(
         "--duration-s", type=float, default=None, help="stop after this long (default: Ctrl-C)"
     )

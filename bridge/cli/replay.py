@@ -6,7 +6,7 @@ import argparse
 import math
 from typing import Any
 
-HELP = "replay a CSV of positions (t, x, y[, sigma]) like a drone, or a recorded session (FILE.mcap)"
+HELP = "replay a CSV of positions (t, x, y[, sigma]) like a drone, or a recording (FILE.mcap or rosbag2 DIR)"
 DESCRIPTION = (
     "Publish the rows of FILE.csv (columns t, x, y and optionally sigma; an optional header line names "
     "them; '#' starts a comment) on <prefix>/v1/target/<id>/position, as JSON or ROS 2 CDR PointStamped. "
@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from bridge.nodes.session import add_zenoh_arguments
 
     p.add_argument(
-        "file", metavar="FILE.csv|FILE.mcap", help="rows t, x, y[, sigma] (s, m, m, m), or a recording"
+        "file", metavar="FILE.csv|FILE.mcap|DIR", help="rows t, x, y[, sigma] (s, m, m, m), or a recording"
     )
     p.add_argument("--target-id", default="replay", help="target id in the position key")
     p.add_argument(
@@ -70,7 +70,9 @@ def run(args: argparse.Namespace) -> int:
     from bridge.wire.keys import check_id
 
     settings = settings_from_args(args)
-    if str(args.file).endswith(".mcap"):
+    from bridge.tools.record_bag import is_rosbag2
+
+    if str(args.file).endswith(".mcap") or is_rosbag2(args.file):
         return _run_mcap(args, settings)
     check_id(args.target_id, "target id", allow_wildcard=False)
     rows, skipped = read_rows(args.file)

@@ -140,8 +140,10 @@ def record(
     def on_sample(s: Any) -> None:  # zenoh thread: hand over only
         inbox.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding), time.time_ns()))
 
+    from bridge.tools.record_bag import open_recorder
+
     stats = RecordStats()
-    rec = McapRecorder(out)
+    rec = open_recorder(out)  # FILE.mcap, or a rosbag2 directory (bridge.tools.record_bag)
     sub = session.declare_subscriber(f"{keys.root}/**", on_sample)
     if ready is not None:
         ready.set()
@@ -165,7 +167,7 @@ def record(
 
 
 def _write_one(
-    rec: McapRecorder, keys: Keys, key: str, payload: bytes, encoding: str, t_ns: int, stats: RecordStats
+    rec: Any, keys: Keys, key: str, payload: bytes, encoding: str, t_ns: int, stats: RecordStats
 ) -> None:
     try:
         messages = convert(keys, key, payload, encoding)

@@ -114,8 +114,13 @@ def replay_order(messages: list[tuple[str, str, bytes, int]]) -> list[tuple[str,
 
 
 def read_messages(path: str | Path) -> list[tuple[str, str, bytes, int]]:
-    """``[(topic, schema name, data, log_time_ns)]`` in log-time order."""
+    """``[(topic, schema name, data, log_time_ns)]`` in log-time order (an MCAP file or a rosbag2 dir)."""
     from mcap.reader import make_reader
+
+    from bridge.tools.record_bag import is_rosbag2, read_rosbag2
+
+    if is_rosbag2(path):
+        return read_rosbag2(path)
 
     with open(path, "rb") as f:
         reader = make_reader(f)
