@@ -34,6 +34,7 @@ TARGETS: dict[str, str] = {
     "estimator-load": "bridge.tools.bench_estimator",
     "experiment": "sim.bench_experiment",
     "soak": "bridge.tools.bench_soak",
+    "ros": "bridge.tools.bench_ros",
 }
 #: Not part of ``all``: they run for as long as they are told (``--minutes``).
 LONG_TARGETS = ("soak",)
