@@ -151,7 +151,8 @@ def test_only_the_native_node_loads_rclpy() -> None:
     code = (
         "import sys, bridge.cli, bridge.cli.ros, bridge.nodes.estimator, bridge.nodes.planner, "
         "bridge.clients, "
-        "bridge.wire.codecs, bridge.tools.ros_gateway, bridge.ros.depth_sync, bridge.ros.plan_service\n"
+        "bridge.wire.codecs, bridge.tools.ros_gateway, bridge.ros.depth_sync, bridge.ros.plan_service, "
+        "bridge.tools.ros_rmw_zenoh, bridge.wire.ros_plan, bridge.tools.record_bag, bridge.tools.bench_ros\n"
         "print('rclpy' in sys.modules)"
     )
     out = _loaded(code)
