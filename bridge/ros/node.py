@@ -123,14 +123,17 @@ class NativeRosNode:
 
         cfg, k, n = self.cfg, self.keys, self.node
         sensor = _qos(rclpy, True, cfg.sensor_depth)
+        # Fast DDS loses best-effort samples over its 512 kB shared-memory segment (1 of 30 VGA 32FC1
+        # images arrived, measured); a reliable reader keeps them but matches only reliable publishers.
+        depth_qos = _qos(rclpy, not cfg.depth_reliable, cfg.sensor_depth)
         reliable, latched = _qos(rclpy, False, 10), _qos(rclpy, False, 1, latched=True)
 
-        def sub(msgtype: Any, key: str, kind: str, ident: str, box: Any) -> None:
+        def sub(msgtype: Any, key: str, kind: str, ident: str, box: Any, qos: Any = sensor) -> None:
             n.create_subscription(
                 msgtype,
                 topic_of_key(key),
                 self._hand(kind, ident, box),
-                sensor,
+                qos,
                 callback_group=self._subs_group,
                 raw=True,
             )
@@ -142,7 +145,7 @@ class NativeRosNode:
         for rid in cfg.robots:
             root = f"{k.root}/robot/{rid}"
             for part, msgtype in zip(PARTS, (Image, CameraInfo, PoseStamped), strict=True):
-                sub(msgtype, f"{root}/depth/{part}", part, rid, self._robot_inbox)
+                sub(msgtype, f"{root}/depth/{part}", part, rid, self._robot_inbox, depth_qos)
             for leaf, msgtype, qos in (
                 ("view", PoseStamped, reliable),
                 ("goal", PoseStamped, reliable),

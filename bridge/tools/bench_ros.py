@@ -162,6 +162,110 @@ def _measure(workdir: Path, quick: bool) -> dict[str, list[float]]:
                 proc.stop()
 
 
+def _measure_depth(workdir: Path, quick: bool) -> dict[str, Any]:
+    """30 fps 640x480 depth: ROS 2 triples through the node vs our depth key, publish -> fusion outcome."""
+    import json
+
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from bridge.clients import ZenohEstimatorPort
+    from bridge.nodes.session import ZenohSettings, open_session
+    from bridge.tools.bench_ingest import FPS, _vga_frame
+    from bridge.tools.sim_node import wait_for_services
+    from bridge.wire.codecs import DEPTH_ENCODING, encode_depth
+    from bridge.wire.ros_sensors import depth_frame_to_ros
+
+    prefix = f"muarosd{int(time.time() * 1000) % 10**9}"
+    cfg = workdir / "ros_depth.toml"
+    cfg.write_text(
+        '[ros]\ntargets = []\nrobots = ["viaros"]\nmax_image_bytes = 4000000\ndepth_reliable = true\n'
+    )
+    procs: list[ServiceProcess] = []
+    ctx = rclpy.Context()
+
+    def start(name: str, *argv: str) -> str:
+        p = ServiceProcess(
+            name,
+            bridge_command(*argv, "--listen", "tcp/127.0.0.1:0", "--prefix", prefix),
+            workdir / f"{name}.log",
+            ready_file=workdir / f"{name}.ready",
+        )
+        procs.append(p)
+        p.start()
+        return p.wait_ready(30.0)[0]
+
+    try:
+        e_ep = start("estimator_d", "estimator")
+        p_ep = start("planner_d", "planner", "--connect", e_ep, "--node-id", "p0")
+        start("ros_d", "ros", "--rmw", "dds", "--connect", e_ep, "--connect", p_ep, "--config", str(cfg))
+        settings = ZenohSettings(connect=(e_ep, p_ep), prefix=prefix)
+        rclpy.init(context=ctx)
+        rnode = rclpy.create_node("bench_robot", context=ctx)
+        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        root = f"/{prefix}/v1/robot/viaros/depth"
+        pubs = [
+            rnode.create_publisher(t, f"{root}/{part}", qos)
+            for part, t in (("camera_info", CameraInfo), ("camera_pose", PoseStamped), ("image", Image))
+        ]
+        got: queue.Queue[tuple[str, int, float]] = queue.Queue()
+        n = 30 if quick else 150
+        with open_session(settings) as session:
+            wait_for_services(session, settings, 30.0)
+            for rid in ("viaros", "viazenoh"):
+                est = ZenohEstimatorPort(session, settings.keys, rid, timeout_s=10.0)
+                for k in range(int(n / FPS * 10) + 12):
+                    est.update(0.1 * k, np.array([0.05 * k, 0.0]))
+                est.close()
+
+            def on_outcome(sample: Any) -> None:  # zenoh thread: the outcome's robot, time, arrival
+                m = json.loads(sample.payload.to_bytes())
+                got.put((m["robot_id"], round(m["t"] * 1e3), time.perf_counter()))
+
+            subs = [
+                session.declare_subscriber(settings.keys.fusion(r), on_outcome)
+                for r in ("viaros", "viazenoh")
+            ]
+            deadline = time.monotonic() + 20.0
+            while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            sent: dict[tuple[str, int], float] = {}
+            start_t = time.perf_counter()
+            for k in range(n):
+                frame = _vga_frame(k / FPS, k)
+                parts = depth_frame_to_ros(frame)
+                for pub, payload in zip(pubs, (parts[1], parts[2], parts[0]), strict=True):
+                    if pub is pubs[-1]:
+                        sent[("viaros", round(frame.t_s * 1e3))] = time.perf_counter()
+                    pub.publish(payload)
+                sent[("viazenoh", round(frame.t_s * 1e3))] = time.perf_counter()
+                session.put(settings.keys.depth("viazenoh"), encode_depth(frame), encoding=DEPTH_ENCODING)
+                time.sleep(max(0.0, start_t + (k + 1) / FPS - time.perf_counter()))
+            elapsed = time.perf_counter() - start_t
+            lat: dict[str, list[float]] = {"viaros": [], "viazenoh": []}
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and sum(map(len, lat.values())) < 2 * n:
+                try:
+                    rid, t_ms, t_recv = got.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                if (rid, t_ms) in sent:
+                    lat[rid].append(1e3 * (t_recv - sent.pop((rid, t_ms))))
+            for sub in subs:
+                sub.undeclare()
+        rnode.destroy_node()
+        return {"lat": lat, "sent": n, "offered_fps": round(n / elapsed, 1)}
+    finally:
+        if ctx.ok():
+            ctx.shutdown()
+        for p in reversed(procs):
+            p.stop()
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     from bridge.ros import RosExtraMissingError, load_rclpy
 
@@ -171,6 +275,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         return {"name": "ros", "rows": [], "notes": [f"skipped: {exc}"]}
     with tempfile.TemporaryDirectory(prefix="mua-bench-ros-") as tmp:
         samples = _measure(Path(tmp), quick)
+        depth = _measure_depth(Path(tmp), quick)
     rows = []
     for rate in ("10", "100"):
         for path, label in (
@@ -178,8 +283,18 @@ def run(quick: bool = False) -> dict[str, Any]:
             ("ros", "ROS 2: PointStamped -> native node -> estimator -> Odometry"),
         ):
             s = samples[f"{path}@{rate}"]
-            rows.append(latency_row(f"{label} @ {rate} Hz", s if s else [float("nan")]))
+            rows.append(latency_row(f"{label} @ {rate} Hz", s) if s else {"stage": label, "n": 0})
+    for rid, label in (
+        ("viazenoh", "Zenoh only: 640x480 depth frame on our key -> fused"),
+        ("viaros", "ROS 2: Image + CameraInfo + PoseStamped 640x480 -> native node -> fused"),
+    ):
+        s = depth["lat"][rid]
+        extra = {"sent": depth["sent"], "offered_fps": depth["offered_fps"]}
+        stage = f"{label} @ 30 fps"
+        rows.append(latency_row(stage, s, **extra) if s else {"stage": stage, "n": 0, **extra})
     notes = [
+        "depth: n = frames whose fusion outcome came back; the node runs with depth_reliable = true (a "
+        "best-effort reader lost 29 of 30 1.2 MB images over Fast DDS here)",
         "one run; estimator and native node are real processes, this process is the drone on both paths",
         "ROS 2 path: Fast DDS (shared memory on one host) both ways, one Zenoh hop each way via the node",
         "n: fixes answered by their own Odometry (the estimator coalesces fixes queued behind an update)",

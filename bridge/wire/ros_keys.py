@@ -80,6 +80,7 @@ class RosConfig:
     targets: tuple[str, ...] = ("target0",)  # target ids whose topics it carries (DDS has no wildcards)
     robots: tuple[str, ...] = ("robot0",)  # robot ids: depth triples in, view/goal/map/markers out, plan
     sensor_depth: int = 5  # history depth of the best-effort sensor topics (positions, depth triples)
+    depth_reliable: bool = False  # depth triples reliable: only reliable publishers match, none is lost
     sync_tolerance_s: float = 0.0  # depth triple: stamps of image, info and pose within this (0: equal)
     sync_window_s: float = 1.0  # a part with no partners this far behind the newest stamp is dropped
     max_image_bytes: int = 16 * 1024 * 1024  # a larger Image is refused (counted) before decoding
