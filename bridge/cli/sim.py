@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="minimum wall time between planning steps (0: as fast as possible)",
     )
     parser.add_argument(
-        "--record", metavar="FILE.mcap|DIR", default=None, help="record the session (ROS 2 MCAP; DIR: rosbag2)"
+        "--record", metavar="FILE.mcap|DIR", default=None, help="record the session (MCAP; DIR: rosbag2)"
     )
     add_viewer_argument(parser)
     add_zenoh_arguments(parser)
