@@ -18,7 +18,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy", reason="the ros extra: pip install 'mua-nbv[ros]'")
 
-from geometry_msgs.msg import PointStamped, PoseStamped  # noqa: E402
+from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from nav_msgs.srv import GetPlan  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
@@ -242,11 +242,13 @@ def _depth_and_plan(side: RosSide, probe, root: str, zfusion: queue.Queue) -> di
 def _bad_input_is_counted(side: RosSide, probe, root: str, pubs: dict) -> None:  # type: ignore[no-untyped-def]
     # the publishers already matched both ways (their samples reached the node): best-effort loses little
     pos, img, info = pubs["position"], pubs["image"], pubs["camera_info"]
+    pose_pub = side.publisher(PoseWithCovarianceStamped, f"{root}/target/{ID}/pose")
     want = {
         "position.rejected.non_finite": 1,
         "image.rejected.bad_encoding": 1,
         "image.rejected.too_large": 1,
         "depth.unmatched": 1,
+        "pose.relayed": 1,  # and a good map pose goes through to the estimator's pose key
     }
 
     def bad_round() -> None:
@@ -254,6 +256,11 @@ def _bad_input_is_counted(side: RosSide, probe, root: str, pubs: dict) -> None: 
         nan.header.stamp.sec = 3
         nan.point.x = float("nan")
         pos.publish(nan)
+        pose = PoseWithCovarianceStamped()
+        pose.header.stamp.sec, pose.header.frame_id = 2, "world"
+        pose.pose.pose.orientation.w = 1.0
+        pose.pose.covariance[0] = pose.pose.covariance[7] = pose.pose.covariance[35] = 0.01
+        pose_pub.publish(pose)
         rgb = Image(height=4, width=4, encoding="rgb8", step=12, data=bytes(48))
         rgb.header.stamp.sec = 4
         img.publish(rgb)
