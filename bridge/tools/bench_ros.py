@@ -59,8 +59,57 @@ def _run_path(
     return out
 
 
+class _Bench:
+    """The processes (estimator, planner, native node) and this process's rclpy node; ``close`` ends all."""
+
+    def __init__(self, workdir: Path, tag: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        os.environ["ROS_DOMAIN_ID"] = str(1 + uuid.uuid4().int % 200)
+        self.workdir, self.prefix = workdir, f"muaros{tag}{int(time.time() * 1000) % 10**9}"
+        self.procs: list[ServiceProcess] = []
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node(f"bench_{tag}", context=self.ctx)
+        self._executor = SingleThreadedExecutor(context=self.ctx)
+        self._executor.add_node(self.node)
+        threading.Thread(target=self._executor.spin, daemon=True).start()
+
+    def start(self, name: str, *argv: str) -> str:
+        """``python -m bridge *argv`` on a free port; its endpoint once it is up."""
+        p = ServiceProcess(
+            name,
+            bridge_command(*argv, "--listen", "tcp/127.0.0.1:0", "--prefix", self.prefix),
+            self.workdir / f"{name}.log",
+            ready_file=self.workdir / f"{name}.ready",
+        )
+        self.procs.append(p)
+        p.start()
+        return p.wait_ready(30.0)[0]
+
+    def config(self, name: str, text: str) -> str:
+        path = self.workdir / name
+        path.write_text(text)
+        return str(path)
+
+    def close(self) -> None:
+        self._executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        if self.ctx.ok():
+            self.ctx.shutdown()
+        for p in reversed(self.procs):
+            p.stop()
+
+
+def _wait_matched(pubs: list[Any], timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # and the other direction
+
+
 def _measure(workdir: Path, quick: bool) -> dict[str, list[float]]:
-    import rclpy
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Odometry
 
@@ -68,82 +117,39 @@ def _measure(workdir: Path, quick: bool) -> dict[str, list[float]]:
     from bridge.wire import ros as ros_msgs
     from bridge.wire.codecs import POSITION_CDR_ENCODING
 
-    os.environ["ROS_DOMAIN_ID"] = str(1 + uuid.uuid4().int % 200)
-    prefix = f"muarosb{int(time.time() * 1000) % 10**9}"
-    cfg = workdir / "ros.toml"
-    cfg.write_text('[ros]\ntargets = ["viaros"]\nrobots = []\n')
-    est = ServiceProcess(
-        "estimator",
-        bridge_command("estimator", "--listen", "tcp/127.0.0.1:0", "--prefix", prefix),
-        workdir / "estimator.log",
-        ready_file=workdir / "e.ready",
-    )
-    node: ServiceProcess | None = None
-    ctx = rclpy.Context()
+    b = _Bench(workdir, "b")
     try:
-        est.start()
-        e_ep = est.wait_ready(30.0)[0]
-        node = ServiceProcess(
-            "ros",
-            bridge_command(
-                "ros",
-                "--rmw",
-                "dds",
-                "--listen",
-                "tcp/127.0.0.1:0",
-                "--connect",
-                e_ep,
-                "--prefix",
-                prefix,
-                "--config",
-                str(cfg),
-            ),
-            workdir / "ros.log",
-            ready_file=workdir / "r.ready",
-        )
-        node.start()
-        node.wait_ready(30.0)
-        rclpy.init(context=ctx)
-        rnode = rclpy.create_node("bench_drone", context=ctx)
+        e_ep = b.start("estimator", "estimator")
+        cfg = b.config("ros.toml", '[ros]\ntargets = ["viaros"]\nrobots = []\n')
+        b.start("ros", "ros", "--rmw", "dds", "--connect", e_ep, "--config", cfg)
         ros_got: queue.Queue[tuple[int, float]] = queue.Queue()
         z_got: queue.Queue[tuple[int, float]] = queue.Queue()
-        root = f"/{prefix}/v1/target"
-        pub = rnode.create_publisher(PointStamped, f"{root}/viaros/position", 100)
-        rnode.create_subscription(
+        root = f"/{b.prefix}/v1/target"
+        pub = b.node.create_publisher(PointStamped, f"{root}/viaros/position", 100)
+        b.node.create_subscription(
             Odometry,
             f"{root}/viaros/odom",
             lambda raw: ros_got.put((_stamp_ms(raw), time.perf_counter())),
             100,
             raw=True,
         )
-        from rclpy.executors import SingleThreadedExecutor
-
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(rnode)
-        threading.Thread(target=ex.spin, daemon=True).start()
 
         def ros_pub(t_s: float, x: float) -> None:
             pub.publish(ros_msgs.encode_point_stamped(t_s, x, 0.0))  # our CDR, published raw
 
         out: dict[str, list[float]] = {}
-        with open_session(ZenohSettings(connect=(e_ep,), prefix=prefix)) as session:
-            keys = ZenohSettings(prefix=prefix).keys
+        with open_session(ZenohSettings(connect=(e_ep,), prefix=b.prefix)) as session:
+            keys = ZenohSettings(prefix=b.prefix).keys
             sub = session.declare_subscriber(
                 keys.odom("viazenoh"),
                 lambda s: z_got.put((_stamp_ms(s.payload.to_bytes()), time.perf_counter())),
             )
 
             def z_pub(t_s: float, x: float) -> None:
-                session.put(
-                    keys.position("viazenoh"),
-                    ros_msgs.encode_point_stamped(t_s, x, 0.0),
-                    encoding=POSITION_CDR_ENCODING,
-                )
+                cdr = ros_msgs.encode_point_stamped(t_s, x, 0.0)
+                session.put(keys.position("viazenoh"), cdr, encoding=POSITION_CDR_ENCODING)
 
-            deadline = time.monotonic() + 20.0
-            while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-                time.sleep(0.05)
-            time.sleep(1.0)
+            _wait_matched([pub])
             for name, fn, got in (("ros", ros_pub, ros_got), ("zenoh", z_pub, z_got)):
                 _run_path(fn, got, 10.0, 10, 0.0)  # warm-up: the first update of a target is slow
                 t0 = 10.0
@@ -151,119 +157,110 @@ def _measure(workdir: Path, quick: bool) -> dict[str, list[float]]:
                     out[f"{name}@{rate:g}"] = _run_path(fn, got, rate, n, t0)
                     t0 += n / rate + 5.0
             sub.undeclare()
-        ex.shutdown(timeout_sec=2.0)
-        rnode.destroy_node()
         return out
     finally:
-        if ctx.ok():
-            ctx.shutdown()
-        for proc in (node, est):
-            if proc is not None:
-                proc.stop()
+        b.close()
+
+
+def _seed_beliefs(session: Any, keys: Any, robots: tuple[str, ...], n_fixes: int) -> None:
+    """Fixes (one every 0.1 s, 0.5 m/s along x) for each robot's target, so its frames can be placed."""
+    import numpy as np
+
+    from bridge.clients import ZenohEstimatorPort
+
+    for rid in robots:
+        est = ZenohEstimatorPort(session, keys, rid, timeout_s=10.0)
+        for k in range(n_fixes):
+            est.update(0.1 * k, np.array([0.05 * k, 0.0]))
+        est.close()
+
+
+def _collect(
+    got: queue.Queue[tuple[str, int, float]], sent: dict[tuple[str, int], float], n: int
+) -> dict[str, list[float]]:
+    lat: dict[str, list[float]] = {"viaros": [], "viazenoh": []}
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and sum(map(len, lat.values())) < n:
+        try:
+            rid, t_ms, t_recv = got.get(timeout=0.5)
+        except queue.Empty:
+            continue
+        if (rid, t_ms) in sent:
+            lat[rid].append(1e3 * (t_recv - sent.pop((rid, t_ms))))
+    return lat
+
+
+def _stream(pubs: list[Any], session: Any, keys: Any, n: int) -> tuple[dict[tuple[str, int], float], float]:
+    """``n`` VGA frames at 30 fps on both paths; when each was sent (by robot and ms stamp), and how long."""
+    from bridge.tools.bench_ingest import FPS, _vga_frame
+    from bridge.wire.codecs import DEPTH_ENCODING, encode_depth
+    from bridge.wire.ros_sensors import depth_frame_to_ros
+
+    sent: dict[tuple[str, int], float] = {}
+    start_t = time.perf_counter()
+    for k in range(n):
+        frame = _vga_frame(k / FPS, k)
+        image, info, pose = depth_frame_to_ros(frame)
+        pubs[0].publish(info)
+        pubs[1].publish(pose)
+        sent[("viaros", round(frame.t_s * 1e3))] = time.perf_counter()
+        pubs[2].publish(image)  # the image last: the triple is complete when it arrives
+        sent[("viazenoh", round(frame.t_s * 1e3))] = time.perf_counter()
+        session.put(keys.depth("viazenoh"), encode_depth(frame), encoding=DEPTH_ENCODING)
+        time.sleep(max(0.0, start_t + (k + 1) / FPS - time.perf_counter()))
+    return sent, time.perf_counter() - start_t
 
 
 def _measure_depth(workdir: Path, quick: bool) -> dict[str, Any]:
     """30 fps 640x480 depth: ROS 2 triples through the node vs our depth key, publish -> fusion outcome."""
     import json
 
-    import numpy as np
-    import rclpy
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import CameraInfo, Image
 
-    from bridge.clients import ZenohEstimatorPort
     from bridge.nodes.session import ZenohSettings, open_session
-    from bridge.tools.bench_ingest import FPS, _vga_frame
+    from bridge.tools.bench_ingest import FPS
     from bridge.tools.sim_node import wait_for_services
-    from bridge.wire.codecs import DEPTH_ENCODING, encode_depth
-    from bridge.wire.ros_sensors import depth_frame_to_ros
 
-    prefix = f"muarosd{int(time.time() * 1000) % 10**9}"
-    cfg = workdir / "ros_depth.toml"
-    cfg.write_text(
-        '[ros]\ntargets = []\nrobots = ["viaros"]\nmax_image_bytes = 4000000\ndepth_reliable = true\n'
-    )
-    procs: list[ServiceProcess] = []
-    ctx = rclpy.Context()
-
-    def start(name: str, *argv: str) -> str:
-        p = ServiceProcess(
-            name,
-            bridge_command(*argv, "--listen", "tcp/127.0.0.1:0", "--prefix", prefix),
-            workdir / f"{name}.log",
-            ready_file=workdir / f"{name}.ready",
-        )
-        procs.append(p)
-        p.start()
-        return p.wait_ready(30.0)[0]
-
+    b = _Bench(workdir, "d")
+    n = 30 if quick else 150
     try:
-        e_ep = start("estimator_d", "estimator")
-        p_ep = start("planner_d", "planner", "--connect", e_ep, "--node-id", "p0")
-        start("ros_d", "ros", "--rmw", "dds", "--connect", e_ep, "--connect", p_ep, "--config", str(cfg))
-        settings = ZenohSettings(connect=(e_ep, p_ep), prefix=prefix)
-        rclpy.init(context=ctx)
-        rnode = rclpy.create_node("bench_robot", context=ctx)
+        e_ep = b.start("estimator_d", "estimator")
+        p_ep = b.start("planner_d", "planner", "--connect", e_ep, "--node-id", "p0")
+        cfg = b.config(
+            "ros_d.toml",
+            '[ros]\ntargets = []\nrobots = ["viaros"]\nmax_image_bytes = 4000000\ndepth_reliable = true\n',
+        )
+        b.start("ros_d", "ros", "--rmw", "dds", "--connect", e_ep, "--connect", p_ep, "--config", cfg)
+        settings = ZenohSettings(connect=(e_ep, p_ep), prefix=b.prefix)
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-        root = f"/{prefix}/v1/robot/viaros/depth"
+        root = f"/{b.prefix}/v1/robot/viaros/depth"
         pubs = [
-            rnode.create_publisher(t, f"{root}/{part}", qos)
+            b.node.create_publisher(t, f"{root}/{part}", qos)
             for part, t in (("camera_info", CameraInfo), ("camera_pose", PoseStamped), ("image", Image))
         ]
         got: queue.Queue[tuple[str, int, float]] = queue.Queue()
-        n = 30 if quick else 150
+
+        def on_outcome(sample: Any) -> None:  # zenoh thread: the outcome's robot, time, arrival
+            m = json.loads(sample.payload.to_bytes())
+            got.put((m["robot_id"], round(m["t"] * 1e3), time.perf_counter()))
+
         with open_session(settings) as session:
             wait_for_services(session, settings, 30.0)
-            for rid in ("viaros", "viazenoh"):
-                est = ZenohEstimatorPort(session, settings.keys, rid, timeout_s=10.0)
-                for k in range(int(n / FPS * 10) + 12):
-                    est.update(0.1 * k, np.array([0.05 * k, 0.0]))
-                est.close()
-
-            def on_outcome(sample: Any) -> None:  # zenoh thread: the outcome's robot, time, arrival
-                m = json.loads(sample.payload.to_bytes())
-                got.put((m["robot_id"], round(m["t"] * 1e3), time.perf_counter()))
-
+            _seed_beliefs(session, settings.keys, ("viaros", "viazenoh"), int(n / FPS * 10) + 12)
             subs = [
                 session.declare_subscriber(settings.keys.fusion(r), on_outcome)
                 for r in ("viaros", "viazenoh")
             ]
-            deadline = time.monotonic() + 20.0
-            while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
-                time.sleep(0.05)
-            time.sleep(1.0)
-            sent: dict[tuple[str, int], float] = {}
-            start_t = time.perf_counter()
-            for k in range(n):
-                frame = _vga_frame(k / FPS, k)
-                parts = depth_frame_to_ros(frame)
-                for pub, payload in zip(pubs, (parts[1], parts[2], parts[0]), strict=True):
-                    if pub is pubs[-1]:
-                        sent[("viaros", round(frame.t_s * 1e3))] = time.perf_counter()
-                    pub.publish(payload)
-                sent[("viazenoh", round(frame.t_s * 1e3))] = time.perf_counter()
-                session.put(settings.keys.depth("viazenoh"), encode_depth(frame), encoding=DEPTH_ENCODING)
-                time.sleep(max(0.0, start_t + (k + 1) / FPS - time.perf_counter()))
-            elapsed = time.perf_counter() - start_t
-            lat: dict[str, list[float]] = {"viaros": [], "viazenoh": []}
-            deadline = time.monotonic() + 10.0
-            while time.monotonic() < deadline and sum(map(len, lat.values())) < 2 * n:
-                try:
-                    rid, t_ms, t_recv = got.get(timeout=0.5)
-                except queue.Empty:
-                    continue
-                if (rid, t_ms) in sent:
-                    lat[rid].append(1e3 * (t_recv - sent.pop((rid, t_ms))))
+            _wait_matched(pubs)
+            sent, elapsed = _stream(pubs, session, settings.keys, n)
+            lat = _collect(got, sent, 2 * n)
             for sub in subs:
                 sub.undeclare()
-        rnode.destroy_node()
         return {"lat": lat, "sent": n, "offered_fps": round(n / elapsed, 1)}
     finally:
-        if ctx.ok():
-            ctx.shutdown()
-        for p in reversed(procs):
-            p.stop()
+        b.close()
 
 
 def run(quick: bool = False) -> dict[str, Any]:
