@@ -292,6 +292,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     notes = [
         "depth: n = frames whose fusion outcome came back; the node runs with depth_reliable = true (a "
         "best-effort reader lost 29 of 30 1.2 MB images over Fast DDS here)",
+        "depth: both streams at once (60 frames/s into one planner, twice its target): both queue; the "
+        "difference between the two rows is what the node adds",
         "one run; estimator and native node are real processes, this process is the drone on both paths",
         "ROS 2 path: Fast DDS (shared memory on one host) both ways, one Zenoh hop each way via the node",
         "n: fixes answered by their own Odometry (the estimator coalesces fixes queued behind an update)",
