@@ -16,7 +16,7 @@ import pytest
 from import_rules import Import, cycles, import_graph, layer_of, layer_violations
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCE = ("mua_config", "estimator", "mapping", "planner", "bridge", "sim")
+SOURCE = ("mua_config", "estimator", "mapping", "planner", "bridge", "sim", "mua_bench")
 CORES = ("estimator", "mapping", "planner")
 _BRIDGE_BASE = ("bridge.errors", "mua_config", *CORES)
 
@@ -36,15 +36,20 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "bridge.clients": (*_BRIDGE_BASE, "bridge.wire", "bridge.net"),
     "bridge.viewer": (*_BRIDGE_BASE, "bridge.wire"),
     "bridge.tools": (*_BRIDGE_BASE, "bridge.wire", "bridge.net", "bridge.nodes", "bridge.clients",
-                     "bridge.viewer", "sim"),
+                     "bridge.viewer", "bridge.ros", "sim"),
+    "bridge.ros": (*_BRIDGE_BASE, "bridge.wire", "bridge.net", "bridge.clients"),
     "bridge.cli": (*_BRIDGE_BASE, "bridge.wire", "bridge.net", "bridge.nodes", "bridge.clients",
-                   "bridge.viewer", "bridge.tools", "sim"),
+                   "bridge.viewer", "bridge.tools", "bridge.ros", "sim"),
+    # the benchmarks time every layer; no layer imports them (the CLI loads a target by name)
+    "mua_bench": ("mua_config", *CORES, "bridge", "sim"),
 }  # fmt: skip
 #: Third-party packages only some layers may import.
 THIRD_PARTY = {
-    "zenoh": ("bridge.net", "bridge.nodes", "bridge.clients", "bridge.tools", "bridge.cli"),
+    "zenoh": ("bridge.net", "bridge.nodes", "bridge.clients", "bridge.tools", "bridge.ros", "bridge.cli",
+              "mua_bench"),
     "pybullet": ("sim",),
     "rerun": ("bridge.viewer",),
+    "rclpy": ("bridge.ros", "mua_bench"),
 }
 #: Import circles known and being removed. The estimator service's fix and pose stages import each
 #: other; the rewrite of that service into composed stages removes the circle: delete this entry then.

@@ -34,6 +34,7 @@ TARGETS: dict[str, str] = {
     "estimator-load": "mua_bench.estimator_load",
     "experiment": "mua_bench.experiment",
     "soak": "mua_bench.soak",
+    "ros": "mua_bench.ros",
 }
 #: The extra a target cannot run without (checked for every target before the first one starts) ...
 REQUIRED_EXTRAS: dict[str, str] = {"experiment": "dask"}

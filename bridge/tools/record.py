@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.errors import CodecError
+from bridge.tools.record_bag import open_recorder
 from bridge.wire import messages
 from bridge.wire import ros as ros_msgs
 from bridge.wire import ros_sensors as sensors
@@ -115,36 +116,6 @@ class RecordStats:
     skipped: Counter[str] = field(default_factory=Counter)
 
 
-class McapRecorder:
-    """Writes ROS 2 channels to one ``.mcap`` file (zstd chunks), schemas from the rosbags typestore."""
-
-    def __init__(self, path: str | Path) -> None:
-        from mcap.writer import CompressionType, Writer
-
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # closed in close()
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="ros2", library="mua-nbv")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-
-    def _channel(self, topic: str, msgtype: str) -> int:
-        if topic not in self._channels:
-            if msgtype not in self._schemas:
-                text = ros_msgs.typestore().generate_msgdef(msgtype, ros_version=2)[0]
-                self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", text.encode())
-            self._channels[topic] = self._writer.register_channel(topic, "cdr", self._schemas[msgtype])
-        return self._channels[topic]
-
-    def write(self, topic: str, msgtype: str, cdr: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        self._writer.add_message(self._channel(topic, msgtype), log_time_ns, cdr, publish_time_ns)
-
-    def close(self) -> None:
-        self._writer.finish()
-        self._file.close()
-
-
 def record(
     session: Any,
     keys: Keys,
@@ -159,8 +130,9 @@ def record(
     def on_sample(s: Any) -> None:  # zenoh thread: hand over only
         inbox.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding), time.time_ns()))
 
+
     stats = RecordStats()
-    rec = McapRecorder(out)
+    rec = open_recorder(out)  # FILE.mcap, or a rosbag2 directory (bridge.tools.record_bag)
     sub = session.declare_subscriber(f"{keys.root}/**", on_sample)
     if ready is not None:
         ready.set()
@@ -184,7 +156,7 @@ def record(
 
 
 def _write_one(
-    rec: McapRecorder, keys: Keys, key: str, payload: bytes, encoding: str, t_ns: int, stats: RecordStats
+    rec: Any, keys: Keys, key: str, payload: bytes, encoding: str, t_ns: int, stats: RecordStats
 ) -> None:
     try:
         messages = convert(keys, key, payload, encoding)

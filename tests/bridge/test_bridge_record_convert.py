@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from bridge.errors import CodecError
-from bridge.tools.record import STRING, McapRecorder, convert, decode_string, encode_string
+from bridge.tools.record import STRING, convert, decode_string, encode_string
+from bridge.tools.record_bag import McapRecorder
 from bridge.tools.replay_mcap import read_messages, rebase, replay_order
 from bridge.wire import codecs, ros
 from bridge.wire import ros_sensors as rs
