@@ -5,6 +5,9 @@ State ``x = [px, py, vx, vy]``; continuous acceleration noise with power spectra
 
     Phi(dt) = [[I, dt I], [0, I]]
     Q(dt)   = [[dt^3/3 Q_C, dt^2/2 Q_C], [dt^2/2 Q_C, dt Q_C]]
+
+``propagate_either_way`` is the prediction a measurement check uses for a fix of any time, earlier
+than the belief included: ``Phi(dt)`` with ``dt < 0`` and ``Q(|dt|)`` added, which only widens a gate.
 """
 
 from __future__ import annotations
@@ -40,4 +43,19 @@ def propagate(mean: np.ndarray, cov: np.ndarray, dt_s: float, q_c: float) -> tup
     """Closed-form prediction ``(Phi mu, Phi Sigma Phi^T + Q)`` over ``dt_s`` (paper Eqs. 4-5)."""
     phi = transition(dt_s)
     new_cov = phi @ cov @ phi.T + process_noise(dt_s, q_c)
+    return phi @ mean, 0.5 * (new_cov + new_cov.T)
+
+
+def propagate_either_way(
+    mean: np.ndarray, cov: np.ndarray, dt_s: float, q_c: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(Phi(dt) mu, Phi(dt) Sigma Phi(dt)^T + Q(|dt|))`` for ``dt_s`` of either sign, shapes (4,), (4, 4).
+
+    Backward (a late fix) it is no inverse of ``propagate``: the process noise is added, not removed,
+    so a check against it is never stricter than the truth."""
+    if not np.isfinite(dt_s):
+        raise ConfigError(f"dt must be finite, got {dt_s!r}")
+    phi = np.eye(4)
+    phi[0, 2] = phi[1, 3] = dt_s
+    new_cov = phi @ cov @ phi.T + process_noise(abs(dt_s), q_c)
     return phi @ mean, 0.5 * (new_cov + new_cov.T)

@@ -1,6 +1,11 @@
 """In-process implementations of the episode ports (``sim.ports``): direct calls into the cores.
 
-``LocalEstimator`` wraps one ``estimator`` smoother per episode. ``LocalPlanner`` wraps one
+``LocalEstimator`` wraps one ``estimator.track.Track`` per episode: every fix passes the same checks as
+in the estimator service (duplicate, noise floor, time jump, chi-square gate, restart rule) before it
+reaches the smoother; a refused one is counted in ``rejected`` by reason and changes nothing. The
+service's wire-only limits (coordinates and ROS stamps a message can carry) do not apply here.
+
+``LocalPlanner`` wraps one
 ``planner.PlanningSession`` per episode and asks a belief source for the object frame at a frame's time
 (fusion) and for the current and one-step predictive beliefs (planning), exactly what the Zenoh planner
 node obtains from the estimator's belief topic and queryable.
@@ -14,8 +19,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from estimator import Belief, Smoother, SmootherConfig, make_smoother
-from estimator.errors import EstimatorError
+from estimator import Belief, Smoother, SmootherConfig
+from estimator.errors import EstimatorError, NotInitializedError
+from estimator.track import Track, TrackPolicy
 from mapping.registration import RegistrationConfig
 from mapping.voxel_map import MapConfig
 from planner.config import PlannerConfig
@@ -34,30 +40,54 @@ PoseSink = Callable[[float, np.ndarray, np.ndarray], Any]
 
 
 class LocalEstimator:
-    """EstimatorPort over an in-process smoother."""
+    """EstimatorPort over an in-process track (checks, then the smoother)."""
 
-    def __init__(self, config: SmootherConfig) -> None:
+    def __init__(self, config: SmootherConfig, policy: TrackPolicy | None = None) -> None:
         self.config = config
-        self._smoother: Smoother | None = None
+        self.policy = TrackPolicy() if policy is None else policy
+        self._track: Track | None = None
+        self.rejected: dict[str, int] = {}
 
     def start_episode(self, episode_id: str) -> None:
-        self._smoother = make_smoother(self.config)
+        self._track = Track(self.config, self.policy)
+        self.rejected = {}
 
-    def _active(self) -> Smoother:
-        if self._smoother is None:
+    def _active(self) -> Track:
+        if self._track is None:
             raise SimError("LocalEstimator: call start_episode first")
-        return self._smoother
+        return self._track
+
+    def _smoother(self) -> Smoother:
+        smoother = self._active().smoother
+        if smoother is None:
+            raise NotInitializedError("no position fix accepted yet")
+        return smoother
 
     def update(
         self, t_s: float, xy: np.ndarray, sigma_m: float | None = None, cov: np.ndarray | None = None
     ) -> Belief:
-        return self._active().update(t_s, xy, sigma_m, cov=cov)
+        """The belief after the fix; after a refused one (counted, logged) the latest belief unchanged."""
+        track = self._active()
+        try:
+            outcome = track.offer(track.stamped(t_s, xy, sigma_m, cov))
+        except EstimatorError as exc:  # the fix itself is malformed
+            outcome = None
+            reason, message = str(exc.reason), str(exc)
+        if outcome is not None and outcome.belief is not None:
+            return outcome.belief
+        if outcome is not None:
+            reason, message = outcome.verdict.reason, outcome.verdict.message
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        log.info("fix at t=%r refused by the estimator checks (%s): %s", t_s, reason, message)
+        latest = self._smoother().latest
+        assert latest is not None  # a smoother exists only after its first accepted fix
+        return latest
 
     def update_pose(self, t_s: float, pose_xyyaw: np.ndarray, cov3: np.ndarray) -> Belief:
-        return self._active().update_pose(t_s, pose_xyyaw, cov3)
+        return self._smoother().update_pose(t_s, pose_xyyaw, cov3)
 
     def belief_at(self, t_s: float) -> Belief:
-        return self._active().predict(t_s)
+        return self._smoother().predict(t_s)
 
 
 class LocalPlanner:

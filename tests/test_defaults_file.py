@@ -1,6 +1,6 @@
 """configs/defaults.toml lists every key of every config dataclass, at its default.
 
-Every table a command reads (the simulator's ``SystemConfig`` tables, ``[planner_node]``, ``[zenoh]``,
+Every table a command reads (the simulator's ``SystemConfig`` tables, ``[estimator_node]``, ``[planner_node]``, ``[zenoh]``,
 ``[ros]``) is walked field by field, nested dataclasses included: a key with a value is in the file with
 exactly that value; a key whose default is "unset" (None, which TOML cannot write) or that follows
 another table (``planner.camera`` follows ``[camera]``) is in the file as a commented ``# key = ...``
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.cli.launcher import KNOWN_TABLES
+from bridge.nodes.estimator_settings import EstimatorNodeConfig
 from bridge.nodes.planner_state import PlannerNodeConfig
 from bridge.nodes.session import ZenohSettings
 from bridge.wire.ros_keys import RosConfig
@@ -29,7 +30,12 @@ FOLLOWS = {("planner", "camera"): "camera"}
 def code_tables() -> dict[str, Any]:
     system = SystemConfig()
     tables: dict[str, Any] = {f.name: getattr(system, f.name) for f in dataclasses.fields(system)}
-    tables.update(planner_node=PlannerNodeConfig(), zenoh=ZenohSettings(), ros=RosConfig())
+    tables.update(
+        estimator_node=EstimatorNodeConfig(),
+        planner_node=PlannerNodeConfig(),
+        zenoh=ZenohSettings(),
+        ros=RosConfig(),
+    )
     return tables
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.nodes.estimator_settings import EstimatorNodeConfig
 from bridge.nodes.planner_state import PlannerNodeConfig
 from bridge.nodes.session import ZenohSettings, settings_from_mapping
 from bridge.wire.ros_keys import RosConfig
@@ -29,6 +30,9 @@ def _keys(data: dict, prefix: str = "") -> set[str]:
 def test_defaults_file_is_complete_and_equals_the_code_defaults() -> None:
     data = load_toml(ROOT / "configs" / "defaults.toml")
     node, zenoh, ros = data.pop("planner_node"), data.pop("zenoh"), data.pop("ros")
+    est_node = data.pop("estimator_node")
+    assert from_mapping(EstimatorNodeConfig, est_node, "estimator_node") == EstimatorNodeConfig()
+    assert set(to_dict(EstimatorNodeConfig())) == set(est_node)
     assert from_mapping(RosConfig, ros, "ros") == RosConfig()
     assert system_config_from_mapping(data) == SystemConfig()
     assert from_mapping(PlannerNodeConfig, node, "planner_node") == PlannerNodeConfig()

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from bridge.nodes.estimator_settings import EstimatorNodeConfig
     from estimator import SmootherConfig
 
 HELP = "run the estimator service: position measurements in, beliefs and belief/at answers out"
@@ -14,108 +15,60 @@ DESCRIPTION = (
     "Subscribe to <prefix>/v1/target/*/position, keep one fixed-lag GP smoother per target, publish the "
     "current + one-step predictive belief and a ROS 2 Odometry mirror after every accepted measurement "
     "(under a backlog, after the last of a target's queued fixes: --coalesce), "
-    "and answer <prefix>/v1/target/<id>/belief/at?t=<s>. Smoother settings: defaults, then the [estimator] "
-    "table of --config, then flags. Example: mua-nbv estimator --listen tcp/127.0.0.1:7447"
+    "and answer <prefix>/v1/target/<id>/belief/at?t=<s>. Settings: defaults, then the [estimator] "
+    "(smoother) and [estimator_node] (service) tables of --config, then flags. "
+    "Example: mua-nbv estimator --listen tcp/127.0.0.1:7447"
 )
 
 log = logging.getLogger(__name__)
 
 
+#: The smoother's flags: (flag, SmootherConfig field, type, what it is); the default shown is the field's.
+SMOOTHER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
+    ("--backend", "backend", str, "smoother backend: isam2, batch or kalman"),
+    ("--q-c", "q_c", float, "WNOA motion-prior power spectral density"),
+    ("--meas-sigma", "meas_sigma", float, "position measurement sigma in m"),
+    ("--window", "window", int, "number of states in the fixed lag"),
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    import dataclasses
+
+    from bridge.nodes.estimator_settings import EstimatorNodeConfig, flag_fields
     from bridge.nodes.session import add_zenoh_arguments
+    from estimator import SmootherConfig
 
     p.add_argument(
         "--config",
         metavar="FILE.toml",
         default=argparse.SUPPRESS,
-        help="TOML file whose [estimator] table sets SmootherConfig fields (other services' tables ignored)",
+        help="TOML file whose [estimator] table sets SmootherConfig fields and [estimator_node] table the "
+        "service's settings (other services' tables ignored)",
     )
-    p.add_argument(
-        "--backend",
-        default=argparse.SUPPRESS,
-        help="smoother backend: isam2, batch or kalman (default isam2)",
-    )
-    p.add_argument(
-        "--q-c",
-        type=float,
-        default=argparse.SUPPRESS,
-        help="WNOA motion-prior power spectral density (default 0.01)",
-    )
-    p.add_argument(
-        "--meas-sigma",
-        type=float,
-        default=argparse.SUPPRESS,
-        help="position measurement sigma in m (default 0.1)",
-    )
-    p.add_argument(
-        "--window", type=int, default=argparse.SUPPRESS, help="number of states in the fixed lag (default 10)"
-    )
-    p.add_argument(
-        "--predict-dt", type=float, default=1.0, help="look-ahead of the published predictive belief (s)"
-    )
+    smoother = SmootherConfig()
+    for flag, name, kind, what in SMOOTHER_FLAGS:
+        default = getattr(smoother, name)
+        p.add_argument(
+            flag, dest=name, type=kind, default=argparse.SUPPRESS, help=f"{what} (default: {default})"
+        )
     p.add_argument("--node-id", default="0", help="id in the liveliness and status keys")
-    p.add_argument("--status-period", type=float, default=1.0, help="seconds between status publications")
-    p.add_argument("--frame", default="world", help="the only frame id accepted in measurements")
-    g = p.add_argument_group("field limits (README: rejection reasons and counters)")
-    g.add_argument(
-        "--max-time-jump",
-        type=float,
-        default=60.0,
-        metavar="S",
-        help="refuse a fix more than S seconds from its track's latest (time_jump)",
+    g = p.add_argument_group(
+        "service settings: the [estimator_node] table, then these flags "
+        "(README: rejection reasons and counters)"
     )
-    g.add_argument(
-        "--restart-after",
-        type=int,
-        default=3,
-        metavar="N",
-        help="N consistent refused fixes in a row (jumps or outliers) restart the track",
-    )
-    g.add_argument(
-        "--gate-p",
-        type=_gate_p,
-        default=0.9999,
-        metavar="P|off",
-        help="chi-square innovation gate probability on 2 dof (outlier), or off",
-    )
-    g.add_argument(
-        "--min-sigma",
-        type=float,
-        default=1e-4,
-        metavar="M",
-        help="refuse a fix whose sigma or covariance claims less than M metres (sigma_floor)",
-    )
-    g.add_argument(
-        "--queue-size",
-        type=int,
-        default=1000,
-        metavar="N",
-        help="queued fixes; beyond it the oldest is dropped, never the newest",
-    )
-    g.add_argument(
-        "--coalesce",
-        type=int,
-        default=64,
-        metavar="N",
-        help="under a backlog, fuse up to N queued fixes of one target and publish one belief, the last "
-        "one's (1: a belief after every fix)",
-    )
-    g.add_argument("--max-targets", type=int, default=256, metavar="N", help="tracked targets")
-    g.add_argument(
-        "--track-timeout",
-        type=float,
-        default=30.0,
-        metavar="S",
-        help="a track is idle (and may be evicted for a new target) after S s without a fix",
-    )
-    g.add_argument(
-        "--peer-wait",
-        type=float,
-        default=2.0,
-        metavar="S",
-        help="at start, wait up to S s for a first peer before subscribing, so that a restarted estimator's "
-        "history query reaches the sources' caches",
-    )
+    node = EstimatorNodeConfig()
+    for f in flag_fields():
+        default = getattr(node, f.name)
+        g.add_argument(
+            f.metadata["flag"],
+            dest=f.name,
+            type=_gate_p if f.name == "gate_p" else type(default),
+            default=argparse.SUPPRESS,
+            metavar=f.metadata["metavar"],
+            help=f"{f.metadata['help']} (default: {'off' if default is None else default})",
+        )
+    assert {f.name for f in dataclasses.fields(node)} >= {f.name for f in flag_fields()}
     add_zenoh_arguments(p)
 
 
@@ -139,8 +92,23 @@ def smoother_config_from_args(args: argparse.Namespace) -> SmootherConfig:
 
     path = getattr(args, "config", None)
     cfg = from_mapping(SmootherConfig, table(load_tables(path), "estimator", path), "estimator")
-    given = {k: getattr(args, k) for k in ("backend", "q_c", "meas_sigma", "window") if hasattr(args, k)}
+    given = {name: getattr(args, name) for _, name, _, _ in SMOOTHER_FLAGS if hasattr(args, name)}
     return replace_from_mapping(cfg, given, "estimator") if given else cfg
+
+
+def node_config_from_args(args: argparse.Namespace) -> EstimatorNodeConfig:
+    """``EstimatorNodeConfig`` defaults, then the ``[estimator_node]`` table of ``--config``, then flags."""
+    import dataclasses
+
+    from bridge.cli.launcher import load_tables, table
+    from bridge.nodes.estimator_settings import EstimatorNodeConfig, flag_fields
+    from mua_config import from_mapping
+
+    path = getattr(args, "config", None)
+    where = f"{path}: estimator_node" if path else "estimator_node"
+    cfg = from_mapping(EstimatorNodeConfig, table(load_tables(path), "estimator_node", path), where)
+    given = {f.name: getattr(args, f.name) for f in flag_fields() if hasattr(args, f.name)}
+    return dataclasses.replace(cfg, **given) if given else cfg
 
 
 def run(args: argparse.Namespace) -> int:
@@ -153,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     smoother_config = smoother_config_from_args(args)
     try:
-        node = _node(EstimatorNode, settings, smoother_config, args)
+        node = EstimatorNode(settings, smoother_config, args.node_id, node_config_from_args(args))
     except ValueError as exc:
         from bridge.errors import SettingsError
 
@@ -168,23 +136,3 @@ def run(args: argparse.Namespace) -> int:
         log.info("estimator %s starting", args.node_id)
         node.run(stop)
     return 0
-
-
-def _node(cls: Any, settings: Any, smoother_config: Any, args: argparse.Namespace) -> Any:
-    return cls(
-        settings,
-        smoother_config,
-        args.node_id,
-        predict_dt_s=args.predict_dt,
-        status_period_s=args.status_period,
-        frame=args.frame,
-        max_time_jump_s=args.max_time_jump,
-        restart_after=args.restart_after,
-        gate_p=args.gate_p,
-        min_sigma_m=args.min_sigma,
-        queue_size=args.queue_size,
-        coalesce_max=args.coalesce,
-        max_targets=args.max_targets,
-        track_timeout_s=args.track_timeout,
-        peer_wait_s=args.peer_wait,
-    )

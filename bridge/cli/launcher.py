@@ -40,7 +40,7 @@ ERROR_BASES: tuple[tuple[str, str], ...] = (
 SIM_TABLES = (
     "sim", "episode", "trajectory", "measurement", "camera", "estimator", "map", "planner", "registration",
 )
-SERVICE_TABLES = ("planner_node", "zenoh", "ros")
+SERVICE_TABLES = ("estimator_node", "planner_node", "zenoh", "ros")
 EXPERIMENT_TABLES = ("experiment",)
 KNOWN_TABLES = (*SIM_TABLES, *SERVICE_TABLES, *EXPERIMENT_TABLES)
 

@@ -12,25 +12,14 @@ Close order: the advanced publisher, then the probe; the caller closes the sessi
 
 from __future__ import annotations
 
-import math
 import threading
 from typing import TYPE_CHECKING, Any
 
 from bridge.nodes.presence import wait_matched
+from bridge.wire.history import MIN_CACHE_SAMPLES
 
 if TYPE_CHECKING:
     import zenoh
-
-#: Bounds of the cache, in samples (~100-200 bytes each as JSON).
-MIN_CACHE_SAMPLES = 1000
-MAX_CACHE_SAMPLES = 200_000
-
-
-def cache_samples(rate_hz: float | None, cache_s: float = 10.0) -> int:
-    """Samples to cache for ``cache_s`` seconds at ``rate_hz`` (None: unknown, the maximum)."""
-    if rate_hz is None or not math.isfinite(rate_hz) or rate_hz <= 0:
-        return MAX_CACHE_SAMPLES
-    return int(min(MAX_CACHE_SAMPLES, max(MIN_CACHE_SAMPLES, math.ceil(rate_hz * cache_s))))
 
 
 class PositionSource:

@@ -12,12 +12,16 @@ planner's depth registrations) come on ``.../pose`` through the same kind of sub
 inbox (``estimator_poses``); each accepted one publishes a belief too, which names the measurement it
 follows (a late fix or pose is inserted at its own time, so ``current.t`` may be later than it).
 
-Callbacks only hand samples and queries to a bounded inbox (``estimator_inbox``); all work happens in
-``run``'s loop, one item at a time, so the smoothers are touched by one thread only. A backlog is
+The node wires stages passed in as objects: ingest (``estimator_ingest``: callbacks only hand samples
+and queries to a bounded inbox, ``estimator_inbox``) -> admission (``estimator_admit``: decode, frame,
+refusal counters) -> checks and update (``estimator_fixes``, over the core ``estimator.track.Track``;
+poses: ``estimator_poses``) -> publish (``estimator_outputs``); queries (``estimator_queries``). All work
+happens in ``run``'s loop, one item at a time, so the smoothers are touched by one thread only. Its
+settings are ``EstimatorNodeConfig`` (``estimator_settings``, the ``[estimator_node]`` table). A backlog is
 coalesced: with a position fix the loop takes the other fixes of that target still queued (at most
 ``coalesce_max`` in all), fuses each in order and publishes one belief, the last one's (``coalesced``
 counts the fixes that came along). Each fix is a
-transaction (``estimator_fixes``): a refused one is a counter plus a rate-limited log line and leaves
+transaction: a refused one is a counter plus a rate-limited log line and leaves
 every smoother unchanged. Counters: ``received``, ``accepted``, ``rejected.<reason>``, ``missed`` (seq
 numbers a source skipped and never delivered), ``missed_transport`` (what zenoh reported no cache could
 supply), ``dropped_oldest`` (displaced under overload), ``track_restart``, ``targets_evicted`` (the
@@ -27,279 +31,211 @@ README lists every reason).
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-from bridge.clients.position_source import MAX_CACHE_SAMPLES
-from bridge.errors import CodecError
 from bridge.nodes.counters import Counters
-from bridge.nodes.estimator_checks import chi2_threshold
-from bridge.nodes.estimator_fixes import FixProcessor, FixRules, estimator_reason
+from bridge.nodes.estimator_admit import Admission, Refusals
+from bridge.nodes.estimator_fixes import FixStage
 from bridge.nodes.estimator_inbox import Inbox, Position
-from bridge.nodes.estimator_queries import answer, parse_time_parameter
-from bridge.nodes.estimator_tracks import Policy, TargetCounters, TrackBook
+from bridge.nodes.estimator_ingest import Ingest
+from bridge.nodes.estimator_outputs import Outputs
+from bridge.nodes.estimator_poses import PoseStage
+from bridge.nodes.estimator_queries import QueryStage
+from bridge.nodes.estimator_settings import EstimatorNodeConfig
+from bridge.nodes.estimator_tracks import TargetCounters, TrackBook
 from bridge.nodes.log_limit import RateLimitedLog
 from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.wire import codecs
+from bridge.wire.history import MAX_CACHE_SAMPLES
 from bridge.wire.keys import Keys
 from estimator import SmootherConfig
 
-__all__ = ["NODE", "EstimatorNode", "estimator_reason", "parse_time_parameter"]
+__all__ = ["NODE", "EstimatorNode", "EstimatorNodeConfig"]
 
 log = logging.getLogger(__name__)
 
 NODE = "estimator"
 
 
+def wait_for_peers(session: Any, wait_s: float, stop_event: threading.Event) -> None:
+    """Wait (bounded by ``wait_s``) until the set of peers is non-empty and settled.
+
+    A restarted estimator asks the sources for their caches when it subscribes, and zenoh holds live
+    fixes back until that first query is answered. A source whose link comes up later is found by its
+    liveliness token, but zenoh 1.10 then delivers the live fixes that arrive while its cache query is
+    under way and drops the older cached ones. So wait for the peers first: a source redials within
+    0.5 s, so the set counts as settled once unchanged for 0.6 s."""
+    deadline, peers, since = time.monotonic() + wait_s, "", time.monotonic()
+    while time.monotonic() < deadline and not stop_event.wait(0.02):
+        now_peers = ",".join(sorted(str(z) for z in session.info.peers_zid()))
+        if now_peers != peers:
+            peers, since = now_peers, time.monotonic()
+        elif peers and time.monotonic() - since >= 0.6:
+            return
+
+
 @dataclass
+class _Declared:
+    """What ``run`` declared, undeclared in this order: no more inflow first, the publishers last."""
+
+    inflow: list[Any]  # miss listeners, subscribers, the queryable, the token
+    status_pub: Any
+
+
 class EstimatorNode:
     """The service; ``run(stop_event)`` blocks until the event is set (use it in a thread or a process).
 
     ``ready`` is set once every subscriber, queryable and token is declared; ``counters`` can be read
-    from any thread. ``gate_p`` None turns the outlier gate off; ``history`` False subscribes without
-    asking sources for their caches (a plain subscriber's behaviour, for comparison benchmarks).
+    from any thread. ``config`` (``EstimatorNodeConfig``) holds every setting apart from the smoother's.
     """
 
-    settings: ZenohSettings
-    smoother_config: SmootherConfig = field(default_factory=SmootherConfig)
-    node_id: str = "0"
-    predict_dt_s: float = 1.0
-    status_period_s: float = 1.0
-    max_targets: int = 256
-    frame: str = "world"
-    queue_size: int = 1000  # queued fixes (~1 s at the saturation rate); the oldest is displaced beyond it
-    coalesce_max: int = 1  # queued fixes of one target fused per published belief (the command: 64)
-    max_queued_queries: int = 256
-    max_time_jump_s: float = 60.0
-    restart_after: int = 3
-    min_sigma_m: float = 1e-4
-    gate_p: float | None = 0.9999
-    track_timeout_s: float = 30.0
-    max_predict_s: float = 3600.0
-    history: bool = True
-    peer_wait_s: float = 0.0  # wait (bounded) for a first peer before subscribing: see ``run``
-    log_period_s: float = 10.0
-    log_burst: int = 5
-
-    def __post_init__(self) -> None:
-        finite_pos = {
-            "predict_dt_s": (self.predict_dt_s, True),
-            "status_period_s": (self.status_period_s, False),
-            "max_time_jump_s": (self.max_time_jump_s, False),
-            "min_sigma_m": (self.min_sigma_m, False),
-            "track_timeout_s": (self.track_timeout_s, True),
-            "max_predict_s": (self.max_predict_s, False),
-            "log_period_s": (self.log_period_s, False),
-            "peer_wait_s": (self.peer_wait_s, True),
-        }
-        for name, (value, zero_ok) in finite_pos.items():
-            if not (
-                isinstance(value, int | float)
-                and math.isfinite(value)
-                and (value > 0 or (zero_ok and value == 0))
-            ):
-                raise ValueError(f"{name} must be finite and {'>=' if zero_ok else '>'} 0, got {value!r}")
-        for name in (
-            "max_targets",
-            "queue_size",
-            "coalesce_max",
-            "max_queued_queries",
-            "restart_after",
-            "log_burst",
-        ):
-            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
-        gate = None if self.gate_p is None else chi2_threshold(self.gate_p)  # validates 0 < p < 1
-        self.keys = Keys(self.settings.prefix)
-        self.keys.alive(NODE, self.node_id)  # validates node_id as a key chunk
-        self.counters = Counters(NODE, self.node_id)
-        self.per_target = TargetCounters(2 * self.max_targets)
+    def __init__(
+        self,
+        settings: ZenohSettings,
+        smoother_config: SmootherConfig | None = None,
+        node_id: str = "0",
+        config: EstimatorNodeConfig | None = None,
+    ) -> None:
+        self.settings = settings
+        self.smoother_config = SmootherConfig() if smoother_config is None else smoother_config
+        self.node_id = node_id
+        self.config = cfg = EstimatorNodeConfig() if config is None else config
+        self.policy = cfg.policy()
+        self.keys = Keys(settings.prefix)
+        self.keys.alive(NODE, node_id)  # validates node_id as a key chunk
+        self.counters = Counters(NODE, node_id)
+        self.per_target = TargetCounters(2 * cfg.max_targets)
         self.ready = threading.Event()
-        self._inbox = Inbox(self.queue_size, self.max_queued_queries)
-        self._rlog = RateLimitedLog(log, self.log_period_s, self.log_burst)
-        self._tracks = TrackBook(self.max_targets, self.track_timeout_s)
-        cfg = self.smoother_config
-        policy = Policy(
-            max_time_jump_s=float(self.max_time_jump_s),
-            gate=gate,
-            restart_after=self.restart_after,
-            q_c=float(cfg.q_c),
-            init_pos_var=float(cfg.init_pos_var),
-            init_vel_var=float(cfg.init_vel_var),
+        self._session: Any = None
+        self._inbox = Inbox(cfg.queue_size, cfg.max_queued_queries)
+        self._rlog = RateLimitedLog(log, cfg.log_period_s, cfg.log_burst)
+        self._tracks = TrackBook(cfg.max_targets, cfg.track_timeout_s)
+        self.refusals = Refusals(self.counters, self.per_target, self._rlog)
+        self.admission = Admission(self.keys, cfg.frame, self._tracks, self.refusals)
+        self.queries = QueryStage(self.keys, self._tracks, self.counters, self._rlog, cfg.max_predict_s)
+        self.ingest = Ingest(self._inbox, self.counters, self._rlog, self.queries)
+
+    def _stages(self, declare_publisher: Any) -> tuple[FixStage, PoseStage, Outputs]:
+        cfg = self.config
+        outputs = Outputs(
+            self.keys,
+            cfg.frame,
+            float(cfg.predict_dt_s),
+            self._tracks,
+            self.counters,
+            self.per_target,
+            self._rlog,
+            declare_publisher,
         )
-        self._rules = FixRules(self.frame, float(self.predict_dt_s), float(self.min_sigma_m), policy)
-
-    # ------------------------------------------------------------------ callbacks: hand over only
-    def _on_position(self, sample: Any) -> None:
-        # An oversized payload is not copied here: the loop rejects the None stand-in as too large.
-        oversized = len(sample.payload) > codecs.MAX_JSON_BYTES
-        payload = None if oversized else sample.payload.to_bytes()
-        info = sample.source_info
-        source = None if info is None else f"{info.source_id.zid}/{info.source_id.eid}"
-        self._inbox.put_fix(Position(str(sample.key_expr), payload, str(sample.encoding), source))
-
-    def _on_pose(self, sample: Any) -> None:
-        oversized = len(sample.payload) > codecs.MAX_JSON_BYTES
-        payload = None if oversized else sample.payload.to_bytes()
-        info = sample.source_info
-        source = None if info is None else f"{info.source_id.zid}/{info.source_id.eid}"
-        self._inbox.put_fix(Position(str(sample.key_expr), payload, str(sample.encoding), source, "pose"))
-
-    def _on_query(self, query: Any) -> None:
-        if not self._inbox.put_query(query):
-            self.counters.reject("overloaded", prefix="queries_")
-            with query:  # finalized here: the querier gets the refusal now, not at its timeout
-                query.reply_err(codecs.encode_error("overloaded: too many belief/at queries queued"))
-
-    def _on_miss(self, miss: Any) -> None:
-        self.counters.incr("missed_transport", int(miss.nb))
-        self._rlog.warning(
-            "missed_transport",
-            "estimator: %d fix(es) of source %s lost for good (no cache could supply them)",
-            int(miss.nb),
-            miss.source,
-        )
+        fixes = FixStage(self.smoother_config, self.policy, self.admission, outputs, self.refusals)
+        return fixes, PoseStage(self.admission, outputs, self.refusals), outputs
 
     # ------------------------------------------------------------------ the loop we own
     def run(self, stop_event: threading.Event) -> None:
         """Open a session, declare everything, process inputs until ``stop_event`` is set, close."""
-        import zenoh.ext as zext
-
         with open_session(self.settings) as session:
             self._session = session
-            # A restarted estimator asks the sources for their caches when it subscribes, and zenoh holds
-            # live fixes back until that first query is answered. A source whose link comes up later is
-            # found by its liveliness token, but zenoh 1.10 then delivers the live fixes that arrive
-            # while its cache query is under way and drops the older cached ones. So wait (bounded) for
-            # the peers first: a source redials within 0.5 s, so the set counts as settled once
-            # unchanged for 0.6 s.
-            deadline, peers, since = time.monotonic() + self.peer_wait_s, "", time.monotonic()
-            while time.monotonic() < deadline and not stop_event.wait(0.02):
-                now_peers = ",".join(sorted(str(z) for z in session.info.peers_zid()))
-                if now_peers != peers:
-                    peers, since = now_peers, time.monotonic()
-                elif peers and time.monotonic() - since >= 0.6:
-                    break
-            # max_samples: without it a history query returns only each source's last sample.
-            history = (
-                zext.HistoryConfig(detect_late_publishers=True, max_samples=MAX_CACHE_SAMPLES)
-                if self.history
-                else None
-            )
-            recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if self.history else None
-            sub = zext.declare_advanced_subscriber(
-                session,
-                self.keys.position("*"),
-                self._on_position,
-                history=history,
-                recovery=recovery,
-                subscriber_detection=True,
-            )
-            miss_listener = sub.sample_miss_listener(self._on_miss)
-            # map poses (the planner's registrations): the same advanced subscriber on the pose key
-            pose_sub = zext.declare_advanced_subscriber(
-                session,
-                self.keys.pose("*"),
-                self._on_pose,
-                history=history,
-                recovery=recovery,
-                subscriber_detection=True,
-            )
-            pose_miss_listener = pose_sub.sample_miss_listener(self._on_miss)
-            qbl = session.declare_queryable(self.keys.belief_at("*"), self._on_query)
-            token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
-            status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
-            fixes = FixProcessor(
-                self.keys,
-                self.smoother_config,
-                self._rules,
-                self._tracks,
-                self.counters,
-                self.per_target,
-                self._rlog,
-                session.declare_publisher,
-            )
+            wait_for_peers(session, self.config.peer_wait_s, stop_event)
+            declared = self._declare(session)
+            fixes, poses, outputs = self._stages(session.declare_publisher)
+            sc = self.smoother_config
             log.info(
                 "estimator %s ready: backend=%s q_c=%g meas_sigma=%g window=%d, listening on %s",
                 self.node_id,
-                self.smoother_config.backend,
-                self.smoother_config.q_c,
-                self.smoother_config.meas_sigma,
-                self.smoother_config.window,
+                sc.backend,
+                sc.q_c,
+                sc.meas_sigma,
+                sc.window,
                 self.keys.position("*"),
             )
             self.ready.set()
             try:
-                self._loop(stop_event, fixes, status_pub)
+                self._loop(stop_event, fixes, poses, declared.status_pub)
             finally:
                 self.ready.clear()
-                # Safe order: the miss listener and the subscriber (no more inflow), the queryable and
-                # the token, then the publishers; the session closes last (leaving the with block).
-                miss_listener.undeclare()
-                pose_miss_listener.undeclare()
-                sub.undeclare()
-                pose_sub.undeclare()
-                qbl.undeclare()
-                token.undeclare()
-                queries, n_fixes = self._inbox.drain()
-                for q in queries:
-                    with q:
-                        q.reply_err(codecs.encode_error("shutting_down: the estimator is stopping"))
-                fixes.close()
-                status_pub.undeclare()
-                self._rlog.flush()
-                log.info(
-                    "estimator %s stopped (%d queued fixes left): %s",
-                    self.node_id,
-                    n_fixes,
-                    self.counters.as_dict(),
-                )
+                self._shutdown(declared, outputs)
 
-    def _loop(self, stop_event: threading.Event, fixes: FixProcessor, status_pub: Any) -> None:
+    def _declare(self, session: Any) -> _Declared:
+        import zenoh.ext as zext
+
+        history = recovery = None
+        if self.config.history:  # max_samples: without it a history query gives each source's last only
+            history = zext.HistoryConfig(detect_late_publishers=True, max_samples=MAX_CACHE_SAMPLES)
+            recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True)
+        subs, listeners = [], []
+        # position fixes, and map poses (the planner's registrations) through the same kind of subscriber
+        for key, callback in (
+            (self.keys.position("*"), self.ingest.on_position),
+            (self.keys.pose("*"), self.ingest.on_pose),
+        ):
+            sub = zext.declare_advanced_subscriber(
+                session, key, callback, history=history, recovery=recovery, subscriber_detection=True
+            )
+            subs.append(sub)
+            listeners.append(sub.sample_miss_listener(self.ingest.on_miss))
+        qbl = session.declare_queryable(self.keys.belief_at("*"), self.ingest.on_query)
+        token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
+        status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
+        return _Declared([*listeners, *subs, qbl, token], status_pub)
+
+    def _shutdown(self, declared: _Declared, outputs: Outputs) -> None:
+        for handle in declared.inflow:
+            handle.undeclare()
+        queries, n_fixes = self._inbox.drain()
+        for q in queries:
+            self.queries.refuse(q, "shutting_down: the estimator is stopping")
+        outputs.close()
+        declared.status_pub.undeclare()
+        self._rlog.flush()
+        log.info(
+            "estimator %s stopped (%d queued fixes left): %s", self.node_id, n_fixes, self.counters.as_dict()
+        )
+
+    def _loop(self, stop_event: threading.Event, fixes: FixStage, poses: PoseStage, status_pub: Any) -> None:
         next_status = time.monotonic()
         while not stop_event.is_set():
             now = time.monotonic()
             if now >= next_status:
-                undecoded = self._inbox.take_undecoded()
-                if undecoded:
-                    self.counters.incr("received", undecoded)
-                    self.counters.incr("dropped_undecoded", undecoded)
-                status_pub.put(self.status_json(), encoding="application/json")
-                next_status = now + self.status_period_s
+                self._publish_status(status_pub)
+                next_status = now + self.config.status_period_s
             got = self._inbox.get(timeout_s=min(0.05, max(0.0, next_status - now)))
             if got is None:
                 continue
             kind, item = got
-            # Broad catch: whatever one input does, the service keeps serving the others.
-            try:
-                if kind == "fix":
-                    batch = [item]
-                    if item.kind == "position" and self.coalesce_max > 1:
-                        batch += self._inbox.take_more(item.key, self.coalesce_max - 1)
-                        if len(batch) > 1:
-                            self.counters.incr("coalesced", len(batch) - 1)
-                    fixes.handle_batch(batch)
+            try:  # broad: whatever one input does, the service keeps serving the others
+                if kind == "fix" and item.kind == "pose":
+                    poses.handle(item)
+                elif kind == "fix":
+                    fixes.handle_batch(self._batch(item))
                 elif kind == "displaced":
-                    fixes.bookkeep(item)
+                    self.admission.bookkeep(item)
                 else:
-                    self._handle_query(item)
+                    self.queries.handle(item)
             except Exception as exc:
-                self.counters.incr("internal_error")
-                self._rlog.warning(
-                    "internal_error",
-                    "estimator: unexpected %s handling a %s: %s",
-                    type(exc).__name__,
-                    kind,
-                    " ".join(str(exc).split())[:200],
-                )
-                log.debug("estimator: traceback of the internal error", exc_info=True)
+                self.refusals.internal(exc, kind)
+
+    def _batch(self, first: Position) -> list[Position]:
+        """``first`` and the fixes of its target still queued (at most ``coalesce_max`` in all)."""
+        batch = [first]
+        if self.config.coalesce_max > 1:
+            batch += self._inbox.take_more(first.key, self.config.coalesce_max - 1)
+            if len(batch) > 1:
+                self.counters.incr("coalesced", len(batch) - 1)
+        return batch
+
+    def _publish_status(self, status_pub: Any) -> None:
+        undecoded = self._inbox.take_undecoded()
+        if undecoded:
+            self.counters.incr("received", undecoded)
+            self.counters.incr("dropped_undecoded", undecoded)
+        status_pub.put(self.status_json(), encoding="application/json")
 
     def status_json(self) -> bytes:
         """The status payload: counters, the targets tracked, and counts per recently active target."""
-        session = getattr(self, "_session", None)
+        session = self._session
         return self.counters.to_json(
             backend=self.smoother_config.backend,
             targets=sorted(self._tracks.ids),
@@ -308,25 +244,3 @@ class EstimatorNode:
             queued=len(self._inbox),
             listen=listening(session) if session is not None else [],
         )
-
-    # ------------------------------------------------------------------ belief/at queries
-    def _handle_query(self, query: Any) -> None:
-        self.counters.incr("queries")
-        with query:  # finalize now, or the querier waits for its timeout
-            try:
-                belief = answer(
-                    self.keys, self._tracks, str(query.key_expr), query.parameters, self.max_predict_s
-                )
-                payload = codecs.encode_belief_single(belief)
-            except CodecError as exc:
-                self.counters.reject(exc.reason, prefix="queries_")
-                self._rlog.warning(
-                    f"queries_{exc.reason}",
-                    "estimator: belief/at query %.160s rejected: %s",
-                    query.selector,
-                    exc,
-                )
-                query.reply_err(codecs.encode_error(str(exc)), encoding="application/json")
-                return
-            query.reply(str(query.key_expr), payload, encoding=codecs.BELIEF_ENCODING)
-            self.counters.incr("queries_ok")

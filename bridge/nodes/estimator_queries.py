@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from bridge.errors import CodecError
+from bridge.wire import codecs
 from bridge.wire.keys import Keys
 from estimator import TimeOrderError
 from estimator.belief import Belief
@@ -61,3 +62,40 @@ def answer(keys: Keys, smoothers: Any, key: str, parameters: Any, max_predict_s:
     if not (np.all(np.isfinite(belief.mean)) and np.all(np.isfinite(belief.cov))):
         raise CodecError("out_of_range", f"the prediction to t={t!r} is not finite")
     return belief
+
+
+class QueryStage:
+    """Answers ``belief/at`` queries from the loop thread: the belief, or a refusal with its reason."""
+
+    def __init__(self, keys: Keys, tracks: Any, counters: Any, rlog: Any, max_predict_s: float) -> None:
+        self.keys = keys
+        self.tracks = tracks
+        self.counters = counters
+        self.rlog = rlog
+        self.max_predict_s = max_predict_s
+
+    def handle(self, query: Any) -> None:
+        self.counters.incr("queries")
+        with query:  # finalize now, or the querier waits for its timeout
+            try:
+                belief = answer(
+                    self.keys, self.tracks, str(query.key_expr), query.parameters, self.max_predict_s
+                )
+                payload = codecs.encode_belief_single(belief)
+            except CodecError as exc:
+                self.counters.reject(exc.reason, prefix="queries_")
+                self.rlog.warning(
+                    f"queries_{exc.reason}",
+                    "estimator: belief/at query %.160s rejected: %s",
+                    query.selector,
+                    exc,
+                )
+                query.reply_err(codecs.encode_error(str(exc)), encoding="application/json")
+                return
+            query.reply(str(query.key_expr), payload, encoding=codecs.BELIEF_ENCODING)
+            self.counters.incr("queries_ok")
+
+    def refuse(self, query: Any, why: str) -> None:
+        """Finalize ``query`` with a refusal now (the querier gets it at once, not at its timeout)."""
+        with query:
+            query.reply_err(codecs.encode_error(why))

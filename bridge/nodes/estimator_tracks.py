@@ -1,121 +1,39 @@
-"""The estimator service's per-target state and the decisions it makes about one fix.
+"""The estimator service's per-target state: a core track plus what the service keeps around it.
 
-A ``Track`` is one target's smoother plus what the service needs around it: its publishers, the seq
-bookkeeping of its sources, the streaks of refused fixes that may restart it, the last accepted fixes
-(to rebuild it if a commit ever fails half-way) and when it was last active. ``TrackBook`` holds the
-tracks under a cap: a new target may evict only a track idle for longer than ``timeout_s`` (the least
+A ``Target`` is one target's ``estimator.track.Track`` (its smoother, the seq bookkeeping of its
+sources, the streaks of refused fixes that may restart it, the last accepted fixes to rebuild it from)
+with its publishers, the beliefs published so far and when it was last active. ``TrackBook`` holds the
+targets under a cap: a new target may evict only one idle for longer than ``timeout_s`` (the least
 recently active first), never one that is active, so a burst of new ids cannot push out a live track.
-
-``judge`` decides what to do with a validated fix on an existing track, without changing the smoother:
-
-- more than ``max_time_jump_s`` from the track's latest fix (either way): refused ``time_jump``;
-- outside the chi-square gate of the belief propagated to its time: refused ``outlier``;
-- the posterior of the dry-run update would not be finite: refused ``numeric``;
-- ``restart_after`` refused fixes in a row (jumps, or gated fixes) that agree with each other restart
-  the track from them (a source whose clock really jumped, or a target really re-acquired elsewhere),
-  so no target stays frozen; a fix that passes ends the streak.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections import Counter, OrderedDict, deque
-from dataclasses import dataclass, field
+from collections import Counter, OrderedDict
+from dataclasses import dataclass
 from typing import Any
 
-from bridge.nodes.estimator_checks import Fix, consistent, innovation
-from bridge.nodes.seq_tracker import SeqTracker
 from estimator import Smoother
-
-
-@dataclass(frozen=True)
-class Policy:
-    """The thresholds ``judge`` applies (``gate`` None: no outlier gate)."""
-
-    max_time_jump_s: float = 60.0
-    gate: float | None = 18.420680743952367  # chi-square 2 dof, p = 0.9999
-    restart_after: int = 3
-    q_c: float = 0.01
-    init_pos_var: float = 1.0
-    init_vel_var: float = 1.0
+from estimator.track import Track
 
 
 @dataclass
-class Track:
+class Target:
     target_id: str
-    smoother: Smoother
+    track: Track
     publisher_belief: Any
     publisher_odom: Any
     last_active: float
     seq: int = 0  # beliefs published = fixes accepted
     last_published_t: float = float("-inf")
-    seqs: SeqTracker = field(default_factory=SeqTracker)
-    jumped: list[Fix] = field(default_factory=list)
-    gated: list[Fix] = field(default_factory=list)
-    recent: deque[Fix] = field(default_factory=lambda: deque(maxlen=64))
 
-
-@dataclass(frozen=True)
-class Verdict:
-    """``accept``, ``restart`` (with the fixes to start from) or ``reject`` (with a reason and a line)."""
-
-    action: str
-    reason: str = ""
-    message: str = ""
-    fixes: tuple[Fix, ...] = ()
-
-
-def judge(track: Track, fix: Fix, policy: Policy) -> Verdict:
-    """What to do with ``fix`` on ``track`` (updates only the refused-fix streaks)."""
-    latest = track.smoother.latest
-    assert latest is not None  # a track exists only after its first accepted fix
-    dt = fix.t - latest.t
-    if abs(dt) > policy.max_time_jump_s:
-        track.gated.clear()
-        track.jumped = _streak(track.jumped, fix, policy)
-        if len(track.jumped) >= policy.restart_after:
-            fixes, track.jumped = tuple(track.jumped), []
-            return Verdict("restart", "time_jump", fixes=fixes)
-        side = "after" if dt > 0 else "before"
-        return Verdict(
-            "reject",
-            "time_jump",
-            f"t={fix.t!r} is {abs(dt):.6g} s {side} the track's latest fix (t={latest.t!r}); the limit is "
-            f"{policy.max_time_jump_s:g} s ({len(track.jumped)} of {policy.restart_after} to restart)",
-        )
-    track.jumped.clear()
-    inn = innovation(latest.mean, latest.cov, latest.t, policy.q_c, fix)
-    if not inn.posterior_ok:
-        return Verdict("reject", "numeric", f"the update with the fix at t={fix.t!r} would not be finite")
-    if policy.gate is not None and not inn.d2 <= policy.gate:
-        track.gated = _streak(track.gated, fix, policy)
-        if len(track.gated) >= policy.restart_after:
-            fixes, track.gated = tuple(track.gated), []
-            return Verdict("restart", "outlier", fixes=fixes)
-        return Verdict(
-            "reject",
-            "outlier",
-            f"fix ({fix.z[0]:.6g}, {fix.z[1]:.6g}) at t={fix.t!r} is outside the gate (d2 = {inn.d2:.4g} > "
-            f"{policy.gate:.4g}; {len(track.gated)} of {policy.restart_after} to restart)",
-        )
-    track.gated.clear()
-    return Verdict("accept")
-
-
-def _streak(streak: list[Fix], fix: Fix, policy: Policy) -> list[Fix]:
-    """``streak + [fix]`` if those agree with each other, else ``[fix]`` alone."""
-    cands = [*streak, fix]
-    gate = policy.gate if policy.gate is not None else float("inf")
-    ok = consistent(
-        cands,
-        q_c=policy.q_c,
-        init_pos_var=policy.init_pos_var,
-        init_vel_var=policy.init_vel_var,
-        threshold=gate,
-        max_gap_s=policy.max_time_jump_s,
-    )
-    return cands if ok else [fix]
+    @property
+    def smoother(self) -> Smoother:
+        """The target's smoother (a target exists only once its first fix was accepted)."""
+        assert self.track.smoother is not None
+        return self.track.smoother
 
 
 class TrackBook:
@@ -124,19 +42,19 @@ class TrackBook:
     def __init__(self, max_targets: int, timeout_s: float) -> None:
         self.max_targets = max_targets
         self.timeout_s = timeout_s
-        self._tracks: OrderedDict[str, Track] = OrderedDict()
+        self._tracks: OrderedDict[str, Target] = OrderedDict()
         self.ids: tuple[str, ...] = ()  # immutable snapshot for readers on other threads
 
-    def get(self, target_id: str) -> Track | None:
+    def get(self, target_id: str) -> Target | None:
         return self._tracks.get(target_id)
 
     def __len__(self) -> int:
         return len(self._tracks)
 
-    def values(self) -> list[Track]:
+    def values(self) -> list[Target]:
         return list(self._tracks.values())
 
-    def touch(self, track: Track, now: float | None = None) -> None:
+    def touch(self, track: Target, now: float | None = None) -> None:
         """``track`` just accepted a fix: it is the most recently active."""
         track.last_active = time.monotonic() if now is None else now
         self._tracks.move_to_end(track.target_id)
@@ -150,16 +68,16 @@ class TrackBook:
             return oldest.target_id
         return None
 
-    def add(self, track: Track) -> None:
+    def add(self, track: Target) -> None:
         self._tracks[track.target_id] = track
         self.ids = tuple(self._tracks)
 
-    def pop(self, target_id: str) -> Track | None:
+    def pop(self, target_id: str) -> Target | None:
         track = self._tracks.pop(target_id, None)
         self.ids = tuple(self._tracks)
         return track
 
-    def replace(self, track: Track) -> None:
+    def replace(self, track: Target) -> None:
         """Put ``track`` in place of the one with its id, as the most recently active."""
         self._tracks[track.target_id] = track
         self._tracks.move_to_end(track.target_id)

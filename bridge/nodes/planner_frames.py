@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 from bridge.errors import CodecError
 from bridge.nodes.planner_plans import PlanHandling
 from bridge.nodes.planner_state import PendingFrame, RobotState
-from bridge.nodes.seq_tracker import SeqVerdict
+from estimator.sequence import SeqVerdict
 
 if TYPE_CHECKING:
     from mapping import MapConfig

@@ -22,7 +22,7 @@ and the plan goes ahead once the rest is handled).
 
 Duplicates: a frame whose ``seq`` this robot id already had accepted is refused (``admit_seq``; the loop
 counts it ``depth.rejected.duplicate`` and fuses nothing), with the bookkeeping of the position fixes
-(``bridge.nodes.seq_tracker``: a seq above the highest is new, one inside a gap fills it, any other seq
+(``estimator.sequence``: a seq above the highest is new, one inside a gap fills it, any other seq
 at or below the highest is a duplicate). The seq comes from the frame's header, so the identity is the
 robot id (the key), whatever session sent it. A robot that restarts numbers its frames from 0 again;
 it is not locked out, by two rules:
@@ -47,7 +47,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from bridge.nodes.seq_tracker import SeqTracker, SeqVerdict
+from estimator.sequence import SeqTracker, SeqVerdict
 
 if TYPE_CHECKING:
     from bridge.nodes.counters import Counters

@@ -47,9 +47,10 @@ def gen_main(argv: list[str]) -> int:
     p.add_argument("--duration", type=float, default=60.0)
     args = p.parse_args(argv)
 
-    from bridge.clients.position_source import PositionSource, cache_samples
+    from bridge.clients.position_source import PositionSource
     from bridge.nodes.session import ZenohSettings, open_session
     from bridge.wire import codecs
+    from bridge.wire.history import cache_samples
 
     settings = ZenohSettings(connect=(args.connect,), prefix=args.prefix)
     keys = settings.keys

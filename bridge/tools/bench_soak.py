@@ -52,10 +52,11 @@ def gen_main(argv: list[str]) -> int:
     p.add_argument("--plan-period", type=float, default=PLAN_PERIOD_S)
     args = p.parse_args(argv)
 
-    from bridge.clients.position_source import PositionSource, cache_samples
+    from bridge.clients.position_source import PositionSource
     from bridge.nodes.session import ZenohSettings, open_session
     from bridge.tools.sim_node import wait_for_services
     from bridge.wire import codecs
+    from bridge.wire.history import cache_samples
 
     settings = ZenohSettings(connect=tuple(args.connect), prefix=args.prefix)
     keys = settings.keys

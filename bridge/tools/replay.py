@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bridge.clients.position_source import PositionSource, cache_samples
+from bridge.clients.position_source import PositionSource
 from bridge.errors import BridgeError
 from bridge.wire import codecs
+from bridge.wire.history import cache_samples
 from bridge.wire.keys import Keys
 
 log = logging.getLogger(__name__)

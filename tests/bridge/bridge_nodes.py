@@ -6,6 +6,7 @@ import threading
 from typing import Any
 
 from bridge.nodes.estimator import EstimatorNode
+from bridge.nodes.estimator_settings import EstimatorNodeConfig
 from bridge.nodes.session import ZenohSettings
 from estimator import SmootherConfig
 
@@ -34,6 +35,14 @@ class RunningNode:
         assert not self.errors, self.errors
 
 
+#: What the tests' nodes change from the service's defaults unless a test says otherwise: a belief after
+#: every fix (the tests count beliefs per fix; the service coalesces a backlog of 64) and no wait for a
+#: first peer (a test starts the node before any peer; the service waits up to 2 s).
+TEST_NODE = {"coalesce_max": 1, "peer_wait_s": 0.0}
+
+
 def start_node(endpoint: str, config: SmootherConfig | None = None, **kw: Any) -> RunningNode:
+    """A node listening on ``endpoint``; ``kw`` are ``EstimatorNodeConfig`` fields over ``TEST_NODE``."""
     settings = ZenohSettings(listen=(endpoint,))
-    return RunningNode(EstimatorNode(settings, config or SmootherConfig(), "test", **kw))
+    node_cfg = EstimatorNodeConfig(**{**TEST_NODE, **kw})
+    return RunningNode(EstimatorNode(settings, config or SmootherConfig(), "test", node_cfg))

@@ -154,7 +154,7 @@ def test_a_coalesced_backlog_equals_one_belief_per_fix(endpoint: str, second_end
 def test_an_output_failure_at_the_end_of_a_batch_publishes_nothing_for_that_fix(
     endpoint: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import bridge.nodes.estimator_fixes as fixes_mod
+    import bridge.nodes.estimator_outputs as fixes_mod
 
     real = codecs.encode_odometry_cdr
     t_fail = round(0.1 * 19, 10)

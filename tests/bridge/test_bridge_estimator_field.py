@@ -285,7 +285,7 @@ def test_a_failure_after_the_checks_publishes_nothing_and_keeps_the_track(
 ) -> None:
     """An output that cannot be encoded (injected here) after the smoother moved: one line, a counter, no
     belief for that fix, and the track is rebuilt from its recent fixes instead of being forgotten."""
-    import bridge.nodes.estimator_fixes as fixes_mod
+    import bridge.nodes.estimator_outputs as fixes_mod
 
     real = codecs.encode_odometry_cdr
 

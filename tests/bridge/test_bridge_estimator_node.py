@@ -268,10 +268,11 @@ def test_status_is_published_and_liveliness_is_visible(endpoint: str) -> None:
 
 def test_node_settings_are_validated() -> None:
     from bridge.nodes.estimator import EstimatorNode
+    from bridge.nodes.estimator_settings import EstimatorNodeConfig
     from bridge.nodes.session import ZenohSettings
 
     with pytest.raises(ValueError):
-        EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", predict_dt_s=float("nan"))
+        EstimatorNodeConfig(predict_dt_s=float("nan"))
     with pytest.raises(ValueError):
         EstimatorNode(ZenohSettings(), SmootherConfig(), "bad/id")
     bad: list[dict[str, Any]] = [
@@ -286,8 +287,11 @@ def test_node_settings_are_validated() -> None:
     ]
     for kw in bad:
         with pytest.raises(ValueError):
-            EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", **kw)
-    EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", gate_p=None)  # the gate may be off
+            EstimatorNodeConfig(**kw)
+    node = EstimatorNode(ZenohSettings(), SmootherConfig(), "ok", EstimatorNodeConfig(gate_p=None))
+    assert node.policy.threshold is None  # the gate may be off
+    # the service's defaults are the command's: a backlog coalesced, a bounded wait for peers
+    assert (EstimatorNodeConfig().coalesce_max, EstimatorNodeConfig().peer_wait_s) == (64, 2.0)
 
 
 def test_kalman_backend_through_the_node(endpoint: str) -> None:

@@ -11,7 +11,7 @@ import pytest
 
 from bridge.nodes.counters import Counters
 from bridge.nodes.planner_inbox import FrameInbox
-from bridge.nodes.seq_tracker import SeqVerdict
+from estimator.sequence import SeqVerdict
 
 NEW, FILLED, DUP, RESTARTED = SeqVerdict.NEW, SeqVerdict.FILLED, SeqVerdict.DUPLICATE, SeqVerdict.RESTARTED
 

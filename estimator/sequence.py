@@ -1,6 +1,6 @@
 """Per-source sequence numbers: duplicates refused, gaps counted, late arrivals filling a gap accepted.
 
-A source is one publisher (zenoh's ``source_info`` id when the sample carries one, else the key it
+A source is one publisher (the transport's id of it when the sample carries one, else the key it
 published on) and numbers its fixes ``seq`` = 0, 1, 2, ... A seq above the highest seen opens a gap for
 every number skipped (counted as missed until it arrives); a seq inside an open gap fills it; any other
 seq at or below the highest seen is a duplicate. The first seq of a source opens no gap (a late joiner
