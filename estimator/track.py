@@ -101,16 +101,16 @@ class TrackPolicy:
 
 @dataclass(frozen=True, eq=False)
 class Stamped:
-    """A fix at ``t_s``; ``R`` (2, 2) is the covariance the smoother uses for it."""
+    """A fix at ``t_s``; ``R`` (2, 2) is the covariance the smoother uses for it (computed once)."""
 
     t_s: float
     fix: Fix
+    R: np.ndarray = field(init=False, repr=False)
 
-    @property
-    def R(self) -> np.ndarray:
-        if self.fix.cov is not None:
-            return np.asarray(self.fix.cov, dtype=float)
-        return np.eye(2) * self.fix.sigma_m * self.fix.sigma_m
+    def __post_init__(self) -> None:
+        f = self.fix
+        R = np.asarray(f.cov, dtype=float) if f.cov is not None else np.eye(2) * f.sigma_m * f.sigma_m
+        object.__setattr__(self, "R", R)
 
 
 class Action(Enum):

@@ -1,10 +1,11 @@
 """configs/defaults.toml lists every key of every config dataclass, at its default.
 
-Every table a command reads (the simulator's ``SystemConfig`` tables, ``[estimator_node]``, ``[planner_node]``, ``[zenoh]``,
-``[ros]``) is walked field by field, nested dataclasses included: a key with a value is in the file with
-exactly that value; a key whose default is "unset" (None, which TOML cannot write) or that follows
-another table (``planner.camera`` follows ``[camera]``) is in the file as a commented ``# key = ...``
-line of its table, so a reader still finds it. The file has no key the code does not know.
+Every table a command reads (the simulator's ``SystemConfig`` tables, ``[estimator_node]``,
+``[planner_node]``, ``[zenoh]``, ``[ros]``) is walked field by field, nested dataclasses included: a
+key with a value is in the file with exactly that value; a key whose default is "unset" (None, which
+TOML cannot write) or that follows another table (``planner.camera`` follows ``[camera]``) is in the
+file as a commented ``# key = ...`` line of its table, so a reader still finds it. The file has no key
+the code does not know.
 """
 
 from __future__ import annotations

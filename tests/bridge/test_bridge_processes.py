@@ -104,6 +104,30 @@ def test_estimator_cli_config_precedence(tmp_path: Path) -> None:
     assert smoother_config_from_args(p.parse_args([])) == SmootherConfig()
 
 
+def test_estimator_node_settings_table_then_flags_and_help_from_the_dataclass(tmp_path: Path) -> None:
+    import argparse
+
+    from bridge.cli.estimator import add_arguments, node_config_from_args
+    from bridge.nodes.estimator_settings import EstimatorNodeConfig, flag_fields
+    from mua_config import ConfigFileError
+
+    cfg = tmp_path / "e.toml"
+    cfg.write_text("[estimator_node]\ncoalesce_max = 8\ngate_p = 0.99\nmax_predict_s = 60.0\n")
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    assert node_config_from_args(p.parse_args([])) == EstimatorNodeConfig()
+    got = node_config_from_args(p.parse_args(["--config", str(cfg), "--coalesce", "2", "--gate-p", "off"]))
+    assert (got.coalesce_max, got.gate_p, got.max_predict_s) == (2, None, 60.0)
+    assert got.peer_wait_s == EstimatorNodeConfig().peer_wait_s
+    text = p.format_help()
+    for f in flag_fields():  # each flag's help carries the dataclass's default, once
+        assert f.metadata["flag"] in text
+    assert "(default: 64)" in " ".join(text.split()) and "(default: 0.9999)" in " ".join(text.split())
+    cfg.write_text("[estimator_node]\ncoalesce = 8\n")
+    with pytest.raises(ConfigFileError, match=r"estimator_node\.coalesce: unknown key"):
+        node_config_from_args(p.parse_args(["--config", str(cfg)]))
+
+
 def test_csv_parsing_skips_and_explains_malformed_lines() -> None:
     text = [
         "# a drone log",
