@@ -15,17 +15,17 @@ follows (a late fix or pose is inserted at its own time, so ``current.t`` may be
 The node wires stages passed in as objects: ingest (``estimator_ingest``: callbacks only hand samples
 and queries to a bounded inbox, ``estimator_inbox``) -> admission (``estimator_admit``: decode, frame,
 refusal counters) -> checks and update (``estimator_fixes``, over the core ``estimator.track.Track``;
-poses: ``estimator_poses``) -> publish (``estimator_outputs``); queries (``estimator_queries``). All work
-happens in ``run``'s loop, one item at a time, so the smoothers are touched by one thread only. Its
-settings are ``EstimatorNodeConfig`` (``estimator_settings``, the ``[estimator_node]`` table). A backlog is
-coalesced: with a position fix the loop takes the other fixes of that target still queued (at most
-``coalesce_max`` in all), fuses each in order and publishes one belief, the last one's (``coalesced``
-counts the fixes that came along). Each fix is a
-transaction: a refused one is a counter plus a rate-limited log line and leaves
-every smoother unchanged. Counters: ``received``, ``accepted``, ``rejected.<reason>``, ``missed`` (seq
-numbers a source skipped and never delivered), ``missed_transport`` (what zenoh reported no cache could
-supply), ``dropped_oldest`` (displaced under overload), ``track_restart``, ``targets_evicted`` (the
-README lists every reason).
+poses: ``estimator_poses``) -> publish (``estimator_outputs``); queries (``estimator_queries``). All
+work happens in ``run``'s loop, one item at a time, so the smoothers are touched by one thread only.
+Its settings are ``EstimatorNodeConfig`` (``estimator_settings``, the ``[estimator_node]`` table).
+
+A backlog is coalesced: with a position fix the loop takes the other fixes of that target still queued
+(at most ``coalesce_max`` in all), fuses each in order and publishes one belief, the last one's
+(``coalesced`` counts the fixes that came along). Each fix is a transaction: a refused one is a counter
+plus a rate-limited log line and leaves every smoother unchanged. Counters: ``received``,
+``accepted``, ``rejected.<reason>``, ``missed`` (seq numbers a source skipped and never delivered),
+``missed_transport`` (what zenoh reported no cache could supply), ``dropped_oldest`` (displaced under
+overload), ``track_restart``, ``targets_evicted`` (the README lists every reason).
 """
 
 from __future__ import annotations
