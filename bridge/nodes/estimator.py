@@ -51,7 +51,7 @@ from bridge.nodes.session import ZenohSettings, listening, open_session
 from bridge.wire import codecs
 from bridge.wire.history import MAX_CACHE_SAMPLES
 from bridge.wire.keys import Keys
-from estimator import SmootherConfig
+from estimator import SmootherConfig, make_smoother
 
 __all__ = ["NODE", "EstimatorNode", "EstimatorNodeConfig"]
 
@@ -138,6 +138,9 @@ class EstimatorNode:
         """Open a session, declare everything, process inputs until ``stop_event`` is set, close."""
         with open_session(self.settings) as session:
             self._session = session
+            # The backend's import (gtsam: seconds on a loaded machine) happens here, before the token,
+            # and not at the first fix, where it would hold the loop and its status publications.
+            make_smoother(self.smoother_config)
             wait_for_peers(session, self.config.peer_wait_s, stop_event)
             declared = self._declare(session)
             fixes, poses, outputs = self._stages(session.declare_publisher)
