@@ -1,10 +1,11 @@
 """configs/defaults.toml lists every key of every config dataclass, at its default.
 
-Every table a command reads (the simulator's ``SystemConfig`` tables, ``[planner_node]``, ``[zenoh]``,
-``[ros]``) is walked field by field, nested dataclasses included: a key with a value is in the file with
-exactly that value; a key whose default is "unset" (None, which TOML cannot write) or that follows
-another table (``planner.camera`` follows ``[camera]``) is in the file as a commented ``# key = ...``
-line of its table, so a reader still finds it. The file has no key the code does not know.
+Every table a command reads (the simulator's ``SystemConfig`` tables, ``[estimator_node]``,
+``[planner_node]``, ``[zenoh]``, ``[ros]``) is walked field by field, nested dataclasses included: a
+key with a value is in the file with exactly that value; a key whose default is "unset" (None, which
+TOML cannot write) or that follows another table (``planner.camera`` follows ``[camera]``) is in the
+file as a commented ``# key = ...`` line of its table, so a reader still finds it. The file has no key
+the code does not know.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 from bridge.cli.launcher import KNOWN_TABLES
 from bridge.net.session import ZenohSettings
+from bridge.nodes.estimator_settings import EstimatorNodeConfig
 from bridge.nodes.planner_state import PlannerNodeConfig
 from bridge.wire.ros_keys import RosConfig
 from mua_config import load_toml, to_dict
@@ -29,7 +31,12 @@ FOLLOWS = {("planner", "camera"): "camera"}
 def code_tables() -> dict[str, Any]:
     system = SystemConfig()
     tables: dict[str, Any] = {f.name: getattr(system, f.name) for f in dataclasses.fields(system)}
-    tables.update(planner_node=PlannerNodeConfig(), zenoh=ZenohSettings(), ros=RosConfig())
+    tables.update(
+        estimator_node=EstimatorNodeConfig(),
+        planner_node=PlannerNodeConfig(),
+        zenoh=ZenohSettings(),
+        ros=RosConfig(),
+    )
     return tables
 
 

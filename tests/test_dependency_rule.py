@@ -51,11 +51,8 @@ THIRD_PARTY = {
     "rerun": ("bridge.viewer",),
     "rclpy": ("bridge.ros", "mua_bench"),
 }
-#: Import circles known and being removed. The estimator service's fix and pose stages import each
-#: other; the rewrite of that service into composed stages removes the circle: delete this entry then.
-KNOWN_CYCLES: set[frozenset[str]] = {
-    frozenset({"bridge.nodes.estimator_fixes", "bridge.nodes.estimator_poses"})
-}
+#: Import circles known and tolerated (none: the test fails on any circle).
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 FORBIDDEN = {
     "estimator": {"zenoh", "pybullet", "bridge", "sim", "mapping", "planner", "mua_bench"},
