@@ -6,6 +6,10 @@ its diagonal gives sigma_par / sigma_perp, semi-axes a = r_off + kappa*sigma_par
 kappa*sigma_perp, azimuths phi_i = 2*pi*(i-1)/I. Ring: radius r_off + kappa*sqrt(lambda_max) of the
 position covariance. Every candidate yaw points at the predicted centre. Under isotropic noise the two
 coincide exactly (``docs/ring-vs-ellipse.md``).
+
+``max_radius_m`` keeps the candidates within the depth camera's usable stand-off
+(``planner.sensor_range``): ``limit="cap"`` caps the semi-axes (the radius), ``limit="clip"`` shortens
+each offset; the yaw still points at the centre.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import numpy as np
 
 from mapping.geometry import planar_T_batch
 from planner.errors import InvalidInputError
+from planner.sensor_range import clip_offsets
 
 
 def _check(center_xy: np.ndarray, position_cov: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -54,21 +59,31 @@ def candidate_poses(
     r_off_m: float,
     kappa: float,
     shape: str = "ellipse",
+    *,
+    max_radius_m: float = np.inf,
+    limit: str = "cap",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Planar base poses on the ellipse (or ring): positions (n, 2) and inward yaws (n,) in the world."""
+    """Planar base poses on the ellipse (or ring): positions (n, 2) and inward yaws (n,) in the world,
+    none farther than ``max_radius_m`` from the centre (``limit``: "cap" the axes or "clip" offsets)."""
     c, S = _check(center_xy, position_cov, n)
+    if limit not in ("cap", "clip"):
+        raise InvalidInputError(f"unknown range limit {limit!r} (known: cap, clip)")
+    cap = max_radius_m if limit == "cap" else np.inf
     phi = 2.0 * np.pi * np.arange(n) / n
     if shape == "ellipse":
         a, b = ellipse_axes(S, heading_rad, r_off_m, kappa)
+        a, b = min(a, cap), min(b, cap)
         q = np.stack([a * np.cos(phi), b * np.sin(phi)], axis=1)
         ch, sh = np.cos(heading_rad), np.sin(heading_rad)
         offsets = q @ np.array([[ch, -sh], [sh, ch]]).T
     elif shape == "ring":
-        r = ring_radius(S, r_off_m, kappa)
+        r = min(ring_radius(S, r_off_m, kappa), cap)
         # the ring carries no orientation of its own; azimuths start at the heading like the ellipse
         offsets = r * np.stack([np.cos(phi + heading_rad), np.sin(phi + heading_rad)], axis=1)
     else:
         raise InvalidInputError(f"unknown candidate shape {shape!r} (known: ellipse, ring)")
+    if limit == "clip" and np.isfinite(max_radius_m):
+        offsets = clip_offsets(offsets, max_radius_m)
     xy = c[None, :] + offsets
     yaw = np.arctan2(-offsets[:, 1], -offsets[:, 0])
     return xy, yaw

@@ -14,6 +14,7 @@ from typing import Literal
 
 from mapping.camera import Camera
 from planner.errors import ConfigError
+from planner.sensor_range import RangeRule
 
 
 class Policy(StrEnum):
@@ -49,11 +50,14 @@ class PlannerConfig:
     than ``max_cluster_points`` are sub-sampled deterministically (seeded by ``seed``).
     ``min_speed_mps`` of None keeps each belief's own low-speed heading threshold.
     ``visible_frontier_only`` scores only the frontier voxels some candidate's frustum can contain.
+    ``range_rule`` keeps the views within the depth camera's range (``planner.sensor_range``; "paper"
+    is the published rule without a range term).
     """
 
     policy: Policy = Policy.MC
     n_samples: int = 40
     candidate_shape: Literal["ellipse", "ring"] = "ellipse"
+    range_rule: RangeRule = RangeRule.CAP
     n_candidates: int = 72
     r_off_m: float = 1.7
     kappa: float = 2.0
@@ -84,6 +88,10 @@ class PlannerConfig:
             object.__setattr__(self, "policy", Policy.parse(self.policy))
         except ConfigError as exc:
             raise ConfigError(f"policy: {exc}") from None
+        try:
+            object.__setattr__(self, "range_rule", RangeRule.parse(self.range_rule))
+        except ConfigError as exc:
+            raise ConfigError(f"range_rule: {exc}") from None
         ints = {
             "n_samples": (self.n_samples, 1),
             "n_candidates": (self.n_candidates, 1),

@@ -3,12 +3,14 @@ selector).
 
 1. Candidates on the uncertainty-adaptive ellipse (or ring) around the basis belief: the predictive
    belief, or the CURRENT belief for ``nonpredictive`` (that policy runs the whole mc pipeline --
-   candidates and scoring -- on the current belief, i.e. without propagating to execution time).
+   candidates and scoring -- on the current belief, i.e. without propagating to execution time);
+   kept within the depth camera's range by ``config.range_rule`` (``planner.sensor_range``).
 2. Reachability under the unicycle limits.
 3. For the scoring policies: the ellipsoid proxy of the map, then the PB-NBV score of every feasible
    candidate averaged over the SAME N object-pose samples (``mean``: the single mean pose).
-4. Selection by the policy; if nothing is feasible, the documented fallback move (``reachability``),
-   flagged ``degraded`` -- never an exception.
+4. Selection by the policy; if nothing is feasible, the documented fallback move (``reachability``:
+   toward the chosen candidate, the camera turned toward the object), flagged ``degraded`` -- never an
+   exception.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from planner.policies import PolicySpec, Selection, policy_spec
 from planner.proxy import EllipsoidProxy, MapView, ProxyResult, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_overlap, expected_scores
+from planner.sensor_range import RangeRule, object_extent_m, usable_range_m
 from planner.threads import single_threaded_blas
 from planner.visibility import visible_frontier_mask
 
@@ -188,6 +191,8 @@ class Planner:
             cfg.r_off_m,
             cfg.kappa,
             cfg.candidate_shape,
+            max_radius_m=self._max_radius(sets),
+            limit="clip" if cfg.range_rule == RangeRule.CLIP else "cap",
         )
         T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
         T_world_cam.setflags(write=False)
@@ -226,11 +231,12 @@ class Planner:
         )
         best, degraded, reason = candidates[index], False, ""
         if not feasible.any():
-            best = self._fallback(pose, candidates[index], limits, dt_s, samples, proxy)
+            best = self._fallback(pose, candidates[index], basis.position, limits, dt_s, samples, proxy)
             degraded = True
             reason = (
                 f"no candidate reachable within v_max*dt={limits[0] * dt_s:.3g} m and "
-                f"omega_max*dt={limits[1] * dt_s:.3g} rad; moving toward candidate {index} as far as allowed"
+                f"omega_max*dt={limits[1] * dt_s:.3g} rad; moving toward candidate {index} as far as "
+                "allowed, camera turned toward the object"
             )
         elif proxy is not None and proxy.frontier.count + proxy.occupied.count == 0:
             degraded, reason = (
@@ -249,6 +255,19 @@ class Planner:
         return PlanResult(
             best, index, best.score, candidates, timing, degraded, reason, spec.name, samples.drawn
         )
+
+    def _max_radius(self, sets: VoxelSets) -> float:
+        """The candidates' largest distance from the centre (m): d_max for cap/clip, else unlimited."""
+        if self.config.range_rule not in (RangeRule.CAP, RangeRule.CLIP):
+            return math.inf
+        extent = object_extent_m(sets.frontier, sets.occupied, sets.resolution_m)
+        return usable_range_m(self.config.camera, extent, sets.resolution_m)
+
+    @property
+    def _range_m(self) -> float | None:
+        """The depth the score counts up to (``factor`` rule), None for the paper's score."""
+        cfg = self.config
+        return cfg.camera.max_depth_m if cfg.range_rule == RangeRule.FACTOR else None
 
     def _samples(self, basis: Belief, spec: PolicySpec, rng: np.random.Generator) -> _Samples:
         """Object poses at execution time: N samples of the basis belief (common to every candidate), or
@@ -288,6 +307,7 @@ class Planner:
             self.config.camera,
             self.config.alpha,
             exact_clipping=self.config.exact_clipping,
+            range_m=self._range_m,
         )
         keep = allowed & (overlap >= self.config.min_overlap)
         return keep if keep.any() else allowed
@@ -302,6 +322,7 @@ class Planner:
             self.config.camera,
             self.config.alpha,
             exact_clipping=self.config.exact_clipping,
+            range_m=self._range_m,
         )
         return per_sample.mean(axis=1)
 
@@ -309,13 +330,15 @@ class Planner:
         self,
         pose: tuple[float, float, float],
         target: Candidate,
+        object_xy: np.ndarray,
         limits: tuple[float, float],
         dt_s: float,
         samples: _Samples,
         proxy: ProxyResult | None,
     ) -> Candidate:
-        """The reachable move toward ``target`` (see ``reachability.fallback_pose``), scored like the rest."""
-        x, y, yaw = fallback_pose(pose, np.array(target.base_pose[:2]), target.base_pose[2], *limits, dt_s)
+        """The reachable move toward ``target``, the camera turned toward ``object_xy`` (2,) (the basis
+        belief's centre; ``reachability.fallback_pose``), scored like the rest."""
+        x, y, yaw = fallback_pose(pose, np.array(target.base_pose[:2]), object_xy, *limits, dt_s)
         T = camera_poses(np.array([[x, y]]), np.array([yaw]), self.config.camera.T_base_cam)
         score = float(self._expected(T, samples, proxy)[0]) if proxy is not None else math.nan
         return Candidate((x, y, yaw), T[0], True, score)

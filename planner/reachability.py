@@ -5,8 +5,12 @@ A candidate is feasible when ``|p - p_robot| <= v_max*dt`` and the WRAPPED yaw c
 robot can actually turn, and makes yaw = pi and yaw = -pi the same heading).
 
 Fallback when no candidate is feasible: from the current pose, move straight toward the target
-candidate by at most ``v_max*dt`` and turn toward the target's yaw by at most ``omega_max*dt``. The
-result is always reachable; the planner flags it ``degraded``.
+candidate by at most ``v_max*dt``, then turn toward the object centre AS SEEN FROM WHERE THE ROBOT ENDS
+UP by at most ``omega_max*dt`` (the yaw-rate limit holds: out of yaw reach, the camera turns as far as
+allowed toward the object). The target's own inward yaw points at the object only from the target, so
+keeping it leaves the camera looking past the object from anywhere short of it. The camera looks
+along the base's x axis, so the base yaw is the camera's azimuth. The result is always reachable; the
+planner flags it ``degraded``.
 """
 
 from __future__ import annotations
@@ -47,18 +51,21 @@ def travel_cost(xy: np.ndarray, yaw_rad: np.ndarray, robot_pose: tuple[float, fl
 def fallback_pose(
     robot_pose: tuple[float, float, float],
     target_xy: np.ndarray,
-    target_yaw_rad: float,
+    look_at_xy: np.ndarray,
     v_max_mps: float,
     omega_max_radps: float,
     dt_s: float,
 ) -> tuple[float, float, float]:
-    """The reachable pose closest to the target along the straight line, yaw turned as far as allowed."""
+    """The reachable pose closest to ``target_xy`` (2,) along the straight line, its yaw turned toward
+    ``look_at_xy`` (2,) from there as far as ``omega_max*dt`` allows (kept when the two coincide)."""
     rx, ry, ryaw = robot_pose
     d = np.asarray(target_xy, dtype=float) - np.array([rx, ry])
     dist = float(np.hypot(d[0], d[1]))
     step = min(dist, v_max_mps * dt_s)
     x, y = (rx, ry) if dist == 0.0 else (rx + step * d[0] / dist, ry + step * d[1] / dist)
-    turn = float(wrap_angle(target_yaw_rad - ryaw))
+    aim = np.asarray(look_at_xy, dtype=float) - np.array([x, y])
+    aim_yaw = float(np.arctan2(aim[1], aim[0])) if np.hypot(aim[0], aim[1]) > 0.0 else ryaw
+    turn = float(wrap_angle(aim_yaw - ryaw))
     max_turn = omega_max_radps * dt_s
     yaw = float(wrap_angle(ryaw + float(np.clip(turn, -max_turn, max_turn))))
     return float(x), float(y), yaw

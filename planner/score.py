@@ -18,6 +18,7 @@ from planner import kernels
 from planner.ellipsoids import Ellipsoids
 from planner.projection import project
 from planner.raster import raster_areas
+from planner.sensor_range import in_range_share
 
 
 def _stack(frontier: Ellipsoids, occupied: Ellipsoids) -> tuple[Ellipsoids, np.ndarray]:
@@ -54,12 +55,17 @@ def view_scores(
     *,
     exact_clipping: bool = True,
     method: str = "fast",
+    range_m: float | None = None,
 ) -> np.ndarray:
     """Deterministic PB-NBV score (V,) of each view T_cam_obj (V, 4, 4) (object -> optical frame).
 
     ``method="raster"`` counts pixels with the ray-casting reference instead of the closed form.
+    ``range_m`` (the camera's max depth) weights each ellipsoid's area by the share of its depth span
+    within it (``sensor_range.in_range_share``); None scores as the paper does.
     """
-    weighted, sign = _weighted_areas(T_cam_obj, frontier, occupied, cam, alpha, exact_clipping, method)
+    weighted, sign = _weighted_areas(
+        T_cam_obj, frontier, occupied, cam, alpha, exact_clipping, method, range_m
+    )
     return weighted @ sign
 
 
@@ -71,6 +77,7 @@ def _weighted_areas(
     alpha: float,
     exact_clipping: bool,
     method: str,
+    range_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Depth-rank weighted projected areas (V, E) of every ellipsoid and its sign (E,): +1 frontier,
     -1 occupied."""
@@ -79,6 +86,8 @@ def _weighted_areas(
         return np.zeros((T_cam_obj.shape[0], 0)), sign
     proj = project(T_cam_obj, ell, cam, exact_clipping)
     area = proj.area if method == "fast" else raster_areas(T_cam_obj, ell, cam)
+    if range_m is not None:  # what lies beyond the camera's range returns no depth
+        area = area * in_range_share(T_cam_obj, ell.dual, proj.depth_m, range_m)
     w = depth_rank_weights(proj.depth_m, proj.behind, alpha)
     return w * area, sign
 
@@ -92,6 +101,7 @@ def expected_overlap(
     alpha: float,
     *,
     exact_clipping: bool = True,
+    range_m: float | None = None,
 ) -> np.ndarray:
     """Expected overlap (C,) of each camera with the known surface: E[weighted occupied area] /
     E[weighted frontier + occupied area] over the N object-pose samples (0 where nothing projects).
@@ -99,7 +109,7 @@ def expected_overlap(
     Registration needs a view that sees part of what is already mapped; the plain score penalizes it."""
     C, N = T_world_cam.shape[0], T_world_obj.shape[0]
     T = relative_poses(T_world_cam, T_world_obj).reshape(C * N, 4, 4)
-    weighted, sign = _weighted_areas(T, frontier, occupied, cam, alpha, exact_clipping, "fast")
+    weighted, sign = _weighted_areas(T, frontier, occupied, cam, alpha, exact_clipping, "fast", range_m)
     occ = (weighted @ (sign < 0).astype(float)).reshape(C, N).mean(axis=1)
     total = weighted.sum(axis=1).reshape(C, N).mean(axis=1)
     return np.where(total > 0, occ / np.where(total > 0, total, 1.0), 0.0)
@@ -121,11 +131,12 @@ def expected_scores(
     *,
     exact_clipping: bool = True,
     method: str = "fast",
+    range_m: float | None = None,
 ) -> np.ndarray:
     """Per-sample scores (C, N) of C camera poses against the SAME N object-pose samples (common random
     numbers: every candidate sees identical samples, so their differences carry no sampling noise)."""
     C, N = T_world_cam.shape[0], T_world_obj.shape[0]
     T = relative_poses(T_world_cam, T_world_obj).reshape(C * N, 4, 4)
     return view_scores(
-        T, frontier, occupied, cam, alpha, exact_clipping=exact_clipping, method=method
+        T, frontier, occupied, cam, alpha, exact_clipping=exact_clipping, method=method, range_m=range_m
     ).reshape(C, N)

@@ -106,19 +106,26 @@ def test_reachability_distance_limit_is_inclusive() -> None:
 
 @given(
     robot=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-np.pi, np.pi)),
-    target=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-np.pi, np.pi)),
+    target=st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+    look_at=st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
     v_max=st.floats(0.0, 2.0),
     w_max=st.floats(0.0, 2.0),
 )
 @settings(max_examples=60, deadline=None)
-def test_fallback_pose_is_always_reachable_and_heads_for_the_target(
-    robot: tuple[float, float, float], target: tuple[float, float, float], v_max: float, w_max: float
+def test_fallback_pose_is_always_reachable_heads_for_the_target_and_turns_toward_the_object(
+    robot: tuple[float, float, float],
+    target: tuple[float, float],
+    look_at: tuple[float, float],
+    v_max: float,
+    w_max: float,
 ) -> None:
-    x, y, yaw = fallback_pose(robot, np.array(target[:2]), target[2], v_max, w_max, 1.0)
+    x, y, yaw = fallback_pose(robot, np.array(target), np.array(look_at), v_max, w_max, 1.0)
     assert feasible_mask(np.array([[x, y]]), np.array([yaw]), robot, v_max, w_max, 1.0)[0]
     d_before = np.hypot(target[0] - robot[0], target[1] - robot[1])
     d_after = np.hypot(target[0] - x, target[1] - y)
     assert d_after == pytest.approx(max(d_before - v_max, 0.0), abs=1e-9)
-    turn_before = abs(float(wrap_angle(target[2] - robot[2])))
-    turn_after = abs(float(wrap_angle(target[2] - yaw)))
-    assert turn_after == pytest.approx(max(turn_before - w_max, 0.0), abs=1e-9)
+    if np.hypot(look_at[0] - x, look_at[1] - y) > 1e-6:  # the aim from where the robot ends up
+        aim = np.arctan2(look_at[1] - y, look_at[0] - x)
+        turn_before = abs(float(wrap_angle(aim - robot[2])))
+        turn_after = abs(float(wrap_angle(aim - yaw)))
+        assert turn_after == pytest.approx(max(turn_before - w_max, 0.0), abs=1e-9)
