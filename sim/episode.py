@@ -39,6 +39,7 @@ from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
 from sim.alignment import GroundTruthAligner
 from sim.errors import SimConfigError
 from sim.estimated_frame import EstimatedReconstruction
+from sim.frame_stats import camera_geometry, run_stats
 from sim.ground_truth import backproject_depth, load_ground_truth
 from sim.measurements import Measurement, MeasurementSource
 from sim.meshes import TargetMesh, load_target
@@ -166,6 +167,7 @@ class EpisodeResult:
             "registration_ms": reg_ms,
             "registration_outcomes": outcome_counts(self.iterations),
             "plan_ms": [it["timing_ms"].get("plan") for it in self.iterations[1:]],
+            **run_stats(self.iterations),
             "iterations": self.iterations,
         }
 
@@ -349,6 +351,7 @@ def _run(
         comp_ali = estimated.aligned(aligner)
         timing["metric"] = 1e3 * (time.perf_counter() - t0)
         est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), _yaw_of(T_obj_est)]
+        cam_dist, cam_angle = camera_geometry(T_world_cam, (x, y))
 
         records.append(
             {
@@ -370,6 +373,8 @@ def _run(
                 **extra,
                 **({"registration_truth": reg_truth} if reg_truth is not None else {}),
                 "n_depth_points": len(points_cam),
+                "camera_object_distance_m": cam_dist,
+                "camera_object_angle_deg": _finite_or_none(cam_angle),
                 **(plan_info if k > 0 else {}),
                 "timing_ms": timing,
             }

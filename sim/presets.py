@@ -28,20 +28,39 @@ _TRIAL = {
     "sim": {"depth_noise_sigma_m": 0.005},
 }
 
+#: Every preset states its range rule (planner.sensor_range, docs/sensor-range.md): "cap" keeps the
+#: candidate ellipse within the depth camera's usable stand-off; "paper" is the published rule.
+_RANGE_RULE = "cap"
+_RANGE_NOTE = (
+    f'Range rule "{_RANGE_RULE}": the candidate ellipse\'s semi-axes are capped at the depth camera\'s '
+    "usable stand-off (max_depth less the mapped object's extent and one voxel); set planner.range_rule "
+    '= "paper" for the published rule (docs/sensor-range.md).'
+)
+
 _BASE = merge(
     {
         "trajectory": {"kind": "cv_random", "q_c": 0.010},
         "estimator": {"q_c": 0.010, "meas_sigma": 0.10},
         "measurement": {"sigma_m": 0.10},
         "episode": {"iterations": 10},
+        "planner": {"range_rule": _RANGE_RULE},
     },
     _TRIAL,
 )
 _S_CURVE = merge(_BASE, {"trajectory": {"kind": "s_curve"}})
-#: the authors' real-world timing: a plan every 3 s and a 5-state smoother window; the object keeps
-#: 0.5 m per planning step (1/6 m/s), so the path and the reach per step are those of the Δt = 1 s preset
+#: The Δt = 1 s preset rescaled in time by 3 (the authors' real-world timing: a plan every 3 s, a
+#: 5-state smoother window). The object keeps 0.5 m per planning step (1/6 m/s), so the path and the
+#: reach per step are the same; velocities shrink by 3, and the white-noise-on-acceleration PSD by 27:
+#: q_c Δt³/3 (position) and q_c Δt (velocity, in m²/s²) per step are then those of the Δt = 1 s preset
+#: in its own units (estimator.motion.process_noise), so the per-step predictive spread is unchanged.
+_QC_REAL = 0.010 / 27.0
 _S_CURVE_REAL = merge(
-    _S_CURVE, {"episode": {"dt_s": 3.0}, "estimator": {"window": 5}, "trajectory": {"speed_mps": 0.5 / 3.0}}
+    _S_CURVE,
+    {
+        "episode": {"dt_s": 3.0},
+        "estimator": {"window": 5, "q_c": _QC_REAL},
+        "trajectory": {"speed_mps": 0.5 / 3.0, "q_c": _QC_REAL},
+    },
 )
 _THREE = ("mc40", "nonpredictive", "tracking")
 
@@ -55,6 +74,7 @@ PRESETS: dict[str, ExperimentConfig] = {
             tuple(Setting(f"q_c={q:.3f}", _qc(q)) for q in (0.005, 0.010, 0.015)),
             10,
             _BASE,
+            notes=(_RANGE_NOTE,),
         ),
         ExperimentConfig(
             "paper-speed",
@@ -63,6 +83,7 @@ PRESETS: dict[str, ExperimentConfig] = {
             tuple(Setting(f"reach={r:g}x", {"episode": {"reach_factor": r}}) for r in (1, 1.5, 2, 3)),
             10,
             _BASE,
+            notes=(_RANGE_NOTE,),
         ),
         ExperimentConfig(
             "paper-mc-ablation",
@@ -71,6 +92,7 @@ PRESETS: dict[str, ExperimentConfig] = {
             (Setting("q_c=0.010"),),
             10,
             _BASE,
+            notes=(_RANGE_NOTE,),
         ),
         ExperimentConfig(
             "paper-candidate-geometry",
@@ -88,6 +110,7 @@ PRESETS: dict[str, ExperimentConfig] = {
                 "isotropic prior, the predictive position covariance is exactly c*I, so sigma_par = "
                 "sigma_perp = sqrt(lambda_max): the adaptive ellipse IS the ring and both rows coincide to "
                 "the last digit; an anisotropic covariance (a 2x2 measurement covariance) separates them.",
+                _RANGE_NOTE,
             ),
         ),
         ExperimentConfig(
@@ -111,18 +134,28 @@ PRESETS: dict[str, ExperimentConfig] = {
             tuple(Setting(f"sigma={s:.2f}", _sigma(s)) for s in (0.10, 0.15, 0.20)),
             10,
             _S_CURVE,
+            notes=(_RANGE_NOTE,),
         ),
         ExperimentConfig(
             "paper-measurement-noise-real",
-            "paper-measurement-noise with the authors' real-world timing: dt = 3 s, smoother window L = 5",
+            "paper-measurement-noise rescaled to the authors' real-world timing: dt = 3 s, smoother "
+            "window L = 5, q_c = 0.010/27",
             _THREE,
             tuple(Setting(f"sigma={s:.2f}", _sigma(s)) for s in (0.10, 0.15, 0.20)),
             10,
             _S_CURVE_REAL,
             notes=(
-                "The object moves 0.5 m per planning step (1/6 m/s) as in paper-measurement-noise; what "
-                "changes is the time between plans (3 s: the predictive covariance grows with dt^3) and "
-                "the smoother window (5 states).",
+                "What each value models: dt_s = 3 s, the authors' planning period on the robot; window = 5, "
+                "their smoother's lag; speed 1/6 m/s, the object's 0.5 m per planning step of "
+                "paper-measurement-noise (the same path and reach per step); q_c = 0.010/27 m^2/s^3, the "
+                "same motion prior in the slower time (position variance q_c dt^3/3 per step unchanged; "
+                "keeping 0.010 would triple the predictive SD and push the ellipse past max_depth); sigma, "
+                "the injected position-fix noise of the real-world figure.",
+                "Geometry: the authors' testbed (a RealSense D435i on a mobile robot, a smaller object) "
+                "used r_off = 0.9 m and kappa = 1; this preset keeps the simulation's r_off = 1.7 m and "
+                "kappa = 2, sized to the simulated 0.9 m object and the 2.5 m depth range, so only the "
+                "timing is the real-world one.",
+                _RANGE_NOTE,
             ),
         ),
         ExperimentConfig(
@@ -140,7 +173,13 @@ PRESETS: dict[str, ExperimentConfig] = {
             tuple(Setting(f"r_off={r:.1f}", {"planner": {"r_off_m": r}}) for r in (1.2, 1.5, 1.7, 2.0, 2.4)),
             10,
             _BASE,
-            notes=("The robot starts at r_off from the object; the ground truth stays rendered at 1.7 m.",),
+            notes=(
+                "The robot starts at r_off from the object; the ground truth stays rendered at 1.7 m.",
+                _RANGE_NOTE
+                + " Where r_off itself exceeds that stand-off (about 2.0 m for the 0.9 m object), the "
+                "ring is pulled in to it, so those rows measure the range-capped planner; with "
+                '"paper" their frames are mostly empty.',
+            ),
         ),
         ExperimentConfig(
             "frontier-visibility",

@@ -126,7 +126,8 @@ def markdown_table(
     out = tables.markdown_summary(records, paper) + (f"\n{paired}" if paired else "")
     if any("final_completeness_aligned" in r for r in records):
         out += "\n" + registration_markdown(records, paper)
-    return out
+    frames = tables.markdown_frames(records)
+    return out + (f"\n{frames}" if frames else "")
 
 
 def registration_markdown(

@@ -40,7 +40,10 @@ from sim.trajectories import TrajectoryConfig
 #: 3: runs gain completeness_aligned, position/heading error, registration records.
 #: 4: registration max_inlier_rmse_m, max_hypotheses; estimator lateral_sigma_mps; measurement
 #:    fixes_per_step; runs gain registration_outcomes (registrations scored against the truth).
-SCHEMA_VERSION = 4
+#: 5: runs gain frame statistics (depth_points, frames_with_data, frames, camera_object_distance_m,
+#:    camera_object_angle_deg, degraded_angle_deg, path_length_m; per iteration the distance and angle);
+#:    planner range_rule.
+SCHEMA_VERSION = 5
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.frame_stats import MIN_FRAME_POINTS
 from sim.stats import Paired, Summary, format_paired, format_summary, paired, summarize
 
 METRICS = {
@@ -181,3 +182,37 @@ def plot_advantage(records: Sequence[Mapping[str, Any]], path: Path) -> list[Pat
     fig.savefig(svg)
     plt.close(fig)
     return [path, svg]
+
+
+def _median(values: Sequence[Any]) -> float:
+    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return float(np.median(finite)) if finite else math.nan
+
+
+def markdown_frames(records: Sequence[Mapping[str, Any]]) -> str:
+    """What the frames saw, per group, pooled over seeds (``sim.frame_stats``); empty for records
+    without frame statistics."""
+    if not all("frames_with_data" in r for r in records) or not records:
+        return ""
+    lines = [
+        f"Frames: depth points per frame (median), frames with data (≥ {MIN_FRAME_POINTS} points) over all "
+        "frames, "
+        "the camera–object planar distance (median), robot path length (mean per run), degraded plans "
+        "and their camera–object angle (median).",
+        "",
+        "| setting | method | points/frame | frames with data | distance (m) | path (m) | degraded"
+        " | degraded angle (°) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (setting, method), rs in groups(records).items():
+        with_data, frames = sum(r["frames_with_data"] for r in rs), sum(r["frames"] for r in rs)
+        angles = [a for r in rs for a in r["degraded_angle_deg"]]
+        dist = _median([d for r in rs for d in r["camera_object_distance_m"]])
+        pts = _median([p for r in rs for p in r["depth_points"]])
+        path = float(np.mean([r["path_length_m"] for r in rs]))
+        ang = f"{_median(angles):.0f}" if angles else "–"
+        lines.append(
+            f"| {setting} | {method} | {pts:.0f} | {with_data}/{frames} ({100.0 * with_data / frames:.0f} %)"
+            f" | {dist:.2f} | {path:.2f} | {len(angles)} | {ang} |"
+        )
+    return "\n".join(lines) + "\n"
