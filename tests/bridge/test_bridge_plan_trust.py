@@ -61,6 +61,23 @@ def test_within_reach_passes(pose: tuple[float, float, float]) -> None:
     assert out_of_reach(_result(pose), REQUEST) is None
 
 
+def test_a_no_reach_fallback_is_within_the_limits_even_unflagged() -> None:
+    from estimator.belief import Belief
+    from planner import Planner, VoxelSets
+
+    g = np.mgrid[-0.4:0.4:0.05, -0.4:0.4:0.05, 0.05:0.8:0.05].reshape(3, -1).T
+    shell = g[np.abs(np.linalg.norm(g - [0.0, 0.0, 0.4], axis=1) - 0.35) < 0.03]
+    sets = VoxelSets(shell[shell[:, 0] > 0], shell[shell[:, 0] <= 0], 0.05)
+    belief = Belief(0.0, np.array([0.0, 0.0, 0.5, 0.0]), np.diag([0.01, 0.01, 0.004, 0.004]), q_c=0.01)
+    request = replace(REQUEST, robot_pose=(5.0, 3.0, -2.0), limits=(0.5, 0.4))
+    for policy in ("mc", "tracking"):
+        plan = Planner().plan_sets(
+            sets, belief, belief.predict(1.0), request.robot_pose, request.limits, 1.0, policy=policy
+        )
+        assert plan.degraded and "toward the object" in plan.degraded_reason
+        assert out_of_reach(replace(plan, degraded=False), request) is None
+
+
 def test_estimator_watch_needs_a_token_and_recent_traffic() -> None:
     w = EstimatorWatch(silence_s=3.0)
     assert w.update(0.0) is None and not w.alive
