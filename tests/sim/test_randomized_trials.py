@@ -82,6 +82,22 @@ def test_every_preset_randomizes_its_trials() -> None:
     assert {r.config["planner"]["visible_frontier_only"] for r in runs} == {True, False}
 
 
+def test_the_real_timing_preset_is_the_one_second_preset_rescaled_in_time() -> None:
+    from estimator.motion import process_noise
+
+    one = base_config(PRESETS["paper-measurement-noise"])
+    real = base_config(PRESETS["paper-measurement-noise-real"])
+    s = real.episode.dt_s / one.episode.dt_s
+    q_one = process_noise(one.episode.dt_s, one.estimator.q_c)
+    q_real = process_noise(real.episode.dt_s, real.estimator.q_c)
+    # positions keep their units, velocities shrink by s: the per-step covariance is the same
+    scale = np.diag([1.0, 1.0, s, s])
+    np.testing.assert_allclose(scale @ q_real @ scale, q_one, rtol=1e-12)
+    assert real.trajectory.q_c == real.estimator.q_c
+    for name, exp in PRESETS.items():  # every preset states its range rule
+        assert "range_rule" in exp.base.get("planner", {}), name
+
+
 def test_paired_comparisons_are_by_seed_within_a_setting() -> None:
     assert reference_method(["tracking", "mc10", "mc40"]) == "mc40"
     assert reference_method(["tracking", "mean"]) is None
