@@ -150,7 +150,9 @@ PRESETS: dict[str, ExperimentConfig] = {
                 "paper-measurement-noise (the same path and reach per step); q_c = 0.010/27 m^2/s^3, the "
                 "same motion prior in the slower time (position variance q_c dt^3/3 per step unchanged; "
                 "keeping 0.010 would triple the predictive SD and push the ellipse past max_depth); sigma, "
-                "the injected position-fix noise of the real-world figure.",
+                "the injected position-fix noise of the real-world figure. Not rescaled: the velocity prior "
+                "init_vel_var (1 m^2/s^2, broad either way; the bootstrap fixes set the velocity) and the "
+                "low-speed heading threshold min_speed_mps (0.05 m/s, below the object's 1/6 m/s).",
                 "Geometry: the authors' testbed (a RealSense D435i on a mobile robot, a smaller object) "
                 "used r_off = 0.9 m and kappa = 1; this preset keeps the simulation's r_off = 1.7 m and "
                 "kappa = 2, sized to the simulated 0.9 m object and the 2.5 m depth range, so only the "
