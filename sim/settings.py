@@ -42,6 +42,9 @@ from sim.trajectories import TrajectoryConfig
 #:    fixes_per_step; runs gain registration_outcomes (registrations scored against the truth).
 #: 5: trajectory box_half_m, turn_radius_m, go_s, stop_s, ramp_s, heading, csv_path (the box
 #:    families and recorded tracks).
+#:    Runs gain frame statistics (depth_points, frames_with_data, frames, camera_object_distance_m,
+#:    camera_object_angle_deg, degraded_angle_deg, path_length_m; per iteration the distance and angle);
+#:    planner range_rule.
 SCHEMA_VERSION = 5
 
 
