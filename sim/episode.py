@@ -8,7 +8,8 @@ Time line (Δt = ``episode.dt_s``, t_k = k·Δt)::
                robot executes the chosen viewpoint (teleport: candidates are reachable by construction)
                object moves to t_k; measurement z_k -> estimator; depth rendered -> planner.integrate
                completeness measured in the TRUE and in the ESTIMATED object frame, and ALIGNED
-               (the estimated-frame reconstruction rigidly aligned to the ground truth)   -> iteration k
+               (the estimated-frame reconstruction rigidly aligned to the ground truth), and the
+               shape metrics (F-score, Chamfer; sim.shape_episode) in the same three frames -> iteration k
 
 With ``registration.mode = "on"`` the planner registers each frame to its map before fusing it and
 sends accepted registrations to the estimator (``update_pose``). The reconstruction then lives in the
@@ -39,13 +40,14 @@ from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
 from sim.alignment import GroundTruthAligner
 from sim.errors import SimConfigError
 from sim.estimated_frame import EstimatedReconstruction
-from sim.ground_truth import backproject_depth, load_ground_truth
+from sim.ground_truth import backproject_depth, load_ground_truth, sample_surface
 from sim.measurements import Measurement, MeasurementSource
 from sim.meshes import TargetMesh, load_target
 from sim.metrics import RevealedVoxels, voxel_centers
 from sim.ports import DepthFrame, EstimatorPort, PlannerPort, PlanRequest
 from sim.registration_truth import MapTruth, outcome_counts
 from sim.settings import SystemConfig
+from sim.shape_episode import EpisodeShape, run_summary
 from sim.trajectories import make_trajectory
 from sim.world import World
 
@@ -84,12 +86,14 @@ def _finite_or_none(x: Any) -> float | None:
 
 @dataclass
 class Scene:
-    """A world and its ground truth, reusable across episodes with the same target and camera."""
+    """A world and its ground truths (rendered views for completeness, mesh surface samples for the
+    shape metrics), reusable across episodes with the same target and camera."""
 
     target: TargetMesh
     world: World
     gt_points: np.ndarray
     gt_cache_hit: bool
+    gt_surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def close(self) -> None:
         self.world.close()
@@ -106,7 +110,8 @@ def make_scene(cfg: SystemConfig) -> Scene:
         r_off_m=cfg.sim.gt_r_off_m,
         cache_dir=cfg.sim.cache_dir or None,
     )
-    return Scene(target=target, world=world, gt_points=gt, gt_cache_hit=hit)
+    surface = sample_surface(target, cfg.sim.gt_surface_spacing_m)  # one fixed seed: one ground truth
+    return Scene(target=target, world=world, gt_points=gt, gt_cache_hit=hit, gt_surface=surface)
 
 
 @dataclass
@@ -119,6 +124,7 @@ class EpisodeResult:
     revealed_centers: np.ndarray
     revealed_iteration: np.ndarray
     labels: dict[str, Any] = field(default_factory=dict)
+    shape_taus_m: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05)
 
     @property
     def completeness(self) -> list[float]:
@@ -166,6 +172,7 @@ class EpisodeResult:
             "registration_ms": reg_ms,
             "registration_outcomes": outcome_counts(self.iterations),
             "plan_ms": [it["timing_ms"].get("plan") for it in self.iterations[1:]],
+            **run_summary(self.iterations, self.shape_taus_m),
             "iterations": self.iterations,
         }
 
@@ -231,7 +238,8 @@ def _run(
     revealed = RevealedVoxels(res)
     aligner = GroundTruthAligner(gt, res)
     registering = cfg.registration.mode == "on"
-    estimated = EstimatedReconstruction(res, registering)
+    estimated = EstimatedReconstruction(res, registering, cfg.sim.shape_voxel_m)
+    shape = EpisodeShape(scene.gt_surface, cfg.sim.shape_taus_m, cfg.sim.shape_voxel_m)
     map_truth = MapTruth()
     records: list[dict[str, Any]] = []
 
@@ -334,7 +342,8 @@ def _run(
         # The frame the planner fuses this depth in (PlanningSession.fusion_pose).
         threshold = cfg.planner.min_speed_mps
         fusion_belief = belief.with_min_speed(threshold)
-        revealed.add(transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam), k)
+        points_true = transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam)
+        revealed.add(points_true, k)
         comp = revealed.completeness(gt)
         T_obj_est = estimated.add_frame(
             k,
@@ -348,6 +357,10 @@ def _run(
         comp_est = estimated.completeness(gt)
         comp_ali = estimated.aligned(aligner)
         timing["metric"] = 1e3 * (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        shape.add_true(points_true)
+        shape_rec = shape.score(estimated)
+        timing["shape"] = 1e3 * (time.perf_counter() - t0)
         est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), _yaw_of(T_obj_est)]
 
         records.append(
@@ -357,6 +370,7 @@ def _run(
                 "completeness": comp,
                 "completeness_estimated": comp_est,
                 "completeness_aligned": comp_ali,
+                "shape": shape_rec,
                 "robot_pose": list(robot),
                 "object_state": [x, y, vx, vy, yaw],
                 "measurement": None if m is None else [m.t_s, float(m.xy[0]), float(m.xy[1])],
@@ -384,4 +398,5 @@ def _run(
         iterations=records,
         revealed_centers=revealed.centers().astype(np.float32),
         revealed_iteration=revealed.iterations(),
+        shape_taus_m=tuple(cfg.sim.shape_taus_m),
     )

@@ -14,6 +14,9 @@ ground-truth voxels to the rotated grid alone: a map consistent to the millimetr
 scored 14 points below the same map binned from its raw points. The points are therefore also kept
 at a quarter of the resolution (``FINE``), and every transformed score bins those. The untransformed
 estimated-frame score of registration off bins the raw points, as it always did.
+
+With ``shape_voxel_m`` the same returns are also kept one per fine cell (``sim.metrics.FirstReturns``)
+for the shape metrics (``sim.shape_episode``), placed like the rest; the completeness is unchanged.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 from mapping import completeness
 from mapping.geometry import invert_T, planar_T, transform_points
 from sim.alignment import GroundTruthAligner
-from sim.metrics import RevealedVoxels
+from sim.metrics import FirstReturns, RevealedVoxels
 
 #: Subdivision of the stored points' grid: a stored point is within 0.43 * resolution / FINE of a return.
 FINE = 4
@@ -35,12 +38,14 @@ FINE = 4
 class EstimatedReconstruction:
     """Accumulates one episode's estimated-frame reconstruction; see the module docstring."""
 
-    def __init__(self, resolution: float, registering: bool) -> None:
+    def __init__(self, resolution: float, registering: bool, shape_voxel_m: float | None = None) -> None:
         self.resolution = float(resolution)
         self.registering = registering
         self.coarse = RevealedVoxels(resolution)
         self.fine = RevealedVoxels(resolution / FINE)
+        self.shape = FirstReturns(shape_voxel_m) if shape_voxel_m else None
         self._T_obj_store = np.eye(4)  # the stored frame (object or map) in the estimated object frame
+        self._T_gt_obj = np.eye(4)  # the last alignment (estimated object frame -> ground truth)
 
     def add_frame(
         self,
@@ -76,6 +81,8 @@ class EstimatedReconstruction:
     def _add(self, points: np.ndarray, k: int) -> None:
         self.coarse.add(points, k)
         self.fine.add(points, k)
+        if self.shape is not None:
+            self.shape.add(points)
 
     def completeness(self, gt: np.ndarray) -> float:
         """Completeness (%) in the estimated object frame."""
@@ -89,4 +96,14 @@ class EstimatedReconstruction:
         scored on the fine points)."""
         fit = transform_points(self._T_obj_store, self.coarse.centers())
         score = transform_points(self._T_obj_store, self.fine.centers())
-        return aligner.aligned(fit, score)[0]
+        comp, pose = aligner.aligned(fit, score)
+        self._T_gt_obj = planar_T(*(float(v) for v in pose))
+        return comp
+
+    def shape_points(self, aligned: bool = False) -> np.ndarray:
+        """The fine returns (M, 3) in the estimated object frame, or (``aligned``) moved by the last
+        ``aligned`` call's transform; empty without ``shape_voxel_m``."""
+        if self.shape is None:
+            return np.zeros((0, 3))
+        T = self._T_gt_obj @ self._T_obj_store if aligned else self._T_obj_store
+        return transform_points(T, self.shape.points())

@@ -1,7 +1,11 @@
-"""Ground-truth object point cloud: depth views every 15° at the candidate stand-off, merged in the object
-frame.
+"""Ground truth in the object frame: the paper's merged depth views, and points sampled on the mesh surface.
 
-Paper Sec. "Experimental Goals and Metrics": the ground truth merges depth observations from
+The voxel completeness (the paper's metric) keeps its ground truth from rendered views (below); the
+shape metrics (``mapping.shape_metrics``) score against ``sample_surface``: points drawn uniformly by
+area on the mesh's triangles, seeded, at a stated spacing, so a ground-truth point is within a few
+millimetres of every surface point and τ = 1 cm measures the reconstruction, not the sampling.
+
+The rendered views -- paper Sec. "Experimental Goals and Metrics": the ground truth merges depth observations from
 robot-accessible viewpoints uniformly spaced around the object. Here: ``n_views`` (24) robot poses on a
 circle of radius ``r_off_m`` (1.7 m) around the object at the identity pose, each facing the object's
 origin, rendered noise-free with the episode's camera. The result is cached on disk (``.npz``) keyed by
@@ -36,6 +40,37 @@ def backproject_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
     """Camera-frame points (n, 3) of the valid (> 0, finite) pixels of ``depth_m`` (H, W)
     (``mapping.backproject`` with the camera's intrinsics)."""
     return backproject(depth_m, camera.K)
+
+
+#: Mean spacing of the surface samples: sqrt(area / n) = 4 mm. For uniform samples of density
+#: 1/spacing² the distance from a surface point to its nearest sample is Rayleigh-like: median 1.9 mm,
+#: beyond 5 mm for 0.7 % of the surface, beyond 1 cm for none (exp(-19.6)).
+SURFACE_SPACING_M = 0.004
+#: Triangles lying on the ground (every vertex within this height of z = 0) are never visible to a
+#: camera above the floor; they are left out of the surface ground truth.
+GROUND_CONTACT_M = 0.005
+
+
+def sample_surface(target: TargetMesh, spacing_m: float = SURFACE_SPACING_M, seed: int = 0) -> np.ndarray:
+    """Object-frame points (n, 3) float64 drawn uniformly by area on the mesh's triangles (the ones on
+    the ground left out), n = round(area / spacing_m²): mean spacing ``spacing_m``; same seed, same
+    points."""
+    if not (math.isfinite(spacing_m) and spacing_m > 0):
+        raise ValueError(f"spacing_m must be > 0, got {spacing_m!r}")
+    tri = np.asarray(target.vertices, dtype=float)[np.asarray(target.triangles)]  # (m, 3, 3)
+    tri = tri[tri[:, :, 2].max(axis=1) > GROUND_CONTACT_M]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+    total = float(area.sum())
+    n = int(round(total / spacing_m**2))
+    if n == 0:
+        return np.zeros((0, 3))
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EA]))
+    face = rng.choice(len(tri), size=n, p=area / total)
+    u, v = rng.uniform(size=(2, n))
+    flip = u + v > 1.0  # fold the unit square onto the triangle: uniform barycentric coordinates
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    return tri[face, 0] + u[:, None] * e1[face] + v[:, None] * e2[face]
 
 
 def gt_view_poses(n_views: int, r_off_m: float) -> list[tuple[float, float, float]]:

@@ -57,3 +57,42 @@ class RevealedVoxels:
         if len(self._codes) == 0:
             return 0.0
         return completeness(self.centers(), gt_points, self.resolution)
+
+
+class FirstReturns:
+    """The first depth return that fell in each cell of a fine grid (``voxel_m``, e.g. 5 mm).
+
+    The shape metrics read this cloud: its points are real returns (no binning error, unlike voxel
+    centres), at most one per cell, so its size is bounded by the observed surface area over voxel_m²
+    (~60 000 points for a 0.9 m bunny at 5 mm). Within one frame the first return of a cell is the
+    one with the lowest index, so the cloud is deterministic. Returns beyond the packable key range
+    (kilometres away) are dropped."""
+
+    def __init__(self, voxel_m: float) -> None:
+        self.voxel_m = float(voxel_m)
+        self._codes = np.zeros(0, dtype=np.int64)
+        self._points = np.zeros((0, 3))
+
+    def add(self, points: np.ndarray) -> int:
+        """Add points (N, 3); return how many new cells they filled."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        keys = np.floor(p / self.voxel_m).astype(np.int64)
+        ok = np.all(np.abs(keys) < (1 << 19), axis=1)
+        if not np.all(ok):
+            p, keys = p[ok], keys[ok]
+        if len(p) == 0:
+            return 0
+        codes, first = np.unique(pack_keys(keys), return_index=True)
+        new = ~np.isin(codes, self._codes, assume_unique=True)
+        merged = np.concatenate([self._codes, codes[new]])
+        order = np.argsort(merged, kind="stable")
+        self._codes = merged[order]
+        self._points = np.concatenate([self._points, p[first[new]]])[order]
+        return int(np.count_nonzero(new))
+
+    def __len__(self) -> int:
+        return len(self._codes)
+
+    def points(self) -> np.ndarray:
+        """The kept returns (M, 3) float64, sorted by cell key."""
+        return self._points.copy()

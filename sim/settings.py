@@ -40,14 +40,20 @@ from sim.trajectories import TrajectoryConfig
 #: 3: runs gain completeness_aligned, position/heading error, registration records.
 #: 4: registration max_inlier_rmse_m, max_hypotheses; estimator lateral_sigma_mps; measurement
 #:    fixes_per_step; runs gain registration_outcomes (registrations scored against the truth).
-SCHEMA_VERSION = 4
+#: 5: shape metrics: sim gt_surface_spacing_m, shape_voxel_m, shape_taus_m; iterations gain ``shape``
+#:    (precision / recall / F per τ, accuracy, completion, Chamfer in the true, estimated and aligned
+#:    frames) and timing_ms.shape; runs gain shape_taus_m, fscore* curves, final / mean fscore*,
+#:    final_fscore_by_tau*, final_chamfer_m*; summary and paired rows gain the F-score columns.
+SCHEMA_VERSION = 5
 
 
 @dataclass(frozen=True)
 class SimConfig:
     """The simulated world. ``target``: pybullet_data name (bunny, duck, teddy, random_urdfs/NNN) or a
     .obj/.urdf path; ``up_axis`` overrides how a user mesh is stored ("y" or "z"). The ground truth is
-    cached under ``cache_dir`` ("" disables the cache)."""
+    cached under ``cache_dir`` ("" disables the cache). The shape metrics score the depth returns kept
+    one per ``shape_voxel_m`` cell against points sampled on the mesh every ``gt_surface_spacing_m``
+    (mean spacing), at the thresholds ``shape_taus_m`` (metres; 0.02, the headline, must be one)."""
 
     target: str = "bunny"
     object_size_m: float = 0.9
@@ -56,6 +62,9 @@ class SimConfig:
     gt_views: int = 24
     gt_r_off_m: float = 1.7
     cache_dir: str = "~/.cache/mua-nbv"
+    gt_surface_spacing_m: float = 0.004
+    shape_voxel_m: float = 0.005
+    shape_taus_m: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.object_size_m) and self.object_size_m > 0):
@@ -64,6 +73,15 @@ class SimConfig:
             raise SimConfigError(f"sim.depth_noise_sigma_m: must be >= 0, got {self.depth_noise_sigma_m!r}")
         if self.gt_views < 1 or not (self.gt_r_off_m > 0):
             raise SimConfigError("sim.gt_views must be >= 1 and sim.gt_r_off_m > 0")
+        for name in ("gt_surface_spacing_m", "shape_voxel_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise SimConfigError(f"sim.{name}: must be > 0, got {value!r}")
+        taus = self.shape_taus_m
+        if not taus or not all(isinstance(t, int | float) and math.isfinite(t) and t > 0 for t in taus):
+            raise SimConfigError(f"sim.shape_taus_m: must be positive lengths, got {taus!r}")
+        if not any(abs(t - 0.02) < 1e-9 for t in taus):
+            raise SimConfigError(f"sim.shape_taus_m: must contain 0.02 (the headline F-score), got {taus!r}")
         if self.up_axis not in (None, "y", "z"):
             raise SimConfigError(f"sim.up_axis: expected 'y' or 'z', got {self.up_axis!r}")
 
