@@ -149,7 +149,8 @@ class ShapeScorer:
         self.taus_m = _taus(taus_m)
         self.workers = int(workers)
         self._tree = cKDTree(self.gt) if len(self.gt) else None
-        self._far_tree = self._tree if recall_points is None or not len(self.recall_gt) else cKDTree(self.recall_gt)
+        subsampled = recall_points is not None and len(self.recall_gt) > 0
+        self._far_tree = cKDTree(self.recall_gt) if subsampled else self._tree
 
     def _rec_to_gt(self, rec: np.ndarray) -> np.ndarray:
         """Distances (N,) from each reconstruction point to the ground truth (see the class docstring)."""

@@ -5,9 +5,9 @@ shape metrics (``mapping.shape_metrics``) score against ``sample_surface``: poin
 area on the mesh's triangles, seeded, at a stated spacing, so a ground-truth point is within a few
 millimetres of every surface point and τ = 1 cm measures the reconstruction, not the sampling.
 
-The rendered views -- paper Sec. "Experimental Goals and Metrics": the ground truth merges depth observations from
-robot-accessible viewpoints uniformly spaced around the object. Here: ``n_views`` (24) robot poses on a
-circle of radius ``r_off_m`` (1.7 m) around the object at the identity pose, each facing the object's
+The rendered views (paper Sec. "Experimental Goals and Metrics"): the ground truth merges depth
+observations from robot-accessible viewpoints uniformly spaced around the object. Here: ``n_views``
+(24) robot poses on a circle of radius ``r_off_m`` (1.7 m) around the object at the identity pose, each facing the object's
 origin, rendered noise-free with the episode's camera. The result is cached on disk (``.npz``) keyed by
 the normalised mesh, the camera and the view geometry, so every run and every worker process reuses it.
 """
@@ -62,7 +62,7 @@ def sample_surface(target: TargetMesh, spacing_m: float = SURFACE_SPACING_M, see
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
     total = float(area.sum())
-    n = int(round(total / spacing_m**2))
+    n = round(total / spacing_m**2)
     if n == 0:
         return np.zeros((0, 3))
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EA]))
