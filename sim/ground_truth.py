@@ -7,9 +7,10 @@ millimetres of every surface point and τ = 1 cm measures the reconstruction, no
 
 The rendered views (paper Sec. "Experimental Goals and Metrics"): the ground truth merges depth
 observations from robot-accessible viewpoints uniformly spaced around the object. Here: ``n_views``
-(24) robot poses on a circle of radius ``r_off_m`` (1.7 m) around the object at the identity pose, each facing the object's
-origin, rendered noise-free with the episode's camera. The result is cached on disk (``.npz``) keyed by
-the normalised mesh, the camera and the view geometry, so every run and every worker process reuses it.
+(24) robot poses on a circle of radius ``r_off_m`` (1.7 m) around the object at the identity pose,
+each facing the object's origin, rendered noise-free with the episode's camera. The result is cached
+on disk (``.npz``) keyed by the normalised mesh, the camera and the view geometry, so every run and
+every worker process reuses it.
 """
 
 from __future__ import annotations
