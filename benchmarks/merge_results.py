@@ -25,7 +25,7 @@ from typing import Any
 
 from sim import tables
 from sim.presets import PRESETS
-from sim.report import plot_completeness, table_document
+from sim.report import table_document, write_plots
 from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict
 
 
@@ -46,7 +46,11 @@ def merge(preset: str, parts: list[Path], fill_defaults: bool = False) -> dict[s
     docs = [json.loads((p / "results.json").read_text()) for p in parts]
     for p, d in zip(parts, docs, strict=True):
         if d["schema_version"] != SCHEMA_VERSION:
-            raise SystemExit(f"{p}: schema {d['schema_version']}, expected {SCHEMA_VERSION}")
+            lacks = " (it predates the shape metrics: no F-score or Chamfer; rerun it)"
+            raise SystemExit(
+                f"{p}: schema {d['schema_version']}, expected {SCHEMA_VERSION}"
+                + (lacks if d["schema_version"] < 5 else "")
+            )
     settings = [s["label"] for s in exp["settings"]]
     runs = [r for d in docs for r in d["runs"]]
     present = list(dict.fromkeys(r["method"] for r in runs))
@@ -100,8 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.copy2(part / "config.toml", out / "config.toml")
     (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     (out / "table.md").write_text(table_document(doc["runs"], doc["failed"], doc["experiment"]))
-    plot_completeness(doc["runs"], out / "completeness.png")
-    tables.plot_advantage(doc["runs"], out / "advantage.png")
+    write_plots(doc["runs"], out)
     print(f"wrote {out}: {len(doc['runs'])} runs from {len(args.parts)} parts")
     return 0
 

@@ -123,7 +123,9 @@ def markdown_table(
 ) -> str:
     """The paper-style table (mean ± sample std [95 % CI], n) followed by the paired comparisons."""
     paired = tables.markdown_paired(records)
-    out = tables.markdown_summary(records, paper) + (f"\n{paired}" if paired else "")
+    shape = tables.markdown_shape_summary(records)
+    out = tables.markdown_summary(records, paper) + (f"\n{shape}" if shape else "")
+    out += f"\n{paired}" if paired else ""
     if any("final_completeness_aligned" in r for r in records):
         out += "\n" + registration_markdown(records, paper)
     return out
@@ -175,9 +177,14 @@ def registration_markdown(
     return "\n".join(lines) + "\n"
 
 
-def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    """Completeness vs iteration, mean ± sample std band per method; one column per setting, rows
-    true/estimated; written as ``path`` (PNG, 150 dpi) and as SVG beside it."""
+#: Per-iteration curves a plot can show: (record key prefix, y label).
+CURVES = {"completeness": "completeness (%)", "fscore": "F-score at 2 cm (%)"}
+
+
+def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path, kind: str = "completeness") -> Path:
+    """``kind`` (completeness, or the F-score at 2 cm) vs iteration: the mean over seeds per method
+    with a band of ± 1 sample SD (the spread of the runs, not an interval on the mean); one column per
+    setting, rows true / estimated / aligned; written as ``path`` (PNG, 150 dpi) and as SVG beside it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -192,14 +199,11 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
     )
     colors = plt.get_cmap("tab10")
     for col, setting in enumerate(settings):
-        for row, (key, title) in enumerate(
-            (
-                ("completeness", "true frame"),
-                ("completeness_estimated", "estimated frame"),
-                ("completeness_aligned", "aligned"),
-            )
+        for row, (suffix, title) in enumerate(
+            (("", "true frame"), ("_estimated", "estimated frame"), ("_aligned", "aligned"))
         ):
             ax = axes[row][col]
+            key = kind + suffix
             for i, method in enumerate(methods):
                 rs = groups.get((setting, method))
                 if not rs or key not in rs[0]:
@@ -208,7 +212,7 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
                 k = np.arange(curves.shape[1])
                 mu = curves.mean(axis=0)
                 ax.plot(k, mu, color=colors(i), label=f"{method} (n={len(rs)})")
-                if len(rs) > 1:  # sample std band; one run has no spread to show
+                if len(rs) > 1:  # one run has no spread to show
                     sd = curves.std(axis=0, ddof=1)
                     ax.fill_between(k, mu - sd, mu + sd, color=colors(i), alpha=0.2)
             ax.set_title(f"{setting} — {title}", fontsize=9)
@@ -216,13 +220,25 @@ def plot_completeness(records: Sequence[Mapping[str, Any]], path: Path) -> Path:
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.grid(alpha=0.3)
             if col == 0:
-                ax.set_ylabel("completeness (%)")
-    axes[0][0].legend(fontsize=8, loc="lower right")
+                ax.set_ylabel(CURVES[kind])
+    axes[0][0].legend(fontsize=8, loc="lower right", title="mean, band ± 1 SD", title_fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=150)
     fig.savefig(path.with_suffix(".svg"))
     plt.close(fig)
     return path
+
+
+def write_plots(records: Sequence[Mapping[str, Any]], out: Path) -> dict[str, Path | list[Path]]:
+    """completeness.png/.svg, fscore.png/.svg (records with the shape metrics) and advantage.png/.svg."""
+    files: dict[str, Path | list[Path]] = {
+        "plot": plot_completeness(records, out / "completeness.png"),
+        "plot_svg": out / "completeness.svg",
+    }
+    if tables.has_shape(records):
+        files["plot_fscore"] = plot_completeness(records, out / "fscore.png", "fscore")
+    files["advantage"] = tables.plot_advantage(records, out / "advantage.png")
+    return files
 
 
 def _representative(results: Sequence[Any]) -> Any:
@@ -277,8 +293,9 @@ def write_report(
     experiment: Mapping[str, Any] | None = None,
     failures: Sequence[Any] = (),
 ) -> dict[str, Path | list[Path]]:
-    """Write results.json, completeness.png/.svg, advantage.png/.svg (paired differences, when there is
-    a reference method to compare with), table.md, PLYs and config.toml into ``out_dir``.
+    """Write results.json, completeness.png/.svg, fscore.png/.svg (F at 2 cm), advantage.png/.svg
+    (paired differences, when there is a reference method to compare with), table.md, PLYs and
+    config.toml into ``out_dir``.
 
     ``failures`` (``sim.experiments.FailedRun`` or their records) are listed in results.json ("failed")
     and under the table; they take no part in any statistic.
@@ -307,9 +324,7 @@ def write_report(
         "table": table_path,
     }
     if records:
-        files["plot"] = plot_completeness(records, out / "completeness.png")
-        files["plot_svg"] = out / "completeness.svg"
-        files["advantage"] = tables.plot_advantage(records, out / "advantage.png")
+        files.update(write_plots(records, out))
     files["ply"] = write_plys(results, out)
     log.info("report written to %s", out)
     return files

@@ -6,6 +6,11 @@ paper's: ``mc40``, else ``mc``, else the first ``mcN``) with every other method 
 method``: positive = the reference is better), and every ``NAME-vis`` method with ``NAME``
 (``NAME-vis - NAME``: positive = the visibility-aware frontier is better), with the Wilcoxon
 signed-rank p-value.
+
+The shape endpoints (``SHAPE_METRICS``: F-score at 2 cm, final and its area under the curve over
+iterations 1..K divided by K, in the true, estimated and aligned frames) join every summary and
+comparison when all records carry them (results.json schema >= 5); older records have only the
+completeness metrics, and the tables say so (``missing_shape_note``).
 """
 
 from __future__ import annotations
@@ -26,7 +31,42 @@ METRICS = {
     "final_est": "final_completeness_estimated",
     "mean_est": "mean_completeness_estimated",
 }
+#: F-score at 2 cm (%): final, and the area under its curve over iterations 1..K divided by K.
+SHAPE_METRICS = {
+    "final_f": "final_fscore",
+    "mean_f": "mean_fscore",
+    "final_f_est": "final_fscore_estimated",
+    "mean_f_est": "mean_fscore_estimated",
+    "final_f_ali": "final_fscore_aligned",
+    "mean_f_ali": "mean_fscore_aligned",
+}
 VIS = "-vis"
+
+
+def has_shape(records: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether every record carries the shape metrics (results.json schema >= 5)."""
+    return bool(records) and all(all(f in r for f in SHAPE_METRICS.values()) for r in records)
+
+
+def metrics_of(records: Sequence[Mapping[str, Any]]) -> dict[str, str]:
+    """The metrics every record carries: completeness, and the shape metrics when all have them."""
+    return {**METRICS, **(SHAPE_METRICS if has_shape(records) else {})}
+
+
+def missing_shape_note(records: Sequence[Mapping[str, Any]]) -> str:
+    """One line saying what records without the shape metrics lack (empty when none lack them)."""
+    if not records or has_shape(records):
+        return ""
+    n = sum(not all(f in r for f in SHAPE_METRICS.values()) for r in records)
+    return (
+        f"{n} of {len(records)} runs predate the shape metrics (results.json schema < 5): no F-score,"
+        " precision / recall or Chamfer is reported for this report; rerun it for them.\n"
+    )
+
+
+def _value(r: Mapping[str, Any], field: str) -> float:
+    v = r[field]
+    return math.nan if v is None else float(v)
 
 
 def groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
@@ -50,8 +90,8 @@ def summary_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for (setting, method), rs in groups(records).items():
         plan = [v for r in rs for v in r.get("plan_ms", []) if v is not None]
         row: dict[str, Any] = {"setting": setting, "method": method, "n": len(rs)}
-        for key, field in METRICS.items():
-            row[key] = summarize([float(r[field]) for r in rs])
+        for key, field in metrics_of(records).items():
+            row[key] = summarize([_value(r, field) for r in rs])
         row["plan_p50_ms"] = float(np.median(plan)) if plan else math.nan
         rows.append(row)
     return rows
@@ -74,16 +114,17 @@ def paired_rows(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     settings = list(dict.fromkeys(s for s, _ in by))
     methods = list(dict.fromkeys(m for _, m in by))
     rows = []
+    metrics = metrics_of(records)
     for setting in settings:
         for a, b in comparisons(methods):
             ra, rb = by.get((setting, a)), by.get((setting, b))
             if not ra or not rb:
                 continue
             row: dict[str, Any] = {"setting": setting, "a": a, "b": b}
-            for key, field in METRICS.items():
+            for key, field in metrics.items():
                 row[key] = paired(
-                    {int(r["seed"]): float(r[field]) for r in ra},
-                    {int(r["seed"]): float(r[field]) for r in rb},
+                    {int(r["seed"]): _value(r, field) for r in ra},
+                    {int(r["seed"]): _value(r, field) for r in rb},
                 )
             rows.append(row)
     return rows
@@ -123,8 +164,54 @@ def markdown_summary(
     return "\n".join(lines) + "\n"
 
 
+def markdown_shape_summary(records: Sequence[Mapping[str, Any]]) -> str:
+    """F-score at 2 cm (%) per group, mean ± sample std [95 % CI]: final and area under the curve
+    (iterations 1..K, / K), true / estimated / aligned frames, and the final Chamfer (cm); or the line
+    saying the records predate the shape metrics."""
+    if not has_shape(records):
+        return missing_shape_note(records)
+    lines = [
+        "Shape (precision / recall F-score at τ = 2 cm against points sampled on the mesh, %): final and"
+        " area under the curve over iterations 1..K divided by K; Chamfer = (accuracy + completion) / 2"
+        " at the end (cm, median over seeds).",
+        "",
+        "| setting | method | n | final F@2cm | AUC F@2cm | final F@2cm, est. frame | AUC F@2cm, est. frame"
+        " | final F@2cm, aligned | AUC F@2cm, aligned | Chamfer true / est. / aligned (cm) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    groups_ = groups(records)
+    for row in summary_rows(records):
+        rs = groups_[(row["setting"], row["method"])]
+        cells = " | ".join(format_summary(row[k]) for k in SHAPE_METRICS)
+        chamfer = " / ".join(
+            _median_cm([r.get(f"final_chamfer_m{sfx}") for r in rs]) for sfx in ("", "_estimated", "_aligned")
+        )
+        lines.append(f"| {row['setting']} | {row['method']} | {row['n']} | {cells} | {chamfer} |")
+    return "\n".join(lines) + "\n"
+
+
+def _median_cm(values: Sequence[float | None]) -> str:
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    return f"{100.0 * float(np.median(v)):.1f}" if v else "–"
+
+
+def _paired_table(
+    rows: Sequence[Mapping[str, Any]], keys: Sequence[str], headers: Sequence[str]
+) -> list[str]:
+    lines = [
+        "| setting | a − b | n | " + " | ".join(headers) + " |",
+        "|---|---|---|" + "---|" * len(headers),
+    ]
+    for row in rows:
+        cells = " | ".join(format_paired(row[k]) for k in keys)
+        lines.append(f"| {row['setting']} | {row['a']} − {row['b']} | {row['final'].n} | {cells} |")
+    return lines
+
+
 def markdown_paired(records: Sequence[Mapping[str, Any]]) -> str:
-    """Paired differences by seed: mean [95 % CI], Wilcoxon p, seeds better/worse; empty if none."""
+    """Paired differences by seed: mean [95 % CI], Wilcoxon p, seeds better/worse; empty if none.
+    With the shape metrics, a second table compares on F at 2 cm (its area under the curve first:
+    the primary endpoint beside the area under the completeness curve)."""
     rows = paired_rows(records)
     if not rows:
         return ""
@@ -132,20 +219,38 @@ def markdown_paired(records: Sequence[Mapping[str, Any]]) -> str:
         "Paired by seed, a − b in points: mean [95 % t CI], Wilcoxon signed-rank p (two-sided), "
         "seeds where a is better / worse.",
         "",
-        "| setting | a − b | n | final Comp | mean Comp over iterations | final Comp, est. frame"
-        " | mean Comp, est. frame |",
-        "|---|---|---|---|---|---|---|",
+        *_paired_table(
+            rows,
+            list(METRICS),
+            ["final Comp", "mean Comp over iterations", "final Comp, est. frame", "mean Comp, est. frame"],
+        ),
     ]
-    for row in rows:
-        cells = " | ".join(format_paired(row[k]) for k in METRICS)
-        lines.append(f"| {row['setting']} | {row['a']} − {row['b']} | {row['final'].n} | {cells} |")
+    if has_shape(records):
+        lines += [
+            "",
+            "Paired on F@2cm (points); AUC = area under the F curve over iterations 1..K divided by K:",
+            "",
+            *_paired_table(
+                rows,
+                ["mean_f", "mean_f_est", "mean_f_ali", "final_f", "final_f_est", "final_f_ali"],
+                [
+                    "AUC F@2cm",
+                    "AUC F@2cm, est. frame",
+                    "AUC F@2cm, aligned",
+                    "final F@2cm",
+                    "final F@2cm, est. frame",
+                    "final F@2cm, aligned",
+                ],
+            ),
+        ]
     return "\n".join(lines) + "\n"
 
 
 def plot_advantage(records: Sequence[Mapping[str, Any]], path: Path) -> list[Path]:
     """The reference method's paired advantage over each other method per setting (final and mean
-    completeness, mean with its 95 % CI), as ``path`` (PNG) and the same name in SVG. Nothing is
-    written (empty list) without a reference method and another method."""
+    completeness, and the area under the F@2cm curve when recorded; mean with its 95 % CI), as
+    ``path`` (PNG) and the same name in SVG. Nothing is written (empty list) without a reference
+    method and another method."""
     rows = paired_rows(records)
     if not rows:
         return []
@@ -157,9 +262,13 @@ def plot_advantage(records: Sequence[Mapping[str, Any]], path: Path) -> list[Pat
     settings = list(dict.fromkeys(r["setting"] for r in rows))
     pairs = list(dict.fromkeys((r["a"], r["b"]) for r in rows))
     x = np.arange(len(settings))
-    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.3 * len(settings) + 3.0) * 1.6, 4.0), squeeze=False)
+    panels = [("final", "final completeness"), ("mean", "mean completeness over iterations")]
+    if has_shape(records):
+        panels.append(("mean_f", "AUC of F@2cm (/ K)"))
+    width_in = max(6.0, 1.3 * len(settings) + 3.0) * 0.8 * len(panels)
+    fig, axes = plt.subplots(1, len(panels), figsize=(width_in, 4.0), squeeze=False)
     width = 0.8 / max(len(pairs), 1)
-    for col, (key, title) in enumerate((("final", "final completeness"), ("mean", "mean over iterations"))):
+    for col, (key, title) in enumerate(panels):
         ax = axes[0][col]
         for i, (a, b) in enumerate(pairs):
             sel = {r["setting"]: r[key] for r in rows if (r["a"], r["b"]) == (a, b)}
