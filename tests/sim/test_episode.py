@@ -60,8 +60,17 @@ def test_same_seed_and_config_give_identical_results(cache, tmp_path) -> None:  
     assert len(rec["completeness"]) == 4 and len(rec["plan_ms"]) == 3
     assert all(0.0 < c <= 100.0 for c in rec["completeness"])
     assert np.all(np.diff(rec["completeness"]) >= 0.0)
-    assert set(rec["iterations"][1]["timing_ms"]) == {"plan", "estimate", "render", "fuse", "metric"}
+    assert set(rec["iterations"][1]["timing_ms"]) == {"plan", "estimate", "render", "fuse", "metric", "shape"}
     assert rec["iterations"][1]["reachable"] is True
+    # Shape metrics: the true-frame cloud only grows, so its recall never falls; F grows with τ;
+    # noise-free returns lie on the surface (precision at 2 cm near 100 %).
+    true = [it["shape"]["true"] for it in rec["iterations"]]
+    assert rec["shape_taus_m"] == [0.01, 0.02, 0.03, 0.05] and rec["fscore"] == [t["fscore"][1] for t in true]
+    for i in range(4):
+        assert np.all(np.diff([t["recall"][i] for t in true]) >= 0.0)
+    assert all(np.all(np.diff(t["fscore"]) >= 0.0) and t["precision"][1] > 95.0 for t in true)
+    assert rec["mean_fscore"] == pytest.approx(np.mean(rec["fscore"][1:]))
+    assert 0.0 < rec["final_chamfer_m"] < 0.1
 
 
 def test_methods_share_the_object_motion_and_measurements_seeds_do_not(cache) -> None:  # type: ignore[no-untyped-def]
@@ -88,6 +97,9 @@ def test_estimated_frame_matches_true_frame_when_measurements_are_exact(cache) -
     )
     res = _run(cfg, 0)
     np.testing.assert_allclose(res.completeness_estimated, res.completeness, atol=1.5)
+    rec = res.to_record()
+    np.testing.assert_allclose(rec["fscore_estimated"], rec["fscore"], atol=1.5)
+    assert rec["final_fscore_aligned"] >= rec["final_fscore"] - 3.0  # aligning a right cloud keeps it
     for it in res.iterations:
         np.testing.assert_allclose(
             it["estimated_object_pose"], np.array(it["object_state"])[[0, 1, 4]], atol=2e-3
