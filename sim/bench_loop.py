@@ -2,7 +2,8 @@
 
 Stages per iteration: ``plan`` (whole planner call, and its own sub-stages as ``plan.<stage>``),
 ``estimate`` (measurement + belief query), ``render`` (pybullet depth), ``fuse`` (map integration),
-``metric`` (completeness bookkeeping, not part of a deployed loop), and ``iteration`` (their sum).
+``metric`` (completeness bookkeeping), ``shape`` (the shape metrics in three frames; neither is part
+of a deployed loop), and ``iteration`` (their sum).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     finally:
         scene.close()
     wall = time.perf_counter() - t0
-    order = ["iteration", "plan", "estimate", "render", "fuse", "metric"]
+    order = ["iteration", "plan", "estimate", "render", "fuse", "metric", "shape"]
     names = order + sorted(n for n in stages if n not in order)
     return {
         "name": "loop",
