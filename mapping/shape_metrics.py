@@ -99,8 +99,9 @@ class ShapeScore:
         }
 
 
-def _score(d_rec: np.ndarray, d_gt: np.ndarray, taus: tuple[float, ...]) -> ShapeScore:
-    """Scores from the nearest-neighbour distances rec→gt (N,) and gt→rec (G,)."""
+def _score(d_rec: np.ndarray, d_gt: np.ndarray, taus: tuple[float, ...], n_points: int) -> ShapeScore:
+    """Scores from the nearest-neighbour distances rec→gt (N,) and gt→rec (G,) of a reconstruction of
+    ``n_points``."""
     n, g = len(d_rec), len(d_gt)
     precision = tuple(100.0 * float(np.count_nonzero(d_rec < t)) / n if n else 0.0 for t in taus)
     recall = tuple(100.0 * float(np.count_nonzero(d_gt < t)) / g if g else 0.0 for t in taus)
@@ -116,7 +117,7 @@ def _score(d_rec: np.ndarray, d_gt: np.ndarray, taus: tuple[float, ...]) -> Shap
         accuracy_m=acc,
         completion_m=comp,
         chamfer_m=chamfer,
-        n_points=n,
+        n_points=n_points,
         n_gt=g,
     )
 
@@ -135,19 +136,27 @@ class ShapeScorer:
     and beyond it against ``recall_points`` (with the default, exactly; with a subsample, too long
     by at most the subsample's covering radius, a few millimetres on distances above max τ). This
     took the estimated frame's smeared clouds from ~1 s to ~0.3 s of CPU per score.
-    ``workers`` is handed to ``cKDTree.query`` (1: one thread, polite to a shared machine)."""
+    ``max_points``: precision and accuracy average over at most this many reconstruction points,
+    every ceil(N / max_points)-th (None: all); the same Monte-Carlo argument as for recall (standard
+    error below 0.5/sqrt(max_points)), while recall and completion always use the whole
+    reconstruction. ``workers`` is handed to ``cKDTree.query`` (1: one thread, polite to a shared
+    machine)."""
 
     def __init__(
         self,
         gt_points: np.ndarray,
         taus_m: Sequence[float] = DEFAULT_TAUS_M,
         recall_points: np.ndarray | None = None,
+        max_points: int | None = None,
         workers: int = 1,
     ) -> None:
         self.gt = _cloud(gt_points, "gt_points")
         self.recall_gt = self.gt if recall_points is None else _cloud(recall_points, "recall_points")
         self.taus_m = _taus(taus_m)
         self.workers = int(workers)
+        if max_points is not None and max_points < 1:
+            raise InvalidInputError(f"max_points must be >= 1 or None, got {max_points}")
+        self.max_points = max_points
         self._tree = cKDTree(self.gt) if len(self.gt) else None
         subsampled = recall_points is not None and len(self.recall_gt) > 0
         self._far_tree = cKDTree(self.recall_gt) if subsampled else self._tree
@@ -169,11 +178,12 @@ class ShapeScorer:
         n, g = len(rec), len(self.recall_gt)
         d_rec = np.full(n, math.inf)  # no ground truth: no neighbour
         if n and self._tree is not None:
-            d_rec = self._rec_to_gt(rec)
+            stride = 1 if self.max_points is None else -(-n // self.max_points)
+            d_rec = self._rec_to_gt(rec[::stride])
         d_gt = np.full(g, math.inf)  # empty reconstruction: no neighbour
         if n and g:
             d_gt = np.asarray(cKDTree(rec).query(self.recall_gt, k=1, workers=self.workers)[0])
-        return _score(d_rec, d_gt, self.taus_m)
+        return _score(d_rec, d_gt, self.taus_m, n)
 
 
 def shape_scores(

@@ -32,13 +32,19 @@ FRAMES = ("true", "estimated", "aligned")
 #: precision and accuracy query all of them. Querying the full set from the reconstruction cost
 #: most of an episode's time.
 RECALL_STRIDE = 4
+#: Precision and accuracy average over at most this many points of a reconstruction (every k-th by
+#: cell key: spread over the whole cloud; standard error below 0.6 %): a smeared estimated-frame
+#: cloud of 30 000 points, each a few cm off the surface, was most of an episode's CPU time.
+MAX_PRECISION_POINTS = 8000
 
 
 class EpisodeShape:
     """Keeps the true-frame fine cloud and scores the three frames once per iteration."""
 
     def __init__(self, gt_surface: np.ndarray, taus_m: tuple[float, ...], voxel_m: float) -> None:
-        self.scorer = ShapeScorer(gt_surface, taus_m, recall_points=gt_surface[::RECALL_STRIDE])
+        self.scorer = ShapeScorer(
+            gt_surface, taus_m, recall_points=gt_surface[::RECALL_STRIDE], max_points=MAX_PRECISION_POINTS
+        )
         self.true = FirstReturns(voxel_m)
 
     def add_true(self, points_obj: np.ndarray) -> None:

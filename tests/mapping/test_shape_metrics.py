@@ -125,3 +125,14 @@ def test_f_is_symmetric_and_every_score_is_invariant_to_a_common_rigid_motion(se
     np.testing.assert_allclose(moved.fscore, ab.fscore, atol=100.0 / len(a) + 1e-9)
     assert moved.accuracy_m == pytest.approx(ab.accuracy_m, abs=1e-9)
     assert moved.completion_m == pytest.approx(ab.completion_m, abs=1e-9)
+
+
+def test_a_capped_precision_sample_estimates_the_whole_cloud() -> None:
+    rec = _sphere(40_000, 4) * 1.01
+    exact = ShapeScorer(GT, TAUS).score(rec)
+    capped = ShapeScorer(GT, TAUS, max_points=5000).score(rec)
+    assert capped.n_points == exact.n_points == 40_000 and capped.recall == exact.recall
+    np.testing.assert_allclose(capped.precision, exact.precision, atol=2.0)
+    assert capped.accuracy_m == pytest.approx(exact.accuracy_m, rel=0.02)
+    with pytest.raises(InvalidInputError, match="max_points"):
+        ShapeScorer(GT, TAUS, max_points=0)
