@@ -39,6 +39,22 @@ from mapping.errors import InvalidInputError
 DEFAULT_TAUS_M: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05)
 
 
+#: A cell for ``ShapeScorer(far_cell_m=...)``: distances beyond max τ to a thinned reconstruction.
+FAR_CELL_M = 0.01
+
+
+def _first_per_cell(points: np.ndarray, cell_m: float) -> np.ndarray:
+    """Sorted indices (M,) of the first point (N, 3) in each ``cell_m`` cell."""
+    keys = np.floor(points / cell_m).astype(np.int64)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:  # kilometres of cloud: row-wise
+        _, first = np.unique(keys, axis=0, return_index=True)
+    else:  # one int64 code per cell (far faster than unique over rows)
+        _, first = np.unique((keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2], return_index=True)
+    return np.sort(first)
+
+
 def _cloud(points: np.ndarray, name: str) -> np.ndarray:
     p = np.asarray(points, dtype=float)
     if p.size == 0:
@@ -135,7 +151,11 @@ class ShapeScorer:
     within d, so the reconstruction → ground truth distances are found exactly up to the largest τ,
     and beyond it against ``recall_points`` (with the default, exactly; with a subsample, too long
     by at most the subsample's covering radius, a few millimetres on distances above max τ). This
-    took the estimated frame's smeared clouds from ~1 s to ~0.3 s of CPU per score.
+    took the estimated frame's smeared clouds from ~1 s to ~0.3 s of CPU per score. The other way,
+    with ``far_cell_m`` (e.g. ``FAR_CELL_M``, 1 cm) ground truth → reconstruction distances beyond max τ
+    (the unobserved part of the object) are taken to the reconstruction thinned to one point per cell:
+    too long by at most the cell's diagonal on distances above max τ, so completion and Chamfer come
+    out a little high; recall stays exact. With the defaults every score is exact.
     ``max_points``: precision and accuracy average over at most this many reconstruction points,
     every ceil(N / max_points)-th (None: all); the same Monte-Carlo argument as for recall (standard
     error below 0.5/sqrt(max_points)), while recall and completion always use the whole
@@ -148,6 +168,7 @@ class ShapeScorer:
         taus_m: Sequence[float] = DEFAULT_TAUS_M,
         recall_points: np.ndarray | None = None,
         max_points: int | None = None,
+        far_cell_m: float | None = None,
         workers: int = 1,
     ) -> None:
         self.gt = _cloud(gt_points, "gt_points")
@@ -157,6 +178,7 @@ class ShapeScorer:
         if max_points is not None and max_points < 1:
             raise InvalidInputError(f"max_points must be >= 1 or None, got {max_points}")
         self.max_points = max_points
+        self.far_cell_m = far_cell_m
         self._tree = cKDTree(self.gt) if len(self.gt) else None
         subsampled = recall_points is not None and len(self.recall_gt) > 0
         self._far_tree = cKDTree(self.recall_gt) if subsampled else self._tree
@@ -172,6 +194,23 @@ class ShapeScorer:
             d[far] = np.maximum(d[far], bound)  # the dense pass found nothing closer than the bound
         return d
 
+    def _gt_to_rec(self, rec: np.ndarray) -> np.ndarray:
+        """Distances (R,) from each recall point to the reconstruction: exact up to max τ, beyond it to
+        the reconstruction thinned to one point per ``far_cell_m`` cell if set (long by at most that
+        cell's diagonal; far queries into a dense cloud are what costs), else exact."""
+        bound = max(self.taus_m)
+        d = np.asarray(
+            cKDTree(rec).query(self.recall_gt, k=1, distance_upper_bound=bound, workers=self.workers)[0]
+        )
+        far = ~np.isfinite(d)
+        if np.any(far) and self.far_cell_m is None:
+            d[far] = cKDTree(rec).query(self.recall_gt[far], k=1, workers=self.workers)[0]
+        elif np.any(far):
+            first = _first_per_cell(rec, self.far_cell_m)
+            d[far] = cKDTree(rec[first]).query(self.recall_gt[far], k=1, workers=self.workers)[0]
+            d[far] = np.maximum(d[far], bound)
+        return d
+
     def score(self, points: np.ndarray) -> ShapeScore:
         """Scores of reconstruction points (N, 3) in the ground truth's frame."""
         rec = _cloud(points, "points")
@@ -182,7 +221,7 @@ class ShapeScorer:
             d_rec = self._rec_to_gt(rec[::stride])
         d_gt = np.full(g, math.inf)  # empty reconstruction: no neighbour
         if n and g:
-            d_gt = np.asarray(cKDTree(rec).query(self.recall_gt, k=1, workers=self.workers)[0])
+            d_gt = self._gt_to_rec(rec)
         return _score(d_rec, d_gt, self.taus_m, n)
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from mapping.shape_metrics import ShapeScorer
+from mapping.shape_metrics import FAR_CELL_M, ShapeScorer
 from sim.estimated_frame import EstimatedReconstruction
 from sim.metrics import FirstReturns
 
@@ -36,6 +36,8 @@ RECALL_STRIDE = 4
 #: cell key: spread over the whole cloud; standard error below 0.6 %): a smeared estimated-frame
 #: cloud of 30 000 points, each a few cm off the surface, was most of an episode's CPU time.
 MAX_PRECISION_POINTS = 8000
+# Distances beyond max τ from the ground truth are taken to the reconstruction thinned to 1 cm cells
+# (FAR_CELL_M): completion a little long on the unobserved part, recall exact.
 
 
 class EpisodeShape:
@@ -43,7 +45,11 @@ class EpisodeShape:
 
     def __init__(self, gt_surface: np.ndarray, taus_m: tuple[float, ...], voxel_m: float) -> None:
         self.scorer = ShapeScorer(
-            gt_surface, taus_m, recall_points=gt_surface[::RECALL_STRIDE], max_points=MAX_PRECISION_POINTS
+            gt_surface,
+            taus_m,
+            recall_points=gt_surface[::RECALL_STRIDE],
+            max_points=MAX_PRECISION_POINTS,
+            far_cell_m=FAR_CELL_M,
         )
         self.true = FirstReturns(voxel_m)
 

@@ -136,3 +136,12 @@ def test_a_capped_precision_sample_estimates_the_whole_cloud() -> None:
     assert capped.accuracy_m == pytest.approx(exact.accuracy_m, rel=0.02)
     with pytest.raises(InvalidInputError, match="max_points"):
         ShapeScorer(GT, TAUS, max_points=0)
+
+
+def test_far_distances_to_a_thinned_cloud_are_a_little_long_and_recall_stays_exact() -> None:
+    rec = _sphere(40_000, 5)
+    rec = rec[rec[:, 0] > 0.0]  # the unobserved half is up to 2r from it
+    exact = ShapeScorer(GT, TAUS).score(rec)
+    thin = ShapeScorer(GT, TAUS, far_cell_m=0.01).score(rec)
+    assert thin.recall == exact.recall and thin.precision == exact.precision
+    assert 0.0 <= thin.completion_m - exact.completion_m < 0.01 * math.sqrt(3)
