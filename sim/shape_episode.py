@@ -27,15 +27,15 @@ from sim.metrics import FirstReturns
 #: The headline threshold (F-score at 2 cm); it must be one of ``sim.shape_taus_m``.
 HEADLINE_TAU_M = 0.02
 FRAMES = ("true", "estimated", "aligned")
-#: Recall and completion average over every 4th surface sample (i.i.d. uniform, so a uniform sample
-#: at twice the spacing, 8 mm: ~22 000 points on the bunny, standard error of a recall below 0.4 %);
-#: precision and accuracy query all of them. Querying the full set from the reconstruction cost
-#: most of an episode's time.
-RECALL_STRIDE = 4
+#: Recall and completion average over every 8th surface sample (i.i.d. uniform, so again a uniform
+#: sample of the surface: ~11 000 points on the bunny, standard error of a recall below 0.5 %; each
+#: point's test stays exact at every τ); precision and accuracy look up all of them.
+RECALL_STRIDE = 8
 #: Precision and accuracy average over at most this many points of a reconstruction (every k-th by
-#: cell key: spread over the whole cloud; standard error below 0.6 %): a smeared estimated-frame
-#: cloud of 30 000 points, each a few cm off the surface, was most of an episode's CPU time.
-MAX_PRECISION_POINTS = 8000
+#: cell key, spread over the whole cloud; standard error below 0.8 %), recall uses all of it. A
+#: smeared estimated-frame cloud of 30 000-70 000 points, each a few cm off the surface, made the
+#: metrics most of an episode's CPU time.
+MAX_PRECISION_POINTS = 4000
 # Distances beyond max τ from the ground truth are taken to the reconstruction thinned to 1 cm cells
 # (FAR_CELL_M): completion a little long on the unobserved part, recall exact.
 
