@@ -26,7 +26,7 @@ from typing import Any
 from sim import tables
 from sim.presets import PRESETS
 from sim.report import table_document, write_plots
-from sim.settings import SCHEMA_VERSION, SystemConfig, system_config_to_dict
+from sim.settings import SCHEMA_VERSION, SHAPE_SCHEMA_VERSION, SystemConfig, system_config_to_dict
 
 
 def _fill(cfg: dict[str, Any], defaults: dict[str, Any], prefix: str = "") -> list[str]:
@@ -49,7 +49,7 @@ def merge(preset: str, parts: list[Path], fill_defaults: bool = False) -> dict[s
             lacks = " (it predates the shape metrics: no F-score or Chamfer; rerun it)"
             raise SystemExit(
                 f"{p}: schema {d['schema_version']}, expected {SCHEMA_VERSION}"
-                + (lacks if d["schema_version"] < 5 else "")
+                + (lacks if d["schema_version"] < SHAPE_SCHEMA_VERSION else "")
             )
     settings = [s["label"] for s in exp["settings"]]
     runs = [r for d in docs for r in d["runs"]]

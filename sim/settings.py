@@ -45,6 +45,8 @@ from sim.trajectories import TrajectoryConfig
 #:    frames) and timing_ms.shape; runs gain shape_taus_m, fscore* curves, final / mean fscore*,
 #:    final_fscore_by_tau*, final_chamfer_m*; summary and paired rows gain the F-score columns.
 SCHEMA_VERSION = 5
+#: the first schema whose runs carry the shape metrics (readers name what older reports lack)
+SHAPE_SCHEMA_VERSION = 5
 
 
 @dataclass(frozen=True)

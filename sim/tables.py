@@ -9,8 +9,8 @@ signed-rank p-value.
 
 The shape endpoints (``SHAPE_METRICS``: F-score at 2 cm, final and its area under the curve over
 iterations 1..K divided by K, in the true, estimated and aligned frames) join every summary and
-comparison when all records carry them (results.json schema >= 5); older records have only the
-completeness metrics, and the tables say so (``missing_shape_note``).
+comparison when all records carry them (results.json schema >= ``SHAPE_SCHEMA_VERSION``); older
+records have only the completeness metrics, and the tables say so (``missing_shape_note``).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.settings import SHAPE_SCHEMA_VERSION
 from sim.stats import Paired, Summary, format_paired, format_summary, paired, summarize
 
 METRICS = {
@@ -44,7 +45,7 @@ VIS = "-vis"
 
 
 def has_shape(records: Sequence[Mapping[str, Any]]) -> bool:
-    """Whether every record carries the shape metrics (results.json schema >= 5)."""
+    """Whether every record carries the shape metrics (results.json schema >= SHAPE_SCHEMA_VERSION)."""
     return bool(records) and all(all(f in r for f in SHAPE_METRICS.values()) for r in records)
 
 
@@ -59,8 +60,9 @@ def missing_shape_note(records: Sequence[Mapping[str, Any]]) -> str:
         return ""
     n = sum(not all(f in r for f in SHAPE_METRICS.values()) for r in records)
     return (
-        f"{n} of {len(records)} runs predate the shape metrics (results.json schema < 5): no F-score,"
-        " precision / recall or Chamfer is reported for this report; rerun it for them.\n"
+        f"{n} of {len(records)} runs predate the shape metrics (results.json schema"
+        f" < {SHAPE_SCHEMA_VERSION}): no F-score, precision / recall or Chamfer is reported for this"
+        " report; rerun it for them.\n"
     )
 
 
