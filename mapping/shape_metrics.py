@@ -199,16 +199,14 @@ class ShapeScorer:
         the reconstruction thinned to one point per ``far_cell_m`` cell if set (long by at most that
         cell's diagonal; far queries into a dense cloud are what costs), else exact."""
         bound = max(self.taus_m)
-        d = np.asarray(
-            cKDTree(rec).query(self.recall_gt, k=1, distance_upper_bound=bound, workers=self.workers)[0]
-        )
+        tree = cKDTree(rec)
+        d = np.asarray(tree.query(self.recall_gt, k=1, distance_upper_bound=bound, workers=self.workers)[0])
         far = ~np.isfinite(d)
-        if np.any(far) and self.far_cell_m is None:
-            d[far] = cKDTree(rec).query(self.recall_gt[far], k=1, workers=self.workers)[0]
-        elif np.any(far):
-            first = _first_per_cell(rec, self.far_cell_m)
-            d[far] = cKDTree(rec[first]).query(self.recall_gt[far], k=1, workers=self.workers)[0]
-            d[far] = np.maximum(d[far], bound)
+        if not np.any(far):
+            return d
+        if self.far_cell_m is not None:
+            tree = cKDTree(rec[_first_per_cell(rec, self.far_cell_m)])
+        d[far] = np.maximum(tree.query(self.recall_gt[far], k=1, workers=self.workers)[0], bound)
         return d
 
     def score(self, points: np.ndarray) -> ShapeScore:
