@@ -58,6 +58,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait up to S seconds for a subscriber before publishing",
     )
+    p.add_argument(
+        "--cache-s",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="keep at least the last S seconds of fixes (1,000 minimum) for an estimator that (re)joins late",
+    )
     add_zenoh_arguments(p)
 
 
@@ -85,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
             frame=args.frame,
             wait_subscriber_s=args.wait_subscriber,
             stop=stop,
+            cache_s=args.cache_s,
         )
     stats.skipped = skipped
     print(

@@ -35,6 +35,7 @@ from typing import Any
 
 from bridge.clients.position_source import MAX_CACHE_SAMPLES
 from bridge.errors import CodecError
+from bridge.nodes.cache_recovery import CacheRecovery
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_checks import chi2_threshold
 from bridge.nodes.estimator_fixes import FixProcessor, FixRules, estimator_reason
@@ -148,6 +149,9 @@ class EstimatorNode:
         source = None if info is None else f"{info.source_id.zid}/{info.source_id.eid}"
         self._inbox.put_fix(Position(str(sample.key_expr), payload, str(sample.encoding), source, "pose"))
 
+    def _inbox_has_room(self) -> bool:  # cache recovery waits for room instead of displacing fixes
+        return len(self._inbox) < self.queue_size
+
     def _on_query(self, query: Any) -> None:
         if not self._inbox.put_query(query):
             self.counters.reject("overloaded", prefix="queries_")
@@ -190,10 +194,21 @@ class EstimatorNode:
                 else None
             )
             recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if self.history else None
+            # --- cache recovery (bridge.nodes.cache_recovery): samples pass through it to the inbox
+            fix_cache, pose_cache = (
+                CacheRecovery(session, key, on, self.counters, has_room=self._inbox_has_room)
+                if self.history
+                else None
+                for key, on in (
+                    (self.keys.position("*"), self._on_position),
+                    (self.keys.pose("*"), self._on_pose),
+                )
+            )
+            # --- end cache recovery
             sub = zext.declare_advanced_subscriber(
                 session,
                 self.keys.position("*"),
-                self._on_position,
+                self._on_position if fix_cache is None else fix_cache.on_sample,
                 history=history,
                 recovery=recovery,
                 subscriber_detection=True,
@@ -203,12 +218,15 @@ class EstimatorNode:
             pose_sub = zext.declare_advanced_subscriber(
                 session,
                 self.keys.pose("*"),
-                self._on_pose,
+                self._on_pose if pose_cache is None else pose_cache.on_sample,
                 history=history,
                 recovery=recovery,
                 subscriber_detection=True,
             )
             pose_miss_listener = pose_sub.sample_miss_listener(self._on_miss)
+            for cache in (fix_cache, pose_cache):  # cache recovery: watch the sources' tokens
+                if cache is not None:
+                    cache.start()
             qbl = session.declare_queryable(self.keys.belief_at("*"), self._on_query)
             token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
             status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
@@ -242,6 +260,9 @@ class EstimatorNode:
                 pose_miss_listener.undeclare()
                 sub.undeclare()
                 pose_sub.undeclare()
+                for cache in (fix_cache, pose_cache):  # cache recovery: held samples go to the inbox
+                    if cache is not None:
+                        cache.close()
                 qbl.undeclare()
                 token.undeclare()
                 queries, n_fixes = self._inbox.drain()

@@ -183,12 +183,15 @@ def replay(
     wait_subscriber_s: float = 5.0,
     ack_timeout_s: float = 10.0,
     stop: threading.Event | None = None,
+    cache_s: float = 10.0,
 ) -> ReplayStats:
     """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor.
 
     Then wait up to ``ack_timeout_s`` until the estimators' status shows every row received."""
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
+    if not (math.isfinite(cache_s) and cache_s > 0.0):
+        raise BridgeError(f"replay cache must be a positive number of seconds, got {cache_s!r}")
     encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
     encode = codecs.encode_position_cdr if cdr else codecs.encode_position
     statuses: queue.Queue[bytes] = queue.Queue()
@@ -199,7 +202,7 @@ def replay(
         session,
         keys.position(target_id),
         encoding=encoding,
-        cache_max_samples=cache_samples(source_rate_hz(rows, rate)),
+        cache_max_samples=cache_samples(source_rate_hz(rows, rate), cache_s),
     )
     stats = ReplayStats()
     try:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from system_load import cpu_hog, slow  # noqa: F401  (fixtures: a CPU hog, SIGSTOP bursts)
 
 from bridge.nodes.session import ZenohSettings, open_session
 from bridge.tools.procs import ServiceProcess, ServiceStartError, bridge_command

@@ -2,8 +2,9 @@
 
 - SIGSTOP for 3 s (three times the 1 s lease, so the link drops): every fix is still accepted, none is
   missed, and the final belief equals, bit for bit, a direct smoother fed the whole file;
-- kill -9 and an immediate restart on the same endpoint: the restarted estimator rebuilds the track from
-  the replay's cache (history), and its final belief is within 3 sigma of the no-fault one.
+- kill -9 and an immediate restart on the same endpoint, the machine loaded and the restarted estimator
+  slowed: it fetches the replay's cache by sequence number whether it finds the source before or after
+  it subscribes, receives every fix once, and its final belief equals a direct smoother's (1e-9).
 
 The replay reports what the estimator received and accepted (its status counters), not only what it sent.
 """
@@ -52,7 +53,7 @@ def _direct_belief(path: Path) -> Any:
     return b
 
 
-def _start_replay(services: Any, csv: Path, endpoint: str) -> subprocess.Popen[str]:
+def _start_replay(services: Any, csv: Path, endpoint: str, *extra: str) -> subprocess.Popen[str]:
     argv = bridge_command(
         "replay",
         str(csv),
@@ -66,6 +67,7 @@ def _start_replay(services: Any, csv: Path, endpoint: str) -> subprocess.Popen[s
         services.prefix,
         "--wait-subscriber",
         "10",
+        *extra,
     )
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -114,39 +116,45 @@ def test_sigstop_3s_during_a_100hz_replay_loses_nothing(
     assert got.t == expect.t and np.array_equal(got.mean, expect.mean) and np.array_equal(got.cov, expect.cov)
 
 
+@pytest.mark.parametrize("discovered", ["before", "after"])
 def test_kill9_and_restart_rebuilds_the_track_from_the_cache(
-    services: Any, probe_factory: Any, tmp_path: Path
+    services: Any, probe_factory: Any, tmp_path: Path, cpu_hog: Any, slow: Any, discovered: str
 ) -> None:
+    """kill -9 of the estimator at 100 Hz on a loaded machine (a busy process on every core); the
+    restarted one finds the source before it subscribes (it waits for its peers) or only after (the
+    source is stopped until the new estimator is up, which then subscribes at once), and is itself
+    slowed by SIGSTOP bursts while it recovers. Either way it receives every fix of the file once, from
+    the source's cache and then live, and its final belief is a smoother's fed the whole file."""
     csv = tmp_path / "track.csv"
     _write_track(csv, seed=1)
     args = ("estimator", "--node-id", "e0", "--status-period", "0.5", "--queue-size", "4000")
-    est = services.start_service("estimator", *args)
+    est = services.start_service("estimator", *args, "--peer-wait", "0")
     endpoint = est.endpoints[0]
     probe = probe_factory([endpoint])
-    replay = _start_replay(services, csv, endpoint)
+    replay = _start_replay(services, csv, endpoint, "--cache-s", "60")  # the whole 30 s file
     try:
-        killed_at = _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1500)  # past the 10 s cache
+        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1500, timeout_s=60.0)
+        if discovered == "after":
+            os.kill(replay.pid, signal.SIGSTOP)
         est.kill9()
         services.procs.remove(est)
-        services.start_service("estimator", *args, listen=endpoint)
-        rebuilt = _drone_counts(probe, lambda c, s: c.get("accepted", 0) >= 1000, timeout_s=20.0)
-        assert rebuilt["counters"]["targets_created"] == 1
-        out, _ = replay.communicate(timeout=90)
+        wait = "0" if discovered == "after" else "5"
+        est = services.start_service("estimator", *args, "--peer-wait", wait, listen=endpoint)
+        if discovered == "after":  # subscribed (its token is up) before the source can find it
+            os.kill(replay.pid, signal.SIGCONT)
+        slow(est.pid, stop_s=0.3, run_s=0.3, bursts=5)
+        out, _ = replay.communicate(timeout=120)
     finally:
         if replay.poll() is None:
+            os.kill(replay.pid, signal.SIGCONT)
             replay.kill()
     assert replay.returncode == 0, out
-    k = killed_at["per_target"]["drone"]["received"]
-    done = _drone_counts(probe, lambda c, s: c.get("received", 0) >= N_ROWS - k and s["queued"] == 0)
-    counts = done["per_target"]["drone"]
-    # The restarted estimator got the cache (1000 fixes = the last 10 s before it came back, its downtime
-    # included), then the rest; without the cache it would have only the ~N_ROWS - k - 150 fixes after.
-    got_n = counts["received"]
-    assert 1000 + (N_ROWS - k) - 300 <= got_n <= 1000 + (N_ROWS - k), (counts, k)
-    assert counts["accepted"] == got_n and done["counters"].get("missed", 0) == 0, done
-    assert "estimator e0: received" in out, out
+    done = _drone_counts(probe, lambda c, s: c.get("received", 0) >= N_ROWS and s["queued"] == 0, 60.0)
+    counts, totals = done["per_target"]["drone"], done["counters"]
+    assert counts["received"] == N_ROWS and counts["accepted"] == N_ROWS, (counts, totals)
+    assert totals.get("rejected", 0) == 0 and totals.get("missed", 0) == 0, totals  # none twice, none lost
+    assert totals.get("dropped_oldest", 0) == 0 and totals["targets_created"] == 1, totals
     got, expect = _latest_belief(probe), _direct_belief(csv)
-    assert got.t == expect.t
-    err = got.mean[:2] - expect.mean[:2]
-    sigma = float(np.sqrt(np.max(np.linalg.eigvalsh(expect.cov[:2, :2]))))
-    assert np.all(np.abs(err) <= 3.0 * sigma), (err, sigma)
+    assert got.t == expect.t, (got.t, expect.t)
+    np.testing.assert_allclose(got.mean, expect.mean, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.cov, expect.cov, rtol=0, atol=1e-9)
