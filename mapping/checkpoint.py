@@ -118,3 +118,14 @@ def write_atomic(path: str | Path, data: bytes) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def restore_into(voxel_map: VoxelMap, data: bytes) -> dict[str, Any]:
+    """Overwrite ``voxel_map``'s evidence with the checkpoint's (same object: holders of it keep it);
+    returns the checkpoint's meta. Refused (``CheckpointError``): the map is left unchanged."""
+    m, meta = decode(data, voxel_map.config)
+    voxel_map._log_odds[:] = m._log_odds
+    voxel_map._observed[:] = m._observed
+    voxel_map._labels[:] = m._labels
+    voxel_map.n_frames = m.n_frames
+    return meta

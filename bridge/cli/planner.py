@@ -46,6 +46,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="how long a target waits for the estimator to confirm a published registration "
         "(default: [planner_node] pose_wait_s, 1 s)",
     )
+    parser.add_argument(
+        "--state-dir",
+        default=None,
+        metavar="DIR",
+        help="checkpoint each robot's map in DIR and restore it at start (default: [planner_node] "
+        "state_dir, off)",
+    )
     add_viewer_argument(parser)
     add_zenoh_arguments(parser)
 
@@ -97,6 +104,8 @@ def with_node_flags(node_cfg: PlannerNodeConfig, args: argparse.Namespace) -> Pl
         node_cfg = dataclasses.replace(node_cfg, target_id=args.target_id)
     if args.pose_wait is not None:
         node_cfg = dataclasses.replace(node_cfg, pose_wait_s=args.pose_wait)
+    if getattr(args, "state_dir", None) is not None:
+        node_cfg = dataclasses.replace(node_cfg, state_dir=args.state_dir)
     return node_cfg
 
 

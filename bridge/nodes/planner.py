@@ -36,12 +36,14 @@ import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError
 from bridge.nodes.belief_queries import BeliefQueries, Replies
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_watch import EstimatorWatch
+from bridge.nodes.planner_checkpoints import MapCheckpoints
 from bridge.nodes.planner_frames import FrameHandling
 from bridge.nodes.planner_inbox import FrameInbox
 from bridge.nodes.planner_state import (
@@ -109,6 +111,13 @@ class PlannerNode(FrameHandling):
             total_bytes=self.cfg.max_queued_bytes,
             max_robots=self.cfg.max_robots,
             idle_s=self.cfg.robot_idle_s,
+        )
+        self._checkpoints = MapCheckpoints(  # durable maps: off unless cfg.state_dir is set
+            None if cfg.state_dir is None else Path(cfg.state_dir),
+            self.counters,
+            self._inbox,
+            cfg.checkpoint_frames,
+            cfg.checkpoint_s,
         )
         self._turn = 0  # round-robin position over robots with frames
         self._robots: OrderedDict[str, RobotState] = OrderedDict()
@@ -204,6 +213,7 @@ class PlannerNode(FrameHandling):
                         break
                     if ev.kind == "plan":
                         self._reply_error(ev.item, "planner shutting down")
+                self._checkpoints.save_all(dict(self._robots))  # durable maps: the last state
                 token.undeclare()
                 queryable.undeclare()
                 for s in subs:

@@ -18,6 +18,7 @@ from bridge.nodes.planner_state import PendingFrame, RobotState
 from bridge.nodes.seq_tracker import SeqVerdict
 
 if TYPE_CHECKING:
+    from bridge.nodes.planner_checkpoints import MapCheckpoints
     from mapping import MapConfig
     from mapping.registration import RegistrationConfig
     from planner import PlannerConfig
@@ -39,6 +40,7 @@ class FrameHandling(PlanHandling):
     registration: RegistrationConfig | None
     _robots: OrderedDict[str, RobotState]
     _turn: int
+    _checkpoints: MapCheckpoints
     _fused_last_pass: bool = False
 
     def _take_frame(self, robot_id: str, robot: RobotState) -> bool:
@@ -171,6 +173,7 @@ class FrameHandling(PlanHandling):
             robot.frames_fused += 1
             self.counters.incr("depth.fused_predicted" if predicted else "depth.fused")
             self._frame_fused(robot_id, target_id, robot, pf.frame, outcome)
+            self._checkpoints.after_frame(robot_id, robot)  # durable maps (planner_checkpoints)
             return True
         return False
 
@@ -180,6 +183,7 @@ class FrameHandling(PlanHandling):
         self._robots[robot_id] = robot
         self.counters.incr("robots_created")
         log.info("planner: new robot %s (fresh map)", robot_id)
+        self._checkpoints.restore(robot_id, robot)  # durable maps: its checkpoint, if any
         return robot
 
     def _scratch_robot(self, robot_id: str) -> RobotState:

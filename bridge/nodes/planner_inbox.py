@@ -191,6 +191,21 @@ class FrameInbox:
             box.newest_t = max(box.newest_t, t_s)
             return verdict
 
+    def seq_state(self, robot_id: str) -> tuple[int, list[int], float] | None:
+        """``(highest seq, holes, newest source time)`` of ``robot_id``'s frames, for a checkpoint."""
+        with self._lock:
+            box = self._robots.get(robot_id)
+            src = None if box is None else box.seqs.export(robot_id)
+            return None if box is None or src is None else (src[0], src[1], box.newest_t)
+
+    def restore_seq_state(self, robot_id: str, highest: int, holes: list[int], newest_t: float) -> None:
+        """Frames a checkpoint holds are duplicates from now on (a client sends them again)."""
+        with self._lock:
+            box = self._robots.get(robot_id)
+            if box is not None:
+                box.seqs.restore(robot_id, highest, holes)
+                box.newest_t = max(box.newest_t, newest_t)
+
     def robots_waiting(self) -> list[str]:
         """Robots with frames waiting, in the order they first sent one."""
         with self._lock:

@@ -125,6 +125,9 @@ class PlannerNodeConfig:
     startup_wait_s: float = 3.0  # wait this long for the estimator's token before announcing ours
     estimator_silence_s: float = 3.0  # a token with nothing else from the estimator this long: lost
     pose_wait_s: float = 1.0  # how long a target waits for the estimator to confirm a published pose
+    state_dir: str | None = None  # durable maps (bridge.nodes.planner_checkpoints); None: off
+    checkpoint_frames: int = 10  # a robot's map is checkpointed every this many fused frames ...
+    checkpoint_s: float = 5.0  # ... or this many seconds, whichever comes first
 
     def __post_init__(self) -> None:
         from bridge.errors import SettingsError
@@ -142,6 +145,7 @@ class PlannerNodeConfig:
             "estimator_silence_s",
             "robot_idle_s",
             "pose_wait_s",
+            "checkpoint_s",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -153,6 +157,7 @@ class PlannerNodeConfig:
             "max_queued_bytes",
             "max_depth_bytes",
             "max_events",
+            "checkpoint_frames",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -68,5 +68,14 @@ class SeqTracker:
             return SeqVerdict.RESTARTED
         return SeqVerdict.DUPLICATE
 
+    def export(self, source: str) -> tuple[int, list[int]] | None:
+        """``(highest, sorted holes)`` of ``source`` (a checkpoint of what was seen), None if unknown."""
+        s = self._sources.get(source)
+        return None if s is None else (s.highest, sorted(s.holes))
+
+    def restore(self, source: str, highest: int, holes: list[int]) -> None:
+        """Seen: every seq up to ``highest`` except ``holes`` (not counted missed: a checkpoint's view)."""
+        self._sources[source] = _Source(highest=int(highest), holes={int(h) for h in holes})
+
     def __len__(self) -> int:
         return len(self._sources)
