@@ -98,11 +98,16 @@ class MapCheckpoints:
         if self.state_dir is None:
             return
         t0 = time.perf_counter()
-        meta = {
+        meta: dict[str, Any] = {
             "robot_id": robot_id,
             "frames_fused": robot.frames_fused,
             "frames_handled": robot.frames_handled,
         }
+        state = self.inbox.seq_state(robot_id)
+        if state is not None:  # a frame decoded but not fused yet is not in the map: a hole
+            highest, holes, newest_t = state
+            holes = sorted(set(holes) | {pf.frame.seq for pf in robot.pending})
+            meta["seqs"] = [highest, holes, newest_t]
         data = encode(robot.session.voxel_map, meta)
         try:
             write_atomic(self._path(robot_id), data)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 from typing import Any
 
@@ -89,7 +88,7 @@ def _latest_belief(probe: Any) -> Any:
 
 
 def test_sigstop_3s_during_a_100hz_replay_loses_nothing(
-    services: Any, probe_factory: Any, tmp_path: Path
+    services: Any, probe_factory: Any, tmp_path: Path, cpu_hog: Any, slow: Any
 ) -> None:
     csv = tmp_path / "track.csv"
     _write_track(csv)
@@ -97,10 +96,8 @@ def test_sigstop_3s_during_a_100hz_replay_loses_nothing(
     probe = probe_factory([est.endpoints[0]])
     replay = _start_replay(services, csv, est.endpoints[0])
     try:
-        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 800)
-        os.kill(est.pid, signal.SIGSTOP)
-        time.sleep(3.0)
-        os.kill(est.pid, signal.SIGCONT)
+        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 800, timeout_s=60.0)
+        slow(est.pid, stop_s=3.0, run_s=0.0, bursts=1).join()  # on a loaded machine (every core busy)
         out, _ = replay.communicate(timeout=90)
     finally:
         if replay.poll() is None:
