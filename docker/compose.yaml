@@ -23,10 +23,11 @@ services:
   reports:
     <<: *service
     user: "0:0"
-    entrypoint: ["sh", "-c", "mkdir -p /reports/compose && chown ${MUA_UID:-1000}:${MUA_GID:-1000} /reports /reports/compose"]
+    entrypoint: ["sh", "-c", "mkdir -p /reports/compose && chown ${MUA_UID:-1000}:${MUA_GID:-1000} /reports /reports/compose && chown 1000:1000 /state"]
     command: []
     volumes:
       - ../reports:/reports
+      - planner-state:/state   # the planner's checkpoints (it runs as the image's user, uid 1000)
 
   estimator:
     <<: *service
@@ -41,13 +42,19 @@ services:
 
   planner:
     <<: *service
-    depends_on: [estimator]
+    depends_on:
+      estimator: {condition: service_started}
+      reports: {condition: service_completed_successfully}
+    volumes:
+      - planner-state:/state   # durable maps: a restarted planner carries on from its checkpoints
     ports:
       - "${MUA_BIND:-127.0.0.1}:${MUA_PLANNER_PORT:-7448}:${MUA_PLANNER_PORT:-7448}"
     command:
       - planner
       - --listen
       - tcp/0.0.0.0:${MUA_PLANNER_PORT:-7448}
+      - --state-dir
+      - /state
       - --connect
       - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7447}}
       - --prefix
@@ -78,3 +85,6 @@ services:
       - /reports/compose
       - --record
       - /reports/compose/session.mcap
+
+volumes:
+  planner-state: {}
