@@ -186,6 +186,38 @@ def planner_run(work: Path, frames: int = 6) -> tuple[float, int, dict[str, int]
             est.stop(5.0)
 
 
+def checkpoint_cost(work: Path, writes: int = 20) -> tuple[float, float, float, int]:
+    """``(encode ms, write ms, decode ms, bytes)`` medians for the default map after 24 views of a box."""
+    from mapping import Camera, MapConfig, VoxelMap
+    from mapping.checkpoint import decode, encode, write_atomic
+    from mapping.geometry import planar_T
+
+    cam, cfg = Camera(), MapConfig()
+    m = VoxelMap.from_config(cfg)
+    depth = np.zeros((cam.height, cam.width), dtype=np.float32)
+    half, cy, cx = int(0.3 / 1.7 * cam.fx), int(cam.cy), int(cam.cx)
+    depth[cy - half : cy + half, cx - half : cx + half] = 1.7
+    for k in range(24):
+        a = 2 * np.pi * k / 24
+        T = planar_T(-1.7 * np.sin(a), -1.7 * np.cos(a), np.pi / 2 - a) @ cam.T_base_cam
+        m.integrate(depth, cam.K, np.asarray(T))
+    enc, wr, dec = [], [], []
+    data = b""
+    for _ in range(writes):
+        t0 = time.perf_counter()
+        data = encode(m, {"frames_fused": 24})
+        t1 = time.perf_counter()
+        write_atomic(work / "map.ckpt", data)
+        t2 = time.perf_counter()
+        decode(data, cfg)
+        t3 = time.perf_counter()
+        enc.append(t1 - t0)
+        wr.append(t2 - t1)
+        dec.append(t3 - t2)
+    ms = [1000 * statistics.median(x) for x in (enc, wr, dec)]
+    return ms[0], ms[1], ms[2], len(data)
+
+
 def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs), q)) if xs else float("nan")
 
@@ -193,8 +225,17 @@ def _pct(xs: list[float], q: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--service", choices=("estimator", "planner", "both"), default="both")
+    ap.add_argument("--service", choices=("estimator", "planner", "both", "none"), default="both")
     args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="muackpt") as d:
+        e_ms, w_ms, d_ms, n = checkpoint_cost(Path(d))
+    print(
+        f"checkpoint of the default map (24 views fused): {n / 1024:.0f} KiB, encode {e_ms:.1f} ms, "
+        f"write+fsync+rename {w_ms:.1f} ms, decode {d_ms:.1f} ms (medians of 20)",
+        flush=True,
+    )
+    if args.service == "none":
+        return 0
     for service in ("estimator", "planner") if args.service == "both" else (args.service,):
         times: list[float] = []
         lost: list[int] = []
