@@ -1,6 +1,7 @@
 """Durable maps with real processes: a planner killed with -9 and restarted on its ``--state-dir``
 carries on from its checkpoint, and its final map equals, voxel for voxel, the map of a planner that
-fused the same frames without a crash; a torn checkpoint is refused, counted, and the map starts empty."""
+fused the same frames without a crash (on a machine with every core busy); a torn checkpoint is
+refused, counted, and the map starts empty."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def _send(est: Any, port: Any, ks: range) -> None:
 
 
 def test_kill9_of_the_planner_restores_its_map_and_loses_no_frame(
-    services: Any, probe_factory: Any, tmp_path: Path
+    services: Any, probe_factory: Any, tmp_path: Path, cpu_hog: Any
 ) -> None:
     config = tmp_path / "planner.toml"
     config.write_text("[planner_node]\ncheckpoint_frames = 2\ncheckpoint_s = 60.0\n")
