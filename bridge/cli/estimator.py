@@ -113,8 +113,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=2.0,
         metavar="S",
-        help="at start, wait up to S s for a first peer before subscribing, so that a restarted estimator's "
-        "history query reaches the sources' caches",
+        help="at start, wait up to S s for the peers to settle before subscribing (a quieter start: the "
+        "subscription's history brings the caches; not needed for correctness, 0 starts at once)",
     )
     add_zenoh_arguments(p)
 

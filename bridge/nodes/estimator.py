@@ -81,7 +81,7 @@ class EstimatorNode:
     track_timeout_s: float = 30.0
     max_predict_s: float = 3600.0
     history: bool = True
-    peer_wait_s: float = 0.0  # wait (bounded) for a first peer before subscribing: see ``run``
+    peer_wait_s: float = 0.0  # wait (bounded) for the peers to settle before subscribing: see ``run``
     log_period_s: float = 10.0
     log_burst: int = 5
 
@@ -174,12 +174,10 @@ class EstimatorNode:
 
         with open_session(self.settings) as session:
             self._session = session
-            # A restarted estimator asks the sources for their caches when it subscribes, and zenoh holds
-            # live fixes back until that first query is answered. A source whose link comes up later is
-            # found by its liveliness token, but zenoh 1.10 then delivers the live fixes that arrive
-            # while its cache query is under way and drops the older cached ones. So wait (bounded) for
-            # the peers first: a source redials within 0.5 s, so the set counts as settled once
-            # unchanged for 0.6 s.
+            # Optional (cache recovery does not need it): wait (bounded) for the peers, so the
+            # subscription's first history query brings the caches of the sources already connected and
+            # the recovery queries' replies are mostly duplicates. A source redials within 0.5 s, so the
+            # set counts as settled once unchanged for 0.6 s.
             deadline, peers, since = time.monotonic() + self.peer_wait_s, "", time.monotonic()
             while time.monotonic() < deadline and not stop_event.wait(0.02):
                 now_peers = ",".join(sorted(str(z) for z in session.info.peers_zid()))
