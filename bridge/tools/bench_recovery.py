@@ -166,6 +166,7 @@ def planner_run(work: Path, frames: int = 6) -> tuple[float, int, dict[str, int]
             port_p.integrate(DepthFrame(t_s=float(k), depth_m=depth, K=cam.K, T_world_cam=T_world_cam, seq=k))
 
         try:
+            port_p.presence.wait_alive(30.0)  # frames sent before the planner is seen would only be kept
             for k in range(frames):
                 send(k)
             _, before = st.until(lambda s: fused(s) >= frames)

@@ -57,6 +57,7 @@ def test_kill9_of_the_planner_restores_its_map_and_loses_no_frame(
     port = ZenohPlannerPort(probe.session, probe.keys, ROBOT, 20.0, 0, outcome_timeout_s=0.0)
     fused = lambda n: lambda s: s["robots"].get(ROBOT, {}).get("frames_fused") == n  # noqa: E731
 
+    assert port.presence.wait_alive(30.0)  # else the first frames are only kept for resending
     _send(est, port, range(4))
     probe.status("planner", "p0", timeout_s=30.0, until=fused(4))
     assert (crash / f"map-{ROBOT}.ckpt").exists()
