@@ -65,6 +65,10 @@ class _Statuses:
         raise TimeoutError("no matching status")
 
 
+#: Seconds from each kill to the restarted process's ready file (its endpoint bound): the start-up share.
+READY: list[float] = []
+
+
 def _track_csv(path: Path, rows: int) -> None:
     rng = np.random.default_rng(0)
     noise = np.clip(rng.normal(0.0, 0.05, (rows, 2)), -0.1, 0.1)
@@ -123,6 +127,7 @@ def estimator_run(work: Path, rows: int = 2000, kill_at: int = 800) -> tuple[flo
             est.kill9()
             had = got(s0)
             est = _service(work, prefix, "estimator", *args, listen=ep)
+            READY.append(time.monotonic() - t_kill)
             t_ok, _ = st.until(lambda s: got(s) >= had)
             replay.wait(timeout=120)
             _, done = st.until(lambda s: got(s) >= rows and s["queued"] == 0, timeout_s=30.0)
@@ -173,6 +178,7 @@ def planner_run(work: Path, frames: int = 6) -> tuple[float, int, dict[str, int]
             t_kill = time.monotonic()
             pl.kill9()
             pl = _service(work, prefix, "planner", *pargs, listen=p_ep)
+            READY.append(time.monotonic() - t_kill)
             st.until(lambda s: True)  # the new planner's first status: the probe's link to it is up
             send(frames)
             try:
@@ -254,7 +260,11 @@ def main(argv: list[str] | None = None) -> int:
                     )
             times.append(t)
             lost.append(n)
-            print(f"{service} run {i + 1}: recovery {t:.2f} s, lost {n}{extra}", flush=True)
+            print(
+                f"{service} run {i + 1}: recovery {t:.2f} s (process up after {READY[-1]:.2f} s), "
+                f"lost {n}{extra}",
+                flush=True,
+            )
         print(
             f"{service}: recovery p50 {statistics.median(times):.2f} s, p90 {_pct(times, 90):.2f} s over "
             f"{len(times)} runs; lost {sum(lost)} in all",
