@@ -116,6 +116,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="at start, wait up to S s for the peers to settle before subscribing (a quieter start: the "
         "subscription's history brings the caches; not needed for correctness, 0 starts at once)",
     )
+    g.add_argument(
+        "--state-dir",
+        default=None,
+        metavar="DIR",
+        help="checkpoint the tracks in DIR every 5 s and rebuild them from it at start (default: off)",
+    )
     add_zenoh_arguments(p)
 
 
@@ -187,4 +193,5 @@ def _node(cls: Any, settings: Any, smoother_config: Any, args: argparse.Namespac
         max_targets=args.max_targets,
         track_timeout_s=args.track_timeout,
         peer_wait_s=args.peer_wait,
+        state_dir=args.state_dir,
     )

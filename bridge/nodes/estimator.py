@@ -37,6 +37,7 @@ from bridge.clients.position_source import MAX_CACHE_SAMPLES
 from bridge.errors import CodecError
 from bridge.nodes.cache_recovery import CacheRecovery
 from bridge.nodes.counters import Counters
+from bridge.nodes.estimator_checkpoints import TrackCheckpoints
 from bridge.nodes.estimator_checks import chi2_threshold
 from bridge.nodes.estimator_fixes import FixProcessor, FixRules, estimator_reason
 from bridge.nodes.estimator_inbox import Inbox, Position
@@ -84,6 +85,8 @@ class EstimatorNode:
     peer_wait_s: float = 0.0  # wait (bounded) for the peers to settle before subscribing: see ``run``
     log_period_s: float = 10.0
     log_burst: int = 5
+    state_dir: str | None = None  # track checkpoints (bridge.nodes.estimator_checkpoints); None: off
+    checkpoint_s: float = 5.0
 
     def __post_init__(self) -> None:
         finite_pos = {
@@ -95,6 +98,7 @@ class EstimatorNode:
             "max_predict_s": (self.max_predict_s, False),
             "log_period_s": (self.log_period_s, False),
             "peer_wait_s": (self.peer_wait_s, True),
+            "checkpoint_s": (self.checkpoint_s, False),
         }
         for name, (value, zero_ok) in finite_pos.items():
             if not (
@@ -238,6 +242,9 @@ class EstimatorNode:
                 self._rlog,
                 session.declare_publisher,
             )
+            # --- track checkpoints: restored before the first input is handled
+            self._track_ckpt = TrackCheckpoints(self.state_dir, self.checkpoint_s, self.counters)
+            self._track_ckpt.restore(fixes)
             log.info(
                 "estimator %s ready: backend=%s q_c=%g meas_sigma=%g window=%d, listening on %s",
                 self.node_id,
@@ -267,6 +274,7 @@ class EstimatorNode:
                 for q in queries:
                     with q:
                         q.reply_err(codecs.encode_error("shutting_down: the estimator is stopping"))
+                self._track_ckpt.maybe_save(fixes, force=True)  # track checkpoints: the last state
                 fixes.close()
                 status_pub.undeclare()
                 self._rlog.flush()
@@ -287,6 +295,7 @@ class EstimatorNode:
                     self.counters.incr("received", undecoded)
                     self.counters.incr("dropped_undecoded", undecoded)
                 status_pub.put(self.status_json(), encoding="application/json")
+                self._track_ckpt.maybe_save(fixes)  # track checkpoints: every checkpoint_s
                 next_status = now + self.status_period_s
             got = self._inbox.get(timeout_s=min(0.05, max(0.0, next_status - now)))
             if got is None:

@@ -68,6 +68,10 @@ class SeqTracker:
             return SeqVerdict.RESTARTED
         return SeqVerdict.DUPLICATE
 
+    def sources(self) -> list[str]:
+        """The sources known, least recently seen first."""
+        return list(self._sources)
+
     def export(self, source: str) -> tuple[int, list[int]] | None:
         """``(highest, sorted holes)`` of ``source`` (a checkpoint of what was seen), None if unknown."""
         s = self._sources.get(source)

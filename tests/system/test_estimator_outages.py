@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -155,3 +156,45 @@ def test_kill9_and_restart_rebuilds_the_track_from_the_cache(
     assert got.t == expect.t, (got.t, expect.t)
     np.testing.assert_allclose(got.mean, expect.mean, rtol=0, atol=1e-9)
     np.testing.assert_allclose(got.cov, expect.cov, rtol=0, atol=1e-9)
+
+
+def test_an_outage_longer_than_the_cache_continues_the_track_from_its_checkpoint(
+    services: Any, probe_factory: Any, tmp_path: Path
+) -> None:
+    """kill -9, then 11 s down (the replay caches 10 s): with ``--state-dir`` the restarted estimator
+    rebuilds the track from its checkpoint (not created anew), the fixes it already had that the cache
+    sends again are refused as duplicates, and what neither the checkpoint nor the cache held is counted
+    missed; the track ends where the file ends, within 3 sigma of a smoother fed the whole file."""
+    csv = tmp_path / "track.csv"
+    _write_track(csv, seed=2)
+    state = tmp_path / "state"
+    args = ("estimator", "--node-id", "e0", "--status-period", "0.5", "--queue-size", "4000")
+    est = services.start_service("estimator", *args, "--state-dir", str(state), "--peer-wait", "0")
+    endpoint = est.endpoints[0]
+    probe = probe_factory([endpoint])
+    replay = _start_replay(services, csv, endpoint)
+    try:
+        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1000, timeout_s=60.0)
+        deadline = time.monotonic() + 20.0
+        while not (state / "tracks.ckpt").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert (state / "tracks.ckpt").exists()
+        est.kill9()
+        services.procs.remove(est)
+        time.sleep(11.0)
+        services.start_service("estimator", *args, "--state-dir", str(state), listen=endpoint)
+        out, _ = replay.communicate(timeout=120)
+    finally:
+        if replay.poll() is None:
+            replay.kill()
+    assert replay.returncode == 0, out
+    done = _drone_counts(probe, lambda c, s: s["queued"] == 0 and c.get("received", 0) >= 1000, 60.0)
+    totals = done["counters"]
+    assert totals["checkpoint.restored"] == 1 and totals.get("targets_created", 0) == 0, totals
+    assert totals.get("missed", 0) > 0, totals  # fixes neither the checkpoint nor the 10 s cache held
+    assert totals.get("rejected", 0) == totals.get("rejected.duplicate", 0), totals
+    got, expect = _latest_belief(probe), _direct_belief(csv)
+    assert got.t == expect.t, (got.t, expect.t)
+    err = got.mean[:2] - expect.mean[:2]
+    sigma = float(np.sqrt(np.max(np.linalg.eigvalsh(got.cov[:2, :2]))))
+    assert np.all(np.abs(err) <= 3.0 * sigma), (err, sigma)
