@@ -1,11 +1,13 @@
 """The estimator service: one fixed-lag smoother per target id, fed over Zenoh.
 
 Wire (docs/wire.md): subscribes ``{prefix}/v1/target/*/position`` with zenoh's advanced subscriber
-(history for late joiners, recovery by heartbeat, subscriber detection), so a fix the link lost while
-this process was frozen or restarting is fetched from the source's cache; after every accepted fix
-(under a backlog: after the last of the fixes coalesced, see below) publishes ``.../belief`` (current
-+ one-step predictive belief, ``predict_dt_s`` ahead) and the ROS 2 ``.../odom`` mirror; answers
-``.../belief/at?t=<s>``; declares the liveliness token
+(history for late joiners, recovery by heartbeat, subscriber detection) and through cache recovery
+(``cache_recovery``: each source's cache asked by sequence number whenever the source is found), so a
+fix the link lost while this process was frozen or restarting is fetched from the source's cache; with
+``state_dir`` its tracks are checkpointed and rebuilt at start (``estimator_checkpoints``); after every
+accepted fix (under a backlog: after the last of the fixes coalesced, see below) publishes
+``.../belief`` (current + one-step predictive belief, ``predict_dt_s`` ahead) and the ROS 2
+``.../odom`` mirror; answers ``.../belief/at?t=<s>``; declares the liveliness token
 ``{prefix}/v1/alive/estimator/{node_id}``; publishes JSON status counters (totals and per target) on
 ``{prefix}/v1/status/estimator/{node_id}`` every ``status_period_s``. Map-pose measurements (the
 planner's depth registrations) come on ``.../pose`` through the same kind of subscriber and the same
