@@ -38,10 +38,11 @@ services:
     entrypoint:
       - sh
       - -c
-      - mkdir -p /reports/compose && chown ${MUA_UID:-1000}:${MUA_GID:-1000} /reports/compose
+      - mkdir -p /reports/compose && chown ${MUA_UID:-1000}:${MUA_GID:-1000} /reports/compose /state
     command: []
     volumes:
       - ../reports:/reports
+      - planner-state:/state   # the planner's checkpoints (it runs as the image's user, uid 1000)
 
   estimator:
     <<: *service
@@ -59,7 +60,11 @@ services:
 
   planner:
     <<: *service
-    depends_on: [estimator]
+    depends_on:
+      estimator: {condition: service_started}
+      reports: {condition: service_completed_successfully}
+    volumes:
+      - planner-state:/state   # durable maps: a restarted planner carries on from its checkpoints
     ports:
       - "${MUA_BIND:-127.0.0.1}:${MUA_PLANNER_PORT:-7461}:${MUA_PLANNER_PORT:-7461}"
     healthcheck: *ready
@@ -67,6 +72,8 @@ services:
       - planner
       - --listen
       - tcp/0.0.0.0:${MUA_PLANNER_PORT:-7461}
+      - --state-dir
+      - /state
       - --connect
       - ${MUA_ESTIMATOR_ENDPOINT:-tcp/estimator:${MUA_ESTIMATOR_PORT:-7460}}
       - --prefix
@@ -98,3 +105,6 @@ services:
       - /reports/compose
       - --record
       - /reports/compose/session.mcap
+
+volumes:
+  planner-state: {}

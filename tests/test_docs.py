@@ -32,7 +32,7 @@ def test_defaults_file_is_complete_and_equals_the_code_defaults() -> None:
     node, zenoh, ros = data.pop("planner_node"), data.pop("zenoh"), data.pop("ros")
     est_node = data.pop("estimator_node")
     assert from_mapping(EstimatorNodeConfig, est_node, "estimator_node") == EstimatorNodeConfig()
-    assert set(to_dict(EstimatorNodeConfig())) == set(est_node)
+    assert {k for k, v in to_dict(EstimatorNodeConfig()).items() if v is not None} == set(est_node)
     assert from_mapping(RosConfig, ros, "ros") == RosConfig()
     assert system_config_from_mapping(data) == SystemConfig()
     assert from_mapping(PlannerNodeConfig, node, "planner_node") == PlannerNodeConfig()

@@ -63,7 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         g.add_argument(
             f.metadata["flag"],
             dest=f.name,
-            type=_gate_p if f.name == "gate_p" else type(default),
+            type=_gate_p if f.name == "gate_p" else str if default is None else type(default),
             default=argparse.SUPPRESS,
             metavar=f.metadata["metavar"],
             help=f"{f.metadata['help']} (default: {'off' if default is None else default})",

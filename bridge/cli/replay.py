@@ -59,6 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="wait up to S seconds for a subscriber before publishing",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (none when not a terminal)")
+    p.add_argument(
+        "--cache-s",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="keep at least the last S seconds of fixes (1,000 minimum) for an estimator that (re)joins late",
+    )
     add_zenoh_arguments(p)
 
 
@@ -89,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
             wait_subscriber_s=args.wait_subscriber,
             stop=stop,
             progress=not args.no_progress and sys.stderr.isatty(),
+            cache_s=args.cache_s,
         )
     stats.skipped = skipped
     print(

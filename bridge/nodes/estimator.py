@@ -38,8 +38,10 @@ from typing import Any
 
 from bridge.net.history import MAX_CACHE_SAMPLES
 from bridge.net.session import ZenohSettings, listening, open_session
+from bridge.nodes.cache_recovery import CacheRecovery
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_admit import Admission, Refusals
+from bridge.nodes.estimator_checkpoints import TrackCheckpoints
 from bridge.nodes.estimator_fixes import FixStage
 from bridge.nodes.estimator_inbox import Inbox, Position
 from bridge.nodes.estimator_ingest import Ingest
@@ -63,11 +65,11 @@ NODE = "estimator"
 def wait_for_peers(session: Any, wait_s: float, stop_event: threading.Event) -> None:
     """Wait (bounded by ``wait_s``) until the set of peers is non-empty and settled.
 
-    A restarted estimator asks the sources for their caches when it subscribes, and zenoh holds live
-    fixes back until that first query is answered. A source whose link comes up later is found by its
-    liveliness token, but zenoh 1.10 then delivers the live fixes that arrive while its cache query is
-    under way and drops the older cached ones. So wait for the peers first: a source redials within
-    0.5 s, so the set counts as settled once unchanged for 0.6 s."""
+    Optional: cache recovery (``cache_recovery``) fetches a source's cache by sequence number whenever
+    the source is found, so no fix depends on this wait. It only makes the start quieter: the
+    subscription's first history query then brings the caches of the sources already connected, and
+    the recovery queries' replies are mostly duplicates. A source redials within 0.5 s, so the set
+    counts as settled once unchanged for 0.6 s."""
     deadline, peers, since = time.monotonic() + wait_s, "", time.monotonic()
     while time.monotonic() < deadline and not stop_event.wait(0.02):
         now_peers = ",".join(sorted(str(z) for z in session.info.peers_zid()))
@@ -83,6 +85,7 @@ class _Declared:
 
     inflow: list[Any]  # miss listeners, subscribers, the queryable, the token
     status_pub: Any
+    caches: list[CacheRecovery]  # closed once the subscribers are gone: held samples go to the inbox
 
 
 class EstimatorNode:
@@ -144,6 +147,10 @@ class EstimatorNode:
             wait_for_peers(session, self.config.peer_wait_s, stop_event)
             declared = self._declare(session)
             fixes, poses, outputs = self._stages(session.declare_publisher)
+            # restored before the loop handles the first input (inputs wait in the inbox meanwhile)
+            cfg = self.config
+            self._checkpoints = TrackCheckpoints(cfg.state_dir, cfg.checkpoint_s, self.counters)
+            self._checkpoints.restore(fixes)
             sc = self.smoother_config
             log.info(
                 "estimator %s ready: backend=%s q_c=%g meas_sigma=%g window=%d, listening on %s",
@@ -159,7 +166,7 @@ class EstimatorNode:
                 self._loop(stop_event, fixes, poses, declared.status_pub)
             finally:
                 self.ready.clear()
-                self._shutdown(declared, outputs)
+                self._shutdown(declared, outputs, fixes)
 
     def _declare(self, session: Any) -> _Declared:
         import zenoh.ext as zext
@@ -168,28 +175,43 @@ class EstimatorNode:
         if self.config.history:  # max_samples: without it a history query gives each source's last only
             history = zext.HistoryConfig(detect_late_publishers=True, max_samples=MAX_CACHE_SAMPLES)
             recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True)
-        subs, listeners = [], []
-        # position fixes, and map poses (the planner's registrations) through the same kind of subscriber
+        subs, listeners, caches = [], [], []
+        # position fixes, and map poses (the planner's registrations) through the same kind of subscriber;
+        # with history, through cache recovery: each source's cache asked by sequence number once found
         for key, callback in (
             (self.keys.position("*"), self.ingest.on_position),
             (self.keys.pose("*"), self.ingest.on_pose),
         ):
+            if self.config.history:
+                cache = CacheRecovery(session, key, callback, self.counters, has_room=self._inbox_has_room)
+                caches.append(cache)
+                callback = cache.on_sample
             sub = zext.declare_advanced_subscriber(
                 session, key, callback, history=history, recovery=recovery, subscriber_detection=True
             )
             subs.append(sub)
             listeners.append(sub.sample_miss_listener(self.ingest.on_miss))
+        for cache in caches:  # watch the sources' liveliness tokens
+            cache.start()
         qbl = session.declare_queryable(self.keys.belief_at("*"), self.ingest.on_query)
         token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
         status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
-        return _Declared([*listeners, *subs, qbl, token], status_pub)
+        return _Declared([*listeners, *subs, qbl, token], status_pub, caches)
 
-    def _shutdown(self, declared: _Declared, outputs: Outputs) -> None:
-        for handle in declared.inflow:
+    def _inbox_has_room(self) -> bool:  # cache recovery waits for room instead of displacing fixes
+        return len(self._inbox) < self.config.queue_size
+
+    def _shutdown(self, declared: _Declared, outputs: Outputs, fixes: FixStage) -> None:
+        for handle in declared.inflow[:-2]:  # miss listeners and subscribers
+            handle.undeclare()
+        for cache in declared.caches:
+            cache.close()
+        for handle in declared.inflow[-2:]:  # the queryable and the token
             handle.undeclare()
         queries, n_fixes = self._inbox.drain()
         for q in queries:
             self.queries.refuse(q, "shutting_down: the estimator is stopping")
+        self._checkpoints.maybe_save(fixes, force=True)  # the last state
         outputs.close()
         declared.status_pub.undeclare()
         self._rlog.flush()
@@ -203,6 +225,7 @@ class EstimatorNode:
             now = time.monotonic()
             if now >= next_status:
                 self._publish_status(status_pub)
+                self._checkpoints.maybe_save(fixes)  # every checkpoint_s (with a state_dir)
                 next_status = now + self.config.status_period_s
             got = self._inbox.get(timeout_s=min(0.05, max(0.0, next_status - now)))
             if got is None:

@@ -78,11 +78,18 @@ class EstimatorNodeConfig:
     )
     peer_wait_s: float = _opt(
         2.0,
-        "at start, wait up to S s for a first peer before subscribing, so that a restarted estimator's "
-        "history query reaches the sources' caches (0: do not wait)",
+        "at start, wait up to S s for the peers to settle before subscribing (a quieter start: the "
+        "subscription's history brings the caches; cache recovery does not need it, 0 starts at once)",
         "--peer-wait",
         "S",
     )
+    state_dir: str | None = _opt(
+        None,
+        "folder for track checkpoints (tracks.ckpt), restored at start; off when not given",
+        "--state-dir",
+        "DIR",
+    )
+    checkpoint_s: float = _opt(5.0, "seconds between track checkpoints (with state_dir)")
     max_queued_queries: int = _opt(256, "belief/at queries queued; past that refused (overloaded)")
     max_predict_s: float = _opt(3600.0, "a belief/at time further past the latest fix is out_of_range")
     history: bool = _opt(True, "ask the sources for their caches when subscribing (false: a plain one)")
@@ -90,7 +97,14 @@ class EstimatorNodeConfig:
     log_burst: int = _opt(5, "... and lines per reason and period")
 
     def __post_init__(self) -> None:
-        positive = ("status_period_s", "max_time_jump_s", "min_sigma_m", "max_predict_s", "log_period_s")
+        positive = (
+            "status_period_s",
+            "max_time_jump_s",
+            "min_sigma_m",
+            "max_predict_s",
+            "log_period_s",
+            "checkpoint_s",
+        )
         for name in (*positive, "predict_dt_s", "track_timeout_s", "peer_wait_s"):
             v = getattr(self, name)
             zero_ok = name not in positive

@@ -209,6 +209,7 @@ def replay(
     ack_timeout_s: float = 10.0,
     stop: threading.Event | None = None,
     progress: bool = False,
+    cache_s: float = 10.0,
 ) -> ReplayStats:
     """Publish ``rows`` on ``keys.position(target_id)``; ``rate`` None = unpaced, else a speed-up factor.
 
@@ -216,6 +217,8 @@ def replay(
     ``progress``: a bar of the rows published (stderr)."""
     if rate is not None and not (math.isfinite(rate) and rate > 0.0):
         raise BridgeError(f"replay rate must be a positive number, got {rate!r}")
+    if not (math.isfinite(cache_s) and cache_s > 0.0):
+        raise BridgeError(f"replay cache must be a positive number of seconds, got {cache_s!r}")
     encoding = codecs.POSITION_CDR_ENCODING if cdr else codecs.POSITION_JSON_ENCODING
     encode = codecs.encode_position_cdr if cdr else codecs.encode_position
     statuses: queue.Queue[bytes] = queue.Queue()
@@ -226,7 +229,7 @@ def replay(
         session,
         keys.position(target_id),
         encoding=encoding,
-        cache_max_samples=cache_samples(source_rate_hz(rows, rate)),
+        cache_max_samples=cache_samples(source_rate_hz(rows, rate), cache_s),
     )
     stats = ReplayStats()
     try:
