@@ -1,0 +1,106 @@
+"""Choosing one candidate per robot on a ``JointProblem``: the sequential greedy the planner runs, and
+the exhaustive search it is measured against on small cases (``docs/multi-robot.md``).
+
+Both use the same joint score (``joint_score``: marginal scores summed in the planning order) and the
+same separation rules, so the greedy's tuple is always inside the exhaustive search's space and the
+exhaustive optimum bounds it from above.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from planner.joint_score import JointProblem
+from planner.policies import select_best
+
+#: A robot left without a selectable candidate (the planner gives it the fallback move).
+BLOCKED = -1
+
+
+def gain_order(problem: JointProblem) -> tuple[int, ...]:
+    """Robots by their best single expected score over what they may select, highest first; robots
+    with nothing selectable last; equal scores keep the robots' order."""
+    plain = problem.terms.plain_scores()
+    best = [
+        float(np.max(plain[problem.allowed[r]])) if problem.allowed[r].any() else -np.inf
+        for r in range(problem.n_robots)
+    ]
+    return tuple(sorted(range(problem.n_robots), key=lambda r: -best[r]))
+
+
+def joint_score(problem: JointProblem, order: Sequence[int], choice: Sequence[int]) -> float:
+    """Joint expected score of candidates ``choice[p]`` for robots ``order[p]``: each view's score with
+    the frontier its predecessors see removed, summed (``BLOCKED`` entries contribute nothing)."""
+    total, taken = 0.0, list[int]()
+    for c in choice:
+        if c == BLOCKED:
+            continue
+        total += float(problem.terms.marginal_scores(problem.observed(taken))[c])
+        taken.append(c)
+    return total
+
+
+def greedy(
+    problem: JointProblem, order: Sequence[int] | None = None
+) -> tuple[tuple[int, ...], tuple[int, ...], float]:
+    """Sequential greedy: (order, choice per order position (``BLOCKED`` where nothing is selectable),
+    joint score). Each robot takes the best marginal score among its clear candidates, ties to the
+    least travel. Once a robot is blocked the rest are ``BLOCKED`` too: the fallback move is not a
+    candidate (``JointPlanner`` handles it; the measurements skip such instances)."""
+    order = tuple(gain_order(problem) if order is None else order)
+    choice: list[int] = []
+    for r in order:
+        if any(c == BLOCKED for c in choice):  # the planner's fallback is not a candidate: stop here
+            choice.append(BLOCKED)
+            continue
+        mask = problem.selectable(order, choice)
+        if not mask.any():
+            choice.append(BLOCKED)
+            continue
+        marginal = problem.terms.marginal_scores(problem.observed(choice))
+        choice.append(select_best(marginal, mask, problem.travel[r]))
+    return order, tuple(choice), joint_score(problem, order, choice)
+
+
+def brute_force(problem: JointProblem, order: Sequence[int]) -> tuple[tuple[int, ...] | None, float]:
+    """The tuple (choice per position of ``order``) of the highest joint score over EVERY tuple that
+    keeps the separation rules, and that score; (None, -inf) when no tuple does. Cost C^(R-1)
+    vectorized marginal evaluations: small cases only."""
+    best: list[tuple[float, tuple[int, ...]]] = []
+
+    def search(prefix: list[int], so_far: float) -> None:
+        mask = problem.selectable(order, prefix)
+        if not mask.any():
+            return
+        marginal = problem.terms.marginal_scores(problem.observed(prefix))
+        if len(prefix) == len(order) - 1:
+            idx = np.flatnonzero(mask)
+            c = int(idx[np.argmax(marginal[idx])])
+            if not best or so_far + marginal[c] > best[0][0]:
+                best[:] = [(so_far + float(marginal[c]), (*prefix, c))]
+            return
+        for k in np.flatnonzero(mask):
+            search([*prefix, int(k)], so_far + float(marginal[k]))
+
+    search([], 0.0)
+    if not best:
+        return None, -np.inf
+    choice = best[0][1]
+    return choice, joint_score(problem, order, choice)
+
+
+def exhaustive(problem: JointProblem, order: Sequence[int]) -> tuple[tuple[int, ...] | None, float]:
+    """``brute_force`` the plain way -- every tuple of C^R, scored one by one with ``joint_score`` --
+    to check the pruned search (tiny cases only)."""
+    import itertools
+
+    top: tuple[tuple[int, ...] | None, float] = (None, -np.inf)
+    tup: tuple[int, ...]
+    for tup in itertools.product(range(problem.xy.shape[0]), repeat=len(order)):
+        if all(problem.selectable(order, tup[:p])[tup[p]] for p in range(len(order))):
+            score = joint_score(problem, order, tup)
+            if score > top[1]:
+                top = (tup, score)
+    return top
