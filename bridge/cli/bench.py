@@ -26,6 +26,7 @@ TARGETS: dict[str, str] = {
     "estimator": "mua_bench.estimator",
     "mapping": "mua_bench.mapping",
     "planner": "mua_bench.planner",
+    "joint": "mua_bench.joint",
     "registration": "mua_bench.registration",
     "loop": "mua_bench.loop",
     "bridge": "mua_bench.bridge",
