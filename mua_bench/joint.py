@@ -98,16 +98,16 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         "stage": f"greedy_vs_brute_R{n_robots}",
         "instances": n_instances,
         "candidates": n_candidates,
-        "compared": int(r.size),
-        "exact_fraction": float(np.mean(g <= 1e-9 * np.maximum(1.0, np.abs(g).max())))
-        if g.size
-        else float("nan"),
+        "compared": len(rel),
+        "exact_fraction": float(np.mean(np.asarray(rel) <= 1e-9)) if g.size else float("nan"),
         "ratio_min": float(r.min()) if r.size else float("nan"),
         "ratio_p5": float(np.percentile(r, 5)) if r.size else float("nan"),
         "ratio_median": float(np.median(r)) if r.size else float("nan"),
         "ratio_mean": float(r.mean()) if r.size else float("nan"),
-        "within_5pct_fraction": float(np.mean(r >= 0.95)) if r.size else float("nan"),
-        "rel_gap_max": float(max(rel)) if rel else float("nan"),
+        # (optimum - greedy) <= 5 % of |optimum|: defined whatever the sign of the optimum
+        "within_5pct_fraction": float(np.mean(np.asarray(rel) <= 0.05)) if rel else float("nan"),
+        "rel_gap_median": float(np.median(rel)) if rel else float("nan"),
+        "rel_gap_p95": float(np.percentile(rel, 95)) if rel else float("nan"),
         "interacting": interacting,
         "blocked_or_infeasible": blocked,
         "nonpositive_optimum": nonpositive,
@@ -227,6 +227,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         rows += assignment_vs_brute(5 if quick else 60)
     notes.append(
         "greedy_vs_brute: seeded random maps (3-8 frontier, 2-6 occupied ellipsoids), N=10, separation 1 m;"
-        " ratio = greedy / optimum joint score over instances with a positive optimum"
+        " ratio = greedy / optimum over instances with a positive optimum;"
+        " rel_gap = (optimum - greedy) / |optimum| over all compared; within_5pct = rel_gap <= 0.05"
     )
     return {"name": NAME, "rows": rows, "notes": notes}
