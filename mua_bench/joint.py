@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 from functools import partial
 from typing import Any
 
@@ -27,7 +28,7 @@ from planner.candidates import camera_poses, candidate_poses
 from planner.config import PlannerConfig
 from planner.ellipsoids import Ellipsoids
 from planner.joint import JointPlanner, RobotState
-from planner.joint_score import JointProblem, view_terms
+from planner.joint_score import JointProblem, ViewTerms, view_terms
 from planner.joint_search import BLOCKED, brute_force, greedy
 from planner.planner import Planner
 from planner.policies import select_best
@@ -72,10 +73,16 @@ def random_problem(
     return JointProblem(terms, xy, allowed, start, separation_m, travel)
 
 
+def _negated(problem: JointProblem) -> JointProblem:
+    """The same problem with every score negated (the marginals are linear given what is seen)."""
+    t = problem.terms
+    return replace(problem, terms=ViewTerms(-t.gain, t.seen, -t.occupied))
+
+
 def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: int = 0) -> dict[str, Any]:
     """Greedy / brute-force joint score over seeded instances (those where both find a tuple and the
     optimum is positive; the rest are counted)."""
-    ratios, gaps, rel, blocked, nonpositive, interacting = [], [], [], 0, 0, 0
+    ratios, gaps, rel, norm, blocked, nonpositive, interacting = [], [], [], [], 0, 0, 0
     for i in range(n_instances):
         problem = random_problem(seed0 + i, n_robots, n_candidates)
         order, choice, score = greedy(problem)
@@ -83,6 +90,8 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         if best is None or BLOCKED in choice:
             blocked += 1
             continue
+        low = brute_force(_negated(problem), order)[1]  # the worst admissible tuple: -max of -score
+        norm.append((top - score) / (top + low) if top + low > 1e-12 else 0.0)
         plain = problem.terms.plain_scores()
         alone = tuple(select_best(plain, problem.allowed[r], problem.travel[r]) for r in order)
         interacting += alone != choice  # a teammate (its view or its path) changed someone's choice
@@ -107,6 +116,8 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         # (optimum - greedy) <= 5 % of |optimum|: defined whatever the sign of the optimum
         "within_5pct_fraction": float(np.mean(np.asarray(rel) <= 0.05)) if rel else float("nan"),
         "rel_gap_median": float(np.median(rel)) if rel else float("nan"),
+        "regret_mean": float(np.mean(norm)) if norm else float("nan"),
+        "regret_p95": float(np.percentile(norm, 95)) if norm else float("nan"),
         "rel_gap_p95": float(np.percentile(rel, 95)) if rel else float("nan"),
         "interacting": interacting,
         "blocked_or_infeasible": blocked,
@@ -228,6 +239,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     notes.append(
         "greedy_vs_brute: seeded random maps (3-8 frontier, 2-6 occupied ellipsoids), N=10, separation 1 m;"
         " ratio = greedy / optimum over instances with a positive optimum;"
-        " rel_gap = (optimum - greedy) / |optimum| over all compared; within_5pct = rel_gap <= 0.05"
+        " rel_gap = (optimum - greedy) / |optimum| over all compared; within_5pct = rel_gap <= 0.05;"
+        " regret = (optimum - greedy) / (optimum - worst admissible tuple)"
     )
     return {"name": NAME, "rows": rows, "notes": notes}

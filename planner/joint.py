@@ -41,14 +41,16 @@ from planner.threads import single_threaded_blas
 @dataclass(frozen=True)
 class JointConfig:
     """``separation_m``: least distance (m) between a robot's chosen base position and every teammate's
-    straight path this step; ``seen_min_area_px``: a frontier ellipsoid counts as seen by a view when
-    its projected area exceeds this (pixels)."""
+    straight path this step; a frontier ellipsoid counts as seen by a view when its projected area
+    exceeds ``seen_min_area_px`` (pixels) and its depth-rank weight is at least ``seen_min_weight``
+    (alpha^(rank-1); 0.25 = the three nearest ellipsoids at alpha = 0.5; 0 = anywhere in the image)."""
 
     separation_m: float = 1.0
     seen_min_area_px: float = 0.0
+    seen_min_weight: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("separation_m", "seen_min_area_px"):
+        for name in ("separation_m", "seen_min_area_px", "seen_min_weight"):
             value = getattr(self, name)
             if (
                 isinstance(value, bool)
@@ -215,6 +217,7 @@ class JointPlanner:
         terms = view_terms(
             T_world_cam, samples.T_world_obj, proxy.frontier, proxy.occupied, cfg.camera, cfg.alpha,
             exact_clipping=cfg.exact_clipping, seen_min_area_px=self.joint.seen_min_area_px,
+            seen_min_weight=self.joint.seen_min_weight,
         )  # fmt: skip
         overlap_ok = np.ones(n, dtype=bool)
         if cfg.min_overlap > 0.0 and proxy.occupied.count > 0:
@@ -353,6 +356,7 @@ class JointPlanner:
         return view_terms(
             T_world_cam, step.T_world_obj, step.frontier, step.occupied, cfg.camera, cfg.alpha,
             exact_clipping=cfg.exact_clipping, seen_min_area_px=self.joint.seen_min_area_px,
+            seen_min_weight=self.joint.seen_min_weight,
         )  # fmt: skip
 
 

@@ -3,8 +3,10 @@
 
 Per object-pose sample n, a robot's view c scores as in ``planner.score`` -- depth-rank weighted
 projected frontier area minus weighted occupied area -- except that a frontier ellipsoid a robot
-earlier in the planning order SEES in that sample (projected area above ``seen_min_area_px``) gives
-no gain: it is credited once, to the first robot that sees it. Ranks stay those of the view's own
+earlier in the planning order SEES in that sample (in its image, with a depth-rank weight of at least
+``seen_min_weight``: PB-NBV's depth ranks are its only model of occlusion, and without them every view
+of a small object "sees" its far side too) gives no gain: it is credited once, to the first robot
+that sees it. Ranks stay those of the view's own
 ellipsoid set (a seen ellipsoid is still there and still occludes), and the occupied penalty is not
 extended to teammates' frontier: the penalty stands for surface already in the map, and what a
 teammate sees this step is not in it yet (it only stops paying). The joint score of an ordered tuple
@@ -32,8 +34,9 @@ from planner.score import depth_rank_weights, relative_poses
 @dataclass(frozen=True, eq=False)
 class ViewTerms:
     """Per candidate view c and object-pose sample n: ``gain`` (C, N, E_F) the depth-rank weighted
-    projected area of each frontier ellipsoid, ``seen`` (C, N, E_F) whether it is in the image
-    (area > seen_min_area_px), ``occupied`` (C, N) the weighted occupied area summed."""
+    projected area of each frontier ellipsoid, ``seen`` (C, N, E_F) whether the view sees it (in the
+    image and near the front of the depth order, ``view_terms``), ``occupied`` (C, N) the weighted
+    occupied area summed."""
 
     gain: np.ndarray
     seen: np.ndarray
@@ -72,8 +75,11 @@ def view_terms(
     *,
     exact_clipping: bool = True,
     seen_min_area_px: float = 0.0,
+    seen_min_weight: float = 0.25,
 ) -> ViewTerms:
-    """``ViewTerms`` of cameras T_world_cam (C, 4, 4) against object poses T_world_obj (N, 4, 4)."""
+    """``ViewTerms`` of cameras T_world_cam (C, 4, 4) against object poses T_world_obj (N, 4, 4); a
+    frontier ellipsoid is seen when its projected area exceeds ``seen_min_area_px`` and its depth-rank
+    weight is at least ``seen_min_weight`` (the score's own stand-in for not being occluded)."""
     C, N, E_F = T_world_cam.shape[0], T_world_obj.shape[0], frontier.count
     ell = Ellipsoids(
         np.concatenate([frontier.centers, occupied.centers]),
@@ -84,10 +90,12 @@ def view_terms(
         return ViewTerms(np.zeros((C, N, E_F)), np.zeros((C, N, E_F), dtype=bool), np.zeros((C, N)))
     T = relative_poses(T_world_cam, T_world_obj).reshape(C * N, 4, 4)
     proj = project(T, ell, cam, exact_clipping)
-    weighted = depth_rank_weights(proj.depth_m, proj.behind, alpha) * proj.area
+    w = depth_rank_weights(proj.depth_m, proj.behind, alpha)
+    weighted = w * proj.area
+    seen = (proj.area[:, :E_F] > seen_min_area_px) & (w[:, :E_F] >= seen_min_weight)
     return ViewTerms(
         weighted[:, :E_F].reshape(C, N, E_F),
-        (proj.area[:, :E_F] > seen_min_area_px).reshape(C, N, E_F),
+        seen.reshape(C, N, E_F),
         weighted[:, E_F:].sum(axis=1).reshape(C, N),
     )
 

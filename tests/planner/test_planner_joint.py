@@ -66,7 +66,7 @@ def test_a_teammate_view_removes_exactly_the_frontier_it_sees() -> None:
     occupied = Ellipsoids.from_dual(occ_c[None], occ_s[None])
     T_world_cam = camera_poses(np.array([[1.7, 0.0], [-1.7, 0.0]]), np.array([math.pi, 0.0]), CAM.T_base_cam)
     T_world_obj = np.eye(4)[None]
-    terms = view_terms(T_world_cam, T_world_obj, frontier, occupied, CAM, 0.5)
+    terms = view_terms(T_world_cam, T_world_obj, frontier, occupied, CAM, 0.5, seen_min_weight=0.0)
     assert terms.seen[0, 0].tolist() == [True, True, True, False, False, False]
     assert terms.seen[1, 0].tolist() == [True, True, True, True, True, False]
     # B's plain score is the PB-NBV score; given A, exactly A's seen ellipsoids stop counting for B
@@ -76,6 +76,14 @@ def test_a_teammate_view_removes_exactly_the_frontier_it_sees() -> None:
     gain_b = terms.gain[1, 0]
     assert given_a == pytest.approx(gain_b[3:].sum() - terms.occupied[1, 0], rel=1e-12)
     assert gain_b[:3].min() > 0 and gain_b[3:5].min() > 0  # the removed and the kept parts both matter
+    # with the depth-order rule (weight >= 0.25) A sees only what ranks 1-3 of its depth order hold: the
+    # occupied sphere (nearest, rank 1), then the first two front spheres (equal depths: input order)
+    ranked = view_terms(T_world_cam, T_world_obj, frontier, occupied, CAM, 0.5, seen_min_weight=0.25)
+    assert ranked.seen[0, 0].tolist() == [True, True, False, False, False, False]
+    assert np.array_equal(ranked.gain, terms.gain)
+    assert ranked.marginal_scores(ranked.seen[0])[1] == pytest.approx(
+        gain_b[2:].sum() - terms.occupied[1, 0], rel=1e-12
+    )
 
 
 def test_later_robots_score_with_the_earlier_views_removed() -> None:
@@ -189,7 +197,7 @@ def test_bad_robots_are_one_line_errors(robots: object, match: str) -> None:
     assert "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("field", ["separation_m", "seen_min_area_px"])
+@pytest.mark.parametrize("field", ["separation_m", "seen_min_area_px", "seen_min_weight"])
 @pytest.mark.parametrize("value", [-1.0, math.nan, math.inf, "1"])
 def test_bad_joint_config_names_the_field(field: str, value: object) -> None:
     with pytest.raises(PlannerError, match=field):
