@@ -29,7 +29,7 @@ from planner.config import PlannerConfig
 from planner.ellipsoids import Ellipsoids
 from planner.joint import JointPlanner, RobotState
 from planner.joint_score import JointProblem, ViewTerms, view_terms
-from planner.joint_search import BLOCKED, brute_force, greedy
+from planner.joint_search import BLOCKED, brute_force, greedy, improve
 from planner.planner import Planner
 from planner.policies import select_best
 from planner.proxy import VoxelSets
@@ -82,7 +82,7 @@ def _negated(problem: JointProblem) -> JointProblem:
 def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: int = 0) -> dict[str, Any]:
     """Greedy / brute-force joint score over seeded instances (those where both find a tuple and the
     optimum is positive; the rest are counted)."""
-    ratios, gaps, rel, norm, blocked, nonpositive, interacting = [], [], [], [], 0, 0, 0
+    ratios, gaps, rel, norm, ascent, blocked, nonpositive, interacting = [], [], [], [], [], 0, 0, 0
     for i in range(n_instances):
         problem = random_problem(seed0 + i, n_robots, n_candidates)
         order, choice, score = greedy(problem)
@@ -97,6 +97,7 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         interacting += alone != choice  # a teammate (its view or its path) changed someone's choice
         gaps.append(top - score)
         rel.append((top - score) / max(abs(top), 1e-9))
+        ascent.append((top - improve(problem, order, choice)[1]) / max(abs(top), 1e-9))
         if top <= 0:
             nonpositive += 1
             continue
@@ -117,6 +118,9 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         "within_5pct_fraction": float(np.mean(np.asarray(rel) <= 0.05)) if rel else float("nan"),
         "rel_gap_median": float(np.median(rel)) if rel else float("nan"),
         "regret_mean": float(np.mean(norm)) if norm else float("nan"),
+        # greedy followed by coordinate ascent (``joint_search.improve``; not used by the planner yet)
+        "ascent_exact_fraction": float(np.mean(np.asarray(ascent) <= 1e-9)) if ascent else float("nan"),
+        "ascent_within_5pct_fraction": float(np.mean(np.asarray(ascent) <= 0.05)) if ascent else float("nan"),
         "regret_p95": float(np.percentile(norm, 95)) if norm else float("nan"),
         "rel_gap_p95": float(np.percentile(rel, 95)) if rel else float("nan"),
         "interacting": interacting,

@@ -104,3 +104,32 @@ def exhaustive(problem: JointProblem, order: Sequence[int]) -> tuple[tuple[int, 
             if score > top[1]:
                 top = (tup, score)
     return top
+
+
+def admissible(problem: JointProblem, order: Sequence[int], choice: Sequence[int]) -> bool:
+    """Whether every ``choice[p]`` keeps the separation rules and is allowed for robot ``order[p]``."""
+    return all(bool(problem.selectable(order, choice[:p])[choice[p]]) for p in range(len(choice)))
+
+
+def improve(
+    problem: JointProblem, order: Sequence[int], choice: Sequence[int], max_passes: int = 4
+) -> tuple[tuple[int, ...], float]:
+    """Coordinate ascent from an admissible ``choice``: each robot in turn re-chooses the candidate that
+    raises the JOINT score most with the others fixed (admissible tuples only), until a pass changes
+    nothing or ``max_passes``. Never worse than ``choice``, never better than ``brute_force``; one
+    joint score per (robot, candidate) and pass, so measured on small cases only for now."""
+    best = list(choice)
+    top = joint_score(problem, order, best)
+    for _ in range(max_passes):
+        changed = False
+        for p in range(len(best)):
+            for c in range(problem.xy.shape[0]):
+                trial = [*best[:p], c, *best[p + 1 :]]
+                if c == best[p] or not admissible(problem, order, trial):
+                    continue
+                score = joint_score(problem, order, trial)
+                if score > top + 1e-12 * max(1.0, abs(top)):
+                    best, top, changed = trial, score, True
+        if not changed:
+            break
+    return tuple(best), top

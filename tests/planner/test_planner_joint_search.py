@@ -8,7 +8,16 @@ import pytest
 
 from mua_bench.joint import random_problem
 from planner.joint_score import paths_to, segment_distance
-from planner.joint_search import BLOCKED, brute_force, exhaustive, gain_order, greedy, joint_score
+from planner.joint_search import (
+    BLOCKED,
+    admissible,
+    brute_force,
+    exhaustive,
+    gain_order,
+    greedy,
+    improve,
+    joint_score,
+)
 
 
 @pytest.mark.parametrize(("n_robots", "n_candidates"), [(2, 6), (3, 5)])
@@ -51,3 +60,16 @@ def test_segment_and_path_distances_in_closed_form() -> None:
     # the distance of (1, 1) to the paths (0, 0) -> goal
     goals = np.array([[2.0, 0.0], [0.0, 0.0], [-1.0, 0.0]])
     assert np.allclose(paths_to(goals, np.zeros(2), np.array([1.0, 1.0])), [1.0, np.sqrt(2), np.sqrt(2)])
+
+
+@pytest.mark.parametrize("n_robots", [2, 3])
+def test_coordinate_ascent_lies_between_the_greedy_and_the_optimum(n_robots: int) -> None:
+    for seed in range(6):
+        problem = random_problem(200 + seed, n_robots, 10)
+        order, choice, score = greedy(problem)
+        if BLOCKED in choice:
+            continue
+        better, value = improve(problem, order, choice)
+        assert admissible(problem, order, better)
+        assert score <= value <= brute_force(problem, order)[1] + 1e-9 * max(1.0, abs(value))
+        assert value == joint_score(problem, order, better)
