@@ -213,3 +213,37 @@ def test_object_pose_samples_match_the_single_planner() -> None:
     jp = JointPlanner(Planner(CFG))
     step, _ = jp._shared(sets, pred.with_min_speed(None), _spec("mc"), np.random.default_rng(2))
     assert np.allclose(step.plain, [c.score for c in single.candidates], rtol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_planner_runs_the_measured_greedy(seed: int) -> None:
+    # JointPlanner's choices are joint_search.greedy's on the same step, so the brute-force comparison
+    # measures the planner itself
+    from planner.joint import _allowed
+    from planner.joint_score import JointProblem
+    from planner.joint_search import greedy
+    from planner.reachability import feasible_mask, travel_cost
+
+    sets, (cur, pred) = shell_sets(), moving_beliefs()
+    rng = np.random.default_rng(seed)
+    robots = [
+        RobotState(f"r{i}", (2.2 * math.cos(a), 2.2 * math.sin(a), a + math.pi), (2.0, math.pi))
+        for i, a in enumerate(rng.uniform(-math.pi, math.pi, 3))
+    ]
+    jp = JointPlanner(Planner(CFG))
+    out = jp.plan(sets, cur, pred, robots, 1.0, rng_seed=seed)
+    step, _ = jp._shared(sets, pred.with_min_speed(None), _spec("mc"), np.random.default_rng(seed))
+    assert step.terms is not None
+    feasible = [feasible_mask(step.xy, step.yaw, r.pose, *r.limits, 1.0) for r in robots]
+    problem = JointProblem(
+        step.terms,
+        step.xy,
+        np.stack([_allowed(f, step) for f in feasible]),
+        np.array([r.pose[:2] for r in robots]),
+        1.0,
+        np.stack([travel_cost(step.xy, step.yaw, r.pose) for r in robots]),
+    )
+    order, choice, score = greedy(problem)
+    assert tuple(f"r{i}" for i in order) == out.order
+    assert choice == tuple(out.by_id(f"r{i}").plan.best_index for i in order)
+    assert score == pytest.approx(out.joint_score, rel=1e-12)
