@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from planner.joint_score import JointProblem
+from planner.joint_score import JointProblem, paths_to
 from planner.policies import select_best
 
 #: A robot left without a selectable candidate (the planner gives it the fallback move).
@@ -111,25 +111,48 @@ def admissible(problem: JointProblem, order: Sequence[int], choice: Sequence[int
     return all(bool(problem.selectable(order, choice[:p])[choice[p]]) for p in range(len(choice)))
 
 
+def values_at(
+    problem: JointProblem, order: Sequence[int], choice: Sequence[int], p: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The joint score (C,) of ``choice`` with position p's candidate replaced by each candidate, and
+    which replacements keep the tuple admissible (C,) bool; the other positions stay fixed."""
+    terms, sep = problem.terms, problem.separation_m
+    before = list(choice[:p])
+    mask = problem.selectable(order, before).copy()
+    start = problem.start_xy[order[p]]
+    values = joint_score(problem, order, before) + terms.marginal_scores(problem.observed(before))
+    n = terms.gain.shape[1]
+    for q in range(p + 1, len(choice)):
+        c_q = choice[q]
+        if sep > 0.0:  # robot q's view must stay clear of position p's new path
+            mask &= paths_to(problem.xy, start, problem.xy[c_q]) >= sep
+        others = [choice[i] for i in range(q) if i != p]
+        g = np.where(problem.observed(others), 0.0, terms.gain[c_q])  # (N, E_F) q's fresh gain
+        fresh = g.sum() - np.einsum("cnu,nu->c", terms.seen, g)  # minus what the new view takes
+        values = values + (fresh - terms.occupied[c_q].sum()) / n
+    return values, mask
+
+
 def improve(
     problem: JointProblem, order: Sequence[int], choice: Sequence[int], max_passes: int = 4
 ) -> tuple[tuple[int, ...], float]:
     """Coordinate ascent from an admissible ``choice``: each robot in turn re-chooses the candidate that
-    raises the JOINT score most with the others fixed (admissible tuples only), until a pass changes
-    nothing or ``max_passes``. Never worse than ``choice``, never better than ``brute_force``; one
-    joint score per (robot, candidate) and pass, so measured on small cases only for now."""
+    raises the JOINT score most with the others fixed (admissible tuples only, ``values_at``), until a
+    pass changes nothing or ``max_passes``. Never worse than ``choice``, never above ``brute_force``."""
     best = list(choice)
     top = joint_score(problem, order, best)
     for _ in range(max_passes):
         changed = False
         for p in range(len(best)):
-            for c in range(problem.xy.shape[0]):
-                trial = [*best[:p], c, *best[p + 1 :]]
-                if c == best[p] or not admissible(problem, order, trial):
-                    continue
-                score = joint_score(problem, order, trial)
-                if score > top + 1e-12 * max(1.0, abs(top)):
-                    best, top, changed = trial, score, True
+            values, mask = values_at(problem, order, best, p)
+            idx = np.flatnonzero(mask)
+            if idx.size == 0:
+                continue
+            c = int(idx[np.argmax(values[idx])])
+            if c != best[p] and values[c] > top + 1e-12 * max(1.0, abs(top)):
+                best[p] = c
+                top = joint_score(problem, order, best)
+                changed = True
         if not changed:
             break
     return tuple(best), top

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mua_bench.joint import random_problem
-from planner.joint_score import paths_to, segment_distance
+from planner.joint_score import JointProblem, paths_to, segment_distance
 from planner.joint_search import (
     BLOCKED,
     admissible,
@@ -17,6 +17,7 @@ from planner.joint_search import (
     greedy,
     improve,
     joint_score,
+    values_at,
 )
 
 
@@ -73,3 +74,24 @@ def test_coordinate_ascent_lies_between_the_greedy_and_the_optimum(n_robots: int
         assert admissible(problem, order, better)
         assert score <= value <= brute_force(problem, order)[1] + 1e-9 * max(1.0, abs(value))
         assert value == joint_score(problem, order, better)
+
+
+def _unblocked(seed: int) -> tuple[object, tuple[int, ...], tuple[int, ...]]:
+    while True:  # the first instance from ``seed`` on where the greedy places every robot
+        problem = random_problem(seed, 3, 10)
+        order, choice, _ = greedy(problem)
+        if BLOCKED not in choice:
+            return problem, order, choice
+        seed += 1000
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_vectorized_replacement_scores_are_the_joint_scores(seed: int) -> None:
+    problem, order, choice = _unblocked(300 + seed)
+    assert isinstance(problem, JointProblem)
+    for p in range(3):
+        values, mask = values_at(problem, order, choice, p)
+        for c in range(10):
+            trial = [*choice[:p], c, *choice[p + 1 :]]
+            assert mask[c] == admissible(problem, order, trial)
+            assert values[c] == pytest.approx(joint_score(problem, order, trial), rel=1e-10, abs=1e-9)
