@@ -27,9 +27,10 @@ from planner.assignment import TeamValue, assign_brute_force, assign_greedy, ass
 from planner.candidates import camera_poses, candidate_poses
 from planner.config import PlannerConfig
 from planner.ellipsoids import Ellipsoids
-from planner.joint import JointPlanner, RobotState
+from planner.joint import JointPlanner
 from planner.joint_score import JointProblem, ViewTerms, view_terms
 from planner.joint_search import BLOCKED, brute_force, greedy, improve
+from planner.joint_types import JointConfig, RobotState
 from planner.planner import Planner
 from planner.policies import select_best
 from planner.proxy import VoxelSets
@@ -218,14 +219,15 @@ def _timing_rows(quick: bool) -> list[dict[str, Any]]:
     s50 = float(np.percentile(single.wall, 50))
     s50_cpu = float(np.percentile(single.cpu, 50))
     rows = [single.row("single_warm")]
-    for R in (1, 2, 3, 4):
-        jp, t = JointPlanner(Planner(cfg)), _Timings()
+    for R, passes in ((1, 0), (2, 0), (3, 0), (4, 0), (2, 3), (3, 3), (4, 3)):
+        jp, t = JointPlanner(Planner(cfg), JointConfig(refine_passes=passes)), _Timings()
         jp.plan(perturbed[0], current, predicted, robots[:R], 1.0)  # warm start, as for the single plans
         for i in range(reps):
             t.call(partial(jp.plan, perturbed[i + 1], current, predicted, robots[:R], 1.0, rng_seed=i))
         p50, cpu50 = float(np.percentile(t.wall, 50)), float(np.percentile(t.cpu, 50))
         extra = {"over_R_single": p50 / (R * s50), "cpu_over_R_single": cpu50 / (R * s50_cpu)}
-        rows.append(t.row(f"joint_R{R}", robots=R, **extra))
+        name = f"joint_R{R}" + (f"_refine{passes}" if passes else "")
+        rows.append(t.row(name, robots=R, **extra))
     return rows
 
 

@@ -20,7 +20,6 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
@@ -28,94 +27,15 @@ from estimator.belief import Belief
 from planner.candidates import camera_poses, candidate_poses
 from planner.config import Policy
 from planner.ellipsoids import Ellipsoids
-from planner.errors import ConfigError, InvalidInputError
-from planner.joint_score import Teammates, ViewTerms, clear_mask, view_terms
-from planner.planner import Candidate, Planner, PlanResult, _check_belief, _check_seed, _check_step
+from planner.joint_score import JointProblem, Teammates, ViewTerms, clear_mask, view_terms
+from planner.joint_search import improve
+from planner.joint_types import JointConfig, JointPlan, RobotPlan, RobotState, check_robots
+from planner.planner import Candidate, Planner, PlanResult, _check_belief, _check_seed
 from planner.policies import PolicySpec, Selection, policy_spec
 from planner.proxy import MapView, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_overlap
 from planner.threads import single_threaded_blas
-
-
-@dataclass(frozen=True)
-class JointConfig:
-    """``separation_m``: least distance (m) between a robot's chosen base position and every teammate's
-    straight path this step; a frontier ellipsoid counts as seen by a view when its projected area
-    exceeds ``seen_min_area_px`` (pixels) and its depth-rank weight is at least ``seen_min_weight``
-    (alpha^(rank-1); 0.25 = the three nearest ellipsoids at alpha = 0.5; 0 = anywhere in the image)."""
-
-    separation_m: float = 1.0
-    seen_min_area_px: float = 0.0
-    seen_min_weight: float = 0.25
-
-    def __post_init__(self) -> None:
-        for name in ("separation_m", "seen_min_area_px", "seen_min_weight"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (math.isfinite(value) and value >= 0)
-            ):
-                raise ConfigError(f"{name}: expected a finite number >= 0, got {value!r}")
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """One robot of a joint plan: its id, base pose (x_m, y_m, yaw_rad) and limits
-    (v_max_mps, omega_max_radps)."""
-
-    robot_id: str
-    pose: tuple[float, float, float]
-    limits: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class RobotPlan:
-    """One robot's part: ``plan`` as ``Planner.plan`` reports it (candidate scores are this robot's
-    MARGINAL scores given the robots before it), ``rank`` its place in the planning order (0 first),
-    ``single_score`` its best expected score alone (nan for unscored policies)."""
-
-    robot_id: str
-    plan: PlanResult
-    rank: int
-    single_score: float
-
-
-@dataclass(frozen=True)
-class JointPlan:
-    """Every robot's plan in the order the robots were given, the planning ``order`` (robot ids), the
-    joint expected score (sum of the marginal scores; nan unscored), whether any robot is degraded
-    and why (``"id: reason"`` joined by ``"; "``), stage timings (ms) of the whole step."""
-
-    robots: tuple[RobotPlan, ...]
-    order: tuple[str, ...]
-    joint_score: float
-    degraded: bool
-    degraded_reason: str
-    timing_ms: dict[str, float]
-
-    def by_id(self, robot_id: str) -> RobotPlan:
-        """The plan of robot ``robot_id`` (KeyError when it is not in this plan)."""
-        return {r.robot_id: r for r in self.robots}[robot_id]
-
-
-def check_robots(robots: Any, dt: float) -> tuple[RobotState, ...]:
-    """Validated robots (non-empty, unique non-empty string ids, finite poses, limits >= 0)."""
-    if isinstance(robots, RobotState) or not isinstance(robots, Sequence) or len(robots) == 0:
-        raise InvalidInputError(f"robots must be a non-empty sequence of RobotState, got {robots!r}")
-    out, seen = [], set()
-    for robot in robots:
-        if not isinstance(robot, RobotState):
-            raise InvalidInputError(f"robots must be RobotState, got {type(robot).__name__}")
-        if not isinstance(robot.robot_id, str) or not robot.robot_id:
-            raise InvalidInputError(f"robot_id must be a non-empty string, got {robot.robot_id!r}")
-        if robot.robot_id in seen:
-            raise InvalidInputError(f"duplicate robot_id {robot.robot_id!r}")
-        seen.add(robot.robot_id)
-        pose, v_max, w_max, _ = _check_step(robot.pose, robot.limits, dt)
-        out.append(RobotState(robot.robot_id, pose, (v_max, w_max)))
-    return tuple(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -248,28 +168,31 @@ class JointPlanner:
         t1 = time.perf_counter()
         feasible = np.stack([feasible_mask(step.xy, step.yaw, r.pose, *r.limits, dt_s) for r in team])
         order = _order(step, feasible, spec)
-        observed = (
-            np.zeros(step.terms.seen.shape[1:], dtype=bool)
-            if step.terms is not None
-            else np.zeros((0, 0), bool)
-        )
-        paths: list[tuple[np.ndarray, np.ndarray]] = []
-        plans: dict[int, tuple[PlanResult, float]] = {}
-        for rank, r in enumerate(order):
-            waiting = [np.array(team[q].pose[:2]) for q in order[rank + 1 :]]
-            mates = Teammates(list(paths), waiting)
-            result, seen = self._choose(
-                step, team[r], feasible[r], mates, spec, basis.position, dt_s, rng, observed
-            )
-            observed = observed | seen if seen is not None else observed
-            paths.append((np.array(team[r].pose[:2]), np.array(result.best.base_pose[:2])))
-            single = float(np.max(step.plain[_allowed(feasible[r], step)])) if spec.scores else math.nan
-            plans[r] = (result, single)
+        plans = self._sequence(step, team, feasible, order, spec, basis.position, dt_s, rng, None)
+        if (
+            self.joint.refine_passes
+            and step.terms is not None
+            and not any(p.degraded for p in plans.values())
+        ):
+            problem = JointProblem(
+                step.terms, step.xy, np.stack([_allowed(f, step) for f in feasible]),
+                np.array([r.pose[:2] for r in team]), self.joint.separation_m,
+                np.stack([travel_cost(step.xy, step.yaw, r.pose) for r in team]),
+            )  # fmt: skip
+            greedy_choice = tuple(plans[r].best_index for r in order)
+            better, _ = improve(problem, order, greedy_choice, self.joint.refine_passes)
+            if better != greedy_choice:
+                plans = self._sequence(step, team, feasible, order, spec, basis.position, dt_s, rng, better)
         t2 = time.perf_counter()
         timing = {**times, "scoring": max(0.0, 1e3 * (t1 - t0) - sum(times.values())),
                   "selection": 1e3 * (t2 - t1), "total": 1e3 * (time.perf_counter() - t0)}  # fmt: skip
         robots = tuple(
-            RobotPlan(team[r].robot_id, replace(plans[r][0], timing_ms=timing), order.index(r), plans[r][1])
+            RobotPlan(
+                team[r].robot_id,
+                replace(plans[r], timing_ms=timing),
+                order.index(r),
+                _single(step, feasible[r]),
+            )
             for r in range(len(team))
         )
         reasons = [f"{p.robot_id}: {p.plan.degraded_reason}" for p in robots if p.plan.degraded]
@@ -277,6 +200,35 @@ class JointPlanner:
         return JointPlan(
             robots, tuple(team[r].robot_id for r in order), joint, bool(reasons), "; ".join(reasons), timing
         )
+
+    def _sequence(
+        self,
+        step: _Step,
+        team: tuple[RobotState, ...],
+        feasible: np.ndarray,
+        order: list[int],
+        spec: PolicySpec,
+        center_xy: np.ndarray,
+        dt_s: float,
+        rng: np.random.Generator,
+        forced: tuple[int, ...] | None,
+    ) -> dict[int, PlanResult]:
+        """Every robot's plan in ``order``, each given the ones before it (``forced``: the candidate of
+        each position, already known to be admissible)."""
+        observed = np.zeros(step.terms.seen.shape[1:], dtype=bool) if step.terms is not None else None
+        paths: list[tuple[np.ndarray, np.ndarray]] = []
+        plans: dict[int, PlanResult] = {}
+        for rank, r in enumerate(order):
+            mates = Teammates(list(paths), [np.array(team[q].pose[:2]) for q in order[rank + 1 :]])
+            pick = forced[rank] if forced is not None else None
+            result, seen = self._choose(
+                step, team[r], feasible[r], mates, spec, center_xy, dt_s, rng, observed, pick
+            )
+            if seen is not None and observed is not None:
+                observed = observed | seen
+            paths.append((np.array(team[r].pose[:2]), np.array(result.best.base_pose[:2])))
+            plans[r] = result
+        return plans
 
     def _choose(
         self,
@@ -288,11 +240,16 @@ class JointPlanner:
         center_xy: np.ndarray,
         dt_s: float,
         rng: np.random.Generator,
-        observed: np.ndarray,
+        observed: np.ndarray | None,
+        forced: int | None,
     ) -> tuple[PlanResult, np.ndarray | None]:
         """One robot's choice given its teammates, and the frontier (N, E_F) its view would see."""
         clear = clear_mask(step.xy, np.array(robot.pose[:2]), mates, self.joint.separation_m)
-        scores = step.terms.marginal_scores(observed) if step.terms is not None else step.plain
+        scores = (
+            step.terms.marginal_scores(observed)
+            if step.terms is not None and observed is not None
+            else step.plain
+        )
         allowed = _allowed(feasible, step)
         selectable = allowed & clear
         travel = travel_cost(step.xy, step.yaw, robot.pose)
@@ -305,7 +262,10 @@ class JointPlanner:
             for i in range(step.xy.shape[0])
         )  # fmt: skip
         if selectable.any():
-            index = spec.select(Selection(scores, selectable, travel, step.xy, center_xy, rng))
+            if forced is not None and selectable[forced]:  # the refined tuple: admissible by construction
+                index = forced
+            else:
+                index = spec.select(Selection(scores, selectable, travel, step.xy, center_xy, rng))
             best, seen = candidates[index], step.terms.seen[index] if step.terms is not None else None
             reason = "map has no frontier or occupied voxels: every score is 0" if step.empty_map else ""
         else:  # head for the best clear candidate (any candidate when none is clear)
@@ -313,7 +273,7 @@ class JointPlanner:
             index = spec.select(Selection(scores, toward, travel, step.xy, center_xy, rng))
             best, reason = self._fallback(step, robot, candidates[index], mates, dt_s, bool(feasible.any()))
             seen = None
-            if step.terms is not None:
+            if step.terms is not None and observed is not None:
                 terms = self._terms(step, best.T_world_cam[None])
                 best = replace(best, score=float(terms.marginal_scores(observed)[0]))
                 seen = terms.seen[0]
@@ -380,3 +340,8 @@ def _order(step: _Step, feasible: np.ndarray, spec: PolicySpec) -> list[int]:
         for r in range(R)
     ]
     return sorted(range(R), key=lambda r: -best[r])
+
+
+def _single(step: _Step, feasible: np.ndarray) -> float:
+    """A robot's best single expected score over what it may select (nan for unscored policies)."""
+    return float(np.max(step.plain[_allowed(feasible, step)])) if step.terms is not None else math.nan

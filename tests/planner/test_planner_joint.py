@@ -114,12 +114,13 @@ def _spec(name: str):  # type: ignore[no-untyped-def]
     return policy_spec(name)
 
 
+@pytest.mark.parametrize("refine", [0, 3])
 @pytest.mark.parametrize("seed", range(6))
-def test_robots_never_choose_views_closer_than_the_separation(seed: int) -> None:
+def test_robots_never_choose_views_closer_than_the_separation(seed: int, refine: int) -> None:
     rng = np.random.default_rng(seed)
     sets, (cur, pred) = shell_sets(), moving_beliefs()
     sep = 1.2
-    jp = JointPlanner(Planner(CFG), JointConfig(separation_m=sep))
+    jp = JointPlanner(Planner(CFG), JointConfig(separation_m=sep, refine_passes=refine))
     az = rng.uniform(-0.3, 0.3) + np.array([0.0, 0.25, -0.25])  # robots start close: the rule must bite
     robots = [
         RobotState(f"r{i}", (2.3 * math.cos(a), 2.3 * math.sin(a), a + math.pi), (2.5, math.pi))
@@ -247,3 +248,28 @@ def test_the_planner_runs_the_measured_greedy(seed: int) -> None:
     assert tuple(f"r{i}" for i in order) == out.order
     assert choice == tuple(out.by_id(f"r{i}").plan.best_index for i in order)
     assert score == pytest.approx(out.joint_score, rel=1e-12)
+
+
+def test_refining_never_lowers_the_joint_score() -> None:
+    sets, (cur, pred) = shell_sets(), moving_beliefs()
+    raised = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        robots = [
+            RobotState(f"r{i}", (2.2 * math.cos(a), 2.2 * math.sin(a), a + math.pi), (2.0, math.pi))
+            for i, a in enumerate(rng.uniform(-math.pi, math.pi, 3))
+        ]
+        plain = JointPlanner(Planner(CFG)).plan(sets, cur, pred, robots, 1.0, rng_seed=seed)
+        refined = JointPlanner(Planner(CFG), JointConfig(refine_passes=3)).plan(
+            sets, cur, pred, robots, 1.0, rng_seed=seed
+        )
+        assert plain.order == refined.order
+        assert refined.joint_score >= plain.joint_score - 1e-9 * abs(plain.joint_score)
+        raised += refined.joint_score > plain.joint_score + 1e-9 * abs(plain.joint_score)
+    assert raised >= 1  # on this scene the ascent finds something the greedy missed
+
+
+def test_bad_refine_passes_is_a_config_error() -> None:
+    for bad in (-1, 1.5, True):
+        with pytest.raises(PlannerError, match="refine_passes"):
+            JointConfig(refine_passes=bad)  # type: ignore[arg-type]
