@@ -5,6 +5,8 @@ Pure core: may import ``mapping`` and ``estimator.belief``; never zenoh, pybulle
 
 from planner.config import PlannerConfig, Policy
 from planner.errors import ConfigError, InvalidInputError, PlannerError
+from planner.joint import JointPlanner
+from planner.joint_types import JointConfig, JointPlan, RobotState
 from planner.planner import Candidate, Planner, PlanResult, object_pose
 from planner.policies import POLICIES, PolicySpec, policy_names
 from planner.proxy import EllipsoidProxy, MapView, VoxelSets
@@ -17,6 +19,9 @@ __all__ = [
     "ConfigError",
     "EllipsoidProxy",
     "InvalidInputError",
+    "JointConfig",
+    "JointPlan",
+    "JointPlanner",
     "MapView",
     "PlanRequest",
     "PlanResult",
@@ -26,6 +31,7 @@ __all__ = [
     "PlanningSession",
     "Policy",
     "PolicySpec",
+    "RobotState",
     "VoxelSets",
     "object_pose",
     "policy_names",
