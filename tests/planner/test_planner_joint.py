@@ -273,3 +273,20 @@ def test_bad_refine_passes_is_a_config_error() -> None:
     for bad in (-1, 1.5, True):
         with pytest.raises(PlannerError, match="refine_passes"):
             JointConfig(refine_passes=bad)  # type: ignore[arg-type]
+
+
+def test_every_robot_sees_the_single_planners_candidates_and_reach() -> None:
+    # a tripwire for changes to Planner's candidates or reachability: the joint step must follow them
+    sets, (cur, pred) = shell_sets(), moving_beliefs()
+    robots = [RobotState("a", (2.0, 0.5, math.pi), (1.2, 1.0)), RobotState("b", (-2.0, 0.0, 0.0), (0.8, 2.0))]
+    out = JointPlanner(Planner(CFG), JointConfig(separation_m=0.0)).plan(
+        sets, cur, pred, robots, 1.0, rng_seed=4
+    )
+    for r in robots:
+        single = Planner(CFG).plan(sets, cur, pred, r.pose, r.limits, 1.0, rng_seed=4)
+        mine = out.by_id(r.robot_id).plan
+        assert [c.base_pose for c in mine.candidates] == [c.base_pose for c in single.candidates]
+        assert [c.feasible for c in mine.candidates] == [c.feasible for c in single.candidates]
+        assert out.by_id(r.robot_id).single_score == pytest.approx(
+            max(c.score for c in single.candidates if c.feasible), rel=1e-10
+        )
