@@ -35,6 +35,7 @@ from planner.policies import PolicySpec, Selection, policy_spec
 from planner.proxy import MapView, VoxelSets
 from planner.reachability import fallback_pose, feasible_mask, travel_cost
 from planner.score import expected_overlap
+from planner.sensor_range import RangeRule
 from planner.threads import single_threaded_blas
 
 
@@ -55,6 +56,7 @@ class _Step:
     empty_map: bool
     frontier: Ellipsoids
     occupied: Ellipsoids
+    center: np.ndarray  # (2,) the basis belief's position: where a fallback camera looks
 
 
 class JointPlanner:
@@ -116,6 +118,8 @@ class JointPlanner:
         xy, yaw = candidate_poses(
             basis.position, basis.heading_rad, basis.position_cov,
             cfg.n_candidates, cfg.r_off_m, cfg.kappa, cfg.candidate_shape,
+            max_radius_m=self.planner._max_radius(sets),
+            limit="clip" if cfg.range_rule == RangeRule.CLIP else "cap",
         )  # fmt: skip
         T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
         T_world_cam.setflags(write=False)
@@ -123,7 +127,7 @@ class JointPlanner:
         none = Ellipsoids.empty()
         step = _Step(
             xy, yaw, T_world_cam, None, np.full(n, np.nan), np.ones(n, bool), np.zeros((0, 4, 4)), 0, False,
-            none, none,
+            none, none, basis.position,
         )  # fmt: skip
         times = {"candidates": 1e3 * (time.perf_counter() - t0), "clustering": 0.0, "ellipsoids": 0.0}
         if not spec.scores:
@@ -149,7 +153,7 @@ class JointPlanner:
         empty = proxy.frontier.count + proxy.occupied.count == 0
         step = _Step(
             xy, yaw, T_world_cam, terms, terms.plain_scores(), overlap_ok, samples.T_world_obj, samples.drawn,
-            empty, proxy.frontier, proxy.occupied,
+            empty, proxy.frontier, proxy.occupied, basis.position,
         )  # fmt: skip
         times.update(clustering=proxy.clustering_ms, ellipsoids=proxy.ellipsoids_ms)
         return step, times
@@ -293,9 +297,7 @@ class JointPlanner:
     ) -> tuple[Candidate, str]:
         """The reachable move toward ``target`` (unscored), or staying (turned) when it is not clear."""
         v_max, w_max = robot.limits
-        x, y, yaw = fallback_pose(
-            robot.pose, np.array(target.base_pose[:2]), target.base_pose[2], v_max, w_max, dt_s
-        )
+        x, y, yaw = fallback_pose(robot.pose, np.array(target.base_pose[:2]), step.center, v_max, w_max, dt_s)
         if reachable:
             why = "every reachable candidate is within the separation of a teammate's path"
         else:
