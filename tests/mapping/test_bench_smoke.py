@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from mapping import bench
+from mua_bench import mapping as bench
 
 
 def test_quick_bench_returns_rows_for_fusion_and_frontier() -> None:
