@@ -128,6 +128,8 @@ def test_a_coalesced_backlog_equals_one_belief_per_fix(endpoint: str, second_end
     many = _held_run(second_endpoint, streams, coalesce_max=64)
     c1, c64 = one["counters"], many["counters"]
     assert c64.pop("coalesced") > 200 and "coalesced" not in c1
+    # the cache-recovery counters count how samples arrived (live or fetched), which timing decides
+    c1, c64 = ({k: v for k, v in c.items() if not k.startswith("cache_")} for c in (c1, c64))
     assert c1 == c64  # received, accepted, every rejection reason, late_filled, missed: the same
     assert c1["rejected.outlier"] == 2 and c1["rejected.duplicate"] == 2 and c1["rejected.sigma_floor"] == 2
     for tid, msgs in streams.items():

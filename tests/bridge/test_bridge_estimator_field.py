@@ -237,7 +237,9 @@ def test_a_burst_of_300_new_ids_does_not_evict_a_live_track(endpoint: str) -> No
 def test_overload_displaces_the_oldest_fixes_never_the_newest(endpoint: str, coalesce_max: int) -> None:
     """10 targets x 200 fixes arrive while the loop is held (a frozen service): the newest are processed,
     the oldest are dropped and counted (none counted missed), and no belief goes back in time."""
-    running = start_node(endpoint, queue_size=200, coalesce_max=coalesce_max)
+    # history off: the inbox's own displacement rule alone (with cache recovery a burst that arrives while
+    # a source is being recovered is held and handed over as room frees: tests/bridge/test_cache_recovery.py)
+    running = start_node(endpoint, queue_size=200, coalesce_max=coalesce_max, history=False)
     node, release = running.node, threading.Event()
     original = node._inbox.get
 

@@ -41,7 +41,8 @@ def _cfg(cache: Path, sigma_along_m: float, shape: str) -> SystemConfig:
         "episode": {"iterations": 2},
         "trajectory": {"kind": "circle"},
         "measurement": {"sigma_along_m": sigma_along_m},
-        "planner": {"policy": "tracking", "candidate_shape": shape},
+        # the paper's candidate rule: capped at the camera's range, both shapes reach the same cap here
+        "planner": {"policy": "tracking", "candidate_shape": shape, "range_rule": "paper"},
     })
 
 

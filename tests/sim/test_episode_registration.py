@@ -40,7 +40,7 @@ def _run(cfg: SystemConfig, seed: int = 1) -> EpisodeResult:
 @pytest.mark.parametrize("trajectory", ["cv_random", "wiggle"])
 def test_registration_off_reproduces_the_episode_recorded_before_registration(trajectory: str) -> None:
     ref = json.loads(REFERENCE.read_text())[trajectory]
-    r = _run(_cfg("off", trajectory))
+    r = _run(_cfg("off", trajectory, range_rule="paper"))  # recorded with the paper's candidate rule
     assert r.completeness == ref["completeness"]
     assert r.completeness_estimated == ref["completeness_estimated"]
     assert [it.get("chosen_pose") for it in r.iterations] == ref["chosen_pose"]
@@ -63,9 +63,11 @@ def test_registration_on_tracks_heading_and_keeps_the_map_consistent(on_off: tup
     head_on = np.median([it["pose_error"]["heading_deg"] for it in on.iterations[2:]])
     head_off = np.median([it["pose_error"]["heading_deg"] for it in off.iterations[2:]])
     assert head_on < 3.0 and head_on < head_off
-    # The map is sharp: aligned completeness close to the true-frame value, and above off's.
-    assert on.completeness_aligned[-1] > off.completeness_aligned[-1]
-    assert on.completeness_aligned[-1] > on.completeness[-1] - 15.0
+    # The map is sharp: its aligned F-score at 2 cm close to the true-frame value, and above off's (the
+    # recall-only completeness rewards off's smear, so it cannot show this).
+    f_on, f_off = on.to_record(), off.to_record()
+    assert f_on["fscore_aligned"][-1] > f_off["fscore_aligned"][-1]
+    assert f_on["fscore_aligned"][-1] > f_on["fscore"][-1] - 5.0
     # Against the simulator's true map pose, every accepted registration is right.
     counts = on.to_record()["registration_outcomes"]
     assert counts["accepted_correct"] == len(accepted) and counts["accepted_wrong"] == 0
