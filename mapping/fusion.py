@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mapping.carve import carve_misses, carve_setup, valid_depth_mask
 from mapping.errors import InvalidInputError
-from mapping.geometry import check_rigid, invert_T, transform_points
+from mapping.geometry import check_rigid, transform_points
 
 
 def check_intrinsics(K: np.ndarray) -> np.ndarray:
@@ -41,12 +42,6 @@ def check_depth(depth: np.ndarray) -> np.ndarray:
         if np.any(np.isfinite(depth) & (depth < 0.0)):
             raise InvalidInputError("depth has negative values (use 0, NaN or inf for no return)")
     return depth
-
-
-def valid_depth_mask(depth: np.ndarray, max_range_m: float = np.inf) -> np.ndarray:
-    """Pixels (H, W) with a return: finite, > 0 and <= ``max_range_m``."""
-    with np.errstate(invalid="ignore"):
-        return np.isfinite(depth) & (depth > 0.0) & (depth <= max_range_m)
 
 
 def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float, stride: int = 1) -> np.ndarray:
@@ -77,17 +72,6 @@ def depth_to_points(
     """Returned pixels of ``depth`` (H, W) as points (M, 3) in frame a, given the optical pose ``T_a_cam``."""
     T_a_cam = check_rigid(T_a_cam, "T_a_cam")
     return transform_points(T_a_cam, backproject(depth, K, max_range_m))
-
-
-def _min_filter3(img: np.ndarray) -> np.ndarray:
-    """3x3 minimum filter (H, W), edges replicated; no Python loop over pixels."""
-    p = np.pad(img, 1, mode="edge")
-    h, w = img.shape
-    out = p[1 : h + 1, 1 : w + 1].copy()
-    for dv in range(3):
-        for du in range(3):
-            np.minimum(out, p[dv : dv + h, du : du + w], out=out)
-    return out
 
 
 def check_depth_f32(depth: np.ndarray) -> np.ndarray:
@@ -123,62 +107,6 @@ def pool_size(K: np.ndarray, resolution: float, max_range_m: float) -> int:
     """
     footprint = resolution * min(float(K[0, 0]), float(K[1, 1])) / max_range_m
     return max(1, int(footprint / POOL_SAMPLES_PER_VOXEL))
-
-
-def _block_min(depth: np.ndarray, max_range_m: float, b: int) -> np.ndarray:
-    """Surface depth pooled over b x b pixel blocks (ceil(H / b), ceil(W / b)), float32: the minimum
-    return of each block, capped at ``max_range_m``, or ``max_range_m`` when the block has none.
-
-    The min runs on the float bits minus one, as uint32: for the non-negative floats that is the
-    float order, and 0 (like -0.0, -inf and NaN) becomes larger than every return, so no-return
-    pixels drop out without a masking pass. Whole-row slices first (contiguous), then columns on the
-    b-times smaller result.
-    """
-    h, w = depth.shape
-    ph, pw = -h % b, -w % b
-    if ph or pw:
-        depth = np.pad(depth, ((0, ph), (0, pw)), mode="edge")
-    bits = np.ascontiguousarray(depth, dtype=np.float32).view(np.uint32)
-    one = np.uint32(1)
-    rows = bits[0::b] - one
-    for i in range(1, b):
-        np.minimum(rows, bits[i::b] - one, out=rows)
-    out = rows[:, 0::b].copy()
-    for i in range(1, b):
-        np.minimum(out, rows[:, i::b], out=out)
-    pooled = (out + one).view(np.float32)
-    r = np.float32(max_range_m)
-    with np.errstate(invalid="ignore"):
-        return np.where(pooled > 0.0, np.fmin(pooled, r), r)
-
-
-def _pair_index(n_pixels: int, b: int) -> np.ndarray:
-    """Per pixel index p (n_pixels,): 2j when p - 1 and p + 1 (clipped) lie in block j, else 2j + 1
-    (they straddle blocks j and j + 1); indexes the output of ``_pair_min``."""
-    p = np.arange(n_pixels)
-    lo, hi = np.maximum(p - 1, 0) // b, np.minimum(p + 1, n_pixels - 1) // b
-    return 2 * lo + (hi > lo)
-
-
-def _pair_min(a: np.ndarray, axis: int) -> np.ndarray:
-    """Along ``axis`` (n -> 2n): entry 2j = a[j], entry 2j + 1 = min(a[j], a[j + 1]) (a[n] := a[n - 1])."""
-    a = np.moveaxis(a, axis, -1)
-    out = np.empty((*a.shape[:-1], 2 * a.shape[-1]), dtype=a.dtype)
-    out[..., 0::2] = a
-    out[..., 1:-1:2] = np.minimum(a[..., :-1], a[..., 1:])
-    out[..., -1] = a[..., -1]
-    return np.moveaxis(out, -1, axis)
-
-
-def _pooled_surface_at(
-    depth: np.ndarray, max_range_m: float, b: int, pu: np.ndarray, pv: np.ndarray
-) -> np.ndarray:
-    """Per pixel (pu, pv) (n,): the minimum pooled surface over the blocks covering its 3x3
-    neighbourhood (b >= 2, so at most 2 x 2 blocks): a superset of the exact path's 3x3 minimum, so
-    it never carves more. All 2 x 2 combinations are tabulated once; each voxel is one gather."""
-    h, w = depth.shape
-    table = np.ascontiguousarray(_pair_min(_pair_min(_block_min(depth, max_range_m, b), 0), 1))
-    return table.ravel()[_pair_index(h, b)[pv] * table.shape[1] + _pair_index(w, b)[pu]]
 
 
 def _sampled_hits(
@@ -219,6 +147,36 @@ def _sampled_hits(
     return flat[keep], int(np.count_nonzero(keep)), int(z.shape[0])
 
 
+def frame_hits(
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_obj_cam: np.ndarray,
+    origin_key: np.ndarray,
+    resolution: float,
+    shape: tuple[int, int, int],
+    z_min_m: float,
+    max_range_m: float,
+    b: int,
+) -> tuple[np.ndarray, int, int]:
+    """Flat (N,) bool mask of the voxels holding a return of a checked frame (see ``frame_evidence``),
+    the returns used and sampled; pixel block ``b`` (1: every pixel)."""
+    n_voxels = int(np.prod(shape))
+    hit_mask = np.zeros(n_voxels, dtype=bool)
+    if b == 1:
+        points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
+        idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
+        inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
+        hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
+        n_used, n_total = int(np.count_nonzero(inside)), len(idx)
+    else:
+        hits, n_used, n_total = _sampled_hits(
+            depth, K, T_obj_cam, max(1, b // 2), origin_key, resolution, shape, z_min_m, max_range_m
+        )
+        hit_mask[hits] = True
+
+    return hit_mask, n_used, n_total
+
+
 @dataclass(frozen=True)
 class FrameEvidence:
     """Flat voxel indices seen by one frame: ``hit`` (occupied evidence), ``miss`` (seen through)."""
@@ -227,18 +185,6 @@ class FrameEvidence:
     miss: np.ndarray
     points_used: int
     points_total: int
-
-
-def _grid_field(coeffs: np.ndarray, axes: list[np.ndarray]) -> np.ndarray:
-    """Flat (N,) float32 values of the affine function coeffs[:3] . c + coeffs[3] at every grid centre.
-
-    The grid is regular, so an affine function of the centre is a separable sum over the three axes:
-    two broadcast additions instead of a (N, 3) matrix product.
-    """
-    a = (coeffs[0] * axes[0]).astype(np.float32)[:, None, None]
-    b = (coeffs[1] * axes[1]).astype(np.float32)[None, :, None]
-    c = (coeffs[2] * axes[2] + coeffs[3]).astype(np.float32)[None, None, :]
-    return (a + b + c).ravel()
 
 
 def frame_evidence(
@@ -271,45 +217,15 @@ def frame_evidence(
     neighbourhood (a superset of the exact neighbourhood: it never carves more). b = 1 is the exact
     per-pixel rule; ``pool_size`` gives 1 at 320x240 with the default grid.
     """
-    n_voxels = int(np.prod(shape))
     b = pool_size(K, resolution, max_range_m) if pool is None else int(pool)
 
-    # Hits: back-project returns into the object frame and bin them.
-    hit_mask = np.zeros(n_voxels, dtype=bool)
-    if b == 1:
-        points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
-        idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
-        inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
-        hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
-        n_used, n_total = int(np.count_nonzero(inside)), len(idx)
-    else:
-        hits, n_used, n_total = _sampled_hits(
-            depth, K, T_obj_cam, max(1, b // 2), origin_key, resolution, shape, z_min_m, max_range_m
-        )
-        hit_mask[hits] = True
+    hit_mask, n_used, n_total = frame_hits(
+        depth, K, T_obj_cam, origin_key, resolution, shape, z_min_m, max_range_m, b
+    )
 
-    # Misses: project every voxel centre; compare with the (eroded) surface depth at its pixel.
-    h, w = depth.shape
-    P = K @ invert_T(T_obj_cam)[:3, :]  # (3, 4): [u z, v z, z] of an object-frame point
-    axes = [(k + np.arange(n) + 0.5) * resolution for k, n in zip(origin_key, shape, strict=True)]
-    z = _grid_field(P[2], axes)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = _grid_field(P[0], axes) / z
-        v = _grid_field(P[1], axes) / z
-        # Pixel = round(u*), round(v*): in the image iff -0.5 <= u* < W - 0.5 (same for v*).
-        in_img = (z > 1e-6) & (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
-    cand = np.flatnonzero(in_img)
-    pu, pv = (u[cand] + 0.5).astype(np.int64), (v[cand] + 0.5).astype(np.int64)
-    if b == 1:
-        valid = valid_depth_mask(depth, max_range_m)
-        surface = np.where(valid, depth, max_range_m)
-        with np.errstate(invalid="ignore"):
-            surface = np.where(np.isfinite(depth) & (depth > max_range_m), max_range_m, surface)
-        surface_at = _min_filter3(surface).astype(np.float32).ravel()[pv * w + pu]
-    else:
-        surface_at = _pooled_surface_at(depth, max_range_m, b, pu, pv)
-    miss = cand[z[cand] < surface_at - np.float32(surface_margin_m)]
-    miss = miss[~hit_mask[miss]]
+    # Misses: voxel centres in front of the (eroded) surface depth at their pixel.
+    setup = carve_setup(depth, K, T_obj_cam, origin_key, resolution, shape, max_range_m, b, surface_margin_m)
+    miss = carve_misses(setup, hit_mask)
     return FrameEvidence(
         hit=np.flatnonzero(hit_mask),
         miss=miss,

@@ -27,9 +27,10 @@ from enum import IntEnum
 
 import numpy as np
 
+from mapping.carve import carve_into, carve_misses, carve_setup
 from mapping.errors import InvalidInputError
 from mapping.frontier import FRONTIER_RULES, FrontierRule, frontier_mask
-from mapping.fusion import check_depth_f32, check_intrinsics, frame_evidence
+from mapping.fusion import check_depth_f32, check_intrinsics, frame_hits, pool_size
 from mapping.geometry import check_rigid
 
 #: A grid larger than this is almost certainly a unit mistake (e.g. resolution in mm).
@@ -217,35 +218,50 @@ class VoxelMap:
         K = check_intrinsics(K)
         T_obj_cam = check_rigid(T_obj_cam, "T_obj_cam")
         cfg = self.config
-        ev = frame_evidence(
-            depth,
-            K,
-            T_obj_cam,
-            self._origin_key,
-            self.resolution,
-            self.shape,
-            cfg.z_min,
-            cfg.max_range_m,
-            cfg.surface_margin_vox * self.resolution,
-            pool,
+        b = pool_size(K, self.resolution, cfg.max_range_m) if pool is None else int(pool)
+        key, res = self._origin_key, self.resolution
+        hit_mask, n_used, n_total = frame_hits(
+            depth, K, T_obj_cam, key, res, self.shape, cfg.z_min, cfg.max_range_m, b
         )
-        touched = np.concatenate((ev.hit, ev.miss))
-        before = self._labels[touched]
-        lo = self._log_odds
-        lo[ev.hit] = np.minimum(lo[ev.hit] + np.float32(cfg.log_odds_hit), np.float32(cfg.log_odds_max))
-        lo[ev.miss] = np.maximum(lo[ev.miss] + np.float32(cfg.log_odds_miss), np.float32(cfg.log_odds_min))
-        self._observed[touched] = True
-        after = np.where(lo[touched] > 0.0, np.uint8(Label.OCCUPIED), np.uint8(Label.FREE))
-        self._labels[touched] = after
+        setup = carve_setup(
+            depth, K, T_obj_cam, key, res, self.shape, cfg.max_range_m, b, cfg.surface_margin_vox * res
+        )
+        hit = np.flatnonzero(hit_mask)
+        # hits and misses are disjoint: the hits first, then the misses in the carve pass itself
+        new_occ, new_free = self._apply(hit, cfg.log_odds_hit)
+        carved = carve_into(
+            setup, hit_mask, self._log_odds, self._observed, self._labels, cfg.log_odds_miss, cfg.log_odds_min
+        )
+        if carved is None:  # numpy fallback: the seen-through indices, then the same update
+            miss = carve_misses(setup, hit_mask)
+            occ, free = self._apply(miss, cfg.log_odds_miss)
+            carved = (len(miss), free, occ)
         self.n_frames += 1
-        changed = before != after
         return IntegrateStats(
-            newly_occupied=int(np.count_nonzero(changed & (after == Label.OCCUPIED))),
-            newly_free=int(np.count_nonzero(changed & (after == Label.FREE))),
-            points_used=ev.points_used,
-            points_total=ev.points_total,
-            voxels_hit=len(ev.hit),
-            voxels_seen_through=len(ev.miss),
+            newly_occupied=new_occ + carved[2],
+            newly_free=new_free + carved[1],
+            points_used=n_used,
+            points_total=n_total,
+            voxels_hit=len(hit),
+            voxels_seen_through=carved[0],
+        )
+
+    def _apply(self, index: np.ndarray, step: float) -> tuple[int, int]:
+        """One clamped log-odds ``step`` on the flat voxels ``index``; (newly occupied, newly free)."""
+        cfg = self.config
+        before = self._labels[index]
+        lo = self._log_odds
+        if step > 0:
+            lo[index] = np.minimum(lo[index] + np.float32(step), np.float32(cfg.log_odds_max))
+        else:
+            lo[index] = np.maximum(lo[index] + np.float32(step), np.float32(cfg.log_odds_min))
+        self._observed[index] = True
+        after = np.where(lo[index] > 0.0, np.uint8(Label.OCCUPIED), np.uint8(Label.FREE))
+        self._labels[index] = after
+        changed = before != after
+        return (
+            int(np.count_nonzero(changed & (after == Label.OCCUPIED))),
+            int(np.count_nonzero(changed & (after == Label.FREE))),
         )
 
     # ------------------------------------------------------------------ queries

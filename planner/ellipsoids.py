@@ -227,22 +227,80 @@ def floor_axes(A: np.ndarray, min_semi_axis_m: float) -> np.ndarray:
     return np.einsum("eij,ej,ekj->eik", vec, lam, vec)
 
 
-def cluster_ellipsoids(
-    points: np.ndarray, labels: np.ndarray, voxel_m: float, tol: float = 1e-2
-) -> Ellipsoids:
-    """One enclosing ellipsoid per non-empty cluster of points (n, 3) with integer ``labels`` (n,)."""
-    if points.shape[0] == 0:
-        return Ellipsoids.empty()
-    keep = ~interior_voxels(points, labels, voxel_m)
-    kept_points, kept_labels = points[keep], labels[keep]
-    sets = [_hull_vertices(thicken(kept_points[kept_labels == j], voxel_m)) for j in np.unique(labels)]
+class EllipsoidCache:
+    """The ellipsoids of the last ``cluster_ellipsoids`` call, one per cluster, keyed by the exact bytes
+    of the cluster's non-interior points (and the voxel size and tolerance).
+
+    An ellipsoid depends only on its own cluster's points (thickening, hull, Khachiyan and the axis
+    floor all run per cluster), so a cluster a map change did not touch gets back the same bits
+    without refitting. Only the last call's clusters are kept: memory stays bounded."""
+
+    def __init__(self) -> None:
+        self._entries: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.hits = 0
+        self.misses = 0
+
+    @staticmethod
+    def key(points: np.ndarray, voxel_m: float, tol: float) -> bytes:
+        head = np.array([points.shape[0], voxel_m, tol], dtype=float).tobytes()
+        return head + np.ascontiguousarray(points, dtype=float).tobytes()
+
+
+def _groups(points: np.ndarray, labels: np.ndarray, clusters: np.ndarray) -> list[np.ndarray]:
+    """``[points[labels == j] for j in clusters]`` (same rows, same order) by one stable sort."""
+    order = np.argsort(labels, kind="stable")
+    ordered = labels[order]
+    lo, hi = np.searchsorted(ordered, clusters, "left"), np.searchsorted(ordered, clusters, "right")
+    return [points[order[a:b]] for a, b in zip(lo, hi, strict=True)]
+
+
+def _fit_sets(sets: list[np.ndarray], voxel_m: float, tol: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """MVEE centres (C, 3) and floored A (C, 3, 3) of thickened hull sets, or None when Khachiyan fails."""
     try:
         centers, A = mvee_batch(sets, tol)
         ok = bool(np.all(np.isfinite(A)) and np.all(np.linalg.eigvalsh(A) > 0))
     except np.linalg.LinAlgError:
         ok = False
-    if not ok:  # numerically singular iterate (not seen in tests): never fail a plan over it
+    return (centers, floor_axes(A, 0.5 * voxel_m)) if ok else None
+
+
+def cluster_ellipsoids(
+    points: np.ndarray,
+    labels: np.ndarray,
+    voxel_m: float,
+    tol: float = 1e-2,
+    cache: EllipsoidCache | None = None,
+) -> Ellipsoids:
+    """One enclosing ellipsoid per non-empty cluster of points (n, 3) with integer ``labels`` (n,).
+
+    ``cache``: reuse the ellipsoids of clusters whose points are unchanged since its last call (the
+    same bits as a refit), and keep this call's for the next."""
+    if points.shape[0] == 0:
+        return Ellipsoids.empty()
+    keep = ~interior_voxels(points, labels, voxel_m)
+    groups = _groups(points[keep], labels[keep], np.unique(labels))
+    keys = [EllipsoidCache.key(g, voxel_m, tol) for g in groups] if cache is not None else []
+    old = cache._entries if cache is not None else {}
+    todo = [c for c in range(len(groups)) if not keys or keys[c] not in old]
+    fitted = _fit_sets([_hull_vertices(thicken(groups[c], voxel_m)) for c in todo], voxel_m, tol) if todo else None
+    if todo and fitted is None:  # numerically singular iterate (not seen in tests): never fail a plan
+        sets = [_hull_vertices(thicken(g, voxel_m)) for g in groups]
         log.warning("MVEE failed on %d clusters; using covariance-shaped enclosing ellipsoids", len(sets))
         centers, A = covariance_ellipsoids(sets, voxel_m)
-    A = floor_axes(A, 0.5 * voxel_m)
-    return Ellipsoids(centers, A, np.linalg.inv(A))
+        A = floor_axes(A, 0.5 * voxel_m)
+        if cache is not None:
+            cache._entries = {}
+        return Ellipsoids(centers, A, np.linalg.inv(A))
+    C = len(groups)
+    centers, A, dual = np.empty((C, 3)), np.empty((C, 3, 3)), np.empty((C, 3, 3))
+    if fitted is not None:
+        centers[todo], A[todo], dual[todo] = fitted[0], fitted[1], np.linalg.inv(fitted[1])
+    done = set(todo)
+    for c in range(C):
+        if c not in done:
+            centers[c], A[c], dual[c] = old[keys[c]]
+    if cache is not None:
+        cache.hits += C - len(todo)
+        cache.misses += len(todo)
+        cache._entries = {keys[c]: (centers[c].copy(), A[c].copy(), dual[c].copy()) for c in range(C)}
+    return Ellipsoids(centers, A, dual)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from planner.clustering import Mixture, assign, select_gmm
-from planner.ellipsoids import Ellipsoids, cluster_ellipsoids
+from planner.ellipsoids import EllipsoidCache, Ellipsoids, cluster_ellipsoids
 from planner.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -134,6 +134,8 @@ class EllipsoidProxy:
         self.max_cluster_points = max_cluster_points
         self._warm: dict[str, Mixture | None] = {"frontier": None, "occupied": None}
         self._last: tuple[VoxelSets, ProxyResult] | None = None
+        # clusters a map change did not touch keep their ellipsoids (bit-identical to a refit)
+        self._ellipsoid_cache = EllipsoidCache()
 
     @classmethod
     def from_config(cls, config: PlannerConfig) -> EllipsoidProxy:
@@ -155,6 +157,7 @@ class EllipsoidProxy:
         """Forget the warm-start mixtures and the last result."""
         self._warm = {"frontier": None, "occupied": None}
         self._last = None
+        self._ellipsoid_cache = EllipsoidCache()
 
     def _unchanged(self, sets: VoxelSets) -> ProxyResult | None:
         if self._last is None:
@@ -202,7 +205,7 @@ class EllipsoidProxy:
             return Ellipsoids.empty(), Ellipsoids.empty()
         points = np.concatenate([X for X, _ in parts])
         labels = np.concatenate([lab for _, lab in parts])
-        both = cluster_ellipsoids(points, labels, voxel_m, self.mvee_tol)
+        both = cluster_ellipsoids(points, labels, voxel_m, self.mvee_tol, self._ellipsoid_cache)
         n_f = np.unique(lf).size if lf is not None else 0  # ellipsoids come in label order
         return both.take(slice(0, n_f)), both.take(slice(n_f, both.count))
 

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mapping_render import box_mesh, look_at, render_depth, ring_pose
 
-import mapping.fusion as fusion
+import mapping.carve as carve
 from mapping import Camera, InvalidInputError, Label, VoxelMap
 from mapping.fusion import check_depth, check_depth_f32, pool_size
 
@@ -99,7 +99,7 @@ def random_depth(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
 @given(seed=st.integers(0, 2**32 - 1), b=st.integers(2, 6), h=st.integers(1, 40), w=st.integers(1, 40))
 def test_block_min_equals_a_naive_pooling(seed: int, b: int, h: int, w: int) -> None:
     depth = random_depth(np.random.default_rng(seed), h, w)
-    got = fusion._block_min(depth, 2.5, b)
+    got = carve._block_min(depth, 2.5, b)
     np.testing.assert_array_equal(got, naive_block_min(depth, 2.5, b).astype(np.float32))
 
 
@@ -110,7 +110,7 @@ def test_pooled_surface_is_the_min_over_the_blocks_covering_the_3x3_neighbourhoo
 ) -> None:
     depth = random_depth(np.random.default_rng(seed), h, w)
     pv, pu = (g.ravel() for g in np.mgrid[0:h, 0:w])
-    got = fusion._pooled_surface_at(depth, 2.5, b, pu, pv)
+    got = carve._pooled_surface_at(depth, 2.5, b, pu, pv)
     blocks = naive_block_min(depth, 2.5, b)
     for p, (u, v) in enumerate(zip(pu, pv, strict=True)):
         rows = slice(max(v - 1, 0) // b, min(v + 1, h - 1) // b + 1)
