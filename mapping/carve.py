@@ -103,6 +103,16 @@ def _exact_surface(depth: np.ndarray, max_range_m: float) -> np.ndarray:
     return _min_filter3(surface)  # nine whole-image minima: faster than a compiled per-pixel loop
 
 
+def _pooled_table(depth: np.ndarray, max_range_m: float, b: int) -> np.ndarray:
+    """The block-pair minima (2 ceil(H / b), 2 ceil(W / b)) float32 that ``_pooled_surface_at`` gathers."""
+    kernels = fusion_kernels.get()
+    if kernels is None:
+        return np.ascontiguousarray(_pair_min(_pair_min(_block_min(depth, max_range_m, b), 0), 1))
+    out = np.empty((2 * (-(-depth.shape[0] // b)), 2 * (-(-depth.shape[1] // b))), dtype=np.float32)
+    kernels["pooled_table"](depth, np.float32(max_range_m), b, out)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class CarveSetup:
     """One frame's carve inputs: per-axis float32 terms (3, n_max) of u z, v z and z, the float32
@@ -128,8 +138,12 @@ def carve_setup(
     max_range_m: float,
     b: int,
     surface_margin_m: float,
+    returns_or_range: np.ndarray | None = None,
 ) -> CarveSetup:
-    """The carve inputs of a checked float32 frame (H, W) with pixel block ``b`` (1: exact rule)."""
+    """The carve inputs of a checked float32 frame (H, W) with pixel block ``b`` (1: exact rule).
+
+    ``returns_or_range`` (H, W): the frame's returns with ``max_range_m`` elsewhere, when already
+    computed (``fusion.frame_hits``); NaN in its first element means it was not."""
     h, w = depth.shape
     P = K @ invert_T(T_obj_cam)[:3, :]  # (3, 4): [u z, v z, z] of an object-frame point
     axes = [(k + np.arange(n) + 0.5) * resolution for k, n in zip(origin_key, shape, strict=True)]
@@ -141,9 +155,13 @@ def carve_setup(
             t[a, : shape[a]] = coeffs[a] * axes[a] + coeffs[3] if a == 2 else coeffs[a] * axes[a]
         terms.append(t)
     if b == 1:
-        surface, rows, cols = _exact_surface(depth, max_range_m), np.arange(h), np.arange(w)
+        if returns_or_range is not None and not np.isnan(returns_or_range.flat[0]):
+            surface = _min_filter3(returns_or_range)
+        else:
+            surface = _exact_surface(depth, max_range_m)
+        rows, cols = np.arange(h), np.arange(w)
     else:
-        surface = np.ascontiguousarray(_pair_min(_pair_min(_block_min(depth, max_range_m, b), 0), 1))
+        surface = _pooled_table(depth, max_range_m, b)
         rows, cols = _pair_index(h, b), _pair_index(w, b)
     # Pixel = round(u*), round(v*): in the image iff -0.5 <= u* < W - 0.5 (same for v*); NumPy compares
     # a float32 array with the float32 image of a Python float

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mapping import fusion_kernels
 from mapping.carve import carve_misses, carve_setup, valid_depth_mask
 from mapping.errors import InvalidInputError
 from mapping.geometry import check_rigid, transform_points
@@ -52,6 +53,26 @@ def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float, s
     z = sampled[v, u]
     if stride > 1:
         v, u = v * stride + first, u * stride + first
+    y = (v - K[1, 2]) / K[1, 1]
+    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.column_stack((x * z, y * z, z))
+
+
+def _returns(
+    depth: np.ndarray, K: np.ndarray, max_range_m: float, surface_out: np.ndarray | None
+) -> np.ndarray:
+    """``_backproject_checked`` of a float32 frame: the returned pixels found in one compiled pass
+    (same pixels, same order, same arithmetic), which also fills ``surface_out`` when given."""
+    kernels = fusion_kernels.get()
+    if kernels is None or depth.dtype != np.float32:
+        if surface_out is not None:
+            surface_out.flat[0] = np.nan
+        return _backproject_checked(depth, K, max_range_m)
+    rows, cols = np.empty(depth.size, dtype=np.int64), np.empty(depth.size, dtype=np.int64)
+    surface = surface_out if surface_out is not None else np.empty(depth.shape, dtype=np.float32)
+    n = kernels["returns"](depth, np.float32(max_range_m), rows, cols, surface)
+    v, u = rows[:n], cols[:n]
+    z = depth[v, u]
     y = (v - K[1, 2]) / K[1, 1]
     x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
     return np.column_stack((x * z, y * z, z))
@@ -124,25 +145,34 @@ def _sampled_hits(
     the returns used and sampled. float32 and separable: an object-frame point is z * (a[u] + b[v]) + t
     per axis, with a and b tabulated once per image column and row."""
     first = stride // 2
-    sampled = depth[first::stride, first::stride]
-    rows, cols = np.nonzero(valid_depth_mask(sampled, max_range_m))
-    z = sampled[rows, cols]
     M = T_obj_cam[:3, :3] @ np.linalg.inv(K)  # object-frame ray of pixel (u, v): M @ (u, v, 1)
     u = np.arange(first, depth.shape[1], stride)
     v = np.arange(first, depth.shape[0], stride)
     inv_res = 1.0 / resolution
+    a = np.stack([((M[axis, 0] * u + M[axis, 2]) * inv_res).astype(np.float32) for axis in range(3)])
+    c = np.stack([(M[axis, 1] * v * inv_res).astype(np.float32) for axis in range(3)])
+    offset = np.array([T_obj_cam[a, 3] * inv_res - origin_key[a] for a in range(3)], dtype=np.float32)
+    z_check = z_min_m > origin_key[2] * resolution  # returns below z_min are ground, never hits
+    zc_u, zc_v = M[2, 0] * u + M[2, 2], M[2, 1] * v
+    kernels = fusion_kernels.get()
+    if kernels is not None:
+        hit = np.zeros(int(np.prod(shape)), dtype=bool)
+        used, total = kernels["sampled_hits"](
+            depth, first, stride, np.float32(max_range_m), a, c, offset, np.asarray(shape, dtype=np.int64),
+            z_check, zc_u, zc_v, np.float32(T_obj_cam[2, 3]), np.float32(z_min_m), hit,
+        )  # fmt: skip
+        return np.flatnonzero(hit), int(used), int(total)
+    sampled = depth[first::stride, first::stride]
+    rows, cols = np.nonzero(valid_depth_mask(sampled, max_range_m))
+    z = sampled[rows, cols]
     keep = np.ones(z.shape[0], dtype=bool)
     flat = np.zeros(z.shape[0], dtype=np.int64)
     for axis in range(3):
-        a = ((M[axis, 0] * u + M[axis, 2]) * inv_res).astype(np.float32)
-        c = (M[axis, 1] * v * inv_res).astype(np.float32)
-        offset = T_obj_cam[axis, 3] * inv_res - origin_key[axis]
-        i = np.floor(z * (a[cols] + c[rows]) + np.float32(offset)).astype(np.int64)
+        i = np.floor(z * (a[axis][cols] + c[axis][rows]) + offset[axis]).astype(np.int64)
         keep &= (i >= 0) & (i < shape[axis])
         flat = flat * shape[axis] + i
-    if z_min_m > origin_key[2] * resolution:  # returns below z_min are ground, never hits
-        zc = M[2, 0] * u + M[2, 2]
-        z_obj = z * (zc[cols] + M[2, 1] * v[rows]).astype(np.float32) + np.float32(T_obj_cam[2, 3])
+    if z_check:
+        z_obj = z * (zc_u[cols] + zc_v[rows]).astype(np.float32) + np.float32(T_obj_cam[2, 3])
         keep &= z_obj >= z_min_m
     return flat[keep], int(np.count_nonzero(keep)), int(z.shape[0])
 
@@ -157,13 +187,17 @@ def frame_hits(
     z_min_m: float,
     max_range_m: float,
     b: int,
+    surface_out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, int]:
     """Flat (N,) bool mask of the voxels holding a return of a checked frame (see ``frame_evidence``),
-    the returns used and sampled; pixel block ``b`` (1: every pixel)."""
+    the returns used and sampled; pixel block ``b`` (1: every pixel). With b = 1 and the compiled
+    kernels, ``surface_out`` (H, W) float32, if given, receives the return or ``max_range_m`` per pixel
+    (the exact rule's surface before its 3x3 minimum) from the same pass; its first element is set
+    to NaN when it was not filled."""
     n_voxels = int(np.prod(shape))
     hit_mask = np.zeros(n_voxels, dtype=bool)
     if b == 1:
-        points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
+        points_obj = transform_points(T_obj_cam, _returns(depth, K, max_range_m, surface_out))
         idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
         inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
         hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
@@ -219,12 +253,15 @@ def frame_evidence(
     """
     b = pool_size(K, resolution, max_range_m) if pool is None else int(pool)
 
+    surface = np.empty(depth.shape, dtype=np.float32) if b == 1 else None
     hit_mask, n_used, n_total = frame_hits(
-        depth, K, T_obj_cam, origin_key, resolution, shape, z_min_m, max_range_m, b
+        depth, K, T_obj_cam, origin_key, resolution, shape, z_min_m, max_range_m, b, surface
     )
 
     # Misses: voxel centres in front of the (eroded) surface depth at their pixel.
-    setup = carve_setup(depth, K, T_obj_cam, origin_key, resolution, shape, max_range_m, b, surface_margin_m)
+    setup = carve_setup(
+        depth, K, T_obj_cam, origin_key, resolution, shape, max_range_m, b, surface_margin_m, surface
+    )
     miss = carve_misses(setup, hit_mask)
     return FrameEvidence(
         hit=np.flatnonzero(hit_mask),

@@ -31,7 +31,7 @@ def _cache_dir() -> Path:
 
 
 def get() -> dict[str, Callable[..., Any]] | None:
-    """The compiled kernels by name (``carve``), or None (numpy fallback)."""
+    """The compiled kernels by name (``carve``, ``sampled_hits``, ``pooled_table``), or None (numpy)."""
     global _KERNELS, _TRIED
     if not _TRIED:
         _TRIED = True
@@ -42,5 +42,10 @@ def get() -> dict[str, Callable[..., Any]] | None:
             except ImportError as exc:
                 log.info("numba unavailable (%s): fusion carves in numpy", exc)
             else:
-                _KERNELS = {"carve": fk.carve}
+                _KERNELS = {
+                    "carve": fk.carve,
+                    "sampled_hits": fk.sampled_hits,
+                    "pooled_table": fk.pooled_table,
+                    "returns": fk.returns,
+                }
     return _KERNELS

@@ -220,12 +220,12 @@ class VoxelMap:
         cfg = self.config
         b = pool_size(K, self.resolution, cfg.max_range_m) if pool is None else int(pool)
         key, res = self._origin_key, self.resolution
+        surface = np.empty(depth.shape, dtype=np.float32) if b == 1 else None  # filled by frame_hits
         hit_mask, n_used, n_total = frame_hits(
-            depth, K, T_obj_cam, key, res, self.shape, cfg.z_min, cfg.max_range_m, b
+            depth, K, T_obj_cam, key, res, self.shape, cfg.z_min, cfg.max_range_m, b, surface
         )
-        setup = carve_setup(
-            depth, K, T_obj_cam, key, res, self.shape, cfg.max_range_m, b, cfg.surface_margin_vox * res
-        )
+        margin = cfg.surface_margin_vox * res
+        setup = carve_setup(depth, K, T_obj_cam, key, res, self.shape, cfg.max_range_m, b, margin, surface)
         hit = np.flatnonzero(hit_mask)
         # hits and misses are disjoint: the hits first, then the misses in the carve pass itself
         new_occ, new_free = self._apply(hit, cfg.log_odds_hit)
