@@ -93,7 +93,7 @@ def sampled_hits(
                 ok = ok and i >= 0 and i < shape[axis]
                 flat = flat * shape[axis] + i
             if ok and z_check:
-                ok = z * np.float32(zc_u[q] + zc_v[r]) + t_z >= z_min
+                ok = bool(z * np.float32(zc_u[q] + zc_v[r]) + t_z >= z_min)
             if ok:
                 used += 1
                 hit[flat] = True

@@ -256,6 +256,8 @@ def _groups(points: np.ndarray, labels: np.ndarray, clusters: np.ndarray) -> lis
 
 def _fit_sets(sets: list[np.ndarray], voxel_m: float, tol: float) -> tuple[np.ndarray, np.ndarray] | None:
     """MVEE centres (C, 3) and floored A (C, 3, 3) of thickened hull sets, or None when Khachiyan fails."""
+    if not sets:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3))
     try:
         centers, A = mvee_batch(sets, tol)
         ok = bool(np.all(np.isfinite(A)) and np.all(np.linalg.eigvalsh(A) > 0))
@@ -282,18 +284,14 @@ def cluster_ellipsoids(
     keys = [EllipsoidCache.key(g, voxel_m, tol) for g in groups] if cache is not None else []
     old = cache._entries if cache is not None else {}
     todo = [c for c in range(len(groups)) if not keys or keys[c] not in old]
-    fitted = _fit_sets([_hull_vertices(thicken(groups[c], voxel_m)) for c in todo], voxel_m, tol) if todo else None
-    if todo and fitted is None:  # numerically singular iterate (not seen in tests): never fail a plan
-        sets = [_hull_vertices(thicken(g, voxel_m)) for g in groups]
-        log.warning("MVEE failed on %d clusters; using covariance-shaped enclosing ellipsoids", len(sets))
-        centers, A = covariance_ellipsoids(sets, voxel_m)
-        A = floor_axes(A, 0.5 * voxel_m)
+    fitted = _fit_sets([_hull_vertices(thicken(groups[c], voxel_m)) for c in todo], voxel_m, tol)
+    if fitted is None:  # numerically singular iterate (not seen in tests): never fail a plan over it
         if cache is not None:
             cache._entries = {}
-        return Ellipsoids(centers, A, np.linalg.inv(A))
+        return _covariance_fallback(groups, voxel_m)
     C = len(groups)
     centers, A, dual = np.empty((C, 3)), np.empty((C, 3, 3)), np.empty((C, 3, 3))
-    if fitted is not None:
+    if todo:
         centers[todo], A[todo], dual[todo] = fitted[0], fitted[1], np.linalg.inv(fitted[1])
     done = set(todo)
     for c in range(C):
@@ -304,3 +302,11 @@ def cluster_ellipsoids(
         cache.misses += len(todo)
         cache._entries = {keys[c]: (centers[c].copy(), A[c].copy(), dual[c].copy()) for c in range(C)}
     return Ellipsoids(centers, A, dual)
+
+
+def _covariance_fallback(groups: list[np.ndarray], voxel_m: float) -> Ellipsoids:
+    sets = [_hull_vertices(thicken(g, voxel_m)) for g in groups]
+    log.warning("MVEE failed on %d clusters; using covariance-shaped enclosing ellipsoids", len(sets))
+    centers, A = covariance_ellipsoids(sets, voxel_m)
+    A = floor_axes(A, 0.5 * voxel_m)
+    return Ellipsoids(centers, A, np.linalg.inv(A))
