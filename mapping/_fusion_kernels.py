@@ -90,7 +90,8 @@ def sampled_hits(
             flat, ok = 0, True
             for axis in range(3):
                 i = np.int64(np.floor(z * (a[axis, q] + c[axis, r]) + offset[axis]))
-                ok = ok and i >= 0 and i < shape[axis]
+                if i < 0 or i >= shape[axis]:
+                    ok = False
                 flat = flat * shape[axis] + i
             if ok and z_check:
                 ok = bool(z * np.float32(zc_u[q] + zc_v[r]) + t_z >= z_min)
