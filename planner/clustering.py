@@ -29,6 +29,9 @@ _LLOYD_ITERS = 10
 _QUAD_IDX = np.array([0, 4, 8, 1, 2, 5])
 _QUAD_FACTOR = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
 
+_NK_FLOOR = 10.0 * np.finfo(float).eps  # keeps an empty component's mean finite
+_EYE3 = np.eye(3)[None]
+
 #: Mixture parameters (weights (k,), means (k, 3), covariances (k, 3, 3)).
 Params = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -91,7 +94,8 @@ def _log_weighted(FT: np.ndarray, w: np.ndarray, means: np.ndarray, covs: np.nda
     const = np.log(w) - 0.5 * (3 * _LOG_2PI + log_det)
     # const - 0.5 max(q, 0) as min(-0.5 q, 0) + const: the same bits (scaling by 0.5 is exact), one
     # whole-array pass fewer
-    lp = np.minimum((-0.5 * coef).T @ FT, 0.0)
+    lp = (-0.5 * coef).T @ FT
+    np.minimum(lp, 0.0, out=lp)  # in place: a (k, n) temporary is large enough to be a fresh mmap
     lp += const[:, None]
     return lp
 
@@ -103,7 +107,9 @@ def _e_step(
     (normalised from the same clamped exponentials, not a second exp pass)."""
     lp = _log_weighted(FT, w, means, covs)
     top = lp.max(axis=0)
-    dens = np.exp(np.maximum(lp - top[None, :], -LOG_CLAMP))
+    dens = lp - top[None, :]
+    np.maximum(dens, -LOG_CLAMP, out=dens)  # in place, the same ufunc loops: the same bits
+    np.exp(dens, out=dens)
     total = dens.sum(axis=0)
     dens /= total[None, :]
     return lp, top + np.log(total), dens
@@ -112,13 +118,13 @@ def _e_step(
 def _m_step(F: np.ndarray, resp: np.ndarray, reg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Parameters from responsibilities (k, n) and features F (n, 10)."""
     sums = resp @ F  # (k, 10): second moments, first moments, counts
-    nk = sums[:, 9] + 10.0 * np.finfo(float).eps
+    nk = sums[:, 9] + _NK_FLOOR
     means = sums[:, 6:9] / nk[:, None]
     m2 = sums[:, :6] / nk[:, None]
     covs = np.empty((resp.shape[0], 3, 3))
     for col, (a, b) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
         covs[:, a, b] = covs[:, b, a] = m2[:, col] - means[:, a] * means[:, b]
-    covs += reg * np.eye(3)[None]
+    covs += reg * _EYE3
     return nk / nk.sum(), means, covs
 
 
@@ -143,7 +149,10 @@ def _lloyd(X: np.ndarray, centers: np.ndarray, iters: int) -> np.ndarray:
     labels = np.zeros(X.shape[0], dtype=int)
     sq = (X * X).sum(axis=1)
     for _ in range(iters):
-        d2 = np.maximum(sq[:, None] - 2.0 * X @ centers.T + (centers * centers).sum(axis=1)[None, :], 0.0)
+        d2 = 2.0 * X @ centers.T  # then sq - d2 + |c|^2, floored at 0, in place (the same bits)
+        np.subtract(sq[:, None], d2, out=d2)
+        d2 += (centers * centers).sum(axis=1)[None, :]
+        np.maximum(d2, 0.0, out=d2)
         labels = d2.argmin(axis=1)
         counts = np.bincount(labels, minlength=centers.shape[0])
         for j in np.flatnonzero(counts == 0):
