@@ -76,14 +76,15 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("record", help="run the presets and store every chosen view")
     r.add_argument("out")
-    r.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 (default 1)")
+    r.add_argument("--seeds", type=int, default=1, help="how many seeds (default 1)")
+    r.add_argument("--first-seed", type=int, default=0, help="seeds FIRST..FIRST+N-1 (default 0)")
     r.add_argument("--presets", nargs="*", default=list(PAPER_PRESETS))
     c = sub.add_parser("compare", help="list the iterations where two records differ")
     c.add_argument("a")
     c.add_argument("b")
     args = p.parse_args(argv)
     if args.cmd == "record":
-        data = record(args.presets, list(range(args.seeds)))
+        data = record(args.presets, list(range(args.first_seed, args.first_seed + args.seeds)))
         with open(args.out, "w") as f:
             json.dump(data, f, indent=0, sort_keys=True)
         return 0
