@@ -12,8 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mapping import fusion_kernels
+from mapping.carve import carve_misses, carve_setup, valid_depth_mask
 from mapping.errors import InvalidInputError
-from mapping.geometry import check_rigid, invert_T, transform_points
+from mapping.geometry import check_rigid, transform_points
 
 
 def check_intrinsics(K: np.ndarray) -> np.ndarray:
@@ -43,12 +45,6 @@ def check_depth(depth: np.ndarray) -> np.ndarray:
     return depth
 
 
-def valid_depth_mask(depth: np.ndarray, max_range_m: float = np.inf) -> np.ndarray:
-    """Pixels (H, W) with a return: finite, > 0 and <= ``max_range_m``."""
-    with np.errstate(invalid="ignore"):
-        return np.isfinite(depth) & (depth > 0.0) & (depth <= max_range_m)
-
-
 def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float, stride: int = 1) -> np.ndarray:
     # stride > 1: only the centre pixel of every stride x stride block
     first = stride // 2
@@ -57,6 +53,26 @@ def _backproject_checked(depth: np.ndarray, K: np.ndarray, max_range_m: float, s
     z = sampled[v, u]
     if stride > 1:
         v, u = v * stride + first, u * stride + first
+    y = (v - K[1, 2]) / K[1, 1]
+    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.column_stack((x * z, y * z, z))
+
+
+def _returns(
+    depth: np.ndarray, K: np.ndarray, max_range_m: float, surface_out: np.ndarray | None
+) -> np.ndarray:
+    """``_backproject_checked`` of a float32 frame: the returned pixels found in one compiled pass
+    (same pixels, same order, same arithmetic), which also fills ``surface_out`` when given."""
+    kernels = fusion_kernels.get()
+    if kernels is None or depth.dtype != np.float32:
+        if surface_out is not None:
+            surface_out.flat[0] = np.nan
+        return _backproject_checked(depth, K, max_range_m)
+    rows, cols = np.empty(depth.size, dtype=np.int64), np.empty(depth.size, dtype=np.int64)
+    surface = surface_out if surface_out is not None else np.empty(depth.shape, dtype=np.float32)
+    n = kernels["returns"](depth, np.float32(max_range_m), rows, cols, surface)
+    v, u = rows[:n], cols[:n]
+    z = depth[v, u]
     y = (v - K[1, 2]) / K[1, 1]
     x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
     return np.column_stack((x * z, y * z, z))
@@ -77,17 +93,6 @@ def depth_to_points(
     """Returned pixels of ``depth`` (H, W) as points (M, 3) in frame a, given the optical pose ``T_a_cam``."""
     T_a_cam = check_rigid(T_a_cam, "T_a_cam")
     return transform_points(T_a_cam, backproject(depth, K, max_range_m))
-
-
-def _min_filter3(img: np.ndarray) -> np.ndarray:
-    """3x3 minimum filter (H, W), edges replicated; no Python loop over pixels."""
-    p = np.pad(img, 1, mode="edge")
-    h, w = img.shape
-    out = p[1 : h + 1, 1 : w + 1].copy()
-    for dv in range(3):
-        for du in range(3):
-            np.minimum(out, p[dv : dv + h, du : du + w], out=out)
-    return out
 
 
 def check_depth_f32(depth: np.ndarray) -> np.ndarray:
@@ -125,62 +130,6 @@ def pool_size(K: np.ndarray, resolution: float, max_range_m: float) -> int:
     return max(1, int(footprint / POOL_SAMPLES_PER_VOXEL))
 
 
-def _block_min(depth: np.ndarray, max_range_m: float, b: int) -> np.ndarray:
-    """Surface depth pooled over b x b pixel blocks (ceil(H / b), ceil(W / b)), float32: the minimum
-    return of each block, capped at ``max_range_m``, or ``max_range_m`` when the block has none.
-
-    The min runs on the float bits minus one, as uint32: for the non-negative floats that is the
-    float order, and 0 (like -0.0, -inf and NaN) becomes larger than every return, so no-return
-    pixels drop out without a masking pass. Whole-row slices first (contiguous), then columns on the
-    b-times smaller result.
-    """
-    h, w = depth.shape
-    ph, pw = -h % b, -w % b
-    if ph or pw:
-        depth = np.pad(depth, ((0, ph), (0, pw)), mode="edge")
-    bits = np.ascontiguousarray(depth, dtype=np.float32).view(np.uint32)
-    one = np.uint32(1)
-    rows = bits[0::b] - one
-    for i in range(1, b):
-        np.minimum(rows, bits[i::b] - one, out=rows)
-    out = rows[:, 0::b].copy()
-    for i in range(1, b):
-        np.minimum(out, rows[:, i::b], out=out)
-    pooled = (out + one).view(np.float32)
-    r = np.float32(max_range_m)
-    with np.errstate(invalid="ignore"):
-        return np.where(pooled > 0.0, np.fmin(pooled, r), r)
-
-
-def _pair_index(n_pixels: int, b: int) -> np.ndarray:
-    """Per pixel index p (n_pixels,): 2j when p - 1 and p + 1 (clipped) lie in block j, else 2j + 1
-    (they straddle blocks j and j + 1); indexes the output of ``_pair_min``."""
-    p = np.arange(n_pixels)
-    lo, hi = np.maximum(p - 1, 0) // b, np.minimum(p + 1, n_pixels - 1) // b
-    return 2 * lo + (hi > lo)
-
-
-def _pair_min(a: np.ndarray, axis: int) -> np.ndarray:
-    """Along ``axis`` (n -> 2n): entry 2j = a[j], entry 2j + 1 = min(a[j], a[j + 1]) (a[n] := a[n - 1])."""
-    a = np.moveaxis(a, axis, -1)
-    out = np.empty((*a.shape[:-1], 2 * a.shape[-1]), dtype=a.dtype)
-    out[..., 0::2] = a
-    out[..., 1:-1:2] = np.minimum(a[..., :-1], a[..., 1:])
-    out[..., -1] = a[..., -1]
-    return np.moveaxis(out, -1, axis)
-
-
-def _pooled_surface_at(
-    depth: np.ndarray, max_range_m: float, b: int, pu: np.ndarray, pv: np.ndarray
-) -> np.ndarray:
-    """Per pixel (pu, pv) (n,): the minimum pooled surface over the blocks covering its 3x3
-    neighbourhood (b >= 2, so at most 2 x 2 blocks): a superset of the exact path's 3x3 minimum, so
-    it never carves more. All 2 x 2 combinations are tabulated once; each voxel is one gather."""
-    h, w = depth.shape
-    table = np.ascontiguousarray(_pair_min(_pair_min(_block_min(depth, max_range_m, b), 0), 1))
-    return table.ravel()[_pair_index(h, b)[pv] * table.shape[1] + _pair_index(w, b)[pu]]
-
-
 def _sampled_hits(
     depth: np.ndarray,
     K: np.ndarray,
@@ -196,27 +145,70 @@ def _sampled_hits(
     the returns used and sampled. float32 and separable: an object-frame point is z * (a[u] + b[v]) + t
     per axis, with a and b tabulated once per image column and row."""
     first = stride // 2
-    sampled = depth[first::stride, first::stride]
-    rows, cols = np.nonzero(valid_depth_mask(sampled, max_range_m))
-    z = sampled[rows, cols]
     M = T_obj_cam[:3, :3] @ np.linalg.inv(K)  # object-frame ray of pixel (u, v): M @ (u, v, 1)
     u = np.arange(first, depth.shape[1], stride)
     v = np.arange(first, depth.shape[0], stride)
     inv_res = 1.0 / resolution
+    a = np.stack([((M[axis, 0] * u + M[axis, 2]) * inv_res).astype(np.float32) for axis in range(3)])
+    c = np.stack([(M[axis, 1] * v * inv_res).astype(np.float32) for axis in range(3)])
+    offset = np.array([T_obj_cam[a, 3] * inv_res - origin_key[a] for a in range(3)], dtype=np.float32)
+    z_check = z_min_m > origin_key[2] * resolution  # returns below z_min are ground, never hits
+    zc_u, zc_v = M[2, 0] * u + M[2, 2], M[2, 1] * v
+    kernels = fusion_kernels.get()
+    if kernels is not None:
+        hit = np.zeros(int(np.prod(shape)), dtype=bool)
+        used, total = kernels["sampled_hits"](
+            depth, first, stride, np.float32(max_range_m), a, c, offset, np.asarray(shape, dtype=np.int64),
+            z_check, zc_u, zc_v, np.float32(T_obj_cam[2, 3]), np.float32(z_min_m), hit,
+        )  # fmt: skip
+        return np.flatnonzero(hit), int(used), int(total)
+    sampled = depth[first::stride, first::stride]
+    rows, cols = np.nonzero(valid_depth_mask(sampled, max_range_m))
+    z = sampled[rows, cols]
     keep = np.ones(z.shape[0], dtype=bool)
     flat = np.zeros(z.shape[0], dtype=np.int64)
     for axis in range(3):
-        a = ((M[axis, 0] * u + M[axis, 2]) * inv_res).astype(np.float32)
-        c = (M[axis, 1] * v * inv_res).astype(np.float32)
-        offset = T_obj_cam[axis, 3] * inv_res - origin_key[axis]
-        i = np.floor(z * (a[cols] + c[rows]) + np.float32(offset)).astype(np.int64)
+        i = np.floor(z * (a[axis][cols] + c[axis][rows]) + offset[axis]).astype(np.int64)
         keep &= (i >= 0) & (i < shape[axis])
         flat = flat * shape[axis] + i
-    if z_min_m > origin_key[2] * resolution:  # returns below z_min are ground, never hits
-        zc = M[2, 0] * u + M[2, 2]
-        z_obj = z * (zc[cols] + M[2, 1] * v[rows]).astype(np.float32) + np.float32(T_obj_cam[2, 3])
+    if z_check:
+        z_obj = z * (zc_u[cols] + zc_v[rows]).astype(np.float32) + np.float32(T_obj_cam[2, 3])
         keep &= z_obj >= z_min_m
     return flat[keep], int(np.count_nonzero(keep)), int(z.shape[0])
+
+
+def frame_hits(
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_obj_cam: np.ndarray,
+    origin_key: np.ndarray,
+    resolution: float,
+    shape: tuple[int, int, int],
+    z_min_m: float,
+    max_range_m: float,
+    b: int,
+    surface_out: np.ndarray | None = None,
+) -> tuple[np.ndarray, int, int]:
+    """Flat (N,) bool mask of the voxels holding a return of a checked frame (see ``frame_evidence``),
+    the returns used and sampled; pixel block ``b`` (1: every pixel). With b = 1 and the compiled
+    kernels, ``surface_out`` (H, W) float32, if given, receives the return or ``max_range_m`` per pixel
+    (the exact rule's surface before its 3x3 minimum) from the same pass; its first element is set
+    to NaN when it was not filled."""
+    n_voxels = int(np.prod(shape))
+    hit_mask = np.zeros(n_voxels, dtype=bool)
+    if b == 1:
+        points_obj = transform_points(T_obj_cam, _returns(depth, K, max_range_m, surface_out))
+        idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
+        inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
+        hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
+        n_used, n_total = int(np.count_nonzero(inside)), len(idx)
+    else:
+        hits, n_used, n_total = _sampled_hits(
+            depth, K, T_obj_cam, max(1, b // 2), origin_key, resolution, shape, z_min_m, max_range_m
+        )
+        hit_mask[hits] = True
+
+    return hit_mask, n_used, n_total
 
 
 @dataclass(frozen=True)
@@ -227,18 +219,6 @@ class FrameEvidence:
     miss: np.ndarray
     points_used: int
     points_total: int
-
-
-def _grid_field(coeffs: np.ndarray, axes: list[np.ndarray]) -> np.ndarray:
-    """Flat (N,) float32 values of the affine function coeffs[:3] . c + coeffs[3] at every grid centre.
-
-    The grid is regular, so an affine function of the centre is a separable sum over the three axes:
-    two broadcast additions instead of a (N, 3) matrix product.
-    """
-    a = (coeffs[0] * axes[0]).astype(np.float32)[:, None, None]
-    b = (coeffs[1] * axes[1]).astype(np.float32)[None, :, None]
-    c = (coeffs[2] * axes[2] + coeffs[3]).astype(np.float32)[None, None, :]
-    return (a + b + c).ravel()
 
 
 def frame_evidence(
@@ -271,45 +251,18 @@ def frame_evidence(
     neighbourhood (a superset of the exact neighbourhood: it never carves more). b = 1 is the exact
     per-pixel rule; ``pool_size`` gives 1 at 320x240 with the default grid.
     """
-    n_voxels = int(np.prod(shape))
     b = pool_size(K, resolution, max_range_m) if pool is None else int(pool)
 
-    # Hits: back-project returns into the object frame and bin them.
-    hit_mask = np.zeros(n_voxels, dtype=bool)
-    if b == 1:
-        points_obj = transform_points(T_obj_cam, _backproject_checked(depth, K, max_range_m))
-        idx = np.floor(points_obj / resolution).astype(np.int64) - origin_key
-        inside = np.all((idx >= 0) & (idx < np.asarray(shape)), axis=1) & (points_obj[:, 2] >= z_min_m)
-        hit_mask[np.ravel_multi_index(tuple(idx[inside].T), shape)] = True
-        n_used, n_total = int(np.count_nonzero(inside)), len(idx)
-    else:
-        hits, n_used, n_total = _sampled_hits(
-            depth, K, T_obj_cam, max(1, b // 2), origin_key, resolution, shape, z_min_m, max_range_m
-        )
-        hit_mask[hits] = True
+    surface = np.empty(depth.shape, dtype=np.float32) if b == 1 else None
+    hit_mask, n_used, n_total = frame_hits(
+        depth, K, T_obj_cam, origin_key, resolution, shape, z_min_m, max_range_m, b, surface
+    )
 
-    # Misses: project every voxel centre; compare with the (eroded) surface depth at its pixel.
-    h, w = depth.shape
-    P = K @ invert_T(T_obj_cam)[:3, :]  # (3, 4): [u z, v z, z] of an object-frame point
-    axes = [(k + np.arange(n) + 0.5) * resolution for k, n in zip(origin_key, shape, strict=True)]
-    z = _grid_field(P[2], axes)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = _grid_field(P[0], axes) / z
-        v = _grid_field(P[1], axes) / z
-        # Pixel = round(u*), round(v*): in the image iff -0.5 <= u* < W - 0.5 (same for v*).
-        in_img = (z > 1e-6) & (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
-    cand = np.flatnonzero(in_img)
-    pu, pv = (u[cand] + 0.5).astype(np.int64), (v[cand] + 0.5).astype(np.int64)
-    if b == 1:
-        valid = valid_depth_mask(depth, max_range_m)
-        surface = np.where(valid, depth, max_range_m)
-        with np.errstate(invalid="ignore"):
-            surface = np.where(np.isfinite(depth) & (depth > max_range_m), max_range_m, surface)
-        surface_at = _min_filter3(surface).astype(np.float32).ravel()[pv * w + pu]
-    else:
-        surface_at = _pooled_surface_at(depth, max_range_m, b, pu, pv)
-    miss = cand[z[cand] < surface_at - np.float32(surface_margin_m)]
-    miss = miss[~hit_mask[miss]]
+    # Misses: voxel centres in front of the (eroded) surface depth at their pixel.
+    setup = carve_setup(
+        depth, K, T_obj_cam, origin_key, resolution, shape, max_range_m, b, surface_margin_m, surface
+    )
+    miss = carve_misses(setup, hit_mask)
     return FrameEvidence(
         hit=np.flatnonzero(hit_mask),
         miss=miss,
