@@ -44,7 +44,9 @@ def _iteration(it: dict[str, Any]) -> dict[str, Any]:
 
 def record(presets: list[str], seeds: list[int]) -> dict[str, Any]:
     """Per run key ``preset/setting/method/seed``: the list of per-iteration records."""
-    from sim.experiments import PRESETS, base_config, plan_runs, run_one
+    from sim.experiments import base_config, plan_runs
+    from sim.presets import PRESETS
+    from sim.runs import run_one
 
     out: dict[str, Any] = {}
     for name in presets:
