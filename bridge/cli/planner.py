@@ -128,11 +128,11 @@ def run(args: argparse.Namespace) -> int:
     if args.policy is not None:
         planner_cfg = dataclasses.replace(planner_cfg, policy=args.policy)
     registration = registration_config(data, args.config)
-    node = PlannerNode(
-        settings, map_cfg, planner_cfg, node_cfg, node_id=args.node_id, registration=registration
-    )
     viewer = make_viewer(viewer_spec, recording_id=args.viewer_recording)
-    node.outputs = PlanOutputs(settings.keys, ros_config(data, args.config), viewer, args.node_id)
+    outputs = PlanOutputs(settings.keys, ros_config(data, args.config), viewer, args.node_id)
+    node = PlannerNode(
+        settings, map_cfg, planner_cfg, node_cfg, args.node_id, registration=registration, outputs=outputs
+    )
     print(
         f"planner {args.node_id}: listen={list(settings.listen)} connect={list(settings.connect)} "
         f"prefix={settings.prefix} policy={planner_cfg.policy.value} "

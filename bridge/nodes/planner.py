@@ -25,6 +25,12 @@ Each handled frame's fusion outcome goes back on ``robot/{id}/fusion`` once fina
 When the estimator is lost (liveliness) plans are answered from the last belief propagated to the
 planning / execution time, flagged ``degraded`` with the reason; when it is back the node returns to
 normal by itself.
+
+The node wires stages passed in or built by its constructor, sharing state through explicit objects
+(``planner_state``: the ``Link`` to the session, the robot table, the belief cache): ingest
+(``planner_ingest``: zenoh callbacks hand over, bounded) -> frame inbox (``planner_inbox``) -> fusion
+(``planner_frames``) with poses and fusion outcomes (``planner_poses``); plans (``planner_plans``) ->
+outputs (``plan_outputs``); durable maps (``planner_checkpoints``).
 """
 
 from __future__ import annotations
@@ -35,44 +41,38 @@ import queue
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError
 from bridge.net.session import ZenohSettings, listening, open_session
-from bridge.nodes.belief_queries import BeliefQueries, Replies
+from bridge.nodes.belief_queries import BeliefQueries
 from bridge.nodes.counters import Counters
 from bridge.nodes.estimator_watch import EstimatorWatch
 from bridge.nodes.planner_checkpoints import MapCheckpoints
-from bridge.nodes.planner_frames import FrameHandling
+from bridge.nodes.planner_frames import FrameStage
 from bridge.nodes.planner_inbox import FrameInbox
-from bridge.nodes.planner_state import (
-    BeliefCache,
-    PendingPlan,
-    PlannerNodeConfig,
-    RobotState,
-)
+from bridge.nodes.planner_ingest import Event, Ingest
+from bridge.nodes.planner_plans import PlanStage
+from bridge.nodes.planner_poses import PoseStage
+from bridge.nodes.planner_state import BeliefCache, Link, PlannerNodeConfig, RobotState, reject
 
 if TYPE_CHECKING:
-    import zenoh
-
     from mapping import MapConfig
     from mapping.registration import RegistrationConfig
     from planner import PlannerConfig
 
+__all__ = ["Event", "PlannerNode", "PlannerNodeConfig"]
+
 log = logging.getLogger(__name__)
 
 
-@dataclass
-class _Event:
-    kind: str  # "wake" | "belief" | "plan" | "alive" | "belief_at"
-    item: Any
-    t_rx: float = field(default_factory=time.monotonic)
+class PlannerNode:
+    """The planner service. ``run(stop_event)`` blocks until the event is set.
 
-
-class PlannerNode(FrameHandling):
-    """The planner service. ``run(stop_event)`` blocks until the event is set."""
+    ``ready`` is set once the subscribers, the queryable and the token are declared; ``counters`` can
+    be read from any thread. ``outputs`` (``plan_outputs.PlanOutputs``) runs after every answered plan.
+    """
 
     def __init__(
         self,
@@ -82,6 +82,7 @@ class PlannerNode(FrameHandling):
         node_config: PlannerNodeConfig | None = None,
         node_id: str = "p0",
         registration: RegistrationConfig | None = None,
+        outputs: Any = None,
     ) -> None:
         from mapping import MapConfig
         from planner import PlannerConfig
@@ -97,140 +98,130 @@ class PlannerNode(FrameHandling):
         self.map_config = map_config or MapConfig()
         self.planner_config = planner_config or PlannerConfig()
         self.registration = registration  # mode "on": frames are registered and poses published
-        self._awaited = {}
         self.cfg = cfg
         self.node_id = node_id
         self.keys.alive("planner", node_id)  # a node id that is not one key chunk fails here, not in run()
         self.counters = Counters("planner", node_id)
-        self._events: queue.Queue[_Event] = queue.Queue()
-        self._inbox = FrameInbox(
+        self.ready = threading.Event()
+        self.link = Link()
+        self.robots: OrderedDict[str, RobotState] = OrderedDict()
+        self.beliefs = BeliefCache()
+        self.watch = EstimatorWatch(cfg.estimator_silence_s)
+        self.inbox = FrameInbox(
             self.counters,
-            max_bytes=self.cfg.max_depth_bytes,
-            per_robot=self.cfg.max_pending_frames,
-            per_robot_bytes=self.cfg.max_pending_bytes,
-            total_bytes=self.cfg.max_queued_bytes,
-            max_robots=self.cfg.max_robots,
-            idle_s=self.cfg.robot_idle_s,
+            max_bytes=cfg.max_depth_bytes,
+            per_robot=cfg.max_pending_frames,
+            per_robot_bytes=cfg.max_pending_bytes,
+            total_bytes=cfg.max_queued_bytes,
+            max_robots=cfg.max_robots,
+            idle_s=cfg.robot_idle_s,
         )
-        self._checkpoints = MapCheckpoints(  # durable maps: off unless cfg.state_dir is set
+        self.ingest = Ingest(self.keys, self.counters, self.inbox, cfg.max_events)
+        self._wire(outputs)
+        self._status_due = False
+
+    def _wire(self, outputs: Any) -> None:
+        """The stages, over the shared objects built by the constructor."""
+        cfg = self.cfg
+        self.checkpoints = MapCheckpoints(  # durable maps: off unless cfg.state_dir is set
             None if cfg.state_dir is None else Path(cfg.state_dir),
             self.counters,
-            self._inbox,
+            self.inbox,
             cfg.checkpoint_frames,
             cfg.checkpoint_s,
         )
-        self._turn = 0  # round-robin position over robots with frames
-        self._robots: OrderedDict[str, RobotState] = OrderedDict()
-        self._beliefs = BeliefCache()
-        self._watch = EstimatorWatch(self.cfg.estimator_silence_s)
-        self._pending_plans: list[PendingPlan] = []
-        self._session: zenoh.Session | None = None
-        self._status_due = False
-        self._queries = BeliefQueries(
-            self.keys, self.cfg.belief_query_timeout_s, self.counters, self._on_query_done
+        self.queries = BeliefQueries(
+            self.keys, cfg.belief_query_timeout_s, self.counters, self.ingest.on_query_done
+        )
+        self.poses = PoseStage(self.keys, self.counters, self.node_id, cfg.pose_wait_s, self.link)
+        shared = (self.link, self.robots, self.inbox, self.beliefs)
+        estimator = (self.watch, self.queries, self.poses)
+        configs = (self.map_config, self.planner_config, self.registration)
+        self.frames = FrameStage(cfg, self.counters, shared, estimator, self.checkpoints, configs)
+        self.plans = PlanStage(
+            self.keys, cfg, self.counters, shared, estimator, self.frames.scratch_robot, outputs
         )
 
-    def _on_query_done(self, qid: int, replies: Replies) -> None:  # zenoh thread: hand over only
-        self._events.put(_Event("belief_at", (qid, replies)))
+    @property
+    def outputs(self) -> Any:
+        return self.plans.outputs
 
-    # -- zenoh threads: hand over, bounded -----------------------------------------------------------
-    def _on_depth_sample(self, sample: Any) -> None:
-        try:
-            robot_id = self.keys.parse_robot(str(sample.key_expr))
-        except CodecError as exc:
-            self._reject("depth", exc)
-            return
-        if self._inbox.offer(robot_id, sample.payload):
-            self._wake()
+    @outputs.setter
+    def outputs(self, value: Any) -> None:
+        self.plans.outputs = value
 
-    def _wake(self) -> None:
-        if self._events.empty():  # the loop may be waiting on the queue: frames are work too
-            self._events.put(_Event("wake", None))
-
-    def _offer_event(self, ev: _Event) -> None:
-        """A peer's belief or plan query, unless it is over the JSON size limit or the event queue is
-        full (then refused and counted): what waits is at most ``max_events`` x ``MAX_JSON_BYTES``."""
-        from bridge.wire.fields import MAX_JSON_BYTES
-
-        payload = ev.item.payload
-        size = 0 if payload is None else len(payload)
-        if size > MAX_JSON_BYTES:
-            exc = CodecError("too_large", f"payload of {size} bytes exceeds the limit of {MAX_JSON_BYTES}")
-            self._reject(ev.kind, exc)
-            if ev.kind == "plan":
-                self.counters.incr("plan.queries")
-                self._reply_error(ev.item, f"bad plan request: {exc}")
-            return
-        if self._events.qsize() < self.cfg.max_events:
-            self._events.put(ev)
-            return
-        self.counters.incr("events.dropped_overflow")
-        if ev.kind == "plan":
-            self._reply_error(ev.item, "planner overloaded: too many inputs waiting")
+    @property
+    def estimator_alive(self) -> bool:
+        """A token and recent traffic from the estimator (``EstimatorWatch``)."""
+        return self.watch.alive
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def run(self, stop_event: threading.Event) -> None:
-        k = self.keys
+        k, ingest = self.keys, self.ingest
         with open_session(self.settings) as session:
-            self._session = session
-            put = self._events.put
+            self.link.session = session
             subs = [
-                session.declare_subscriber(k.depth("*"), self._on_depth_sample),
-                session.declare_subscriber(k.belief("*"), lambda s: self._offer_event(_Event("belief", s))),
+                session.declare_subscriber(k.depth("*"), ingest.on_depth_sample),
+                session.declare_subscriber(k.belief("*"), lambda s: ingest.offer(Event("belief", s))),
                 session.liveliness().declare_subscriber(
-                    k.alive("estimator", "*"), lambda s: put(_Event("alive", s)), history=True
+                    k.alive("estimator", "*"), lambda s: ingest.put("alive", s), history=True
                 ),
                 # The estimator's status (every second) proves it is running, beyond its token.
                 session.declare_subscriber(
-                    k.status("estimator", "*"), lambda s: put(_Event("estimator_status", s))
+                    k.status("estimator", "*"), lambda s: ingest.put("estimator_status", s)
                 ),
             ]
-            queryable = session.declare_queryable(k.plan("*"), lambda q: self._offer_event(_Event("plan", q)))
+            queryable = session.declare_queryable(k.plan("*"), lambda q: ingest.offer(Event("plan", q)))
             self._await_estimator(stop_event)
             token = session.liveliness().declare_token(k.alive("planner", self.node_id))
             status_pub = session.declare_publisher(k.status("planner", self.node_id))
             log.info("planner %s up (prefix %s)", self.node_id, self.settings.prefix)
-            next_status = 0.0
+            self.ready.set()
             try:
-                while not stop_event.is_set():
-                    self._read_events(timeout_s=self._loop_timeout())
-                    self._check_estimator()
-                    self._service_pending()
-                    now = time.monotonic()
-                    if now >= next_status or self._status_due:
-                        self._status_due = False
-                        status_pub.put(self.status_json(), encoding="application/json")
-                        next_status = now + self.cfg.status_period_s
+                self._loop(stop_event, status_pub)
             finally:
                 # Unanswered queries are finished with an error, so no client waits for its timeout.
-                for p in self._pending_plans:
-                    self._reply_error(p.query, "planner shutting down")
-                self._pending_plans.clear()
-                while True:
-                    try:
-                        ev = self._events.get_nowait()
-                    except queue.Empty:
-                        break
-                    if ev.kind == "plan":
-                        self._reply_error(ev.item, "planner shutting down")
-                self._checkpoints.save_all(dict(self._robots))  # durable maps: the last state
+                self.plans.close()
+                ingest.drain()
+                self.checkpoints.save_all(dict(self.robots))  # durable maps: the last state
                 token.undeclare()
                 queryable.undeclare()
                 for s in subs:
                     s.undeclare()
-                self._session = None
+                self.link.session = None
         log.info("planner %s stopped: %s", self.node_id, self.counters.as_dict())
+
+    def _loop(self, stop_event: threading.Event, status_pub: Any) -> None:
+        next_status = 0.0
+        while not stop_event.is_set():
+            self._read_events(timeout_s=self._loop_timeout())
+            self._check_estimator()
+            self._service_pending()
+            now = time.monotonic()
+            if now >= next_status or self._status_due:
+                self._status_due = False
+                status_pub.put(self.status_json(), encoding="application/json")
+                next_status = now + self.cfg.status_period_s
+
+    def _loop_timeout(self) -> float:
+        """How long the loop may wait for an event: a short wait while a plan's answers are near, none
+        after a pass that fused a frame (more may be ready), else 50 ms (a frame blocked on its belief
+        is woken by the answer's event, a new frame by its own)."""
+        if self.plans.answer_near(time.monotonic()):
+            return 0.002
+        return 0.0 if self.frames.fused_last_pass else 0.05
 
     def _read_events(self, timeout_s: float) -> None:
         """Handle the waiting events (at most ``cfg.max_events`` per pass), waiting ``timeout_s`` for one."""
+        events = self.ingest.events
         try:
-            ev = self._events.get(timeout=timeout_s) if timeout_s > 0 else self._events.get_nowait()
+            ev = events.get(timeout=timeout_s) if timeout_s > 0 else events.get_nowait()
         except queue.Empty:
             return
         for _ in range(self.cfg.max_events):
             self._dispatch(ev)
             try:
-                ev = self._events.get_nowait()
+                ev = events.get_nowait()
             except queue.Empty:
                 return
         self._dispatch(ev)
@@ -244,7 +235,7 @@ class PlannerNode(FrameHandling):
         deadline = time.monotonic() + self.cfg.startup_wait_s
         while not self.estimator_alive and not stop_event.is_set() and time.monotonic() < deadline:
             try:
-                self._dispatch(self._events.get(timeout=0.05))
+                self._dispatch(self.ingest.events.get(timeout=0.05))
             except queue.Empty:
                 pass
             self._check_estimator()
@@ -261,11 +252,11 @@ class PlannerNode(FrameHandling):
             rid: {
                 "frames_fused": r.frames_fused,
                 "frames_handled": r.frames_handled,
-                "pending": len(r.pending) + self._inbox.waiting(rid),
+                "pending": len(r.pending) + self.inbox.waiting(rid),
             }
-            for rid, r in self._robots.items()
+            for rid, r in self.robots.items()
         }
-        session = self._session
+        session = self.link.session
         listen = listening(session) if session is not None else []
         zid = str(session.zid()) if session is not None else ""  # what plan clients bind to
         return self.counters.to_json(
@@ -273,28 +264,28 @@ class PlannerNode(FrameHandling):
         )
 
     # -- dispatch (all in the loop thread) -------------------------------------------------------------
-    def _dispatch(self, ev: _Event) -> None:
+    def _dispatch(self, ev: Event) -> None:
         try:
             if ev.kind == "wake":
                 pass
             elif ev.kind == "belief":
                 self._on_belief(ev)
             elif ev.kind == "plan":
-                self._on_plan(ev)
+                self.plans.on_plan(ev)
             elif ev.kind == "alive":
                 self._on_alive(ev)
             elif ev.kind == "estimator_status":
-                self._watch.evidence(ev.t_rx)
+                self.watch.evidence(ev.t_rx)
                 self._check_estimator()
             elif ev.kind == "belief_at":
-                self._queries.on_done(*ev.item)
+                self.queries.on_done(*ev.item)
         except Exception as exc:  # one bad input must never stop the service
             self.counters.incr(f"{ev.kind}.internal_error")
             log.exception("planner: unexpected error handling a %s input: %s", ev.kind, exc)
             if ev.kind == "plan":
-                self._reply_error(ev.item, f"internal error: {type(exc).__name__}: {exc}")
+                self.plans.reply_error(ev.item, f"internal error: {type(exc).__name__}: {exc}")
 
-    def _on_belief(self, ev: _Event) -> None:
+    def _on_belief(self, ev: Event) -> None:
         from bridge.wire.codecs import decode_belief
 
         sample = ev.item
@@ -302,70 +293,50 @@ class PlannerNode(FrameHandling):
             target_id = self.keys.parse_target(str(sample.key_expr))
             msg = decode_belief(sample.payload.to_bytes())
         except CodecError as exc:
-            self._reject("belief", exc)
+            reject(self.counters, "belief", exc)
             return
         if msg.target_id != target_id:
-            self._reject(
-                "belief", CodecError("bad_target", f"payload target {msg.target_id!r} != key {target_id!r}")
-            )
+            why = f"payload target {msg.target_id!r} != key {target_id!r}"
+            reject(self.counters, "belief", CodecError("bad_target", why))
             return
         self.counters.incr("belief.received")
-        self._beliefs.add(target_id, msg.current)
-        self._pose_confirmed(target_id, msg.measurement)
-        self._watch.evidence(ev.t_rx)
+        self.beliefs.add(target_id, msg.current)
+        self.poses.confirmed(target_id, msg.measurement)
+        self.watch.evidence(ev.t_rx)
 
-    def _on_alive(self, ev: _Event) -> None:
+    def _on_alive(self, ev: Event) -> None:
         import zenoh
 
-        self._watch.token(str(ev.item.key_expr), present=ev.item.kind != zenoh.SampleKind.DELETE)
+        self.watch.token(str(ev.item.key_expr), present=ev.item.kind != zenoh.SampleKind.DELETE)
         self._check_estimator()
 
     def _check_estimator(self) -> None:
         """Count and log a change of the estimator's state (token plus recent traffic)."""
         now = time.monotonic()
-        change = self._watch.update(now)
+        change = self.watch.update(now)
         if change is None:
             return
         self._status_due = True  # peers see the change now, not at the next period
         if change == "lost":
             self.counters.incr("estimator_lost")
             log.warning(
-                "planner: estimator lost (%s); plans are degraded until it is back", self._watch.why_not(now)
+                "planner: estimator lost (%s); plans are degraded until it is back", self.watch.why_not(now)
             )
         else:
             self.counters.incr("estimator_up")
             level = logging.WARNING if self.counters["estimator_lost"] else logging.INFO
-            log.log(level, "planner: estimator available (%s)", ", ".join(sorted(self._watch.tokens)))
+            log.log(level, "planner: estimator available (%s)", ", ".join(sorted(self.watch.tokens)))
 
     # -- pending work ----------------------------------------------------------------------------------
     def _service_pending(self) -> None:
         """Plans first (every one that is due), then at most one fusion, robots taken in turn."""
-        for robot_id in self._inbox.pop_evicted():
-            self._robots.pop(robot_id, None)
-        for robot_id, robot in self._robots.items():
-            robot.frames_handled += self._inbox.pop_dropped(robot_id)
+        for robot_id in self.inbox.pop_evicted():
+            self.robots.pop(robot_id, None)
+        for robot_id, robot in self.robots.items():
+            robot.frames_handled += self.inbox.pop_dropped(robot_id)
             if robot.pending:
-                self._inbox.touch(robot_id)  # a frame waiting for its belief: the robot is not idle
-        self._expire_poses(time.monotonic())
-        self._answer_due_plans(time.monotonic())
-        self._fuse_one(time.monotonic())
-
-    def _answer_due_plans(self, now: float) -> None:
-        still: list[PendingPlan] = []
-        waiting: set[str] = set()  # robots with an earlier plan still waiting: plans answer in order
-        for p in self._pending_plans:
-            robot = self._robots.get(p.robot_id)  # a plan never creates a map
-            self._inbox.touch(p.robot_id)
-            if p.robot_id in waiting or not self._frames_ready(p, robot, now):
-                waiting.add(p.robot_id)
-                still.append(p)
-                continue
-            beliefs = self._plan_beliefs(p)
-            if beliefs is None:  # the estimator's answers are on their way
-                waiting.add(p.robot_id)
-                still.append(p)
-                continue
-            if robot is None:
-                robot = self._scratch_robot(p.robot_id)
-            self._answer_plan(p, robot, *beliefs)
-        self._pending_plans = still
+                self.inbox.touch(robot_id)  # a frame waiting for its belief: the robot is not idle
+        self.poses.expire(time.monotonic())
+        self.plans.answer_due(time.monotonic())
+        now = time.monotonic()
+        self.frames.fuse_one(now, hold=self.plans.answer_near(now))

@@ -1,4 +1,4 @@
-"""The plan side of the planner service: plan queries in, replies out (a part of ``PlannerNode``).
+"""The plan side of the planner service: plan queries in, replies out (a stage of ``PlannerNode``).
 
 A plan waits, in order per robot, until its announced frames are handled and the estimator's
 ``belief/at`` answers for the planning and the execution time are in (``bridge.nodes.belief_queries``);
@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from bridge.errors import BridgeError, CodecError
-from bridge.nodes.planner_poses import PoseHandling
-from bridge.nodes.planner_state import PendingPlan, RobotState, mark_degraded, parse_frames_attachment
+from bridge.errors import CodecError
+from bridge.nodes.planner_state import (
+    Link,
+    PendingPlan,
+    RobotState,
+    mark_degraded,
+    parse_frames_attachment,
+    reject,
+)
 
 if TYPE_CHECKING:
     import zenoh
@@ -23,11 +31,16 @@ if TYPE_CHECKING:
     from bridge.nodes.counters import Counters
     from bridge.nodes.estimator_watch import EstimatorWatch
     from bridge.nodes.planner_inbox import FrameInbox
+    from bridge.nodes.planner_poses import PoseStage
     from bridge.nodes.planner_state import BeliefCache, PlannerNodeConfig
     from bridge.wire.keys import Keys
     from estimator.belief import Belief
 
 log = logging.getLogger("bridge.nodes.planner")
+
+#: a plan whose belief/at answers are in flight holds fusion back this long at most: the answers take
+#: about a millisecond, a fusion tens of them (the plan would wait for the whole fusion)
+PLAN_HOLD_S = 0.05
 
 
 class _NoOutputs:
@@ -35,40 +48,73 @@ class _NoOutputs:
         pass
 
 
-class PlanHandling(PoseHandling):
-    """Plan handling of ``PlannerNode``; the node owns the state declared here.
+class PlanStage:
+    """Plan queries waiting in order per robot, planned on the robot's map and answered (loop thread).
 
     ``outputs.on_plan(session, plan, robot, current, predicted, result)`` runs after every answered
     plan (``bridge.nodes.plan_outputs.PlanOutputs``: the chosen view, the map, the plan log, a viewer).
+    ``scratch(robot_id)`` is the empty map a plan for a robot without frames is planned on.
     """
 
-    outputs: Any = _NoOutputs()
-    keys: Keys
-    cfg: PlannerNodeConfig
-    counters: Counters
-    _queries: BeliefQueries
-    _beliefs: BeliefCache
-    _inbox: FrameInbox
-    _watch: EstimatorWatch
-    _pending_plans: list[PendingPlan]
-    _session: zenoh.Session | None
+    def __init__(
+        self,
+        keys: Keys,
+        cfg: PlannerNodeConfig,
+        counters: Counters,
+        shared: tuple[Link, OrderedDict[str, RobotState], FrameInbox, BeliefCache],
+        estimator: tuple[EstimatorWatch, BeliefQueries, PoseStage],
+        scratch: Callable[[str], RobotState],
+        outputs: Any = None,
+    ) -> None:
+        self.keys = keys
+        self.cfg = cfg
+        self.counters = counters
+        self.link, self.robots, self.inbox, self.beliefs = shared
+        self.watch, self.queries, self.poses = estimator
+        self.scratch = scratch
+        self.outputs = _NoOutputs() if outputs is None else outputs
+        self.pending: list[PendingPlan] = []
 
-    @property
-    def estimator_alive(self) -> bool:
-        """A token and recent traffic from the estimator (``EstimatorWatch``)."""
-        return self._watch.alive
-
-    def _target_of(self, robot_id: str) -> str:
+    def target_of(self, robot_id: str) -> str:
         return self.cfg.target_id or robot_id
 
-    def _reject(self, kind: str, exc: CodecError | BridgeError) -> None:
-        reason = getattr(exc, "reason", "bad_input")
-        self.counters.reject(reason, prefix=f"{kind}.")
-        # One line per rejection, but only the first few at warning level (a flood must not flood logs).
-        level = logging.WARNING if self.counters[f"{kind}.rejected"] <= 5 else logging.DEBUG
-        log.log(level, "planner: rejected %s payload: %s", kind, exc)
+    def answer_near(self, now: float) -> bool:
+        """A plan only waits for belief/at answers asked less than ``PLAN_HOLD_S`` ago."""
+        for p in self.pending:
+            for qid in p.queries:
+                age = self.queries.age(qid, now)
+                if age is not None and age < PLAN_HOLD_S:
+                    return True
+        return False
 
-    def _on_plan(self, ev: Any) -> None:
+    def answer_due(self, now: float) -> None:
+        """Answer every plan that may go ahead; the others keep waiting, in order per robot."""
+        still: list[PendingPlan] = []
+        waiting: set[str] = set()  # robots with an earlier plan still waiting: plans answer in order
+        for p in self.pending:
+            robot = self.robots.get(p.robot_id)  # a plan never creates a map
+            self.inbox.touch(p.robot_id)
+            if p.robot_id in waiting or not self._frames_ready(p, robot, now):
+                waiting.add(p.robot_id)
+                still.append(p)
+                continue
+            beliefs = self._plan_beliefs(p)
+            if beliefs is None:  # the estimator's answers are on their way
+                waiting.add(p.robot_id)
+                still.append(p)
+                continue
+            if robot is None:
+                robot = self.scratch(p.robot_id)
+            self._answer_plan(p, robot, *beliefs)
+        self.pending = still
+
+    def close(self) -> None:
+        """Finish every waiting plan with an error, so no client waits for its timeout."""
+        for p in self.pending:
+            self.reply_error(p.query, "planner shutting down")
+        self.pending.clear()
+
+    def on_plan(self, ev: Any) -> None:
         from bridge.wire.codecs import decode_plan_request
 
         query = ev.item
@@ -81,10 +127,10 @@ class PlanHandling(PoseHandling):
             request, episode_id = decode_plan_request(payload.to_bytes())
             frames_expected = parse_frames_attachment(query.attachment)
         except CodecError as exc:
-            self._reject("plan", exc)
-            self._reply_error(query, f"bad plan request: {exc}")
+            reject(self.counters, "plan", exc)
+            self.reply_error(query, f"bad plan request: {exc}")
             return
-        self._pending_plans.append(
+        self.pending.append(
             PendingPlan(
                 query=query,
                 robot_id=robot_id,
@@ -103,9 +149,9 @@ class PlanHandling(PoseHandling):
             return False
         if p.frames_expected is None:
             return True
-        self._inbox.protect(p.robot_id, p.frames_expected)  # the bound drops other frames first
+        self.inbox.protect(p.robot_id, p.frames_expected)  # the bound drops other frames first
         held = robot.pending[0].index if robot is not None and robot.pending else None
-        handled = self._inbox.handled_through(p.robot_id, held)
+        handled = self.inbox.handled_through(p.robot_id, held)
         if handled >= p.frames_expected:
             return True
         if now - p.t_rx < self.cfg.plan_frames_wait_s:
@@ -122,27 +168,28 @@ class PlanHandling(PoseHandling):
     def _plan_beliefs(self, p: PendingPlan) -> tuple[Belief | None, Belief | None, str] | None:
         """``(current, predicted, degraded reason)`` from the estimator, None while awaited."""
         req = p.request
-        if not self.estimator_alive:
+        if not self.watch.alive:
             for qid in p.queries:
-                self._queries.forget(qid)
+                self.queries.forget(qid)
             return None, None, "estimator lost"
         if not p.queries:
-            assert self._session is not None
-            target_id = self._target_of(p.robot_id)
-            if self._pose_pending(target_id, time.monotonic()):
+            session = self.link.session
+            assert session is not None
+            target_id = self.target_of(p.robot_id)
+            if self.poses.pending(target_id, time.monotonic()):
                 return None  # the belief must have the last published registration in it
             p.queries = (
-                self._queries.ask(self._session, target_id, req.t_s),
-                self._queries.ask(self._session, target_id, req.t_exec_s),
+                self.queries.ask(session, target_id, req.t_s),
+                self.queries.ask(session, target_id, req.t_exec_s),
             )
         for k, qid in enumerate(p.queries):
             if p.answers[k] is None:
-                p.answers[k] = self._queries.result(qid)
+                p.answers[k] = self.queries.result(qid)
         if p.answers[0] is None:
             return None
         current, err1 = p.answers[0]
         if current is None:
-            self._queries.forget(p.queries[1])
+            self.queries.forget(p.queries[1])
             return None, None, f"belief query failed ({err1})"
         if p.answers[1] is None:
             return None
@@ -160,13 +207,13 @@ class PlanHandling(PoseHandling):
         from bridge.wire.codecs import encode_plan_reply
 
         req = p.request
-        target_id = self._target_of(p.robot_id)
+        target_id = self.target_of(p.robot_id)
         if current is None or predicted is None:
-            current = self._beliefs.predicted_to(target_id, req.t_s)
-            predicted = self._beliefs.predicted_to(target_id, req.t_exec_s)
+            current = self.beliefs.predicted_to(target_id, req.t_s)
+            predicted = self.beliefs.predicted_to(target_id, req.t_exec_s)
             if current is None or predicted is None:
                 self.counters.incr("plan.no_belief")
-                self._reply_error(
+                self.reply_error(
                     p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})"
                 )
                 return
@@ -175,7 +222,7 @@ class PlanHandling(PoseHandling):
         except Exception as exc:  # a request the planner rejects gets an error reply
             self.counters.incr("plan.failed")
             log.warning("planner: robot %s plan failed: %s: %s", p.robot_id, type(exc).__name__, exc)
-            self._reply_error(p.query, f"plan failed: {type(exc).__name__}: {exc}")
+            self.reply_error(p.query, f"plan failed: {type(exc).__name__}: {exc}")
             return
         if reason:
             result = mark_degraded(result, reason)
@@ -183,14 +230,19 @@ class PlanHandling(PoseHandling):
         self.counters.incr("plan.answered")
         with p.query as q:
             q.reply(q.key_expr, encode_plan_reply(result))
-        self.outputs.on_plan(self._session, p, robot, current, predicted, result)
+        self.outputs.on_plan(self.link.session, p, robot, current, predicted, result)
 
-    def _reply_error(self, query: zenoh.Query, reason: str) -> None:
-        from bridge.wire.codecs import encode_plan_error
+    def reply_error(self, query: zenoh.Query, reason: str) -> None:
+        reply_error(self.counters, query, reason)
 
-        self.counters.incr("plan.errors_sent")
-        try:
-            with query as q:
-                q.reply_err(encode_plan_error(reason))
-        except Exception as exc:  # the querier may be gone; nothing else to do
-            log.debug("planner: could not send an error reply: %s", exc)
+
+def reply_error(counters: Counters, query: zenoh.Query, reason: str) -> None:
+    """Answer a plan query with an error (counted as ``plan.errors_sent``); a querier gone is no error."""
+    from bridge.wire.codecs import encode_plan_error
+
+    counters.incr("plan.errors_sent")
+    try:
+        with query as q:
+            q.reply_err(encode_plan_error(reason))
+    except Exception as exc:  # the querier may be gone; nothing else to do
+        log.debug("planner: could not send an error reply: %s", exc)

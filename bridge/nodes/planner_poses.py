@@ -1,5 +1,5 @@
 """The planner service's depth registrations on ``{prefix}/v1/target/{id}/pose`` and each frame's fusion
-outcome on ``{prefix}/v1/robot/{id}/fusion`` (a part of ``PlannerNode``).
+outcome on ``{prefix}/v1/robot/{id}/fusion`` (a stage of ``PlannerNode``).
 
 With ``[registration] mode = "on"`` every frame is registered to its robot's map before it is fused
 (``PlanningSession.fuse``); each accepted registration is published on the pose key of the robot's
@@ -22,10 +22,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    import zenoh
-
     from bridge.nodes.counters import Counters
-    from bridge.nodes.planner_state import PlannerNodeConfig, RobotState
+    from bridge.nodes.planner_state import Link, RobotState
     from bridge.wire.fusion import FusionMsg, PoseStatus
     from bridge.wire.keys import Keys
     from planner.map_frame import FusionOutcome
@@ -44,17 +42,18 @@ class _Awaited:
     release: Release | None = None
 
 
-class PoseHandling:
-    """Pose publishing, the wait for its belief and the fusion outcomes; the node owns the state here."""
+class PoseStage:
+    """Pose publishing, the wait for its belief and the fusion outcomes (loop thread only)."""
 
-    keys: Keys
-    counters: Counters
-    node_id: str
-    cfg: PlannerNodeConfig
-    _session: zenoh.Session | None
-    _awaited: dict[str, _Awaited]
+    def __init__(self, keys: Keys, counters: Counters, node_id: str, pose_wait_s: float, link: Link) -> None:
+        self.keys = keys
+        self.counters = counters
+        self.node_id = node_id
+        self.pose_wait_s = pose_wait_s
+        self.link = link
+        self._awaited: dict[str, _Awaited] = {}
 
-    def _publish_pose(
+    def publish_pose(
         self, target_id: str, robot: RobotState, t_s: float, meas: Any, release: Release | None = None
     ) -> None:
         """Publish one accepted registration ``meas = (pose (3,), cov (3, 3))`` of a frame at ``t_s``;
@@ -72,19 +71,20 @@ class PoseHandling:
             source=self.node_id,
             seq=seq,
         )
-        if self._session is None:
+        session = self.link.session
+        if session is None:
             return
         robot.pose_seq += 1
-        self._session.put(self.keys.pose(target_id), encode_pose(msg), encoding=POSE_JSON_ENCODING)
+        session.put(self.keys.pose(target_id), encode_pose(msg), encoding=POSE_JSON_ENCODING)
         earlier = self._awaited.get(target_id)
         if earlier is not None:  # a later pose of the target is awaited instead
             self.counters.incr("pose.superseded")
             if earlier.release is not None:
                 earlier.release("unconfirmed")
-        self._awaited[target_id] = _Awaited(float(t_s), seq, time.monotonic() + self.cfg.pose_wait_s, release)
+        self._awaited[target_id] = _Awaited(float(t_s), seq, time.monotonic() + self.pose_wait_s, release)
         self.counters.incr("pose.published")
 
-    def _pose_confirmed(self, target_id: str, measurement: tuple[str, float, int | None] | None) -> None:
+    def confirmed(self, target_id: str, measurement: tuple[str, float, int | None] | None) -> None:
         """A belief of ``target_id`` arrived; it confirms the awaited pose when it names it."""
         w = self._awaited.get(target_id)
         if w is not None and measurement is not None and measurement[0] == "pose":
@@ -94,7 +94,7 @@ class PoseHandling:
                 if w.release is not None:
                     w.release("confirmed")
 
-    def _pose_pending(self, target_id: str, now: float) -> bool:
+    def pending(self, target_id: str, now: float) -> bool:
         """True while a pose published for ``target_id`` waits for its belief (bounded)."""
         w = self._awaited.get(target_id)
         if w is None:
@@ -108,19 +108,19 @@ class PoseHandling:
             w.release("unconfirmed")
         return False
 
-    def _expire_poses(self, now: float) -> None:
+    def expire(self, now: float) -> None:
         """End the waits that ran out (their outcomes go out now, not when the next frame asks)."""
         for target_id in list(self._awaited):
-            self._pose_pending(target_id, now)
+            self.pending(target_id, now)
 
     # -- fusion outcomes -----------------------------------------------------------------------------
-    def _frame_fused(
+    def frame_fused(
         self, robot_id: str, target_id: str, robot: RobotState, frame: Any, outcome: FusionOutcome
     ) -> None:
         """Publish the pose of a fused frame, if any, and its outcome once final."""
         from bridge.wire.fusion import fusion_msg
 
-        pose_seq = robot.pose_seq  # the seq _publish_pose gives this frame's pose
+        pose_seq = robot.pose_seq  # the seq publish_pose gives this frame's pose
 
         def release(status: PoseStatus) -> None:
             seq = None if status == "none" else pose_seq
@@ -130,9 +130,9 @@ class PoseHandling:
         if meas is None:
             release("none")
         else:
-            self._publish_pose(target_id, robot, frame.t_s, meas, release)
+            self.publish_pose(target_id, robot, frame.t_s, meas, release)
 
-    def _frame_dropped(self, robot_id: str, frame: Any, reason: str) -> None:
+    def frame_dropped(self, robot_id: str, frame: Any, reason: str) -> None:
         """Tell the sender that a frame was not handled (so it stops waiting for its outcome)."""
         from bridge.wire.fusion import dropped_msg
 
@@ -141,7 +141,8 @@ class PoseHandling:
     def _send_outcome(self, msg: FusionMsg) -> None:
         from bridge.wire.fusion import FUSION_ENCODING, encode_fusion
 
-        if self._session is None:
+        session = self.link.session
+        if session is None:
             return
         try:
             payload = encode_fusion(msg)
@@ -149,5 +150,5 @@ class PoseHandling:
             self.counters.incr("fusion.encode_failed")
             log.warning("planner: fusion outcome of %s seq %d not encoded: %s", msg.robot_id, msg.seq, exc)
             return
-        self._session.put(self.keys.fusion(msg.robot_id), payload, encoding=FUSION_ENCODING)
+        session.put(self.keys.fusion(msg.robot_id), payload, encoding=FUSION_ENCODING)
         self.counters.incr("fusion.published")

@@ -7,19 +7,23 @@ Plain data and pure helpers (no session, no threads); ``bridge.nodes.planner`` d
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from bridge.errors import CodecError
+from bridge.errors import BridgeError, CodecError
 
 if TYPE_CHECKING:
     import zenoh
 
+    from bridge.nodes.counters import Counters
     from estimator.belief import Belief
     from mapping import DepthFrame
     from planner import PlanningSession, PlanRequest, PlanResult
+
+log = logging.getLogger("bridge.nodes.planner")
 
 #: Beliefs kept per target (the stream and query answers); enough for a few episodes' frames.
 _BELIEFS_PER_TARGET = 256
@@ -53,6 +57,22 @@ class BeliefCache:
             if b.t <= t_s and (best is None or b.t > best.t):
                 best = b
         return None if best is None else best.predict(t_s)
+
+
+@dataclass
+class Link:
+    """The node's zenoh session while ``run`` holds it open (None before and after), shared by the stages."""
+
+    session: zenoh.Session | None = None
+
+
+def reject(counters: Counters, kind: str, exc: CodecError | BridgeError) -> None:
+    """Count a refused ``kind`` input by its reason and log one line (warning for the first few only)."""
+    reason = getattr(exc, "reason", "bad_input")
+    counters.reject(reason, prefix=f"{kind}.")
+    # One line per rejection, but only the first few at warning level (a flood must not flood logs).
+    level = logging.WARNING if counters[f"{kind}.rejected"] <= 5 else logging.DEBUG
+    log.log(level, "planner: rejected %s payload: %s", kind, exc)
 
 
 @dataclass

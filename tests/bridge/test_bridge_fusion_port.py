@@ -58,7 +58,7 @@ def planner_node(endpoint: str, estimator: Any) -> Iterator[tuple[PlannerNode, s
     thread = threading.Thread(target=node.run, args=(stop,), daemon=True)
     thread.start()
     try:
-        _until(lambda: node.estimator_alive and node._session is not None, 15.0, "the planner")
+        _until(lambda: node.estimator_alive and node.link.session is not None, 15.0, "the planner")
         yield node, own
     finally:
         stop.set()
@@ -207,8 +207,8 @@ def test_the_outcome_of_a_posed_frame_waits_for_its_belief(endpoint: str) -> Non
         )
         node = PlannerNode(ZenohSettings(connect=(endpoint,)), node_id="p7", registration=REG_ON)
         with open_session(node.settings) as session:
-            node._session = session
-            robot = node._new_robot("r1")
+            node.link.session = session
+            robot = node.frames.new_robot("r1")
             time.sleep(0.3)  # matched
             frames = [
                 DepthFrame(
@@ -220,29 +220,29 @@ def test_the_outcome_of_a_posed_frame_waits_for_its_belief(endpoint: str) -> Non
                 )
                 for k in range(5)
             ]
-            node._frame_fused("r1", "t3", robot, frames[0], plain)
+            node.poses.frame_fused("r1", "t3", robot, frames[0], plain)
             first = got.get(timeout=5.0)
             assert (first.seq, first.pose_status, first.pose_seq, first.source) == (0, "none", None, "p7")
 
-            node._frame_fused("r1", "t3", robot, frames[1], posed)
+            node.poses.frame_fused("r1", "t3", robot, frames[1], posed)
             with pytest.raises(queue.Empty):
                 got.get(timeout=0.3)  # held until the estimator's belief names the pose
-            node._pose_confirmed("t3", ("pose", 1.0, 0))
+            node.poses.confirmed("t3", ("pose", 1.0, 0))
             confirmed = got.get(timeout=5.0)
             assert (confirmed.seq, confirmed.pose_status, confirmed.pose_seq) == (1, "confirmed", 0)
 
-            node.cfg = dataclasses.replace(node.cfg, pose_wait_s=0.05)
-            node._frame_fused("r1", "t3", robot, frames[2], posed)
-            node._expire_poses(time.monotonic() + 0.1)  # the loop's sweep, past the wait
+            node.poses.pose_wait_s = 0.05
+            node.poses.frame_fused("r1", "t3", robot, frames[2], posed)
+            node.poses.expire(time.monotonic() + 0.1)  # the loop's sweep, past the wait
             late = got.get(timeout=5.0)
             assert (late.seq, late.pose_status, late.pose_seq) == (2, "unconfirmed", 1)
 
-            node.cfg = dataclasses.replace(node.cfg, pose_wait_s=30.0)
-            node._frame_fused("r1", "t3", robot, frames[3], posed)
-            node._frame_fused("r1", "t3", robot, frames[4], posed)  # awaited instead of frame 3's pose
+            node.poses.pose_wait_s = 30.0
+            node.poses.frame_fused("r1", "t3", robot, frames[3], posed)
+            node.poses.frame_fused("r1", "t3", robot, frames[4], posed)  # awaited instead of frame 3's pose
             superseded = got.get(timeout=5.0)
             assert (superseded.seq, superseded.pose_status) == (3, "unconfirmed")
-            assert node.counters["pose.superseded"] == 1 and node._pose_pending("t3", time.monotonic())
+            assert node.counters["pose.superseded"] == 1 and node.poses.pending("t3", time.monotonic())
             assert node.counters["fusion.published"] == 4 and node.counters["pose.unconfirmed"] == 1
         sub.undeclare()
 

@@ -179,7 +179,7 @@ def test_memory_held_is_bounded_under_a_flood(n_robots: int) -> None:
 
 def test_the_event_queue_refuses_peer_inputs_past_its_bound() -> None:
     from bridge.net.session import ZenohSettings
-    from bridge.nodes.planner import PlannerNode, _Event
+    from bridge.nodes.planner import Event, PlannerNode
     from bridge.nodes.planner_state import PlannerNodeConfig
 
     class Sample:  # what the belief subscriber hands over: only its payload's length is read here
@@ -188,12 +188,12 @@ def test_the_event_queue_refuses_peer_inputs_past_its_bound() -> None:
 
     node = PlannerNode(ZenohSettings(), node_config=PlannerNodeConfig(max_events=8))
     for _ in range(13):
-        node._offer_event(_Event("belief", Sample(100)))
-    assert node._events.qsize() == 8 and node.counters["events.dropped_overflow"] == 5
-    node._offer_event(_Event("belief", Sample(10 * 1024 * 1024)))  # over the JSON limit: refused at once
-    assert node.counters["belief.rejected.too_large"] == 1 and node._events.qsize() == 8
-    node._on_query_done(0, [])  # the node's own query answers are never refused
-    assert node._events.qsize() == 9
+        node.ingest.offer(Event("belief", Sample(100)))
+    assert node.ingest.events.qsize() == 8 and node.counters["events.dropped_overflow"] == 5
+    node.ingest.offer(Event("belief", Sample(10 * 1024 * 1024)))  # over the JSON limit: refused at once
+    assert node.counters["belief.rejected.too_large"] == 1 and node.ingest.events.qsize() == 8
+    node.ingest.on_query_done(0, [])  # the node's own query answers are never refused
+    assert node.ingest.events.qsize() == 9
     # The planner's session drops a message over twice the depth limit before reassembling it.
     assert node.settings.max_message_bytes == 2 * node.cfg.max_depth_bytes + 1024 * 1024
 

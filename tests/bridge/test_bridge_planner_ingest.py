@@ -68,7 +68,7 @@ class _Stack:
         est.close()
 
     def robot(self, robot_id: str) -> dict[str, Any] | None:
-        r = self.node._robots.get(robot_id)
+        r = self.node.robots.get(robot_id)
         return None if r is None else {"fused": r.frames_fused, "handled": r.frames_handled}
 
 
@@ -91,7 +91,7 @@ def stack_factory(endpoint: str, estimator: Any) -> Iterator[Callable[..., _Stac
         stops.append((stop, thread))
         session = open_session(ZenohSettings(connect=(endpoint, own)))
         sessions.append(session)
-        _until(lambda: node.estimator_alive and node._session is not None, 15.0, "the planner")
+        _until(lambda: node.estimator_alive and node.link.session is not None, 15.0, "the planner")
         return _Stack(session, node, own, stop)
 
     try:
@@ -138,7 +138,7 @@ def test_plans_for_unknown_robots_create_no_map_and_evict_nothing(
         port.close()
     c = s.node.counters
     assert c["plan.unknown_robot"] == 4 and c["robots_created"] == 1 and c["robots_evicted"] == 0
-    assert list(s.node._robots) == ["live"] and s.robot("live") == {"fused": 1, "handled": 1}
+    assert list(s.node.robots) == ["live"] and s.robot("live") == {"fused": 1, "handled": 1}
     again = live.plan(_request())  # the same map: the same answer
     assert again.best_index == first.best_index and again.best.base_pose == first.best.base_pose
     live.close()
@@ -157,8 +157,8 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
     n_flood = 150
     for i in range(n_flood):  # ~1.2 MB each, far faster than they can be fused; each its own seq
         pub.put(codecs.encode_depth(dataclasses.replace(frame, seq=i)))
-    fused_before = s.node._robots["flood"].frames_fused if "flood" in s.node._robots else 0
-    backlog = s.node._inbox.waiting("flood")
+    fused_before = s.node.robots["flood"].frames_fused if "flood" in s.node.robots else 0
+    backlog = s.node.inbox.waiting("flood")
     assert backlog >= 24, backlog  # the flood is queued: in arrival order the calm robot waits for it all
     # The calm robot's frame and plan query straight on the wire (no client-side waiting to blur it).
     replies: queue.Queue[Any] = queue.Queue()
@@ -171,7 +171,7 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
         timeout=30.0,
     )
     reply = replies.get(timeout=30.0)
-    fused_at_answer = s.node._robots["flood"].frames_fused
+    fused_at_answer = s.node.robots["flood"].frames_fused
     assert reply.ok is not None and not codecs.decode_plan_reply(reply.ok.payload.to_bytes()).degraded
     assert s.robot("calm") == {"fused": 1, "handled": 1}
     # Robots taken in turn: the calm robot's frame goes in after one flood frame at most and its plan
@@ -181,7 +181,7 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
     c = s.node.counters
     _until(lambda: c["depth.dropped_stale"] + c["depth.fused"] == n_flood + 1, 60.0, "the flood handled")
     assert c["depth.dropped_stale"] > 0 and s.robot("flood")["handled"] == n_flood  # type: ignore[index]
-    assert s.node._inbox.nbytes == 0
+    assert s.node.inbox.nbytes == 0
 
 
 def test_a_plan_keeps_the_frames_it_announced_through_a_burst(stack_factory: Callable[..., _Stack]) -> None:
@@ -198,7 +198,7 @@ def test_a_plan_keeps_the_frames_it_announced_through_a_burst(stack_factory: Cal
         attachment=b"frames=4",
         timeout=60.0,
     )
-    _until(lambda: len(s.node._pending_plans) == 1, 10.0, "the plan to wait")
+    _until(lambda: len(s.node.plans.pending) == 1, 10.0, "the plan to wait")
     for i in range(24):
         pub.put(codecs.encode_depth(_frame(2.0, 1.0 + 0.01 * i, i)))
     reply = replies.get(timeout=60.0)
@@ -221,19 +221,19 @@ def test_a_frame_sent_twice_is_fused_once(stack_factory: Callable[..., _Stack]) 
     payload = codecs.encode_depth(_frame(2.0, 1.0, 0))
     pubs["r1"].put(payload)
     _until(lambda: c["depth.fused"] == 1, 10.0, "the first frame")
-    odds = s.node._robots["r1"].session.voxel_map.log_odds.copy()
+    odds = s.node.robots["r1"].session.voxel_map.log_odds.copy()
     assert np.count_nonzero(odds) > 0  # the frame changed the map: a second fusion would change it again
     pubs["r1"].put(payload)
     _until(lambda: c["depth.rejected.duplicate"] == 1, 10.0, f"the duplicate {c.as_dict()}")
     assert s.robot("r1") == {"fused": 1, "handled": 2} and c["depth.received"] == 1
-    assert np.array_equal(s.node._robots["r1"].session.voxel_map.log_odds, odds)
+    assert np.array_equal(s.node.robots["r1"].session.voxel_map.log_odds, odds)
     pubs["r2"].put(payload)  # the same seq from another robot: that robot's first frame
     _until(lambda: s.robot("r2") == {"fused": 1, "handled": 1}, 10.0, "the other robot's frame")
     # r1 restarted: seq 0 again, on a frame taken after everything accepted from it, is a new frame.
     pubs["r1"].put(codecs.encode_depth(_frame(2.5, 1.2, 0)))
     _until(lambda: s.robot("r1") == {"fused": 2, "handled": 3}, 15.0, f"the renumbered frame {c.as_dict()}")
     assert c["depth.seq_restarted"] == 1 and c["depth.rejected.duplicate"] == 1
-    assert not np.array_equal(s.node._robots["r1"].session.voxel_map.log_odds, odds)
+    assert not np.array_equal(s.node.robots["r1"].session.voxel_map.log_odds, odds)
 
 
 def test_a_restarted_planner_fuses_the_frames_sent_again(stack_factory: Callable[..., _Stack]) -> None:
@@ -247,7 +247,7 @@ def test_a_restarted_planner_fuses_the_frames_sent_again(stack_factory: Callable
     assert first.robot("r") == {"fused": 2, "handled": 2}
     # The same frames from another client of the same robot id (e.g. a resend to a planner that never
     # went away): every one a duplicate, the map untouched.
-    odds = first.node._robots["r"].session.voxel_map.log_odds.copy()
+    odds = first.node.robots["r"].session.voxel_map.log_odds.copy()
     again = ZenohPlannerPort(first.session, first.keys, "r", timeout_s=20.0, retries=0)
     for f in frames:
         again.integrate(f)
@@ -255,10 +255,10 @@ def test_a_restarted_planner_fuses_the_frames_sent_again(stack_factory: Callable
     c = first.node.counters
     _until(lambda: c["depth.rejected.duplicate"] == 2, 10.0, f"the duplicates {c.as_dict()}")
     assert first.robot("r") == {"fused": 2, "handled": 4}
-    assert np.array_equal(first.node._robots["r"].session.voxel_map.log_odds, odds)
+    assert np.array_equal(first.node.robots["r"].session.voxel_map.log_odds, odds)
     # A planner restarted at the same endpoint knows no frame: the port sends both again, both fused.
     first.stop.set()
-    _until(lambda: first.node._session is None, 10.0, "the first planner to stop")
+    _until(lambda: first.node.link.session is None, 10.0, "the first planner to stop")
     second = stack_factory(own=first.own)
     assert not port.plan(_request()).degraded
     assert second.robot("r") == {"fused": 2, "handled": 2}
