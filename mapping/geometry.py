@@ -6,6 +6,8 @@ x right, y down; the object frame has its origin at the planar object position a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mapping.errors import InvalidInputError
@@ -18,6 +20,11 @@ R_BASE_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     """Angles wrapped into [-pi, pi)."""
     return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def yaw_of(T: np.ndarray) -> float:
+    """Yaw (rad) of a transform's rotation about z, ``atan2(R[1, 0], R[0, 0])``; ``T`` (3, 3) or (4, 4)."""
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
 
 
 def rot_z(yaw_rad: float) -> np.ndarray:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mapping.geometry import wrap_angle
+
 #: Nearest neighbours used to fit a normal to each target point.
 NORMAL_NEIGHBOURS = 12
 
@@ -132,7 +134,7 @@ def align_planar(
     wsum = float(w.sum())
     sigma2 = float((w * r * r).sum() / max(wsum, 1e-12)) if n_in else math.inf
     rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if n_in else math.inf
-    pose[2] = (pose[2] + math.pi) % (2.0 * math.pi) - math.pi
+    pose[2] = wrap_angle(pose[2])
     return PlanarFit(
         pose=pose,
         hessian=H,

@@ -32,6 +32,7 @@ import numpy as np
 
 from mapping.errors import InvalidInputError
 from mapping.fusion import depth_to_points
+from mapping.geometry import wrap_angle
 from mapping.planar_icp import PlanarFit, align_planar, estimate_normals
 from mapping.registration_types import (
     Refusal,
@@ -117,10 +118,6 @@ def conditioning(hessian: np.ndarray, source_world: np.ndarray, pose: np.ndarray
     S = np.diag([1.0, 1.0, 1.0 / max(rho, 1e-6)])
     ev = np.linalg.eigvalsh(S @ hessian @ S)
     return float(ev[0] / ev[-1]) if ev[-1] > 0 else 0.0
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _starts(
@@ -236,7 +233,7 @@ def _fit_and_gate(
     )
     cov = _fit_cov(fit, cfg)
     delta = fit.pose - pred
-    delta[2] = _wrap(float(delta[2]))
+    delta[2] = float(wrap_angle(float(delta[2])))
     try:
         d2 = float(delta @ np.linalg.solve(pred_cov + cov, delta))
     except np.linalg.LinAlgError:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from mapping.fusion import depth_to_points
-from mapping.geometry import invert_T, planar_T, transform_points
+from mapping.geometry import invert_T, planar_T, transform_points, yaw_of
 from mapping.registration import RegistrationConfig, RegistrationResult, register_points
 from mapping.surface import MapSurface
 from mapping.voxel_map import IntegrateStats, VoxelMap
@@ -48,7 +48,7 @@ class FusionOutcome:
         T = self.T_world_map
         return {
             "fused": self.fused,
-            "fused_map_pose": [float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0])],
+            "fused_map_pose": [float(T[0, 3]), float(T[1, 3]), yaw_of(T)],
             "registration": None if self.registration is None else self.registration.to_record(),
         }
 

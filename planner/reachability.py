@@ -19,8 +19,20 @@ import numpy as np
 
 from mapping.geometry import wrap_angle
 
-#: Slack on the limits so a candidate exactly on the boundary is not lost to rounding (m, rad).
+#: Slack on the limits so a pose exactly on the boundary is not lost to rounding (m, rad). The one slack
+#: of every reach check: the planner's candidates, the plan client's check of a reply (its floats cross
+#: the wire exactly) and the episode's ``reachable`` record.
 BOUNDARY_SLACK = 1e-9
+
+
+def travel(
+    xy: np.ndarray, yaw_rad: np.ndarray, robot_pose: tuple[float, float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (m) and wrapped turn magnitude (rad) from ``robot_pose`` to each candidate, both (n,)."""
+    rx, ry, ryaw = robot_pose
+    dist = np.hypot(xy[:, 0] - rx, xy[:, 1] - ry)
+    turn = np.abs(wrap_angle(yaw_rad - ryaw))
+    return dist, turn
 
 
 def feasible_mask(
@@ -32,10 +44,21 @@ def feasible_mask(
     dt_s: float,
 ) -> np.ndarray:
     """Boolean mask (n,) of candidates (xy (n, 2), yaw (n,)) reachable from ``robot_pose`` in ``dt_s``."""
-    rx, ry, ryaw = robot_pose
-    dist = np.hypot(xy[:, 0] - rx, xy[:, 1] - ry)
-    turn = np.abs(wrap_angle(yaw_rad - ryaw))
+    dist, turn = travel(xy, yaw_rad, robot_pose)
     return (dist <= v_max_mps * dt_s + BOUNDARY_SLACK) & (turn <= omega_max_radps * dt_s + BOUNDARY_SLACK)
+
+
+def within_reach(
+    pose_from: tuple[float, float, float],
+    pose_to: tuple[float, float, float],
+    v_max_mps: float,
+    omega_max_radps: float,
+    dt_s: float,
+) -> bool:
+    """``pose_to`` ``(x, y, yaw)`` is reachable from ``pose_from`` in ``dt_s`` (``feasible_mask`` of one)."""
+    x, y, yaw = pose_to
+    xy, yaws = np.array([[x, y]], dtype=float), np.array([yaw], dtype=float)
+    return bool(feasible_mask(xy, yaws, pose_from, v_max_mps, omega_max_radps, dt_s)[0])
 
 
 def travel_cost(xy: np.ndarray, yaw_rad: np.ndarray, robot_pose: tuple[float, float, float]) -> np.ndarray:
@@ -43,9 +66,8 @@ def travel_cost(xy: np.ndarray, yaw_rad: np.ndarray, robot_pose: tuple[float, fl
 
     Returned as distance + 1e-6 * |turn| so equal distances are ordered by the smaller turn.
     """
-    rx, ry, ryaw = robot_pose
-    dist = np.hypot(xy[:, 0] - rx, xy[:, 1] - ry)
-    return dist + 1e-6 * np.abs(wrap_angle(yaw_rad - ryaw))
+    dist, turn = travel(xy, yaw_rad, robot_pose)
+    return dist + 1e-6 * turn
 
 
 def fallback_pose(

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mapping import completeness
-from mapping.geometry import invert_T, planar_T, transform_points
+from mapping.geometry import invert_T, planar_T, transform_points, yaw_of
 from mapping.planar_icp import align_planar, estimate_normals
 
 #: Yaw starts (degrees) of the alignment search.
@@ -69,4 +69,4 @@ class GroundTruthAligner:
         comp = completeness(transform_points(T_gt_est, scored_cloud), self.gt, self.resolution)
         if comp <= identity:
             return identity, np.zeros(3)
-        return comp, np.array([T_gt_est[0, 3], T_gt_est[1, 3], math.atan2(T_gt_est[1, 0], T_gt_est[0, 0])])
+        return comp, np.array([T_gt_est[0, 3], T_gt_est[1, 3], yaw_of(T_gt_est)])

@@ -36,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
+from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle, yaw_of
+from planner.reachability import within_reach
 from sim.alignment import GroundTruthAligner
 from sim.errors import SimConfigError
 from sim.estimated_frame import EstimatedReconstruction
@@ -67,14 +68,6 @@ def plan_seed(seed: int, iteration: int) -> int:
     """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
     state = np.random.SeedSequence([seed, _STREAM_PLAN, iteration]).generate_state(1, np.uint64)[0]
     return int(state >> np.uint64(1))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _yaw_of(T: np.ndarray) -> float:
-    return math.atan2(float(T[1, 0]), float(T[0, 0]))
 
 
 def _finite_or_none(x: Any) -> float | None:
@@ -298,7 +291,6 @@ def _run(
             prev = robot
             bx, by, byaw = (float(v) for v in result.best.base_pose)
             robot = (bx, by, byaw)
-            reach = math.hypot(bx - prev[0], by - prev[1])
             plan_info = {
                 "chosen_pose": list(robot),
                 "chosen_index": int(result.best_index),
@@ -308,10 +300,7 @@ def _run(
                 "policy": str(getattr(result.policy, "value", result.policy)),
                 "n_samples": int(result.n_samples),
                 "n_feasible": int(sum(bool(c.feasible) for c in result.candidates)),
-                "reachable": bool(
-                    reach <= limits[0] * dt + 1e-9
-                    and abs(float(wrap_angle(byaw - prev[2]))) <= limits[1] * dt + 1e-9
-                ),
+                "reachable": within_reach(prev, robot, limits[0], limits[1], dt),
                 "planner_timing_ms": {str(n): float(v) for n, v in dict(result.timing_ms).items()},
             }
         world.set_robot_pose(*robot)
@@ -363,7 +352,7 @@ def _run(
         shape.add_true(points_true)
         shape_rec = shape.score(estimated)
         timing["shape"] = 1e3 * (time.perf_counter() - t0)
-        est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), _yaw_of(T_obj_est)]
+        est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), yaw_of(T_obj_est)]
         cam_dist, cam_angle = camera_geometry(T_world_cam, (x, y))
 
         records.append(
@@ -382,7 +371,7 @@ def _run(
                 "estimated_object_pose": est_pose,
                 "pose_error": {
                     "position_m": math.hypot(est_pose[0] - x, est_pose[1] - y),
-                    "heading_deg": abs(math.degrees(_wrap(est_pose[2] - yaw))),
+                    "heading_deg": abs(math.degrees(float(wrap_angle(est_pose[2] - yaw)))),
                 },
                 **extra,
                 **({"registration_truth": reg_truth} if reg_truth is not None else {}),

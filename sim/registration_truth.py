@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from mapping.geometry import invert_T, wrap_angle
+from mapping.geometry import invert_T, wrap_angle, yaw_of
 
 #: A registration within both of these of the true map pose counts as correct.
 CORRECT_M = 0.02
@@ -45,7 +45,7 @@ class MapTruth:
             return None
         true_map = T_world_obj_true @ self.anchor
         pos = math.hypot(float(reg.pose[0] - true_map[0, 3]), float(reg.pose[1] - true_map[1, 3]))
-        true_yaw = math.atan2(true_map[1, 0], true_map[0, 0])
+        true_yaw = yaw_of(true_map)
         yaw = abs(math.degrees(float(wrap_angle(float(reg.pose[2]) - true_yaw))))
         return {"position_m": pos, "yaw_deg": yaw, "correct": pos < CORRECT_M and yaw < CORRECT_DEG}
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mapping.geometry import wrap_angle
 from sim.errors import SimConfigError
 from sim.motions import MIN_SPEED_MPS
 
@@ -98,10 +99,6 @@ def read_track(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | N
     return values[:, 0], values[:, 1:3], (values[:, 3] if columns == 4 else None)
 
 
-def _wrap(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _segment_headings(xy: np.ndarray, dt: np.ndarray) -> np.ndarray:
     """Heading of each interval's chord (N-1,), the previous one kept below ``MIN_SPEED_MPS``."""
     d = np.diff(xy, axis=0)
@@ -153,7 +150,7 @@ class CsvTrack:
         s = (t - self._t[i]) / (self._t[i + 1] - self._t[i])
         p = (1.0 - s) * self._xy[i] + s * self._xy[i + 1]
         if self._yaw is not None:
-            yaw = float(_wrap(self._yaw[i] + s * _wrap(self._yaw[i + 1] - self._yaw[i])))
+            yaw = float(wrap_angle(self._yaw[i] + s * wrap_angle(self._yaw[i + 1] - self._yaw[i])))
         else:
             yaw = float(self._seg_yaw[i])
         return np.array([p[0], p[1], self._v[i, 0], self._v[i, 1], yaw])

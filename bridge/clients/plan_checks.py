@@ -26,9 +26,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-#: Slack on the limits for the decimal round trip of the reply (m, rad).
-LIMIT_SLACK = 1e-6
-
 
 class PlannerBinding:
     """The zid of one planner node (``node_id``, or the first planner whose status arrives)."""
@@ -76,20 +73,23 @@ class PlannerBinding:
 
 
 def out_of_reach(result: PlanResult, request: PlanRequest) -> str | None:
-    """Why ``result`` breaks the limits of ``request`` (None when within them, or flagged degraded)."""
+    """Why ``result`` breaks the limits of ``request`` (None when within them, or flagged degraded).
+
+    The planner's own check (``planner.reachability``, its slack): a reply's floats cross the wire
+    exactly, so a candidate the planner found reachable passes here too."""
     if result.degraded:
         return None
-    from mapping.geometry import wrap_angle
+    from planner.reachability import BOUNDARY_SLACK, travel, within_reach
 
     x, y, yaw = (float(v) for v in result.best.base_pose)
     rx, ry, ryaw = (float(v) for v in request.robot_pose)
     v_max, w_max = (float(v) for v in request.limits)
-    dist = float(np.hypot(x - rx, y - ry))
-    turn = abs(float(wrap_angle(np.array(yaw - ryaw))))
+    dists, turns = travel(np.array([[x, y]]), np.array([yaw]), (rx, ry, ryaw))
+    dist, turn = float(dists[0]), float(turns[0])
     if not (np.isfinite(dist) and np.isfinite(turn)):
         return f"pose ({x}, {y}, {yaw}) is not finite"
-    if dist > v_max * request.dt_s + LIMIT_SLACK:
+    if within_reach((rx, ry, ryaw), (x, y, yaw), v_max, w_max, request.dt_s):
+        return None
+    if dist > v_max * request.dt_s + BOUNDARY_SLACK:
         return f"pose ({x:.3g}, {y:.3g}) is {dist:.3g} m away, the limit is {v_max * request.dt_s:.3g} m"
-    if turn > w_max * request.dt_s + LIMIT_SLACK:
-        return f"a turn of {turn:.3g} rad, the limit is {w_max * request.dt_s:.3g} rad"
-    return None
+    return f"a turn of {turn:.3g} rad, the limit is {w_max * request.dt_s:.3g} rad"

@@ -28,6 +28,7 @@ from bridge.errors import CodecError
 from bridge.wire.ros import seconds_from_stamp, stamp_from_seconds
 from bridge.wire.ros_keys import RosConfig
 from bridge.wire.ros_sensors import R_from_quaternion, quaternion_from_R
+from mapping.geometry import yaw_of
 
 MAX_ABS_M = 1e6
 
@@ -50,7 +51,7 @@ def plan_request_from_ros(req: Any, iteration: int, cfg: RosConfig, policy: str 
     if not 0.5 < n < 2.0:
         raise CodecError("bad_value", f"GetPlan start orientation has norm {n!r:.20}, not about 1")
     R = R_from_quaternion(*(q / n))
-    yaw = math.atan2(R[1, 0], R[0, 0])
+    yaw = yaw_of(R)
     t_s = stamp_s(req.start.header)
     t_goal = stamp_s(req.goal.header)
     dt_s = t_goal - t_s if t_goal > t_s else cfg.plan_dt_s

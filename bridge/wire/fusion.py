@@ -25,7 +25,6 @@ pose fields are then null.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
@@ -51,6 +50,7 @@ from bridge.wire.fields import (
     parse_float_or_special,
 )
 from bridge.wire.keys import check_id
+from mapping.geometry import yaw_of
 from mapping.registration import RegistrationResult
 from mapping.voxel_map import IntegrateStats
 from planner.map_frame import FusionOutcome
@@ -89,7 +89,7 @@ class FusionMsg:
         T = self.T_world_map
         if T is None:
             return None
-        return [float(T[0, 3]), float(T[1, 3]), math.atan2(float(T[1, 0]), float(T[0, 0]))]
+        return [float(T[0, 3]), float(T[1, 3]), yaw_of(T)]
 
     def outcome(self) -> FusionOutcome | None:
         """The ``FusionOutcome`` this message carries; None for a dropped frame."""

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mapping.geometry import wrap_angle as wrap
 from sim.errors import SimConfigError
 from sim.motions import MIN_SPEED_MPS, MOTION_KINDS, FoldedMotion, Segment, SpeedProfile
 from sim.trajectories import TrajectoryConfig, make_trajectory
@@ -26,10 +27,6 @@ def motion(kind: str, seed: int, **kw: object) -> FoldedMotion:
 
 def states(traj: FoldedMotion, ts: np.ndarray) -> np.ndarray:
     return np.array([traj.state(float(t)) for t in ts])
-
-
-def wrap(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @pytest.mark.parametrize("kind", MOTION_KINDS)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mapping.geometry import wrap_angle as wrap
 from sim.errors import SimConfigError
 from sim.runner import ExperimentRequest, _flag_tables
 from sim.track_csv import TrackFileError, load_track, read_track, write_track
@@ -18,10 +19,6 @@ from sim.trajectories import TrajectoryConfig, episode_time_range, make_trajecto
 
 RANGE = episode_time_range(3, 10, 1.0)
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def wrap(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 FAMILIES = ["bounce", "stop_and_go", "forward_backward", "curved_bounce", "cv_random", "s_curve"]
