@@ -32,15 +32,15 @@ class Event:
     t_rx: float = field(default_factory=time.monotonic)
 
 
+@dataclass
 class Ingest:
     """Callbacks for zenoh's threads: they only hand over, and ``events`` is what the loop reads."""
 
-    def __init__(self, keys: Keys, counters: Counters, inbox: FrameInbox, max_events: int) -> None:
-        self.keys = keys
-        self.counters = counters
-        self.inbox = inbox
-        self.max_events = max_events
-        self.events: queue.Queue[Event] = queue.Queue()
+    keys: Keys
+    counters: Counters
+    inbox: FrameInbox
+    max_events: int
+    events: queue.Queue[Event] = field(default_factory=queue.Queue)
 
     def put(self, kind: str, item: Any) -> None:
         """One of the node's own inputs (never refused)."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -42,16 +42,16 @@ class _Awaited:
     release: Release | None = None
 
 
+@dataclass
 class PoseStage:
     """Pose publishing, the wait for its belief and the fusion outcomes (loop thread only)."""
 
-    def __init__(self, keys: Keys, counters: Counters, node_id: str, pose_wait_s: float, link: Link) -> None:
-        self.keys = keys
-        self.counters = counters
-        self.node_id = node_id
-        self.pose_wait_s = pose_wait_s
-        self.link = link
-        self._awaited: dict[str, _Awaited] = {}
+    keys: Keys
+    counters: Counters
+    node_id: str
+    pose_wait_s: float
+    link: Link
+    _awaited: dict[str, _Awaited] = field(default_factory=dict)
 
     def publish_pose(
         self, target_id: str, robot: RobotState, t_s: float, meas: Any, release: Release | None = None

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from bridge.errors import CodecError
+from estimator.belief import nominal_heading_variance
 
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
-UNIFORM_ANGLE_VAR = math.pi**2 / 3.0
 UNMODELLED_VAR = 1e3
 _INT32 = 2**31
 
@@ -97,21 +97,11 @@ def decode_point_stamped(payload: bytes) -> tuple[float, float, float, float, st
     return t_s, float(msg.point.x), float(msg.point.y), float(msg.point.z), str(msg.header.frame_id)
 
 
-def heading_variance(mean: np.ndarray, cov: np.ndarray, min_speed_mps: float) -> tuple[float, np.ndarray]:
-    """Variance of ``atan2(vy, vx)`` and its covariance with the position (2,), to first order."""
-    vx, vy = float(mean[2]), float(mean[3])
-    s2 = vx * vx + vy * vy
-    if math.sqrt(s2) < min_speed_mps or s2 == 0.0:
-        return UNIFORM_ANGLE_VAR, np.zeros(2)
-    J = np.array([-vy, vx]) / s2
-    return float(J @ cov[2:, 2:] @ J), cov[:2, 2:] @ J
-
-
-def encode_odometry(belief: Any, frame_id: str = "world", child_frame_id: str = "object") -> bytes:
-    """CDR ``nav_msgs/msg/Odometry`` mirror of a ``Belief`` (see the module docstring for the layout)."""
+def _odometry_fields(belief: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """``(yaw_rad, pose_cov (6, 6), v_obj (2,), twist_cov (6, 6))`` of a belief's Odometry mirror."""
     mean, cov = belief.mean, belief.cov
     yaw = belief.heading_rad
-    var_yaw, cov_p_yaw = heading_variance(mean, cov, belief.min_speed_mps)
+    var_yaw, cov_p_yaw = nominal_heading_variance(mean, cov, belief.min_speed_mps)
     pose_cov = np.zeros((6, 6))
     pose_cov[:2, :2] = cov[:2, :2]
     pose_cov[:2, 5] = pose_cov[5, :2] = cov_p_yaw
@@ -122,6 +112,13 @@ def encode_odometry(belief: Any, frame_id: str = "world", child_frame_id: str = 
     twist_cov = np.zeros((6, 6))
     twist_cov[:2, :2] = R.T @ cov[2:, 2:] @ R
     twist_cov[5, 5] = UNMODELLED_VAR
+    return yaw, pose_cov, v_obj, twist_cov
+
+
+def encode_odometry(belief: Any, frame_id: str = "world", child_frame_id: str = "object") -> bytes:
+    """CDR ``nav_msgs/msg/Odometry`` mirror of a ``Belief`` (see the module docstring for the layout)."""
+    mean = belief.mean
+    yaw, pose_cov, v_obj, twist_cov = _odometry_fields(belief)
     sec, nsec = stamp_from_seconds(belief.t)
     return _cdr_odometry(
         sec,
@@ -171,19 +168,8 @@ def encode_odometry_rosbags(belief: Any, frame_id: str = "world", child_frame_id
     """The same message through the rosbags serializer (the reference of ``encode_odometry``)."""
     ts = typestore()
     T = ts.types
-    mean, cov = belief.mean, belief.cov
-    yaw = belief.heading_rad
-    var_yaw, cov_p_yaw = heading_variance(mean, cov, belief.min_speed_mps)
-    pose_cov = np.zeros((6, 6))
-    pose_cov[:2, :2] = cov[:2, :2]
-    pose_cov[:2, 5] = pose_cov[5, :2] = cov_p_yaw
-    pose_cov[5, 5] = var_yaw
-    c, s = math.cos(yaw), math.sin(yaw)
-    R = np.array([[c, -s], [s, c]])
-    v_obj = R.T @ mean[2:]
-    twist_cov = np.zeros((6, 6))
-    twist_cov[:2, :2] = R.T @ cov[2:, 2:] @ R
-    twist_cov[5, 5] = UNMODELLED_VAR
+    mean = belief.mean
+    yaw, pose_cov, v_obj, twist_cov = _odometry_fields(belief)
     vec3 = T["geometry_msgs/msg/Vector3"]
     msg = T[ODOMETRY](
         header=_header(belief.t, frame_id),

@@ -22,8 +22,8 @@ from hypothesis import given, settings
 from bridge.errors import CodecError, PlanRemoteError
 from bridge.wire import codecs
 from bridge.wire.codecs import PositionMsg
-from bridge.wire.ros import UNIFORM_ANGLE_VAR, UNMODELLED_VAR, decode_odometry, seconds_from_stamp
-from estimator.belief import Belief
+from bridge.wire.ros import UNMODELLED_VAR, decode_odometry, seconds_from_stamp
+from estimator.belief import UNIFORM_ANGLE_VAR, Belief
 from sim.ports import PlanRequest
 
 SETTINGS = settings(max_examples=150, deadline=None)
