@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bridge.errors import BridgeError, CodecError
+from bridge.net.handover import hand_over
 from bridge.ros import load_rclpy, plan_service
 from bridge.ros import markers as ros_markers
 from bridge.ros.depth_sync import PARTS, DepthSync
@@ -181,13 +182,7 @@ class NativeRosNode:
 
     # ------------------------------------------------------------------------------------------ Zenoh side
     def _on_zenoh(self, kind: str) -> Any:
-        def on_sample(s: Any) -> None:  # zenoh thread: hand over only
-            try:
-                self._inbox.put_nowait((kind, str(s.key_expr), s.payload.to_bytes()))
-            except queue.Full:
-                self.counters["dropped_overflow"] += 1
-
-        return on_sample
+        return hand_over(self._inbox, self.counters, kind)
 
     def _declare_zenoh(self) -> None:
         from bridge.clients import ZenohPlannerPort

@@ -28,6 +28,7 @@ from collections import Counter, OrderedDict
 from typing import Any
 
 from bridge.errors import CodecError
+from bridge.net.handover import hand_over
 from bridge.wire import ros as ros_msgs
 from bridge.wire import ros_sensors as sensors
 from bridge.wire.codecs import DEPTH_ENCODING, POSITION_CDR_ENCODING, encode_depth
@@ -59,13 +60,7 @@ class RosGateway:
         self._subs: list[Any] = []
 
     def _hand(self, kind: str) -> Any:
-        def on_sample(s: Any) -> None:  # zenoh thread: hand over only
-            try:
-                self._inbox.put_nowait((kind, str(s.key_expr), s.payload.to_bytes()))
-            except queue.Full:
-                self.counters["dropped_overflow"] += 1
-
-        return on_sample
+        return hand_over(self._inbox, self.counters, kind)
 
     def declare(self) -> None:
         """Declare every subscriber (``run`` does it; tests may call it to wait for routes)."""
