@@ -41,11 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --connect: exit 1 if no zenoh peer or router is reached within S (s)",
     )
     parser.add_argument(
-        "--rmw", choices=("dds",), default=None,
+        "--rmw",
+        choices=("dds",),
+        default=None,
         help="dds: the native ROS 2 node (rclpy; RMW_IMPLEMENTATION picks the middleware, default Fast DDS)",
     )
     parser.add_argument(
-        "--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=None,
         help="the rest is ROS's own (-p name:=value, -r from:=to); only with --rmw dds",
     )
     add_zenoh_arguments(parser)
@@ -58,7 +63,6 @@ def run(args: argparse.Namespace) -> int:
 
     from bridge.cli.launcher import load_tables, stop_on_signals
     from bridge.net.session import open_session, settings_from_args
-    from bridge.tools.reach import wait_connected
     from bridge.tools.ros_gateway import RosGateway
     from bridge.wire.ros_keys import ros_config
     from mua_config import ConfigFileError
@@ -80,15 +84,9 @@ def run(args: argparse.Namespace) -> int:
         f"ros gateway {args.node_id}: mode={ros.mode} prefix={settings.prefix}", file=sys.stderr, flush=True
     )
     with stop_on_signals() as stop, open_session(settings) as session:
-        if settings.connect and not wait_connected(session, args.wait_connect, stop):
-            if stop.is_set():
-                return 0
-            print(
-                f"mua-nbv ros: reached nobody at {list(settings.connect)} in {args.wait_connect:g} s "
-                "(is the router or bridge running? -v shows zenoh's reason)",
-                file=sys.stderr,
-            )
-            return 1
+        code = _unreached(session, settings, args, stop, "is the router or bridge running?")
+        if code is not None:
+            return code
         gateway = RosGateway(session, settings.keys, ros, args.node_id)
         gateway.run(stop)
     logging.getLogger(__name__).info("ros gateway stopped: %s", dict(gateway.counters))
@@ -102,7 +100,6 @@ def _run_native(args: argparse.Namespace, settings: Any, ros: Any) -> int:
     from bridge.cli.launcher import stop_on_signals
     from bridge.net.session import open_session
     from bridge.ros import load_rclpy
-    from bridge.tools.reach import wait_connected
 
     load_rclpy()  # the missing extra is one line before any session opens
     from bridge.ros.node import NativeRosNode
@@ -110,16 +107,28 @@ def _run_native(args: argparse.Namespace, settings: Any, ros: Any) -> int:
     ros_args = ["--ros-args", *args.ros_args] if args.ros_args else []
     print(f"ros node {args.node_id}: rmw=dds prefix={settings.prefix}", file=sys.stderr, flush=True)
     with stop_on_signals() as stop, open_session(settings) as session:
-        if settings.connect and not wait_connected(session, args.wait_connect, stop):
-            if stop.is_set():
-                return 0
-            print(
-                f"mua-nbv ros: reached nobody at {list(settings.connect)} in {args.wait_connect:g} s "
-                "(are the estimator and planner running? -v shows zenoh's reason)",
-                file=sys.stderr,
-            )
-            return 1
+        code = _unreached(session, settings, args, stop, "are the estimator and planner running?")
+        if code is not None:
+            return code
         node = NativeRosNode(session, settings.keys, ros, args.node_id, ros_args)
         node.run(stop)
     logging.getLogger(__name__).info("ros node stopped: %s", dict(node.counters))
     return 0
+
+
+def _unreached(session: Any, settings: Any, args: argparse.Namespace, stop: Any, hint: str) -> int | None:
+    """The exit code when ``--connect`` reached nobody in ``--wait-connect`` s (0 if stopped), else None."""
+    import sys
+
+    from bridge.tools.reach import wait_connected
+
+    if not settings.connect or wait_connected(session, args.wait_connect, stop):
+        return None
+    if stop.is_set():
+        return 0
+    print(
+        f"mua-nbv ros: reached nobody at {list(settings.connect)} in {args.wait_connect:g} s "
+        f"({hint} -v shows zenoh's reason)",
+        file=sys.stderr,
+    )
+    return 1
