@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, Protocol, get_args
 
 import numpy as np
 
@@ -40,16 +40,7 @@ TrajectoryKind = Literal[
     "curved_bounce",
     "csv",
 ]
-TRAJECTORY_KINDS: tuple[str, ...] = (
-    "cv_random",
-    "circle",
-    "figure8",
-    "line",
-    "wiggle",
-    "s_curve",
-    *MOTION_KINDS,
-    "csv",
-)
+TRAJECTORY_KINDS: tuple[str, ...] = get_args(TrajectoryKind)
 HEADINGS = ("velocity", "path")
 
 

@@ -172,3 +172,9 @@ def test_bad_box_family_config_is_one_line() -> None:
         assert "\n" not in str(err.value)
     with pytest.raises(SimConfigError, match="Generator"):
         make_trajectory(TrajectoryConfig(kind="bounce"))
+
+
+def test_every_motion_family_is_a_trajectory_kind() -> None:
+    from sim.trajectories import TRAJECTORY_KINDS
+
+    assert set(MOTION_KINDS) <= set(TRAJECTORY_KINDS) and TRAJECTORY_KINDS[-1] == "csv"
