@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import queue
-import time
 from typing import Any
 
 import zenoh
 
+from bridge.net.presence import wait_matched
 from bridge.wire import codecs
 from bridge.wire.keys import Keys
 
@@ -42,10 +42,7 @@ def position_publisher(session: Any, keys: Keys, target_id: str, timeout_s: floa
     pub = session.declare_publisher(
         keys.position(target_id), congestion_control=zenoh.CongestionControl.BLOCK
     )
-    deadline = time.monotonic() + timeout_s
-    while not pub.matching_status:
-        assert time.monotonic() < deadline, "the estimator's position subscriber never matched"
-        time.sleep(0.01)
+    assert wait_matched(pub, timeout_s), "the estimator's position subscriber never matched"
     return pub
 
 
