@@ -232,7 +232,7 @@ class Belief:
         root = v * np.sqrt(np.clip(w, 0.0, None))
         x = self.full_mean[None, :] + rng.standard_normal((n, N_FULL)) @ root.T
         poses = x @ H_MAP.T
-        poses[:, 2] = (poses[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        poses[:, 2] = wrap_angle(poses[:, 2])
         return poses
 
     # -- serialisation -------------------------------------------------------------------------------

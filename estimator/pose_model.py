@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -56,8 +57,13 @@ H_OBJECT.setflags(write=False)
 H_MAP.setflags(write=False)
 
 
-def wrap_angle(a: float) -> float:
-    """``a`` wrapped to [-pi, pi)."""
+@overload
+def wrap_angle(a: float) -> float: ...
+@overload
+def wrap_angle(a: np.ndarray) -> np.ndarray: ...
+def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
+    """``a`` (a float, or elementwise an array) wrapped to [-pi, pi): the estimator's own wrap, as
+    ``mapping.geometry.wrap_angle`` (the cores do not import each other)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
