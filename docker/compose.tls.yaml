@@ -30,6 +30,8 @@ services:
       - planner
       - --listen
       - tls/0.0.0.0:${MUA_PLANNER_PORT:-7461}
+      - --state-dir
+      - /state
       - --connect
       - ${MUA_ESTIMATOR_ENDPOINT:-tls/estimator:${MUA_ESTIMATOR_PORT:-7460}}
       - --zenoh-config

@@ -176,10 +176,14 @@ def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]]
             finally:
                 stream.stop()
                 elapsed = time.monotonic() - t0
-            time.sleep(1.5)  # the last frames are handled and a status is out
-            after = _planner_counters(session, settings.keys)
-            fused = after.get("depth.fused", 0) - before.get("depth.fused", 0)
-            dropped = after.get("depth.dropped_stale", 0) - before.get("depth.dropped_stale", 0)
+            # the last frames are handled (bounded: a loaded machine takes longer) and a status is out
+            deadline = time.monotonic() + 30.0
+            while True:
+                after = _planner_counters(session, settings.keys)
+                fused = after.get("depth.fused", 0) - before.get("depth.fused", 0)
+                dropped = after.get("depth.dropped_stale", 0) - before.get("depth.dropped_stale", 0)
+                if fused + dropped >= stream.sent or time.monotonic() > deadline:
+                    break
             stats = {
                 "frames_sent": stream.sent,
                 "frames_fused": fused,

@@ -73,8 +73,9 @@ def test_reports_folder_is_made_writable_before_the_simulator_starts() -> None:
     assert init["user"] == "0:0" and "../reports:/reports" in init["volumes"]
     script = init["entrypoint"][-1]
     assert init["entrypoint"][:2] == ["sh", "-c"] and "mkdir -p /reports/compose" in script
-    # only the stack's own folder changes owner: never the host's whole reports/ (no -R, no /reports)
-    assert re.findall(r"chown\s+(\S+)\s+(.+)$", script) == [("1234:99", "/reports/compose")]
+    # only the stack's own folder changes owner: never the host's whole reports/ (no -R, no /reports);
+    # /state is the planner's named volume (its checkpoints), not a host folder
+    assert re.findall(r"chown\s+(\S+)\s+(.+)$", script) == [("1234:99", "/reports/compose /state")]
     assert "/reports/compose/session.mcap" in c["sim"]["command"]
     assert all(c[name]["user"] == "1234:99" for name in ("estimator", "planner", "sim"))
 

@@ -44,8 +44,9 @@ def test_demo_writes_the_report_and_matches_the_in_process_episode(tmp_path: Pat
 
 def test_demo_stops_every_process_on_ctrl_c(tmp_path: Path, prefix: str) -> None:
     out = tmp_path / "demo"
-    # Paced at 1 s per step, so the interrupt surely lands mid-episode however fast planning is.
-    cmd = _demo(out, prefix, "--step-period-s", "1.0")
+    # Paced at 3 s per step (30 s of episode), so the interrupt lands mid-episode however fast planning
+    # is, and however late a loaded machine lets this reader see the progress line.
+    cmd = _demo(out, prefix, "--step-period-s", "3.0")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert proc.stdout is not None
@@ -53,6 +54,7 @@ def test_demo_stops_every_process_on_ctrl_c(tmp_path: Path, prefix: str) -> None
         for line in proc.stdout:  # wait until the episode is running
             if "iteration 1/10 done" in line or time.monotonic() > deadline:
                 break
+        assert proc.poll() is None, "the demo ended before it could be interrupted"
         assert len(pids_with_arg(prefix)) >= 3  # demo + its three services
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=30)

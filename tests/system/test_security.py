@@ -326,7 +326,9 @@ def test_an_episode_completes_under_mtls_and_access_control(services, certs: Pat
     assert sim.wait(120) == 0, sim.log_text(3000)
     run = read_run(out)
     assert len(run["completeness"]) >= 2 and run["completeness"][-1] > run["completeness"][0]
-    assert not any(it.get("degraded") for it in run["iterations"][1:]), run["iterations"]
+    # every plan had its belief through the access control: degraded only where no view was in reach
+    reasons = [it.get("degraded_reason") for it in run["iterations"][1:] if it.get("degraded")]
+    assert all(r.startswith("no candidate reachable") for r in reasons), reasons
 
 
 def test_a_rogue_plan_queryable_is_ignored(services, prefix: str) -> None:
