@@ -104,6 +104,32 @@ def _planner_counters(session: Any, keys: Any) -> dict[str, int]:
         sub.undeclare()
 
 
+def _settled_counters(session: Any, keys: Any, timeout_s: float = 15.0) -> dict[str, int]:
+    """The planner's counters once two statuses in a row agree on every depth counter (bounded)."""
+    deadline = time.monotonic() + timeout_s
+    last = _planner_counters(session, keys)
+    while time.monotonic() < deadline:
+        now = _planner_counters(session, keys)
+        if {k: v for k, v in now.items() if k.startswith("depth.")} == {
+            k: v for k, v in last.items() if k.startswith("depth.")
+        }:
+            return now
+        last = now
+    return last
+
+
+def _left_otherwise(before: dict[str, int], after: dict[str, int]) -> int:
+    """Frames the planner counted as neither fused nor dropped stale (e.g. no belief in time), between two
+    status snapshots."""
+    keys = [
+        k
+        for k in after
+        if k.startswith(("depth.dropped_", "depth.rejected", "depth.fuse_failed"))
+        and k != "depth.dropped_stale"
+    ]
+    return sum(after[k] - before.get(k, 0) for k in keys)
+
+
 def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]], dict[str, Any]]:
     from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
     from bridge.net.session import ZenohSettings, open_session
@@ -167,7 +193,7 @@ def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]]
                 time.sleep(0.2)  # fused (a VGA frame takes ~20-40 ms here) before the plan is timed
                 samples["idle_new_frame"].append(one(i))
             pub.undeclare()
-            before = _planner_counters(session, settings.keys)
+            before = _settled_counters(session, settings.keys)  # every earlier frame handled
             stream = _Stream(session, settings.keys.depth(robot), frames).start()
             t0 = time.monotonic()
             try:
@@ -182,12 +208,17 @@ def _measure(n: int, warmup: int, workdir: Path) -> tuple[dict[str, list[float]]
                 after = _planner_counters(session, settings.keys)
                 fused = after.get("depth.fused", 0) - before.get("depth.fused", 0)
                 dropped = after.get("depth.dropped_stale", 0) - before.get("depth.dropped_stale", 0)
-                if fused + dropped >= stream.sent or time.monotonic() > deadline:
+                other = _left_otherwise(before, after)  # no belief in time, refused, failed: counted
+                received = after.get("depth.received", 0) - before.get("depth.received", 0)
+                # a put under congestion may never reach the planner (zenoh drops it): count from receipt
+                if fused + dropped + other >= received >= stream.sent or time.monotonic() > deadline:
                     break
             stats = {
                 "frames_sent": stream.sent,
                 "frames_fused": fused,
                 "frames_dropped_stale": dropped,
+                "frames_left_otherwise": other,
+                "frames_received": received,
                 "fused_fps": round(fused / elapsed, 1),
             }
             est_port.close()

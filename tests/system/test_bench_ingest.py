@@ -19,8 +19,10 @@ def test_bench_ingest_quick_returns_the_three_rows_with_frame_counts() -> None:
     }
     busy = rows["plan(mc) ingesting 30fps 640x480"]
     assert all(r["n"] == 5 for r in rows.values())
-    # Every frame the stream sent was fused or dropped as stale by the time the row was written.
-    assert (
-        busy["frames_sent"] > 0 and busy["frames_fused"] + busy["frames_dropped_stale"] == busy["frames_sent"]
-    )
+    # Every frame the planner received was fused, dropped as stale or otherwise counted (a loaded machine
+    # can leave a frame without a belief in time) by the time the row was written: none lost silently.
+    # (A put the transport drops under congestion never arrives: received <= sent.)
+    accounted = busy["frames_fused"] + busy["frames_dropped_stale"] + busy["frames_left_otherwise"]
+    assert 0 < busy["frames_received"] <= busy["frames_sent"], busy
+    assert accounted == busy["frames_received"], busy
     assert busy["p99_vs_idle"] > 0

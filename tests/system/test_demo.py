@@ -47,7 +47,15 @@ def test_demo_stops_every_process_on_ctrl_c(tmp_path: Path, prefix: str) -> None
     # Paced at 3 s per step (30 s of episode), so the interrupt lands mid-episode however fast planning
     # is, and however late a loaded machine lets this reader see the progress line.
     cmd = _demo(out, prefix, "--step-period-s", "3.0")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Ctrl-C's default action, whatever this test's launcher did (a background job starts with SIGINT
+    # ignored, and a Python started so keeps ignoring it)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         assert proc.stdout is not None
         deadline = time.monotonic() + 60

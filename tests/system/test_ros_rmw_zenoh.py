@@ -5,6 +5,7 @@ and the attachment copied back, and the path is the Zenoh plan query's answer fo
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -50,10 +51,14 @@ def test_plan_service_over_rmw_zenoh_keys(services, probe_factory, tmp_path: Pat
         est.update(0.2 * i, np.array([0.1 * i, 0.0]))
     est.close()
 
-    tokens = [
-        str(r.ok.key_expr) for r in probe.session.liveliness().get("@ros2_lv/4/**", timeout=3.0) if r.ok
-    ]
-    ss = [t for t in tokens if "/SS/" in t]
+    deadline = time.monotonic() + 20.0  # the gateway's tokens reach a new peer shortly after it connects
+    while True:
+        got = probe.session.liveliness().get("@ros2_lv/4/**", timeout=3.0)
+        tokens = [str(r.ok.key_expr) for r in got if r.ok]
+        ss = [t for t in tokens if "/SS/" in t]
+        if ss or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
     assert len(ss) == 1 and f"%{probe.keys.prefix}%v1%robot%{ID}%plan/nav_msgs::srv::dds_::GetPlan_/" in ss[0]
     assert any("/NN/%/%/mua_nbv_gw" in t for t in tokens)
 
