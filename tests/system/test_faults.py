@@ -93,7 +93,9 @@ def test_planner_killed_and_restarted_mid_episode(services, probe_factory, tmp_p
     assert len(run["completeness"]) == ITERATIONS + 1
     assert est.running()
     status = probe.status("planner", "p0", until=lambda s: s["counters"].get("plan.answered", 0) >= 1)
-    assert status["counters"]["plan.answered"] == ITERATIONS - 2  # the restarted planner answered the rest
+    # the restarted planner answered the rest: the plans after the kill, and the one in flight at the kill
+    # too when its retry reached the new planner (which depends on when the kill lands)
+    assert status["counters"]["plan.answered"] in (ITERATIONS - 2, ITERATIONS - 1), status["counters"]
 
 
 def test_plan_query_without_any_planner_fails_clearly(services, tmp_path: Path) -> None:
