@@ -154,14 +154,25 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
     pub = s.session.declare_publisher(s.keys.depth("flood"), congestion_control=block)
     calm_pub = s.session.declare_publisher(s.keys.depth("calm"), congestion_control=block)
     time.sleep(0.3)
+    # The loop is held at its next fusion while the flood arrives, so the backlog is there whatever the
+    # machine's load (a loop faster than the sender would otherwise fuse the flood as it comes in).
+    resume = threading.Event()
+    fuse_one = s.node.frames.fuse_one
+
+    def held_fuse_one(now: float, hold: bool = False) -> bool:
+        resume.wait(60.0)
+        return fuse_one(now, hold)
+
+    s.node.frames.fuse_one = held_fuse_one  # type: ignore[method-assign]
     n_flood = 150
     for i in range(n_flood):  # ~1.2 MB each, far faster than they can be fused; each its own seq
         pub.put(codecs.encode_depth(dataclasses.replace(frame, seq=i)))
+    _until(lambda: s.node.inbox.received("flood") == n_flood, 60.0, "the flood to arrive")
     fused_before = s.node.robots["flood"].frames_fused if "flood" in s.node.robots else 0
     backlog = s.node.inbox.waiting("flood")
-    # the flood is queued (how much the loop fused meanwhile depends on the machine's load): in arrival
+    # the flood is queued up to the byte bound, the rest dropped stale: in arrival
     # order the calm robot would wait for all of it
-    assert backlog >= 8, backlog
+    assert backlog >= 16 and s.node.counters["depth.dropped_stale"] >= n_flood - backlog - 1, backlog
     # The calm robot's frame and plan query straight on the wire (no client-side waiting to blur it).
     replies: queue.Queue[Any] = queue.Queue()
     calm_pub.put(codecs.encode_depth(_frame(2.0, 1.0, 0)))
@@ -172,6 +183,7 @@ def test_a_flood_from_one_robot_does_not_starve_another(stack_factory: Callable[
         attachment=b"frames=1",  # waits for its frame, behind at most a fusion per turn
         timeout=30.0,
     )
+    resume.set()
     reply = replies.get(timeout=30.0)
     fused_at_answer = s.node.robots["flood"].frames_fused
     assert reply.ok is not None and not codecs.decode_plan_reply(reply.ok.payload.to_bytes()).degraded
