@@ -4,6 +4,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+#: The seed-sequence stream of plan seeds (an episode's other streams are 0-2 and 4: ``sim.episode``).
+PLAN_SEED_STREAM = 3
+
+
+def plan_seed(seed: int, iteration: int) -> int:
+    """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
+    state = np.random.SeedSequence([seed, PLAN_SEED_STREAM, iteration]).generate_state(1, np.uint64)[0]
+    return int(state >> np.uint64(1))
+
 
 @dataclass(frozen=True)
 class PlanRequest:

@@ -38,6 +38,7 @@ import numpy as np
 
 from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle, yaw_of
 from planner.reachability import within_reach
+from planner.request import plan_seed
 from sim.alignment import GroundTruthAligner
 from sim.errors import SimConfigError
 from sim.estimated_frame import EstimatedReconstruction
@@ -55,19 +56,14 @@ from sim.world import World
 
 log = logging.getLogger(__name__)
 
-_STREAM_TRAJECTORY, _STREAM_MEASUREMENT, _STREAM_DEPTH, _STREAM_PLAN, _STREAM_SCENARIO = 0, 1, 2, 3, 4
+# stream 3 is the plan seeds' (planner.request.plan_seed: the ROS 2 node derives them the same way)
+_STREAM_TRAJECTORY, _STREAM_MEASUREMENT, _STREAM_DEPTH, _STREAM_SCENARIO = 0, 1, 2, 4
 
 Progress = Callable[[int, int], None]
 
 
 def _rng(seed: int, stream: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, stream]))
-
-
-def plan_seed(seed: int, iteration: int) -> int:
-    """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
-    state = np.random.SeedSequence([seed, _STREAM_PLAN, iteration]).generate_state(1, np.uint64)[0]
-    return int(state >> np.uint64(1))
 
 
 def _finite_or_none(x: Any) -> float | None:

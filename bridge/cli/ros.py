@@ -22,7 +22,12 @@ DESCRIPTION = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bridge.net.session import add_zenoh_arguments
 
-    parser.add_argument("--config", metavar="FILE.toml", default=None, help="TOML config with a [ros] table")
+    parser.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        default=None,
+        help="TOML config with a [ros] table ([map], [planner]: the proxy markers)",
+    )
     parser.add_argument(
         "--ros-mode", choices=("ros2dds", "rmw_zenoh"), default=None, help="overrides [ros] mode"
     )
@@ -102,7 +107,14 @@ def _run_native(args: argparse.Namespace, settings: Any, ros: Any) -> int:
     from bridge.ros import load_rclpy
 
     load_rclpy()  # the missing extra is one line before any session opens
+    from bridge.cli.launcher import load_tables
+    from bridge.cli.planner import planner_configs
     from bridge.ros.node import NativeRosNode
+    from bridge.ros.plan_view import PlanView
+
+    # the proxy markers are fitted with the planner's settings: the [map] and [planner] tables, if any
+    map_cfg, planner_cfg, _ = planner_configs(load_tables(args.config), args.config)
+    view = PlanView(planner_cfg, map_cfg.resolution)
 
     ros_args = ["--ros-args", *args.ros_args] if args.ros_args else []
     print(f"ros node {args.node_id}: rmw=dds prefix={settings.prefix}", file=sys.stderr, flush=True)
@@ -110,7 +122,7 @@ def _run_native(args: argparse.Namespace, settings: Any, ros: Any) -> int:
         code = _unreached(session, settings, args, stop, "are the estimator and planner running?")
         if code is not None:
             return code
-        node = NativeRosNode(session, settings.keys, ros, args.node_id, ros_args)
+        node = NativeRosNode(session, settings.keys, ros, args.node_id, ros_args, view=view)
         node.run(stop)
     logging.getLogger(__name__).info("ros node stopped: %s", dict(node.counters))
     return 0

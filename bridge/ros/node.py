@@ -10,7 +10,8 @@ zenoh-bridge-ros2dds gives them, so both deployments look alike (``--ros-args -r
   planner service as our depth frames);
 - out, reliable: ``.../target/<id>/odom`` ``Odometry`` (the estimator's own CDR bytes, published raw),
   ``.../robot/<id>/{view,goal}`` ``PoseStamped``, ``.../robot/<id>/map`` ``PointCloud2`` (transient
-  local), ``.../robot/<id>/plan/markers`` ``MarkerArray``, ``.../robot/<id>/plan/status`` ``String``;
+  local), ``.../robot/<id>/plan/markers`` ``MarkerArray``, ``.../robot/<id>/plan/status`` ``String``,
+  ``.../robot/<id>/fusion`` ``String`` (the planner's JSON outcome of each depth frame: fused, or why not);
 - service ``/mua/v1/robot/<id>/plan`` ``nav_msgs/srv/GetPlan`` (``bridge.ros.plan_service``).
 
 Threads: the rclpy executor spins in its own thread; its callbacks only hand bytes to a queue. The
@@ -37,6 +38,7 @@ from bridge.ros import load_rclpy, plan_service
 from bridge.ros import markers as ros_markers
 from bridge.ros.depth_sync import PARTS, DepthSync
 from bridge.ros.params import declare_config
+from bridge.ros.plan_view import PlanView
 from bridge.wire.codecs import POSITION_CDR_ENCODING, decode_position
 from bridge.wire.keys import Keys
 from bridge.wire.pose import POSE_CDR_ENCODING, decode_pose
@@ -80,6 +82,7 @@ class NativeRosNode:
         table: RosConfig,
         node_id: str = "ros0",
         ros_args: list[str] | None = None,
+        view: PlanView | None = None,
     ) -> None:
         rclpy = load_rclpy()
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -100,6 +103,8 @@ class NativeRosNode:
         self._ports: dict[str, Any] = {}
         self._cameras: dict[str, Any] = {}
         self._iteration: Counter[str] = Counter()
+        self._view = view if view is not None else PlanView()
+        self._map_of_key = {f"{keys.root}/robot/{rid}/map": rid for rid in self.cfg.robots}
         self._declare_ros(rclpy, MutuallyExclusiveCallbackGroup)
         self._executor = MultiThreadedExecutor(num_threads=2 + len(self.cfg.robots), context=self._context)
         self._executor.add_node(self.node)
@@ -153,6 +158,7 @@ class NativeRosNode:
                 ("map", PointCloud2, latched),
                 ("plan/markers", MarkerArray, reliable),
                 ("plan/status", String, latched),
+                ("fusion", String, reliable),
             ):
                 self._pubs[f"{root}/{leaf}"] = n.create_publisher(
                     msgtype, topic_of_key(f"{root}/{leaf}"), qos
@@ -195,6 +201,7 @@ class NativeRosNode:
                 self._zsubs.append(
                     s.declare_subscriber(f"{k.root}/robot/{rid}/{leaf}", self._on_zenoh("out"))
                 )
+            self._zsubs.append(s.declare_subscriber(k.fusion(rid), self._on_zenoh("fusion")))
             self._ports[rid] = ZenohPlannerPort(
                 s,
                 k,
@@ -249,6 +256,12 @@ class NativeRosNode:
             self.session.put(self.keys.pose(ident), data, encoding=POSE_CDR_ENCODING)
         elif kind == "out":
             self._pubs[ident].publish(data)  # our CDR is the ROS message: published raw, not re-encoded
+            if ident in self._map_of_key:
+                self._view.keep_map(self._map_of_key[ident], data)  # the proxy markers are fitted to it
+        elif kind == "fusion":
+            from std_msgs.msg import String
+
+            self._pubs[ident].publish(String(data=data.decode("utf-8", "replace")))  # our JSON, as is
         self.counters[f"{kind}.relayed"] += 1
 
     def _robot_loop(self, stop: threading.Event) -> None:
@@ -278,8 +291,8 @@ class NativeRosNode:
 
     def _plan(self, job: _PlanJob) -> None:
         rid = job.robot_id
+        self._iteration[rid] += 1  # plans are numbered 1, 2, ... as an episode's (0 is its first view)
         iteration = self._iteration[rid]
-        self._iteration[rid] += 1
         t_exec = plan_service.stamp_s(job.request.goal.header)
         try:
             req = plan_service.plan_request_from_ros(job.request, iteration, self.cfg)
@@ -300,9 +313,17 @@ class NativeRosNode:
         self._status(rid, plan_service.status_json(iteration, t_exec, result), job)
         job.path = plan_service.path_of_result(result, t_exec)
         job.done.set()
+        extra = self._view.markers(self.session, self.keys, self._target_of(rid), rid, req, result)
         self._pubs[f"{self.keys.root}/robot/{rid}/plan/markers"].publish(
-            ros_markers.plan_markers(result, t_exec, self._cameras.get(rid))
+            ros_markers.plan_markers(result, t_exec, self._cameras.get(rid), extra=extra)
         )
+
+    def _target_of(self, robot_id: str) -> str | None:
+        """The target a robot's plans are about, as the planner takes it: the robot's own id when it is a
+        target here, else the only target (None when there are several)."""
+        if robot_id in self.cfg.targets:
+            return robot_id
+        return self.cfg.targets[0] if len(self.cfg.targets) == 1 else None
 
     def _status(self, robot_id: str, text: str, job: _PlanJob | None = None) -> None:
         from std_msgs.msg import String

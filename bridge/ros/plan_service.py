@@ -3,17 +3,19 @@
 Request: ``start`` is the robot's base pose now (``header.stamp`` = the planning time ``t_s``, position
 x/y, a rotation about z = yaw); ``goal.header.stamp``, when set, is the execution time ``t_s + dt_s``
 (otherwise ``plan_dt_s`` of the ``[ros]`` table); the goal's pose and ``tolerance`` are not used (the
-planner chooses the goal). Limits, seed (``plan_seed`` + the robot's call count) and the policy come from
-the node's parameters.
+planner chooses the goal). Limits and the policy come from the node's parameters; the seed is
+``planner.request.plan_seed(plan_seed, n)`` for the robot's ``n``-th call (1, 2, ...), the seeds the
+simulator gives the plans of an episode of seed ``plan_seed``, so a ROS-driven episode plans as ours.
 
 Response: ``plan`` (``nav_msgs/Path``, frame ``world``, stamped at the execution time) has two poses:
 ``poses[0]`` the chosen base goal (z = 0, yaw), ``poses[1]`` the chosen camera view (optical frame, the
 same pose as ``robot/<id>/view``). GetPlan has no field for "degraded" or "why": every answer (also a
 failure) is published on ``robot/<id>/plan/status`` as ``std_msgs/String`` JSON ``{"iteration",
-"t_exec_s", "ok", "degraded", "reason", "expected_score"}`` (``iteration`` -1: the call timed out before
-the node took it up), reliable and transient-local, before the
-response is returned, so a caller reads it right after its call. A failed or timed-out plan answers with an
-empty path (no poses) and ``ok: false`` with the reason; the service never leaves a call hanging.
+"t_exec_s", "ok", "degraded", "reason", "expected_score", "chosen_index"}`` (``chosen_index``: the
+chosen candidate's index in the ``candidates`` marker, null without a plan; ``iteration`` -1: the call
+timed out before the node took it up), reliable and transient-local, before the response is returned,
+so a caller reads it right after its call. A failed or timed-out plan answers with an empty path (no
+poses) and ``ok: false`` with the reason; the service never leaves a call hanging.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ def stamp_s(msg_header: Any) -> float:
 def plan_request_from_ros(req: Any, iteration: int, cfg: RosConfig, policy: str | None = None) -> Any:
     """Our ``PlanRequest`` of a ``GetPlan.Request``; ``CodecError`` for a pose that is not a planar one."""
     from planner import PlanRequest
+    from planner.request import plan_seed
 
     p, o = req.start.pose.position, req.start.pose.orientation
     values = (p.x, p.y, o.x, o.y, o.z, o.w)
@@ -60,7 +63,7 @@ def plan_request_from_ros(req: Any, iteration: int, cfg: RosConfig, policy: str 
         dt_s=dt_s,
         robot_pose=(float(p.x), float(p.y), yaw),
         limits=(float(cfg.plan_limits[0]), float(cfg.plan_limits[1])),
-        rng_seed=int(cfg.plan_seed) + int(iteration),
+        rng_seed=plan_seed(int(cfg.plan_seed), int(iteration)),
         iteration=int(iteration),
         policy=policy,
     )
@@ -117,6 +120,7 @@ def status_json(iteration: int, t_exec_s: float, result: Any = None, reason: str
             "degraded": True,
             "reason": reason,
             "expected_score": None,
+            "chosen_index": None,
         }
     else:
         score = float(result.expected_score)
@@ -127,5 +131,6 @@ def status_json(iteration: int, t_exec_s: float, result: Any = None, reason: str
             "degraded": bool(result.degraded),
             "reason": str(result.degraded_reason),
             "expected_score": score if math.isfinite(score) else None,
+            "chosen_index": int(result.best_index),
         }
     return json.dumps(obj)

@@ -161,8 +161,8 @@ class RmwZenohFace:
             raise CodecError("bad_value", "plan call without rmw_zenoh's attachment")
         seq, _, gid = decode_attachment(q.attachment.to_bytes())
         request = decode_get_plan_request(q.payload.to_bytes() if q.payload is not None else b"")
+        self._iteration[robot_id] += 1  # plans are numbered 1, 2, ... as an episode's
         iteration = self._iteration[robot_id]
-        self._iteration[robot_id] += 1
         t_exec = plan_service.stamp_s(request.goal.header)
         result, reason = None, ""
         try:

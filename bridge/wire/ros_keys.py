@@ -88,7 +88,7 @@ class RosConfig:
     plan_timeout_s: float = 10.0  # one plan query; the service answers within this plus 6 s, always
     plan_dt_s: float = 1.0  # a GetPlan whose goal carries no stamp executes this far after start
     plan_limits: tuple[float, float] = (0.5, 1.5708)  # (v_max_mps, omega_max_radps) of a GetPlan
-    plan_seed: int = 0  # rng_seed of a plan = plan_seed + the robot's call count
+    plan_seed: int = 0  # the n-th plan's rng_seed: planner.request.plan_seed(plan_seed, n), n = 1, 2, ...
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

@@ -33,6 +33,7 @@ from bridge.wire.ros_sensors import R_from_quaternion, depth_frame_to_ros  # noq
 from mapping.frame import DepthFrame  # noqa: E402
 from mapping.geometry import planar_T  # noqa: E402
 from planner import PlanRequest  # noqa: E402
+from planner.request import plan_seed  # noqa: E402
 
 pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.timeout(240)]
 HERE = Path(__file__).parent
@@ -220,12 +221,14 @@ def _depth_and_plan(side: RosSide, probe, root: str, zfusion: queue.Queue) -> di
     assert resp is not None, "GetPlan call unanswered"
     assert len(resp.plan.poses) == 2, f"empty path; status: {drain(status, 1, 2.0)}"
     st = json.loads(deserialize_message(drain(status, 1, 5.0)[0], String).data)
-    assert st["ok"] and st["iteration"] == 0
+    assert st["ok"] and st["iteration"] == 1
 
     # The same question over Zenoh (same time, pose, limits, seed, iteration): the same answer.
     port = ZenohPlannerPort(probe.session, probe.keys, ID, 30.0, 0, outcome_timeout_s=0.0)
     ours = port.plan(
-        PlanRequest(t_s=t_s, dt_s=1.0, robot_pose=robot, limits=(1.0, 1.6), rng_seed=0, iteration=0)
+        PlanRequest(
+            t_s=t_s, dt_s=1.0, robot_pose=robot, limits=(1.0, 1.6), rng_seed=plan_seed(0, 1), iteration=1
+        )
     )
     port.close()
     assert st["degraded"] == bool(ours.degraded) and st["reason"] == str(ours.degraded_reason)

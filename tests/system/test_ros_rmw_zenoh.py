@@ -18,6 +18,7 @@ from bridge.wire.ros_plan import GET_PLAN_HASH, decode_get_plan_response, encode
 from bridge.wire.ros_sensors import R_from_quaternion
 from mapping.geometry import planar_T
 from planner import PlanRequest
+from planner.request import plan_seed
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(180)]
 HERE = Path(__file__).parent
@@ -87,7 +88,9 @@ def test_plan_service_over_rmw_zenoh_keys(services, probe_factory, tmp_path: Pat
 
     port = ZenohPlannerPort(probe.session, probe.keys, ID, 30.0, 0, outcome_timeout_s=0.0)
     ours = port.plan(
-        PlanRequest(t_s=t_s, dt_s=1.0, robot_pose=robot, limits=(1.0, 1.6), rng_seed=0, iteration=0)
+        PlanRequest(
+            t_s=t_s, dt_s=1.0, robot_pose=robot, limits=(1.0, 1.6), rng_seed=plan_seed(0, 1), iteration=1
+        )
     )
     port.close()
     x, y, yaw = ours.best.base_pose
