@@ -21,9 +21,11 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy", reason="the ros extra: pip install 'mua-nbv[ros]'")
 
-from ros_graph import RosSide  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from ros_graph import RosSide, drain  # noqa: E402
 from ros_ports import RosEstimatorPort, RosPlannerPort  # noqa: E402
 from system_stack import FAST_CONFIG, in_process_run  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from sim.episode import run_episode  # noqa: E402
 from sim.report import strip_timing  # noqa: E402
@@ -94,7 +96,9 @@ def test_an_episode_driven_from_ros2_equals_the_in_process_episode(
     try:
         est = RosEstimatorPort(side, root, ID, cfg.estimator.q_c, cfg.estimator.min_speed_mps)
         plan = RosPlannerPort(side, root, ID, CALL_TIMEOUT_S)
+        marker_q = side.collect(MarkerArray, f"{root}/robot/{ID}/plan/markers")
         ros = strip_timing(run_episode(cfg, est, plan, seed=SEED, episode_id=ID).to_record())
+        arrays = [deserialize_message(raw, MarkerArray) for raw in drain(marker_q, 3, 10.0)]
     finally:
         side.close()
     local = in_process_run(cfg_path, seed=SEED)
@@ -112,7 +116,19 @@ def test_an_episode_driven_from_ros2_equals_the_in_process_episode(
     # the same fixes reached the estimator: its beliefs (as Odometry carries them) are the in-process ones
     for r, l in zip(ros["iterations"], local["iterations"], strict=True):
         np.testing.assert_allclose(r["belief_mean"][:2], l["belief_mean"][:2], rtol=0, atol=1e-12)
+    _plans_are_drawn(arrays, cfg.planner.n_samples)
     counters = probe.status("ros", "ros0", until=lambda s: s["counters"].get("plan.answered", 0) >= 3)[
         "counters"
     ]
     assert counters.get("depth.frames") == 4 and counters.get("plan.failed", 0) == 0, json.dumps(counters)
+
+
+def _plans_are_drawn(arrays: list, n_samples: int) -> None:  # type: ignore[type-arg]
+    """Every plan's MarkerArray has the candidates, the choice, the predicted belief and its Monte Carlo
+    samples; the proxy once the planner has published a map (after its first plan)."""
+    assert len(arrays) == 3, f"{len(arrays)} MarkerArrays for 3 plans"
+    for arr in arrays:
+        by_ns = {m.ns: m for m in arr.markers[1:]}
+        assert {"candidates", "chosen", "frustum", "belief", "samples"} <= set(by_ns), sorted(by_ns)
+        assert len(by_ns["samples"].points) == n_samples
+    assert any(m.ns.startswith("proxy_") for m in arrays[-1].markers), "no proxy drawn on the last plan"
