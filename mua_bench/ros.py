@@ -190,8 +190,11 @@ def _collect(
     return lat
 
 
-def _stream(pubs: list[Any], session: Any, keys: Any, n: int) -> tuple[dict[tuple[str, int], float], float]:
-    """``n`` VGA frames at 30 fps on both paths; when each was sent (by robot and ms stamp), and how long."""
+def _stream(
+    pubs: list[Any], session: Any, keys: Any, n: int, path: str
+) -> tuple[dict[tuple[str, int], float], float]:
+    """``n`` VGA frames at 30 fps on one path (``viaros``: the ROS 2 triple, ``viazenoh``: our depth key);
+    when each was sent (by robot and ms stamp), and how long the stream took."""
     from bridge.wire.codecs import DEPTH_ENCODING, encode_depth
     from bridge.wire.ros_sensors import depth_frame_to_ros
     from mua_bench.ingest import FPS, _vga_frame
@@ -200,13 +203,15 @@ def _stream(pubs: list[Any], session: Any, keys: Any, n: int) -> tuple[dict[tupl
     start_t = time.perf_counter()
     for k in range(n):
         frame = _vga_frame(k / FPS, k)
-        image, info, pose = depth_frame_to_ros(frame)
-        pubs[0].publish(info)
-        pubs[1].publish(pose)
-        sent[("viaros", round(frame.t_s * 1e3))] = time.perf_counter()
-        pubs[2].publish(image)  # the image last: the triple is complete when it arrives
-        sent[("viazenoh", round(frame.t_s * 1e3))] = time.perf_counter()
-        session.put(keys.depth("viazenoh"), encode_depth(frame), encoding=DEPTH_ENCODING)
+        if path == "viaros":
+            image, info, pose = depth_frame_to_ros(frame)
+            pubs[0].publish(info)
+            pubs[1].publish(pose)
+            sent[(path, round(frame.t_s * 1e3))] = time.perf_counter()
+            pubs[2].publish(image)  # the image last: the triple is complete when it arrives
+        else:
+            sent[(path, round(frame.t_s * 1e3))] = time.perf_counter()
+            session.put(keys.depth(path), encode_depth(frame), encoding=DEPTH_ENCODING)
         time.sleep(max(0.0, start_t + (k + 1) / FPS - time.perf_counter()))
     return sent, time.perf_counter() - start_t
 
@@ -254,11 +259,15 @@ def _measure_depth(workdir: Path, quick: bool) -> dict[str, Any]:
                 for r in ("viaros", "viazenoh")
             ]
             _wait_matched(pubs)
-            sent, elapsed = _stream(pubs, session, settings.keys, n)
-            lat = _collect(got, sent, 2 * n)
+            lat: dict[str, list[float]] = {}
+            fps: dict[str, float] = {}
+            for path in ("viazenoh", "viaros"):  # one after the other: each at the planner's 30 fps target
+                sent, elapsed = _stream(pubs, session, settings.keys, n, path)
+                lat[path] = _collect(got, sent, n)[path]
+                fps[path] = round(n / elapsed, 1)
             for sub in subs:
                 sub.undeclare()
-        return {"lat": lat, "sent": n, "offered_fps": round(n / elapsed, 1)}
+        return {"lat": lat, "sent": n, "offered_fps": fps}
     finally:
         b.close()
 
@@ -286,14 +295,14 @@ def run(quick: bool = False) -> dict[str, Any]:
         ("viaros", "ROS 2: Image + CameraInfo + PoseStamped 640x480 -> native node -> fused"),
     ):
         s = depth["lat"][rid]
-        extra = {"sent": depth["sent"], "offered_fps": depth["offered_fps"]}
+        extra = {"sent": depth["sent"], "offered_fps": depth["offered_fps"][rid]}
         stage = f"{label} @ 30 fps"
         rows.append(latency_row(stage, s, **extra) if s else {"stage": stage, "n": 0, **extra})
     notes = [
         "depth: n = frames whose fusion outcome came back; the node runs with depth_reliable = true (a "
         "best-effort reader lost 29 of 30 1.2 MB images over Fast DDS here)",
-        "depth: both streams at once (60 frames/s into one planner, twice its target): both queue; the "
-        "difference between the two rows is what the node adds",
+        "depth: the two streams one after the other in the same run, each at 30 fps (the planner's "
+        "target); the difference between the two rows is what the node adds",
         "one run; estimator and native node are real processes, this process is the drone on both paths",
         "ROS 2 path: Fast DDS (shared memory on one host) both ways, one Zenoh hop each way via the node",
         "n: fixes answered by their own Odometry (the estimator coalesces fixes queued behind an update)",

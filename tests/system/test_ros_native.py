@@ -167,6 +167,7 @@ def _graph_lists_our_topics(side: RosSide, root: str) -> None:
         f"{root}/robot/{ID}/map": "sensor_msgs/msg/PointCloud2",
         f"{root}/robot/{ID}/plan/markers": "visualization_msgs/msg/MarkerArray",
         f"{root}/robot/{ID}/plan/status": "std_msgs/msg/String",
+        f"{root}/robot/{ID}/fusion": "std_msgs/msg/String",
     }
     topics = side.topics()
     for name, msgtype in want.items():
