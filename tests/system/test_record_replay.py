@@ -82,6 +82,35 @@ def test_mcap_channels_have_ros2_schemas_an_independent_decoder_reads(recorded: 
         assert images == 7
 
 
+def test_the_demo_as_a_rosbag2_directory_reads_as_ros2_bag_reads_it(recorded: Path, tmp_path: Path) -> None:
+    """The demo's messages through the writer ``--record DIR`` uses, read back by rosbags' ``AnyReader``
+    (what ``ros2 bag info`` and ``ros2 bag play`` read): every topic with its type and count, every
+    message deserialized by rosbags' own CDR reader."""
+    from rosbags.highlevel import AnyReader
+
+    from bridge.tools.record_bag import open_recorder
+    from bridge.tools.replay_mcap import read_messages
+
+    messages = read_messages(recorded / "session.mcap")
+    bag = tmp_path / "demo-bag"
+    rec = open_recorder(bag)
+    for topic, msgtype, data, log_ns in messages:
+        rec.write(topic, msgtype, data, log_ns, log_ns)
+    rec.close()
+    counts: dict[tuple[str, str], int] = {}
+    for topic, msgtype, _data, _t in messages:
+        counts[(topic, msgtype)] = counts.get((topic, msgtype), 0) + 1
+    with AnyReader([bag]) as reader:
+        assert {(c.topic, c.msgtype): c.msgcount for c in reader.connections} == counts
+        images = 0
+        for conn, _t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic.endswith("/image"):
+                assert msg.encoding == "32FC1" and (msg.height, msg.width) == (240, 320)
+                images += 1
+    assert images == 7 and {topic.rsplit("/", 1)[1] for topic, _ in counts} == set(EXPECTED_TYPES)
+
+
 def test_rrd_holds_the_view(recorded: Path) -> None:
     from rerun.chunk import RrdReader
 
