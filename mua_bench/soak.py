@@ -1,191 +1,47 @@
 """Soak: the estimator and planner services under a fixed, realistic load for ``--minutes`` (default 30).
 
 Real ``mua-nbv estimator`` and ``mua-nbv planner`` processes and a load-generator process (``python -m
-mua_bench.soak gen ...``) on loopback, shared memory off. The generator publishes 10 targets at
-20 Hz each through the advanced publishers the real sources use and times every fix to the first belief
-of its target that includes it (``bench_estimator.cover_latencies``); every ``plan_period`` seconds it
-also publishes one 640x480 depth frame and asks the planner for a plan (the robot's own target gets a
-fix first, through the estimator port). It prints one JSON line per sample period (a minute): fixes
-sent and answered, fix-to-belief p50/p90/p99/max, plans and their latency.
+mua_bench.soak gen ...``, ``mua_bench.soak_gen``) on loopback, shared memory off. The generator
+publishes 10 targets at 20 Hz each through the advanced publishers the real sources use and times every
+fix to the first belief of its target that includes it (``estimator_load.cover_latencies``); every
+``plan_period`` seconds it also publishes one 640x480 depth frame and asks the planner for a plan (the
+robot's own target gets a fix first, through the estimator port). It prints one JSON line per sample
+period (a minute): fixes sent and answered, fix-to-belief p50/p90/p99/max, plans and their latency,
+and running totals of fixes published and fused, frames sent and fused, plan errors.
 
 This process samples both services' RSS and CPU time from ``/proc`` at the same period, joins the two
 by period and prints a table and a verdict on flatness: the least-squares slope of RSS (MB/min) and of
 the per-minute p99 (ms/min) over the periods after the first (warm-up: imports, first plans). Flat means
 a fitted rise over the run below ``RSS_RISE_MB`` and below ``P99_RISE`` of the median p99 (or 2 ms).
 Bounded: every child is stopped at ``minutes`` plus a short margin, whatever happened.
+
+``kill_every`` (``--kill-every MIN``): both services run with ``--state-dir`` and are killed with -9
+and restarted on the same endpoints every that many minutes; lost = fixes published minus fused and
+frames sent minus fused once the run has settled, plus the plans that errored. ``out`` (``--out``):
+``progress.jsonl`` there gets one line per period and per kill as they happen (a partial run is
+readable), and the services' logs and state folders are kept there.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
+from bridge.net.history import cache_samples
 from bridge.tools.procs import ServiceProcess, bridge_command
-from mua_bench.estimator_load import _proc_stats, belief_recorder, cover_latencies
+from mua_bench.estimator_load import _proc_stats
+from mua_bench.soak_gen import PLAN_PERIOD_S, RATE_HZ, SETTLE_S, TARGETS
 
-TARGETS, RATE_HZ, PLAN_PERIOD_S = 10, 20.0, 5.0
 RSS_RISE_MB = 5.0  # fitted RSS rise over the run below this: flat
 P99_RISE = 0.25  # fitted p99 rise over the run below this fraction of the median p99 (or 2 ms): flat
-
-
-def _pct(values: list[float], q: float) -> float | None:
-    return round(float(np.percentile(values, q)), 3) if values else None
-
-
-def gen_main(argv: list[str]) -> int:
-    """The load generator: fixes at a fixed rate, a plan every ``plan_period`` s, a JSON line per period."""
-    p = argparse.ArgumentParser(prog="bench_soak gen")
-    p.add_argument("--connect", action="append", required=True)
-    p.add_argument("--prefix", required=True)
-    p.add_argument("--duration", type=float, required=True)
-    p.add_argument("--period", type=float, default=60.0)
-    p.add_argument("--plan-period", type=float, default=PLAN_PERIOD_S)
-    args = p.parse_args(argv)
-
-    from bridge.clients.position_source import PositionSource
-    from bridge.net.history import cache_samples
-    from bridge.net.session import ZenohSettings, open_session
-    from bridge.tools.sim_node import wait_for_services
-    from bridge.wire import codecs
-
-    settings = ZenohSettings(connect=tuple(args.connect), prefix=args.prefix)
-    keys = settings.keys
-    ids = [f"soak{j}" for j in range(TARGETS)]
-    robot = "cam"
-    rng = np.random.default_rng(0)
-    with open_session(settings) as session:
-        wait_for_services(session, settings, 30.0)
-        got: dict[str, list[tuple[float, float]]] = {}
-        sub = session.declare_subscriber(keys.belief("*"), belief_recorder(got))
-        sources = [
-            PositionSource(
-                session,
-                keys.position(i),
-                encoding=codecs.POSITION_JSON_ENCODING,
-                cache_max_samples=cache_samples(RATE_HZ),
-            )
-            for i in ids
-        ]
-        if not all(s.wait_matched(20.0) for s in sources):
-            print(json.dumps({"error": "no estimator subscriber"}), flush=True)
-            return 1
-        planner = _Planner(session, keys, robot, args.plan_period)
-        sent: dict[str, list[tuple[float, float]]] = {}
-        n_periods = max(1, round(args.duration / args.period))
-        t0 = time.monotonic()
-        planner.start()
-
-        def report(period: int) -> None:
-            """Period ``period`` (0-based), reported one period late: its last beliefs have arrived."""
-            lo, hi = t0 + period * args.period, t0 + (period + 1) * args.period
-            window = {tid: [f for f in fx if lo <= f[1] < hi] for tid, fx in sent.items()}
-            lat = cover_latencies(window, got)
-            ok = [v for v in lat if v is not None]
-            plan_ms = [ms for ts, ms in list(planner.plans) if lo <= ts < hi]
-            row = {
-                "period": period + 1,
-                "sent": len(lat),
-                "answered": len(ok),
-                "p50_ms": _pct(ok, 50),
-                "p90_ms": _pct(ok, 90),
-                "p99_ms": _pct(ok, 99),
-                "max_ms": round(max(ok), 3) if ok else None,
-                "plans": len(plan_ms),
-                "plan_p50_ms": _pct(plan_ms, 50),
-                "plan_max_ms": round(max(plan_ms), 3) if plan_ms else None,
-                "plan_errors": planner.errors,
-            }
-            print(json.dumps(row), flush=True)
-            for fx in sent.values():  # bounded memory: what the reported period held is forgotten
-                fx[:] = [f for f in fx if f[1] >= hi]
-            for bl in got.values():  # in place (the callback appends to these lists meanwhile)
-                del bl[: sum(1 for b in list(bl) if b[1] < hi - 1.0)]
-
-        k = 0
-        for period in range(n_periods):
-            end = t0 + (period + 1) * args.period
-            while (due := t0 + k / RATE_HZ) < end:
-                if (wait := due - time.monotonic()) > 0:
-                    time.sleep(wait)
-                t_src = k / RATE_HZ
-                for j, (tid, src) in enumerate(zip(ids, sources, strict=True)):
-                    x, y = 0.5 * t_src + rng.normal(0, 0.05), float(j) + rng.normal(0, 0.05)
-                    msg = codecs.PositionMsg(t=t_src, x=float(x), y=float(y), seq=k)
-                    sent.setdefault(tid, []).append((t_src, time.monotonic()))
-                    src.put(codecs.encode_position(msg))
-                k += 1
-            if period > 0:
-                report(period - 1)
-        time.sleep(1.0)  # the last fixes' beliefs arrive
-        report(n_periods - 1)
-        planner.stop()
-        for s in sources:
-            s.close()
-        sub.undeclare()
-    return 0
-
-
-class _Planner:
-    """A thread: every ``period_s`` a fix for the robot's target, a 640x480 frame, then a timed plan."""
-
-    def __init__(self, session: Any, keys: Any, robot: str, period_s: float) -> None:
-        from bridge.clients import ZenohEstimatorPort, ZenohPlannerPort
-
-        self.est = ZenohEstimatorPort(session, keys, robot, timeout_s=10.0)
-        self.plan = ZenohPlannerPort(session, keys, robot, timeout_s=30.0, retries=0)
-        self.depth = session.declare_publisher(keys.depth(robot))
-        self.period_s = period_s
-        self.plans: list[tuple[float, float]] = []  # (start time, plan ms)
-        self.errors = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def _run(self) -> None:
-        from bridge.wire import codecs
-        from mua_bench.ingest import _vga_frame
-        from planner import PlanRequest
-
-        n = 0
-        while not self._stop.wait(0.0 if n == 0 else self.period_s):
-            t_plan = float(n) * self.period_s
-            try:
-                self.est.update(t_plan, np.array([0.1 * n, 0.0]))
-                self.depth.put(codecs.encode_depth(_vga_frame(t_plan, n)))
-                req = PlanRequest(
-                    t_s=t_plan,
-                    dt_s=1.0,
-                    robot_pose=(1.0, -1.7, math.pi / 2),
-                    limits=(1.0, math.pi / 2),
-                    rng_seed=n,
-                )
-                self._stop.wait(0.1)  # the frame is fused (or queued) before the plan is asked
-                t_q = time.perf_counter()
-                self.plan.plan(req)
-                self.plans.append((time.monotonic(), 1e3 * (time.perf_counter() - t_q)))  # by completion
-            except Exception as exc:  # a failed plan is counted and shown; the soak goes on
-                self.errors += 1
-                print(json.dumps({"plan_error": f"{type(exc).__name__}: {exc}"[:200]}), flush=True)
-            n += 1
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(40.0)
-        self.depth.undeclare()
-        self.est.close()
-        self.plan.close()
 
 
 def slope_per_min(minutes: list[float], values: list[float]) -> float:
@@ -244,48 +100,158 @@ def _half_slopes(rows: list[dict[str, Any]], period_s: float) -> dict[str, float
     }
 
 
-def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
-    """``minutes`` of soak (default 30; ``quick``: 20 s in 5 s periods, a smoke run)."""
+class _Stack:
+    """The estimator and the planner; after the first start each is restarted on the endpoint it bound
+    then, so the peers that dial it (the planner, the generator) find it again."""
+
+    def __init__(self, work: Path, prefix: str, durable: bool) -> None:
+        self.work, self.prefix = work, prefix
+        self.state = (work / "state") if durable else None
+        self.e_ep = self.p_ep = "tcp/127.0.0.1:0"
+        self.est: ServiceProcess | None = None
+        self.pln: ServiceProcess | None = None
+        self.starts = 0
+
+    def _service(self, name: str, listen: str, *args: str) -> ServiceProcess:
+        state = () if self.state is None else ("--state-dir", str(self.state / name))
+        argv = bridge_command(name, "--listen", listen, "--prefix", self.prefix, *args, *state)
+        self.starts += 1
+        proc = ServiceProcess(
+            name, argv, self.work / f"{name}.log", ready_file=self.work / f"{name}.{self.starts}.ready"
+        )
+        return proc.start()
+
+    def start(self) -> tuple[float, float]:
+        """Start both (the estimator first: the planner dials it); seconds until each was ready."""
+        t0 = time.monotonic()
+        # With restarts, the queue takes every source's whole cache at once (the recovery backlog).
+        queue = () if self.state is None else ("--queue-size", str(2 * TARGETS * cache_samples(RATE_HZ)))
+        self.est = self._service("estimator", self.e_ep, "--node-id", "soak", *queue)
+        self.e_ep = self.est.wait_ready(60.0)[0]
+        t1 = time.monotonic()
+        self.pln = self._service("planner", self.p_ep, "--connect", self.e_ep, "--node-id", "p0")
+        self.p_ep = self.pln.wait_ready(60.0)[0]
+        return t1 - t0, time.monotonic() - t1
+
+    def kill_and_restart(self) -> dict[str, float]:
+        """kill -9 both, restart both at once; seconds until each was ready again."""
+        assert self.est is not None and self.pln is not None
+        smp = self.sample()
+        rss = {"estimator_rss_mb": smp[2], "planner_rss_mb": smp[5]}
+        self.est.kill9()
+        self.pln.kill9()
+        up_e, up_p = self.start()
+        return {
+            "estimator_up_s": round(up_e, 2),
+            "planner_up_s": round(up_e + up_p, 2),
+            **{k: round(v, 1) for k, v in rss.items()},
+        }
+
+    def running(self) -> bool:
+        return all(p is not None and p.running() for p in (self.est, self.pln))
+
+    def sample(self) -> tuple[int, float, float, int, float, float]:
+        """(estimator pid, CPU s, RSS MB, planner pid, CPU s, RSS MB)."""
+        assert self.est is not None and self.pln is not None
+        e_cpu, e_rss, _ = _proc_stats(self.est.pid)  # type: ignore[arg-type]
+        p_cpu, p_rss, _ = _proc_stats(self.pln.pid)  # type: ignore[arg-type]
+        return self.est.pid, e_cpu, e_rss, self.pln.pid, p_cpu, p_rss  # type: ignore[return-value]
+
+    def logs(self, chars: int) -> str:
+        return "".join(p.log_text(chars) for p in (self.est, self.pln) if p is not None)
+
+    def stop(self) -> None:
+        for p in (self.pln, self.est):
+            if p is not None:
+                p.stop()
+
+
+def _row(
+    ln: dict[str, Any], smp: tuple, prev: tuple | None, load: float, period: float, quick: bool
+) -> dict[str, Any]:
+    """One table row: the generator's line for a period joined with this process's sample of it."""
+
+    def cpu(i_pid: int, i_cpu: int) -> float:
+        # A restarted service starts its CPU time from zero.
+        before = prev[i_cpu] if prev is not None and prev[i_pid] == smp[i_pid] else 0.0
+        return round(100.0 * (smp[i_cpu] - before) / period, 1)
+
+    return {
+        "stage": f"{'period' if quick else 'minute'} {ln['period']}",
+        **{k: v for k, v in ln.items() if k not in ("plan_errors", "totals")},
+        "lost": ln["sent"] - ln["answered"],
+        "estimator_rss_mb": round(smp[2], 1),
+        "estimator_cpu_pct": cpu(0, 1),
+        "planner_rss_mb": round(smp[5], 1),
+        "planner_cpu_pct": cpu(3, 4),
+        "load1": round(load, 2),
+    }
+
+
+def _gen_lines(gen: ServiceProcess) -> list[dict[str, Any]]:
+    out = []
+    for ln in gen.log_text().splitlines():
+        if ln.startswith("{"):
+            try:
+                out.append(json.loads(ln))
+            except ValueError:
+                pass
+    return out
+
+
+class _Progress:
+    """``progress.jsonl``: one line per period (the generator's line joined with the sample) and per kill,
+    appended and flushed as they happen."""
+
+    def __init__(self, out: Path | None, quick: bool, period: float) -> None:
+        self.fh: IO[str] | None = None
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            self.fh = open(out / "progress.jsonl", "a", encoding="utf-8")  # closed in close()
+        self.quick, self.period = quick, period
+        self.rows: list[dict[str, Any]] = []
+
+    def write(self, doc: dict[str, Any]) -> None:
+        if self.fh is not None:
+            self.fh.write(json.dumps(doc) + "\n")
+            self.fh.flush()
+
+    def catch_up(self, lines: list[dict[str, Any]], samples: list[tuple], loads: list[float]) -> None:
+        """Rows for the periods both the generator and the sampler have reported, not written yet."""
+        per = [ln for ln in lines if "period" in ln]
+        for ln in per[len(self.rows) : min(len(per), len(samples))]:
+            i = len(self.rows)
+            row = _row(ln, samples[i], samples[i - 1] if i else None, loads[i], self.period, self.quick)
+            self.rows.append(row)
+            self.write({**row, "totals": ln.get("totals", {})})
+
+    def close(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
+
+
+def run(
+    quick: bool = False,
+    minutes: float | None = None,
+    kill_every: float | None = None,
+    out: Path | None = None,
+) -> dict[str, Any]:
+    """``minutes`` of soak (default 30; ``quick``: 20 s in 5 s periods, a smoke run); ``kill_every``
+    minutes, both services killed with -9 and restarted on their state folders; progress in ``out``."""
     if quick:
         duration, period = 20.0, 5.0
     else:
         duration, period = 60.0 * (30.0 if minutes is None else float(minutes)), 60.0
     prefix = f"muasoak{int(time.time() * 1000) % 10**8}"
-    rows: list[dict[str, Any]] = []
-    loads: list[float] = []
+    progress = _Progress(out, quick, period)
+    kills: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="mua-bench-soak-") as tmp:
-        work = Path(tmp)
-        est = ServiceProcess(
-            "estimator",
-            bridge_command(
-                "estimator", "--listen", "tcp/127.0.0.1:0", "--prefix", prefix, "--node-id", "soak"
-            ),
-            work / "estimator.log",
-            ready_file=work / "e.ready",
-        )
-        procs: list[ServiceProcess] = [est]
+        work = Path(tmp) if out is None else out / "work"
+        work.mkdir(parents=True, exist_ok=True)
+        stack = _Stack(work, prefix, durable=kill_every is not None)
+        gen = None
         try:
-            est.start()
-            e_ep = est.wait_ready(30.0)[0]
-            pln = ServiceProcess(
-                "planner",
-                bridge_command(
-                    "planner",
-                    "--listen",
-                    "tcp/127.0.0.1:0",
-                    "--connect",
-                    e_ep,
-                    "--prefix",
-                    prefix,
-                    "--node-id",
-                    "p0",
-                ),
-                work / "planner.log",
-                ready_file=work / "p.ready",
-            )
-            procs.append(pln)
-            pln.start()
-            p_ep = pln.wait_ready(30.0)[0]
+            stack.start()
             gen = ServiceProcess(
                 "gen",
                 [
@@ -294,9 +260,9 @@ def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
                     "mua_bench.soak",
                     "gen",
                     "--connect",
-                    e_ep,
+                    stack.e_ep,
                     "--connect",
-                    p_ep,
+                    stack.p_ep,
                     "--prefix",
                     prefix,
                     "--duration",
@@ -306,48 +272,74 @@ def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
                 ],
                 work / "gen.log",
             )
-            procs.append(gen)
             gen.start()
-            samples: list[tuple[float, float, float, float]] = []  # est cpu, est rss, planner cpu, rss
-            t0 = time.monotonic()
-            prev = (_proc_stats(est.pid)[0], 0.0, _proc_stats(pln.pid)[0], 0.0)  # type: ignore[arg-type]
-            for i in range(1, round(duration / period) + 1):
-                while (left := t0 + i * period + 0.5 - time.monotonic()) > 0 and gen.running():
-                    time.sleep(min(left, 1.0))
-                if not (est.running() and pln.running()):
-                    raise RuntimeError(
-                        f"a service died during the soak: {est.log_text(1500)}{pln.log_text(1500)}"
-                    )
-                e_cpu, e_rss, _ = _proc_stats(est.pid)  # type: ignore[arg-type]
-                p_cpu, p_rss, _ = _proc_stats(pln.pid)  # type: ignore[arg-type]
-                samples.append((e_cpu, e_rss, p_cpu, p_rss))
-                loads.append(os.getloadavg()[0])
-            rc = gen.wait(period + 30.0)
-            lines = [json.loads(ln) for ln in gen.log_text().splitlines() if ln.startswith("{")]
-            if rc != 0:
-                raise RuntimeError(f"load generator failed (code {rc}): {gen.log_text(2000)}")
+            lines = _sample(stack, gen, progress, kills, duration, period, kill_every)
         finally:
-            for proc in reversed(procs):
-                proc.stop()
-    per = [ln for ln in lines if "period" in ln]
+            if gen is not None:
+                gen.stop()
+            stack.stop()
+            progress.close()
+    return _result(progress.rows, lines, kills, duration, period, kill_every)
+
+
+def _sample(
+    stack: _Stack,
+    gen: ServiceProcess,
+    progress: _Progress,
+    kills: list[dict[str, Any]],
+    duration: float,
+    period: float,
+    kill_every: float | None,
+) -> list[dict[str, Any]]:
+    """Sample the services every period (killing and restarting them when due) until the generator ends."""
+    samples: list[tuple] = []
+    loads: list[float] = []
+    t0 = time.monotonic()
+    next_kill = t0 + 60.0 * kill_every if kill_every else math.inf
+    last_kill = t0 + duration - max(period, 60.0)  # none in the last minute: the run settles on live services
+    for i in range(1, round(duration / period) + 1):
+        while (left := t0 + i * period + 0.5 - time.monotonic()) > 0 and gen.running():
+            if next_kill <= min(last_kill, time.monotonic()):
+                minute = round((time.monotonic() - t0) / 60.0, 2)
+                event = {"event": "kill -9 and restart", "minute": minute, **stack.kill_and_restart()}
+                kills.append(event)
+                progress.write(event)
+                next_kill += 60.0 * kill_every  # type: ignore[operator]
+                continue
+            progress.catch_up(_gen_lines(gen), samples, loads)  # the generator reports a period late
+            time.sleep(min(left, 1.0, max(0.05, next_kill - time.monotonic())))
+        if not stack.running():
+            raise RuntimeError(f"a service died during the soak: {stack.logs(1500)}")
+        samples.append(stack.sample())
+        loads.append(os.getloadavg()[0])
+        progress.catch_up(_gen_lines(gen), samples, loads)
+    rc = gen.wait(period + 30.0 + SETTLE_S)
+    lines = _gen_lines(gen)
+    if rc != 0:
+        raise RuntimeError(f"load generator failed (code {rc}): {gen.log_text(2000)}")
+    progress.catch_up(lines, samples, loads)
+    return lines
+
+
+def _result(
+    rows: list[dict[str, Any]],
+    lines: list[dict[str, Any]],
+    kills: list[dict[str, Any]],
+    duration: float,
+    period: float,
+    kill_every: float | None,
+) -> dict[str, Any]:
     plan_errors = [ln["plan_error"] for ln in lines if "plan_error" in ln]
-    for ln, smp, load in zip(per, samples, loads, strict=False):
-        cpu_e = 100.0 * (smp[0] - prev[0]) / period
-        cpu_p = 100.0 * (smp[2] - prev[2]) / period
-        prev = smp
-        rows.append(
-            {
-                "stage": f"{'period' if quick else 'minute'} {ln['period']}",
-                **{k: v for k, v in ln.items() if k != "plan_errors"},
-                "lost": ln["sent"] - ln["answered"],
-                "estimator_rss_mb": round(smp[1], 1),
-                "estimator_cpu_pct": round(cpu_e, 1),
-                "planner_rss_mb": round(smp[3], 1),
-                "planner_cpu_pct": round(cpu_p, 1),
-                "load1": round(load, 2),
-            }
-        )
-    v = verdict(rows, period) if rows else {"verdict": "no data"}
+    final = next((ln for ln in lines if "final" in ln), {})
+    tot = final.get("final", {})
+    lost = {
+        "fixes": tot.get("fixes_published", 0) - tot.get("fixes_fused", 0),
+        "frames": tot.get("frames_sent", 0) - tot.get("frames_fused", 0),
+        "plans_errored": tot.get("plans_errored", len(plan_errors)),
+    }
+    v: dict[str, Any] = verdict(rows, period) if rows else {"verdict": "no data"}
+    if kills:
+        v["rss_before_each_kill_mb"] = [(k["estimator_rss_mb"], k["planner_rss_mb"]) for k in kills]
     notes = [
         f"{TARGETS} targets x {RATE_HZ:g} Hz into a real estimator process, a plan (after a new 640x480 "
         f"frame) every {PLAN_PERIOD_S:g} s from a real planner process; loopback, shared memory off",
@@ -357,11 +349,28 @@ def run(quick: bool = False, minutes: float | None = None) -> dict[str, Any]:
         f"{v.get('second_half_slope_per_min')}",
         f"plan errors: {len(plan_errors)}" + (f" (first: {plan_errors[0]})" if plan_errors else ""),
     ]
-    return {"name": "soak", "rows": rows, "verdict": v, "notes": notes, "minutes": duration / 60.0}
+    if kill_every:
+        notes.append(
+            f"both services killed with -9 and restarted every {kill_every:g} min ({len(kills)} times), "
+            f"--state-dir on; totals after settling {final.get('settle_s')} s: {tot}; lost: {lost}"
+        )
+    return {
+        "name": "soak",
+        "rows": rows,
+        "verdict": v,
+        "notes": notes,
+        "minutes": duration / 60.0,
+        "kill_every_min": kill_every,
+        "kills": kills,
+        "totals": tot,
+        "lost": lost,
+    }
 
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "gen":
+        from mua_bench.soak_gen import gen_main
+
         sys.exit(gen_main(sys.argv[2:]))
     print("usage: python -m mua_bench.soak gen ... (or: mua-nbv bench soak --minutes N)")
     sys.exit(2)

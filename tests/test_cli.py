@@ -52,6 +52,12 @@ def test_bench_rejects_unknown_target() -> None:
     assert "invalid choice" in out.stderr
 
 
+def test_bench_kill_every_is_for_the_soak_only_and_bounded() -> None:
+    for args in (("estimator", "--kill-every", "1"), ("soak", "--kill-every", "0")):
+        out = _cli("bench", *args)
+        assert out.returncode == 2 and "--kill-every needs the soak target" in out.stderr, out.stderr
+
+
 def test_experiment_help_lists_every_preset_and_method() -> None:
     from sim.experiments import METHOD_NAMES
     from sim.presets import PRESETS

@@ -55,6 +55,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--minutes", type=float, default=None, help="how long the soak runs (min; default: 30); soak only"
     )
+    p.add_argument(
+        "--kill-every",
+        type=float,
+        default=None,
+        metavar="MIN",
+        help="soak only: kill -9 and restart both services (with --state-dir) every MIN minutes, counting "
+        "what was lost; with --out, progress.jsonl there is written as the run goes",
+    )
 
 
 def machine_info() -> dict[str, Any]:
@@ -120,6 +128,13 @@ def run(args: argparse.Namespace) -> int:
     if minutes is not None and not (0 < minutes <= 24 * 60):
         print(f"--minutes must be in (0, 1440], got {minutes!r}", file=sys.stderr)
         return 2
+    kill_every = getattr(args, "kill_every", None)
+    if kill_every is not None and (args.target != "soak" or not 0 < kill_every <= 24 * 60):
+        print(
+            f"--kill-every needs the soak target and a value in (0, 1440], got {kill_every!r}",
+            file=sys.stderr,
+        )
+        return 2
     _check_extras(names)
     info = machine_info()
     print(
@@ -139,12 +154,16 @@ def run(args: argparse.Namespace) -> int:
             status = 1
             continue
         long_run = name in LONG_TARGETS
-        result = module.run(quick=args.quick, minutes=minutes) if long_run else module.run(quick=args.quick)
+        if long_run:
+            result = module.run(quick=args.quick, minutes=minutes, kill_every=kill_every, out=args.out)
+        else:
+            result = module.run(quick=args.quick)
         result["machine"] = info
         result["command"] = (
             f"mua-nbv bench {name}"
             + (" --quick" if args.quick else "")
             + (f" --minutes {minutes:g}" if long_run and minutes is not None else "")
+            + (f" --kill-every {kill_every:g}" if long_run and kill_every is not None else "")
         )
         tqdm.write(format_result(result))
         if args.out is not None:

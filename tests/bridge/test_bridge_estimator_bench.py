@@ -40,3 +40,26 @@ def test_the_soak_verdict_tells_flat_from_growing_and_a_plateau_from_a_leak() ->
     plateau = verdict(_rows(30, lambda k: 100.0, lambda k: 200.0 + min(k, 10), lambda k: 20.0), 60.0)
     assert plateau["verdict"] == "not flat: planner_rss"
     assert plateau["second_half_slope_per_min"]["planner_rss_mb"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_soak_progress_file_joins_periods_as_they_come_and_a_restart_resets_cpu(tmp_path: Any) -> None:
+    import json
+
+    from mua_bench.soak import _Progress
+
+    prog = _Progress(tmp_path, quick=False, period=60.0)
+    line = {"period": 1, "sent": 10, "answered": 9, "plan_errors": 0, "totals": {"fixes_published": 10}}
+    # (estimator pid, CPU s, RSS MB, planner pid, CPU s, RSS MB) per sampled period
+    samples: list[Any] = [(1, 6.0, 100.0, 2, 12.0, 200.0)]
+    prog.write({"event": "kill -9 and restart", "minute": 0.5})
+    prog.catch_up([line], samples, [1.0])
+    prog.catch_up([line], samples, [1.0])  # nothing new: nothing written twice
+    assert len(prog.rows) == 1 and prog.rows[0]["lost"] == 1 and prog.rows[0]["estimator_cpu_pct"] == 10.0
+    samples.append((3, 3.0, 90.0, 2, 18.0, 201.0))  # the estimator restarted (new pid), the planner not
+    prog.catch_up([line, {**line, "period": 2}], samples, [1.0, 2.0])
+    row = prog.rows[1]
+    assert row["estimator_cpu_pct"] == 5.0 and row["planner_cpu_pct"] == 10.0 and row["stage"] == "minute 2"
+    prog.close()
+    docs = [json.loads(ln) for ln in (tmp_path / "progress.jsonl").read_text().splitlines()]
+    assert [d.get("stage", d.get("event")) for d in docs] == ["kill -9 and restart", "minute 1", "minute 2"]
+    assert docs[1]["totals"] == {"fixes_published": 10}
