@@ -29,24 +29,24 @@ from estimator import SmootherConfig, make_smoother
 pytestmark = [pytest.mark.system, pytest.mark.timeout(180)]
 
 RATE_HZ = 100.0
-N_ROWS = 3000  # 30 s
+N_ROWS = 2000  # 20 s: an outage early in it leaves the replay 15 s to run on, plus its 10 s wait for acks
 
 
-def _write_track(path: Path, seed: int = 0) -> None:
+def _write_track(path: Path, seed: int = 0, rows: int = N_ROWS) -> None:
     """A target at 0.5 m/s sampled at 100 Hz, noise bounded well inside the gate."""
     rng = np.random.default_rng(seed)
-    noise = np.clip(rng.normal(0.0, 0.05, (N_ROWS, 2)), -0.1, 0.1)
+    noise = np.clip(rng.normal(0.0, 0.05, (rows, 2)), -0.1, 0.1)
     lines = ["t,x,y,sigma"]
-    for k in range(N_ROWS):
+    for k in range(rows):
         t = k / RATE_HZ
         x, y = float(0.5 * t + noise[k, 0]), float(0.2 * np.sin(0.3 * t) + noise[k, 1])
         lines.append(f"{t!r},{x!r},{y!r},0.1")
     path.write_text("\n".join(lines) + "\n")
 
 
-def _direct_belief(path: Path) -> Any:
+def _direct_belief(path: Path, n_rows: int = N_ROWS) -> Any:
     rows, skipped = read_rows(path)
-    assert not skipped and len(rows) == N_ROWS
+    assert not skipped and len(rows) == n_rows
     s = make_smoother(SmootherConfig())
     for r in rows:
         b = s.update(r.t, np.array([r.x, r.y]), sigma=r.sigma)
@@ -89,16 +89,18 @@ def _latest_belief(probe: Any) -> Any:
 
 
 def test_sigstop_3s_during_a_100hz_replay_loses_nothing(
-    services: Any, probe_factory: Any, tmp_path: Path, cpu_hog: Any, slow: Any
+    services: Any, probe_factory: Any, tmp_path: Path, slow: Any
 ) -> None:
+    """What drops the link is the frozen process itself (3 s, three leases), not the machine's load: no
+    CPU hog here (the kill -9 cases below run with one, where the load decides the discovery order)."""
     csv = tmp_path / "track.csv"
     _write_track(csv)
     est = services.start_service("estimator", "estimator", "--node-id", "e0", "--status-period", "0.5")
     probe = probe_factory([est.endpoints[0]])
     replay = _start_replay(services, csv, est.endpoints[0])
     try:
-        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 800, timeout_s=60.0)
-        slow(est.pid, stop_s=3.0, run_s=0.0, bursts=1).join()  # on a loaded machine (every core busy)
+        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 500, timeout_s=60.0)
+        slow(est.pid, stop_s=3.0, run_s=0.0, bursts=1).join()
         out, _ = replay.communicate(timeout=90)
     finally:
         if replay.poll() is None:
@@ -129,9 +131,9 @@ def test_kill9_and_restart_rebuilds_the_track_from_the_cache(
     est = services.start_service("estimator", *args, "--peer-wait", "0")
     endpoint = est.endpoints[0]
     probe = probe_factory([endpoint])
-    replay = _start_replay(services, csv, endpoint, "--cache-s", "60")  # the whole 30 s file
+    replay = _start_replay(services, csv, endpoint, "--cache-s", "60")  # the whole 20 s file
     try:
-        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1500, timeout_s=60.0)
+        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 500, timeout_s=60.0)
         if discovered == "after":
             os.kill(replay.pid, signal.SIGSTOP)
         est.kill9()
@@ -166,7 +168,8 @@ def test_an_outage_longer_than_the_cache_continues_the_track_from_its_checkpoint
     sends again are refused as duplicates, and what neither the checkpoint nor the cache held is counted
     missed; the track ends where the file ends, within 3 sigma of a smoother fed the whole file."""
     csv = tmp_path / "track.csv"
-    _write_track(csv, seed=2)
+    rows = 2500  # killed ~6 s in, 11 s down: the replay still runs 8 s after the restart, then waits for acks
+    _write_track(csv, seed=2, rows=rows)
     state = tmp_path / "state"
     args = ("estimator", "--node-id", "e0", "--status-period", "0.5", "--queue-size", "4000")
     est = services.start_service("estimator", *args, "--state-dir", str(state), "--peer-wait", "0")
@@ -174,7 +177,7 @@ def test_an_outage_longer_than_the_cache_continues_the_track_from_its_checkpoint
     probe = probe_factory([endpoint])
     replay = _start_replay(services, csv, endpoint)
     try:
-        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 1000, timeout_s=60.0)
+        _drone_counts(probe, lambda c, s: c.get("received", 0) >= 600, timeout_s=60.0)
         deadline = time.monotonic() + 20.0
         while not (state / "tracks.ckpt").exists() and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -188,12 +191,12 @@ def test_an_outage_longer_than_the_cache_continues_the_track_from_its_checkpoint
         if replay.poll() is None:
             replay.kill()
     assert replay.returncode == 0, out
-    done = _drone_counts(probe, lambda c, s: s["queued"] == 0 and c.get("received", 0) >= 1000, 60.0)
+    done = _drone_counts(probe, lambda c, s: s["queued"] == 0 and c.get("received", 0) >= 600, 60.0)
     totals = done["counters"]
     assert totals["checkpoint.restored"] == 1 and totals.get("targets_created", 0) == 0, totals
     assert totals.get("missed", 0) > 0, totals  # fixes neither the checkpoint nor the 10 s cache held
     assert totals.get("rejected", 0) == totals.get("rejected.duplicate", 0), totals
-    got, expect = _latest_belief(probe), _direct_belief(csv)
+    got, expect = _latest_belief(probe), _direct_belief(csv, rows)
     assert got.t == expect.t, (got.t, expect.t)
     err = got.mean[:2] - expect.mean[:2]
     sigma = float(np.sqrt(np.max(np.linalg.eigvalsh(got.cov[:2, :2]))))
