@@ -38,6 +38,7 @@ from mapping.registration_types import (
     Refusal,
     RegistrationConfig,
     RegistrationInputError,
+    RegistrationMode,
     RegistrationResult,
 )
 from mapping.surface import MapSurface
@@ -47,6 +48,7 @@ __all__ = [
     "Refusal",
     "RegistrationConfig",
     "RegistrationInputError",
+    "RegistrationMode",
     "RegistrationResult",
     "check_pose_cov",
     "conditioning",

@@ -25,6 +25,18 @@ class Refusal(StrEnum):
     JUMP = "jump"  # beyond the predicted 3 sigma (prediction + registration covariance)
 
 
+class RegistrationMode(StrEnum):
+    """Registration before fusion, decided once per run (``RegistrationMode.of``)."""
+
+    OFF = "off"  # frames are fused at the estimated object pose
+    ON = "on"  # each frame is registered to the map first (planner.map_frame)
+
+    @classmethod
+    def of(cls, registration: RegistrationConfig | None) -> RegistrationMode:
+        """The mode of ``registration``; no registration config at all is ``OFF``."""
+        return cls.OFF if registration is None else registration.mode
+
+
 class RegistrationInputError(InvalidInputError):
     """A malformed pose, covariance or point set was given to the registration."""
 
@@ -36,7 +48,7 @@ class RegistrationConfig:
     is the Mahalanobis bound of the jump gate; ``max_sigma_*`` bound the registration's own standard
     deviations and ``min_conditioning`` the Hessian's (see ``conditioning``): beyond, ``degenerate``."""
 
-    mode: Literal["off", "on"] = "off"
+    mode: RegistrationMode = RegistrationMode.OFF
     source_voxel_m: float = 0.02
     #: "voxel": each voxel's own point scatter (cheap); "neighbours": PCA over ``normal_radius_m``.
     normals: Literal["voxel", "neighbours"] = "voxel"
@@ -117,8 +129,10 @@ class RegistrationConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"registration.{name}: expected a finite number >= 0, got {v!r}")
-        if self.mode not in ("off", "on"):
-            raise InvalidInputError(f"registration.mode: expected off|on, got {self.mode!r}")
+        try:
+            object.__setattr__(self, "mode", RegistrationMode(self.mode))
+        except ValueError:
+            raise InvalidInputError(f"registration.mode: expected off|on, got {self.mode!r}") from None
         if self.normals not in ("voxel", "neighbours"):
             raise InvalidInputError(f"registration.normals: expected voxel|neighbours, got {self.normals!r}")
         stages = tuple(float(v) for v in self.max_correspondence_m)

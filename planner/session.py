@@ -15,6 +15,7 @@ import numpy as np
 from estimator.belief import Belief
 from mapping.errors import MappingError
 from mapping.geometry import check_rigid, invert_T
+from mapping.registration_types import RegistrationMode
 from planner.config import PlannerConfig
 from planner.errors import InvalidInputError
 from planner.map_frame import FusionOutcome, MapFrameTracker
@@ -44,7 +45,7 @@ class PlanningSession:
         self.map_config = map_config
         self.planner = Planner(planner_config)
         self.voxel_map: VoxelMap = VoxelMap.from_config(map_config)
-        on = registration is not None and registration.mode == "on"
+        on = RegistrationMode.of(registration) is RegistrationMode.ON
         self.tracker = MapFrameTracker(self.voxel_map, registration) if on and registration else None
 
     @property

@@ -22,153 +22,279 @@ trajectory, measurements, depth noise, one plan seed per iteration and the scena
 jitter, trajectory phase; used only when configured). The trajectory and the
 measurements do not depend on the method, so all methods see the same object motion and the same
 measurement realisations for one seed.
+
+The loop is ``Episode.run`` and ``Episode.iteration``: one commented step per line of the time line,
+each step a method over the run record (``EpisodeRun``), so a variant of the loop reuses the steps.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
 import numpy as np
 
 from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle, yaw_of
+from planner.planner import PlanResult, object_pose
 from planner.reachability import within_reach
-from sim.alignment import GroundTruthAligner
+from sim.episode_result import EpisodeResult
+from sim.episode_run import (
+    _STREAM_TRAJECTORY,
+    EpisodeRun,
+    Observation,
+    Pose2,
+    _rng,
+    finite_or_none,
+    plan_seed,
+    timed,
+)
 from sim.errors import SimConfigError
-from sim.estimated_frame import EstimatedReconstruction
-from sim.frame_stats import camera_geometry, run_stats
-from sim.ground_truth import backproject_depth, load_ground_truth, sample_surface
-from sim.measurements import Measurement, MeasurementSource
-from sim.meshes import TargetMesh, load_target
-from sim.metrics import RevealedVoxels, voxel_centers
+from sim.frame_stats import camera_geometry
+from sim.ground_truth import backproject_depth
+from sim.measurements import Measurement
 from sim.ports import DepthFrame, EstimatorPort, PlannerPort, PlanRequest
-from sim.registration_truth import MapTruth, outcome_counts
+from sim.scene import Scene, make_scene
 from sim.settings import SystemConfig
-from sim.shape_episode import EpisodeShape, run_summary
-from sim.trajectories import episode_time_range, make_trajectory
-from sim.world import World
+
+# _rng and _STREAM_TRAJECTORY stay importable here: tests rebuild an episode's trajectory with them.
+__all__ = [
+    "_STREAM_TRAJECTORY",
+    "Episode",
+    "EpisodeResult",
+    "EpisodeRun",
+    "Observation",
+    "Scene",
+    "_rng",
+    "make_scene",
+    "plan_seed",
+    "run_episode",
+]
 
 log = logging.getLogger(__name__)
-
-_STREAM_TRAJECTORY, _STREAM_MEASUREMENT, _STREAM_DEPTH, _STREAM_PLAN, _STREAM_SCENARIO = 0, 1, 2, 3, 4
 
 Progress = Callable[[int, int], None]
 
 
-def _rng(seed: int, stream: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([seed, stream]))
+class Episode:
+    """One closed-loop episode against the two ports; see the module docstring for the time line."""
 
+    def __init__(
+        self, cfg: SystemConfig, estimator: EstimatorPort, planner: PlannerPort, scene: Scene, run: EpisodeRun
+    ) -> None:
+        self.cfg, self.estimator, self.planner, self.scene, self.state = cfg, estimator, planner, scene, run
+        # The full covariance is reported only when it is anisotropic, so default runs make exactly
+        # the isotropic estimator calls (and give bit-identical results) they always did.
+        self._report_cov = cfg.measurement.sigma_along_m > 0
 
-def plan_seed(seed: int, iteration: int) -> int:
-    """The ``rng_seed`` of the plan of ``iteration`` in the episode of ``seed`` (63-bit, JSON safe)."""
-    state = np.random.SeedSequence([seed, _STREAM_PLAN, iteration]).generate_state(1, np.uint64)[0]
-    return int(state >> np.uint64(1))
+    def run(self, progress: Progress | None = None) -> EpisodeResult:
+        """Bootstrap, then iterations k = 0..K; ``progress(k, K)`` after each."""
+        run, K = self.state, self.cfg.episode.iterations
+        # 1. Fresh state on both services: a new smoother, an empty map.
+        self.estimator.start_episode(run.episode_id)
+        self.planner.start_episode(run.episode_id)
+        # 2. Bootstrap: the fixes before t_0 give the smoother a velocity estimate.
+        self.bootstrap()
+        # 3. The robot starts start_distance_m from the object at t_0, facing it.
+        run.robot = self.start_pose()
+        for k in range(K + 1):
+            run.records.append(self.iteration(k))
+            rec = run.records[-1]
+            log.debug(
+                "episode %s k=%d comp=%.1f est=%.1f",
+                run.episode_id,
+                k,
+                rec["completeness"],
+                rec["completeness_estimated"],
+            )
+            if progress is not None:
+                progress(k, K)
+        # 14. The result: the records and the revealed voxels (true object frame).
+        return EpisodeResult(
+            seed=run.seed,
+            episode_id=run.episode_id,
+            iterations=run.records,
+            revealed_centers=run.revealed.centers().astype(np.float32),
+            revealed_iteration=run.revealed.iterations(),
+            shape_taus_m=tuple(self.cfg.sim.shape_taus_m),
+        )
 
+    def iteration(self, k: int) -> dict[str, Any]:
+        """Iteration ``k`` (k = 0: the initial view, no plan); returns its record."""
+        run, t_k = self.state, k * self.cfg.episode.dt_s
+        timing: dict[str, float] = {}
+        # 4. Plan at t_{k-1} for t_k and drive there (teleport: the chosen view is reachable).
+        if k > 0:
+            with timed(timing, "plan"):
+                result = self.planner.plan(self.plan_request(k))
+            run.plan_info = self.execute(result)
+        # 5. The world at t_k: the robot at its pose, the object at its true state.
+        state = self.place_world(t_k)
+        # 6. The estimator gets this step's fixes and answers the belief at t_k.
+        with timed(timing, "estimate"):
+            m = self.measure(t_k)
+            belief = self.estimator.belief_at(t_k)
+        # 7. Render the depth image from the robot's camera.
+        with timed(timing, "render"):
+            T_world_cam, depth = self.render()
+        # 8. The planner fuses it (registered to its map first with registration on).
+        with timed(timing, "fuse"):
+            outcome = self.planner.integrate(
+                DepthFrame(t_s=t_k, depth_m=depth, K=self.cfg.camera.K, T_world_cam=T_world_cam, seq=k)
+            )
+        if outcome is not None and outcome.registration is not None:
+            timing["register"] = outcome.registration.time_ms
+        obs = Observation(k, t_k, state, m, belief, T_world_cam, depth, outcome, timing)
+        with timed(timing, "metric"):
+            points_cam = backproject_depth(depth, self.cfg.camera)
+            obs.n_depth_points = len(points_cam)
+            # 9. The registration scored against the true object pose (registration on).
+            T_world_obj_true = planar_T(state[0], state[1], state[4])
+            obs.registration_truth = run.map_truth.score(outcome, T_world_obj_true)
+            # 10. Completeness of the returns placed in the true object frame.
+            points_true = transform_points(invert_T(T_world_obj_true) @ T_world_cam, points_cam)
+            run.revealed.add(points_true, k)
+            obs.completeness = run.revealed.completeness(run.gt_voxels)
+            # 11. ... placed in the estimated object frame, and that reconstruction aligned.
+            self.score_estimated(obs, points_cam)
+        # 12. Shape metrics (F-score, Chamfer) in the three frames.
+        with timed(timing, "shape"):
+            run.shape.add_true(points_true)
+            obs.shape = run.shape.score(run.estimated)
+        # 13. The iteration's record.
+        return self.record(obs)
 
-def _finite_or_none(x: Any) -> float | None:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
+    def bootstrap(self) -> None:
+        """Report the fixes at -B·Δt .. -Δt (B = ``episode.bootstrap_measurements``)."""
+        ep = self.cfg.episode
+        for j in range(ep.bootstrap_measurements, 0, -1):
+            m = self.state.measurements.measure(-j * ep.dt_s)
+            if m is not None:
+                self.report(m)
 
+    def start_pose(self) -> Pose2:
+        """The start base pose: ``start_distance_m`` from the object at t_0, at the configured azimuth
+        (plus its jitter) from the object's heading, facing the object."""
+        ep, run = self.cfg.episode, self.state
+        x0, y0, _, _, yaw0 = run.trajectory.state(0.0)
+        jitter_deg = ep.start_azimuth_jitter_deg * (2.0 * run.azimuth_u - 1.0)
+        a = yaw0 + math.radians(ep.start_azimuth_deg + jitter_deg)
+        d = self.cfg.start_distance_m
+        return (x0 + d * math.cos(a), y0 + d * math.sin(a), float(wrap_angle(a + math.pi)))
 
-@dataclass
-class Scene:
-    """A world and its ground truths (rendered views for completeness, mesh surface samples for the
-    shape metrics), reusable across episodes with the same target and camera."""
+    def plan_request(self, k: int) -> PlanRequest:
+        """The request of iteration ``k``: plan at t_{k-1} for execution Δt later."""
+        dt = self.cfg.episode.dt_s
+        return PlanRequest(
+            t_s=(k - 1) * dt,
+            dt_s=dt,
+            robot_pose=self.state.robot,
+            limits=self.cfg.limits,
+            rng_seed=plan_seed(self.state.seed, k),
+            iteration=k,
+        )
 
-    target: TargetMesh
-    world: World
-    gt_points: np.ndarray
-    gt_cache_hit: bool
-    gt_surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-
-    def close(self) -> None:
-        self.world.close()
-
-
-def make_scene(cfg: SystemConfig) -> Scene:
-    """Load the target, build the pybullet world, load (or render and cache) the ground truth."""
-    target = load_target(cfg.sim.target, cfg.sim.object_size_m, cfg.sim.up_axis)
-    world = World(target, cfg.camera)
-    gt, hit = load_ground_truth(
-        target,
-        cfg.camera,
-        n_views=cfg.sim.gt_views,
-        r_off_m=cfg.sim.gt_r_off_m,
-        cache_dir=cfg.sim.cache_dir or None,
-    )
-    surface = sample_surface(target, cfg.sim.gt_surface_spacing_m)  # one fixed seed: one ground truth
-    return Scene(target=target, world=world, gt_points=gt, gt_cache_hit=hit, gt_surface=surface)
-
-
-@dataclass
-class EpisodeResult:
-    """Per-iteration records (k = 0 is the initial view) and the revealed voxels (true object frame)."""
-
-    seed: int
-    episode_id: str
-    iterations: list[dict[str, Any]]
-    revealed_centers: np.ndarray
-    revealed_iteration: np.ndarray
-    labels: dict[str, Any] = field(default_factory=dict)
-    shape_taus_m: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05)
-
-    @property
-    def completeness(self) -> list[float]:
-        """Comp(k) in percent, true object frame, k = 0..K."""
-        return [it["completeness"] for it in self.iterations]
-
-    @property
-    def completeness_estimated(self) -> list[float]:
-        """Comp(k) with the points placed in the estimated object frame, k = 0..K."""
-        return [it["completeness_estimated"] for it in self.iterations]
-
-    @property
-    def completeness_aligned(self) -> list[float]:
-        """Comp(k) of the estimated-frame reconstruction after a rigid alignment to the ground truth."""
-        return [it["completeness_aligned"] for it in self.iterations]
-
-    @property
-    def final_completeness(self) -> float:
-        return self.completeness[-1]
-
-    @property
-    def mean_completeness(self) -> float:
-        """Mean of Comp(k) over the planning iterations k = 1..K (area under the curve / K)."""
-        return float(np.mean(self.completeness[1:]))
-
-    def to_record(self) -> dict[str, Any]:
-        """JSON-ready record: labels, seed, curves, summary and the per-iteration details."""
-        comp, est, ali = self.completeness, self.completeness_estimated, self.completeness_aligned
-        reg_ms = [(it.get("registration") or {}).get("time_ms") for it in self.iterations[1:]]
+    def execute(self, result: PlanResult) -> dict[str, Any]:
+        """Move the robot to the plan's best view; returns the plan's record fields."""
+        run, (v_max, omega_max) = self.state, self.cfg.limits
+        prev = run.robot
+        bx, by, byaw = (float(v) for v in result.best.base_pose)
+        run.robot = (bx, by, byaw)
         return {
-            **self.labels,
-            "seed": self.seed,
-            "episode_id": self.episode_id,
-            "completeness": comp,
-            "completeness_estimated": est,
-            "final_completeness": comp[-1],
-            "final_completeness_estimated": est[-1],
-            "mean_completeness": float(np.mean(comp[1:])),
-            "mean_completeness_estimated": float(np.mean(est[1:])),
-            "completeness_aligned": ali,
-            "final_completeness_aligned": ali[-1],
-            "mean_completeness_aligned": float(np.mean(ali[1:])),
-            "position_error_m": [it["pose_error"]["position_m"] for it in self.iterations],
-            "heading_error_deg": [it["pose_error"]["heading_deg"] for it in self.iterations],
-            "registration_ms": reg_ms,
-            "registration_outcomes": outcome_counts(self.iterations),
-            "plan_ms": [it["timing_ms"].get("plan") for it in self.iterations[1:]],
-            **run_stats(self.iterations),
-            **run_summary(self.iterations, self.shape_taus_m),
-            "iterations": self.iterations,
+            "chosen_pose": list(run.robot),
+            "chosen_index": int(result.best_index),
+            "expected_score": finite_or_none(result.expected_score),
+            "degraded": bool(result.degraded),
+            "degraded_reason": result.degraded_reason or None,
+            "policy": str(getattr(result.policy, "value", result.policy)),
+            "n_samples": int(result.n_samples),
+            "n_feasible": int(sum(bool(c.feasible) for c in result.candidates)),
+            "reachable": within_reach(prev, run.robot, v_max, omega_max, self.cfg.episode.dt_s),
+            "planner_timing_ms": {str(n): float(v) for n, v in dict(result.timing_ms).items()},
+        }
+
+    def place_world(self, t_s: float) -> tuple[float, float, float, float, float]:
+        """Put the robot at its pose and the object at its true state at ``t_s``; returns that state
+        (x_m, y_m, vx_mps, vy_mps, yaw_rad)."""
+        world = self.scene.world
+        world.set_robot_pose(*self.state.robot)
+        x, y, vx, vy, yaw = (float(v) for v in self.state.trajectory.state(t_s))
+        world.set_object_pose(x, y, yaw)
+        return x, y, vx, vy, yaw
+
+    def report(self, m: Measurement) -> None:
+        """One fix to the estimator (its own sigma when it has one; the full covariance when
+        anisotropic)."""
+        cov = m.cov if self._report_cov else None
+        self.estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None, cov=cov)
+
+    def measure(self, t_s: float) -> Measurement | None:
+        """Report the fixes of the step ending at ``t_s`` (``fixes_per_step`` of them: a faster
+        source's earlier ones first); returns the fix at ``t_s`` (None: dropped)."""
+        per_step, dt = self.cfg.measurement.fixes_per_step, self.cfg.episode.dt_s
+        for j in range(per_step - 1, 0, -1):
+            extra = self.state.measurements.measure(t_s - j * dt / per_step)
+            if extra is not None:
+                self.report(extra)
+        m = self.state.measurements.measure(t_s)
+        if m is not None:
+            self.report(m)
+        return m
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """``T_world_cam`` (4, 4) of the robot's camera and its depth image (H, W) in metres."""
+        world, sigma_m = self.scene.world, self.cfg.sim.depth_noise_sigma_m
+        T_world_cam = world.T_world_cam()
+        depth = world.render_depth(
+            T_world_cam, noise_sigma_m=sigma_m, rng=self.state.depth_rng if sigma_m > 0 else None
+        )
+        return T_world_cam, depth
+
+    def score_estimated(self, obs: Observation, points_cam: np.ndarray) -> None:
+        """Add the frame's returns (N, 3, camera frame) to the estimated-frame reconstruction where
+        the planner fused them (``PlanningSession.fusion_pose``) and score it, raw and aligned."""
+        run, threshold = self.state, self.cfg.planner.min_speed_mps
+        fusion_belief = obs.belief.with_min_speed(threshold)
+        belief_after = partial(_belief_after, self.estimator, fusion_belief.t, threshold)
+        obs.T_world_obj_est = run.estimated.add_frame(
+            obs.k, obs.T_world_cam, points_cam, fusion_belief, obs.outcome, object_pose, belief_after
+        )
+        obs.completeness_estimated = run.estimated.completeness(run.gt_voxels)
+        obs.completeness_aligned = run.estimated.aligned(run.aligner)
+
+    def record(self, obs: Observation) -> dict[str, Any]:
+        """The JSON-ready record of one iteration (key order kept: it is the results files' order)."""
+        x, y, _, _, yaw = obs.object_state
+        m, belief, T = obs.measurement, obs.belief, obs.T_world_obj_est
+        est_pose = [float(T[0, 3]), float(T[1, 3]), yaw_of(T)]
+        cam_dist, cam_angle = camera_geometry(obs.T_world_cam, (x, y))
+        fused = obs.outcome is not None and obs.outcome.registration is not None
+        return {
+            "iteration": obs.k,
+            "t_s": obs.t_s,
+            "completeness": obs.completeness,
+            "completeness_estimated": obs.completeness_estimated,
+            "completeness_aligned": obs.completeness_aligned,
+            "shape": obs.shape,
+            "robot_pose": list(self.state.robot),
+            "object_state": list(obs.object_state),
+            "measurement": None if m is None else [m.t_s, float(m.xy[0]), float(m.xy[1])],
+            "belief_mean": [float(v) for v in belief.mean],
+            "belief_cov": [[float(v) for v in row] for row in belief.cov],
+            "estimated_object_pose": est_pose,
+            "pose_error": {
+                "position_m": math.hypot(est_pose[0] - x, est_pose[1] - y),
+                "heading_deg": abs(math.degrees(float(wrap_angle(est_pose[2] - yaw)))),
+            },
+            **(obs.outcome.to_record() if fused else {}),
+            **({"registration_truth": obs.registration_truth} if obs.registration_truth is not None else {}),
+            "n_depth_points": obs.n_depth_points,
+            "camera_object_distance_m": cam_dist,
+            "camera_object_angle_deg": finite_or_none(cam_angle),
+            **(self.state.plan_info if obs.k > 0 else {}),
+            "timing_ms": obs.timing_ms,
         }
 
 
@@ -192,205 +318,13 @@ def run_episode(
     ``scene`` reuses a prepared world and ground truth (it must match ``cfg.sim`` and ``cfg.camera``);
     without it one is built and closed here. ``progress(k, K)`` is called after every iteration.
     """
-    from planner.planner import object_pose
-
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SimConfigError(f"seed must be an integer >= 0, got {seed!r}")
     own_scene = scene is None
     sc = make_scene(cfg) if scene is None else scene
     try:
-        return _run(cfg, estimator, planner, sc, seed, episode_id or f"ep-{seed}", progress, object_pose)
+        run = EpisodeRun.prepare(cfg, sc, seed, episode_id or f"ep-{seed}")
+        return Episode(cfg, estimator, planner, sc, run).run(progress)
     finally:
         if own_scene:
             sc.close()
-
-
-def _run(
-    cfg: SystemConfig,
-    estimator: EstimatorPort,
-    planner: PlannerPort,
-    scene: Scene,
-    seed: int,
-    episode_id: str,
-    progress: Progress | None,
-    object_pose: Callable[..., np.ndarray],
-) -> EpisodeResult:
-    ep, cam, world = cfg.episode, cfg.camera, scene.world
-    dt, K = ep.dt_s, ep.iterations
-    res = cfg.map.resolution
-    gt = voxel_centers(scene.gt_points, res)  # same voxels as the raw cloud, far fewer points
-    # Always two draws in this order, so switching one randomization on never moves the other.
-    azimuth_u, phase_u = _rng(seed, _STREAM_SCENARIO).uniform(size=2)
-    traj = make_trajectory(
-        cfg.trajectory,
-        _rng(seed, _STREAM_TRAJECTORY),
-        episode_time_range(ep.bootstrap_measurements, K, dt),
-        phase=float(phase_u) if cfg.trajectory.random_phase else 0.0,
-    )
-    meas = MeasurementSource(traj, cfg.measurement, _rng(seed, _STREAM_MEASUREMENT))
-    depth_rng = _rng(seed, _STREAM_DEPTH)
-    limits = cfg.limits
-    revealed = RevealedVoxels(res)
-    aligner = GroundTruthAligner(gt, res)
-    registering = cfg.registration.mode == "on"
-    estimated = EstimatedReconstruction(res, registering, cfg.sim.shape_voxel_m)
-    shape = EpisodeShape(scene.gt_surface, cfg.sim.shape_taus_m, cfg.sim.shape_voxel_m)
-    map_truth = MapTruth()
-    records: list[dict[str, Any]] = []
-
-    estimator.start_episode(episode_id)
-    planner.start_episode(episode_id)
-
-    # The full covariance is reported only when it is anisotropic, so default runs make exactly the
-    # isotropic estimator calls (and give bit-identical results) they always did.
-    report_cov = cfg.measurement.sigma_along_m > 0
-
-    def report(m: Measurement) -> None:
-        estimator.update(m.t_s, m.xy, m.sigma_m if m.sigma_m > 0 else None, cov=m.cov if report_cov else None)
-
-    per_step = cfg.measurement.fixes_per_step
-
-    def measure(t_s: float) -> tuple[Any, float]:
-        t0 = time.perf_counter()
-        for j in range(per_step - 1, 0, -1):  # a faster source: the fixes of the step before t_s
-            extra = meas.measure(t_s - j * dt / per_step)
-            if extra is not None:
-                report(extra)
-        m = meas.measure(t_s)
-        if m is not None:
-            report(m)
-        belief = estimator.belief_at(t_s)
-        return (m, belief), 1e3 * (time.perf_counter() - t0)
-
-    for j in range(ep.bootstrap_measurements, 0, -1):
-        m = meas.measure(-j * dt)
-        if m is not None:
-            report(m)
-
-    x0, y0, _, _, yaw0 = traj.state(0.0)
-    a = yaw0 + math.radians(ep.start_azimuth_deg + ep.start_azimuth_jitter_deg * (2.0 * azimuth_u - 1.0))
-    d = cfg.start_distance_m
-    robot = (x0 + d * math.cos(a), y0 + d * math.sin(a), float(wrap_angle(a + math.pi)))
-
-    plan_info: dict[str, Any] = {}
-    for k in range(K + 1):
-        t_k = k * dt
-        timing: dict[str, float] = {}
-        if k > 0:
-            request = PlanRequest(
-                t_s=(k - 1) * dt,
-                dt_s=dt,
-                robot_pose=robot,
-                limits=limits,
-                rng_seed=plan_seed(seed, k),
-                iteration=k,
-            )
-            t0 = time.perf_counter()
-            result = planner.plan(request)
-            timing["plan"] = 1e3 * (time.perf_counter() - t0)
-            prev = robot
-            bx, by, byaw = (float(v) for v in result.best.base_pose)
-            robot = (bx, by, byaw)
-            plan_info = {
-                "chosen_pose": list(robot),
-                "chosen_index": int(result.best_index),
-                "expected_score": _finite_or_none(result.expected_score),
-                "degraded": bool(result.degraded),
-                "degraded_reason": result.degraded_reason or None,
-                "policy": str(getattr(result.policy, "value", result.policy)),
-                "n_samples": int(result.n_samples),
-                "n_feasible": int(sum(bool(c.feasible) for c in result.candidates)),
-                "reachable": within_reach(prev, robot, limits[0], limits[1], dt),
-                "planner_timing_ms": {str(n): float(v) for n, v in dict(result.timing_ms).items()},
-            }
-        world.set_robot_pose(*robot)
-        x, y, vx, vy, yaw = (float(v) for v in traj.state(t_k))
-        world.set_object_pose(x, y, yaw)
-        (m, belief), timing["estimate"] = measure(t_k)
-
-        t0 = time.perf_counter()
-        T_world_cam = world.T_world_cam()
-        depth = world.render_depth(
-            T_world_cam,
-            noise_sigma_m=cfg.sim.depth_noise_sigma_m,
-            rng=depth_rng if cfg.sim.depth_noise_sigma_m > 0 else None,
-        )
-        timing["render"] = 1e3 * (time.perf_counter() - t0)
-
-        t0 = time.perf_counter()
-        frame = DepthFrame(t_s=t_k, depth_m=depth, K=cam.K, T_world_cam=T_world_cam, seq=k)
-        outcome = planner.integrate(frame)
-        timing["fuse"] = 1e3 * (time.perf_counter() - t0)
-        extra: dict[str, Any] = {}
-        if outcome is not None and outcome.registration is not None:
-            timing["register"] = outcome.registration.time_ms
-            extra = outcome.to_record()
-
-        t0 = time.perf_counter()
-        points_cam = backproject_depth(depth, cam)
-        T_obj_true = planar_T(x, y, yaw)
-        reg_truth = map_truth.score(outcome, T_obj_true)
-        # The frame the planner fuses this depth in (PlanningSession.fusion_pose).
-        threshold = cfg.planner.min_speed_mps
-        fusion_belief = belief.with_min_speed(threshold)
-        points_true = transform_points(invert_T(T_obj_true) @ T_world_cam, points_cam)
-        revealed.add(points_true, k)
-        comp = revealed.completeness(gt)
-        T_obj_est = estimated.add_frame(
-            k,
-            T_world_cam,
-            points_cam,
-            fusion_belief,
-            outcome,
-            object_pose,
-            partial(_belief_after, estimator, fusion_belief.t, threshold),
-        )
-        comp_est = estimated.completeness(gt)
-        comp_ali = estimated.aligned(aligner)
-        timing["metric"] = 1e3 * (time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        shape.add_true(points_true)
-        shape_rec = shape.score(estimated)
-        timing["shape"] = 1e3 * (time.perf_counter() - t0)
-        est_pose = [float(T_obj_est[0, 3]), float(T_obj_est[1, 3]), yaw_of(T_obj_est)]
-        cam_dist, cam_angle = camera_geometry(T_world_cam, (x, y))
-
-        records.append(
-            {
-                "iteration": k,
-                "t_s": t_k,
-                "completeness": comp,
-                "completeness_estimated": comp_est,
-                "completeness_aligned": comp_ali,
-                "shape": shape_rec,
-                "robot_pose": list(robot),
-                "object_state": [x, y, vx, vy, yaw],
-                "measurement": None if m is None else [m.t_s, float(m.xy[0]), float(m.xy[1])],
-                "belief_mean": [float(v) for v in belief.mean],
-                "belief_cov": [[float(v) for v in row] for row in belief.cov],
-                "estimated_object_pose": est_pose,
-                "pose_error": {
-                    "position_m": math.hypot(est_pose[0] - x, est_pose[1] - y),
-                    "heading_deg": abs(math.degrees(float(wrap_angle(est_pose[2] - yaw)))),
-                },
-                **extra,
-                **({"registration_truth": reg_truth} if reg_truth is not None else {}),
-                "n_depth_points": len(points_cam),
-                "camera_object_distance_m": cam_dist,
-                "camera_object_angle_deg": _finite_or_none(cam_angle),
-                **(plan_info if k > 0 else {}),
-                "timing_ms": timing,
-            }
-        )
-        log.debug("episode %s k=%d comp=%.1f est=%.1f", episode_id, k, comp, comp_est)
-        if progress is not None:
-            progress(k, K)
-
-    return EpisodeResult(
-        seed=seed,
-        episode_id=episode_id,
-        iterations=records,
-        revealed_centers=revealed.centers().astype(np.float32),
-        revealed_iteration=revealed.iterations(),
-        shape_taus_m=tuple(cfg.sim.shape_taus_m),
-    )

@@ -184,9 +184,9 @@ def plan_runs(
     for setting in exp.settings:
         for method in chosen:
             data = _merge(_merge(base_data, setting.overrides), {"planner": method_overrides(method)})
-            system_config_from_mapping(data)  # fail before any process is started
+            cfg = system_config_from_mapping(data)  # parsed once: a bad one fails before any process starts
             for seed in range(n_seeds):
-                runs.append(RunSpec(len(runs), setting.label, method, seed, data))
+                runs.append(RunSpec(len(runs), setting.label, method, seed, data, cfg))
     return runs
 
 
@@ -196,7 +196,7 @@ def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:
 
     seen = set()
     for spec in runs:
-        cfg = system_config_from_mapping(spec.config)
+        cfg = spec.system_config()
         key = (cfg.sim, cfg.camera)
         if key not in seen:
             seen.add(key)

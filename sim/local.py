@@ -22,7 +22,7 @@ import numpy as np
 from estimator import Belief, Smoother, SmootherConfig
 from estimator.errors import EstimatorError, NotInitializedError
 from estimator.track import Track, TrackPolicy
-from mapping.registration import RegistrationConfig
+from mapping.registration import RegistrationConfig, RegistrationMode
 from mapping.voxel_map import MapConfig
 from planner.config import PlannerConfig
 from sim.errors import SimError
@@ -150,6 +150,6 @@ def local_ports(
     """A connected pair of in-process ports (the planner reads beliefs from the estimator and, with
     registration on, sends it every accepted registration)."""
     est = LocalEstimator(estimator_config)
-    on = registration is not None and registration.mode == "on"
+    on = RegistrationMode.of(registration) is RegistrationMode.ON
     sink = est.update_pose if on else None
     return est, LocalPlanner(map_config, planner_config, est.belief_at, registration, sink)

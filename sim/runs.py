@@ -10,23 +10,30 @@ from __future__ import annotations
 import dataclasses
 import logging
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from sim.settings import system_config_from_mapping
+from sim.settings import SystemConfig, system_config_from_mapping
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One episode of an experiment (picklable: the config travels as plain data)."""
+    """One episode of an experiment (picklable). ``config`` is the plain data written into the
+    results; ``system`` the same config parsed, when the grid already parsed it (``plan_runs`` does,
+    once per setting and method), so a run never parses it again."""
 
     index: int
     setting: str
     method: str
     seed: int
     config: dict[str, Any]
+    system: SystemConfig | None = field(default=None, compare=False, repr=False)
+
+    def system_config(self) -> SystemConfig:
+        """The parsed config (``system``, or ``config`` parsed now)."""
+        return self.system if self.system is not None else system_config_from_mapping(self.config)
 
 
 @dataclass(frozen=True)
@@ -50,7 +57,7 @@ def run_one(spec: RunSpec) -> Any:
     from sim.episode import make_scene, run_episode
     from sim.local import local_ports
 
-    cfg = system_config_from_mapping(spec.config)
+    cfg = spec.system_config()
     estimator, planner = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
     scene = make_scene(cfg)
     try:
