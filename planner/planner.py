@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,10 @@ class PlanResult:
     degraded_reason: str
     policy: str
     n_samples: int
+    #: The object poses (S, 3) ``(x_m, y_m, yaw_rad)`` the expected scores averaged over (with pose
+    #: tracking: the map poses), S <= ``n_samples`` (one when every draw was the same pose); empty for
+    #: a policy that does not score. What a viewer draws as the Monte Carlo samples.
+    samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), compare=False)
 
 
 def object_pose(belief: Belief) -> np.ndarray:
@@ -104,6 +108,13 @@ def _check_belief(belief: Any, name: str) -> Belief:
     return belief
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only float copy of ``a`` (a result's arrays are shared with its readers)."""
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
 def _check_seed(rng_seed: Any) -> None:
     if rng_seed is not None and (
         isinstance(rng_seed, bool) or not isinstance(rng_seed, int | np.integer) or rng_seed < 0
@@ -113,10 +124,12 @@ def _check_seed(rng_seed: Any) -> None:
 
 @dataclass(frozen=True, eq=False)
 class _Samples:
-    """Object-pose samples the candidates are scored against: T_world_obj (N, 4, 4); ``drawn`` = N asked."""
+    """Object-pose samples the candidates are scored against: ``poses`` (N, 3) (x_m, y_m, yaw_rad) and
+    the same as T_world_obj (N, 4, 4); ``drawn`` = N asked."""
 
     T_world_obj: np.ndarray
     drawn: int
+    poses: np.ndarray
 
 
 class Planner:
@@ -205,7 +218,7 @@ class Planner:
         # 3. the map proxy and the expected score of every allowed candidate (scoring policies only)
         scores = np.full(cfg.n_candidates, np.nan)
         proxy: ProxyResult | None = None
-        samples = _Samples(np.zeros((0, 4, 4)), 0)
+        samples = _Samples(np.zeros((0, 4, 4)), 0, np.zeros((0, 3)))
         selectable = allowed
         if spec.scores:
             if cfg.visible_frontier_only:
@@ -253,7 +266,16 @@ class Planner:
             "total": 1e3 * (t3 - t0),
         }
         return PlanResult(
-            best, index, best.score, candidates, timing, degraded, reason, spec.name, samples.drawn
+            best,
+            index,
+            best.score,
+            candidates,
+            timing,
+            degraded,
+            reason,
+            spec.name,
+            samples.drawn,
+            samples.poses,
         )
 
     def _max_radius(self, sets: VoxelSets) -> float:
@@ -281,7 +303,7 @@ class Planner:
             n_drawn = poses.shape[0]
             if np.all(poses == poses[0]):
                 poses = poses[:1]
-            return _Samples(planar_T_batch(poses[:, :2], poses[:, 2]), n_drawn)
+            return _Samples(planar_T_batch(poses[:, :2], poses[:, 2]), n_drawn, _frozen(poses))
         if spec.poses == "mean":
             states = basis.mean[None, :]
         else:
@@ -289,7 +311,9 @@ class Planner:
         drawn = states.shape[0]
         if np.all(states == states[0]):  # zero covariance: every sample IS the mean; score it once, so
             states = states[:1]  # that mc equals mean exactly instead of up to rounding
-        return _Samples(planar_T_batch(states[:, :2], basis.sample_headings(states)), drawn)
+        headings = basis.sample_headings(states)
+        poses = _frozen(np.column_stack([states[:, :2], headings]))
+        return _Samples(planar_T_batch(states[:, :2], headings), drawn, poses)
 
     def _overlapping(
         self, T_world_cam: np.ndarray, allowed: np.ndarray, samples: _Samples, proxy: ProxyResult

@@ -191,8 +191,6 @@ class PlanOutputs:
         v.voxel_map(s.fusion_pose(current), s.voxel_map)
         v.proxy(self._proxy_of(plan.robot_id, s.config).fit(VoxelSets.from_map(s.voxel_map)))
         v.belief("current", current)
-        rng = np.random.default_rng(req.rng_seed)
-        samples = predicted.sample(rng, int(result.n_samples)) if result.n_samples else None
-        v.belief("predicted", predicted, None if samples is None else samples[:, :2])
+        v.belief("predicted", predicted, result.samples[:, :2])  # the samples the planner scored
         cam = s.config.camera
         v.plan(result, cam.K, (cam.width, cam.height))

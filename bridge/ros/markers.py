@@ -6,6 +6,8 @@ Namespaces (each replaces its previous markers: ``DELETEALL`` first):
 - ``chosen``: an ``ARROW`` from the chosen camera along its optical axis (z of the optical frame);
 - ``frustum``: a ``LINE_LIST`` of the chosen view's frustum to ``depth_m``, from the last ``CameraInfo``
   of the robot (K and size); none before the first one arrived;
+- ``samples``: a ``SPHERE_LIST`` on the ground of the Monte Carlo object positions the plan scored
+  against (``PlanResult.samples``, as the reply carries them); none for a policy that does not score;
 
 The planner's ellipsoid proxy is internal to the planner service (not in its reply), so it is not drawn;
 the target's uncertainty is in the ``Odometry`` covariance, which RViz draws itself.
@@ -22,6 +24,7 @@ from bridge.wire.ros import stamp_from_seconds
 _FEASIBLE = (0.2, 0.8, 0.2, 0.9)
 _INFEASIBLE = (0.5, 0.5, 0.5, 0.4)
 _CHOSEN = (1.0, 0.5, 0.0, 1.0)
+_SAMPLE = (0.3, 0.6, 1.0, 0.8)
 
 
 def _marker(ns: str, mid: int, kind: int, t_s: float, rgba: tuple[float, ...]) -> Any:
@@ -85,4 +88,10 @@ def plan_markers(
             lines.points += [_point(T[:3, 3]), _point(corners[i])]
             lines.points += [_point(corners[i]), _point(corners[(i + 1) % 4])]
         out.markers.append(lines)
+    samples = np.asarray(getattr(result, "samples", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+    if len(samples):
+        dots = _marker("samples", 0, Marker.SPHERE_LIST, t_s, _SAMPLE)
+        dots.scale.x = dots.scale.y = dots.scale.z = 0.03
+        dots.points = [_point((x, y, 0.0)) for x, y, _ in samples]
+        out.markers.append(dots)
     return out

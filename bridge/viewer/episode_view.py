@@ -3,9 +3,10 @@
 ``ViewedEstimator`` draws each measurement and remembers the beliefs the loop asked for;
 ``ViewedPlanner`` draws each depth frame, keeps a mirror of the planner's map (fused with the same frames
 and the same beliefs, so it is the map the planner plans on) with its ellipsoid proxy, and draws every
-plan: candidates by score, the chosen view, the predictive belief and its Monte Carlo samples (drawn
-with the plan's seed, as the planner draws them). After the episode ``log_episode`` adds the true object
-and completeness over time. With a ``NullViewer`` the wrappers only forward (no mirror is kept).
+plan: candidates by score, the chosen view, the predictive belief and the Monte Carlo samples the plan
+scored against (``PlanResult.samples``: the planner's own, none for a policy that does not score).
+After the episode ``log_episode`` adds the true object and completeness over time. With a
+``NullViewer`` the wrappers only forward (no mirror is kept).
 """
 
 from __future__ import annotations
@@ -100,11 +101,7 @@ class ViewedPlanner:
             v = self.viewer
             v.step(request.iteration, request.t_exec_s)
             predicted = self.estimator.belief_at(request.t_exec_s)
-            rng = np.random.default_rng(
-                request.rng_seed if request.rng_seed is not None else self.planner_config.seed
-            )
-            samples = predicted.sample(rng, int(result.n_samples)) if result.n_samples else None
-            v.belief("predicted", predicted, None if samples is None else samples[:, :2])
+            v.belief("predicted", predicted, result.samples[:, :2])
             v.plan(result, self._K, self.size_wh)
         return result
 

@@ -1,7 +1,10 @@
 """Plan request / reply / error codecs (JSON, versioned, strict); re-exported by ``bridge.wire.codecs``.
 
 A reply carries the chosen pose, the expected score, every candidate (base pose, 4x4 camera pose,
-feasibility, score), timing per stage and the degraded flag. Scores may be NaN ("not scored") or
+feasibility, score), timing per stage, the degraded flag and (optional, when the policy scored) the
+Monte Carlo ``samples`` the scores averaged over, as ``[x_m, y_m, yaw_rad]`` rows, at most
+``MAX_PLAN_SAMPLES`` of them (a larger set sends its first ones: the draws are i.i.d.). A reply
+without ``samples`` decodes to an empty set. Scores may be NaN ("not scored") or
 infinite; JSON has no such numbers, so those travel as the strings ``"nan"``, ``"inf"``, ``"-inf"``.
 The plan log (``plan/log``) is what was asked and what was chosen.
 """
@@ -41,6 +44,8 @@ if TYPE_CHECKING:
 
 MAX_PLAN_REPLY_BYTES = 4 * 1024 * 1024
 MAX_CANDIDATES = 4096
+#: Monte Carlo samples a plan reply carries at most (about 60 bytes each; the paper's method draws 40).
+MAX_PLAN_SAMPLES = 1024
 
 
 # ---------------------------------------------------------------------------------------------- request
@@ -133,6 +138,8 @@ def _candidate_from_obj(obj: Any, what: str) -> Candidate:
 def encode_plan_reply(result: PlanResult) -> bytes:
     """JSON of a ``planner.PlanResult`` (every field; floats exact)."""
     policy = result.policy.value if hasattr(result.policy, "value") else str(result.policy)
+    samples = np.asarray(result.samples, dtype=float).reshape(-1, 3)[:MAX_PLAN_SAMPLES]
+    optional = {"samples": samples.tolist()} if len(samples) else {}
     return dump_json(
         {
             "v": WIRE_VERSION,
@@ -146,6 +153,7 @@ def encode_plan_reply(result: PlanResult) -> bytes:
             "degraded_reason": str(result.degraded_reason),
             "policy": policy,
             "n_samples": int(result.n_samples),
+            **optional,
         }
     )
 
@@ -174,7 +182,7 @@ def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) ->
             "policy",
             "n_samples",
         },
-        set(),
+        {"samples"},
         "plan reply",
     )
     cands = obj["candidates"]
@@ -198,7 +206,19 @@ def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) ->
         degraded_reason=as_str(obj["degraded_reason"], "degraded_reason", 1024),
         policy=as_str(obj["policy"], "policy", 32),
         n_samples=as_int(obj["n_samples"], "n_samples"),
+        samples=_samples_from_obj(obj.get("samples", [])),
     )
+
+
+def _samples_from_obj(rows: Any) -> np.ndarray:
+    """The reply's ``samples`` (S, 3), S <= ``MAX_PLAN_SAMPLES``, read-only."""
+    if not isinstance(rows, list):
+        raise CodecError("bad_type", "samples must be a list of [x_m, y_m, yaw_rad]")
+    if len(rows) > MAX_PLAN_SAMPLES:
+        raise CodecError("too_large", f"more than {MAX_PLAN_SAMPLES} samples")
+    out = as_float_array(rows, (len(rows), 3), "samples", MAX_ABS_COORD_M) if rows else np.zeros((0, 3))
+    out.setflags(write=False)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- errors

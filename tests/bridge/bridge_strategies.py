@@ -154,4 +154,7 @@ def plan_results(draw: st.DrawFn) -> Any:
         degraded_reason=draw(st.text(max_size=40)),
         policy=draw(POLICIES),
         n_samples=draw(st.integers(1, 1000)),
+        samples=np.array(draw(st.lists(st.tuples(COORDS, COORDS, COORDS), max_size=5)), dtype=float).reshape(
+            -1, 3
+        ),
     )

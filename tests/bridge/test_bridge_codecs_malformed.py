@@ -119,6 +119,7 @@ def _plan_result(rng: np.random.Generator, i: int) -> Any:
         degraded_reason="",
         policy="mc",
         n_samples=40,
+        samples=rng.normal(size=(i % 3, 3)),  # none, one or two: the optional field fuzzed too
     )
 
 
@@ -207,8 +208,9 @@ def mutated_json(draw: st.DrawFn, key: str | list[bytes]) -> tuple[bytes, bool]:
     if kind == "delete":
         if isinstance(parent, list):
             del parent[last]
-            # Fixed-length lists, or the candidates whose last one best_index points to here.
-            return _dump(obj), True
+            # Fixed-length lists, or the candidates whose last one best_index points to here; a plan's
+            # Monte Carlo samples are a list of any length (up to a bound).
+            return _dump(obj), path[:-1] != ("samples",)
         del parent[last]
         return _dump(obj), False  # optional fields may go
     if kind == "nan":

@@ -203,6 +203,7 @@ def test_plan_reply_round_trip_is_bit_exact(result: Any) -> None:
         result.n_samples,
     )
     assert same_score(out.expected_score, result.expected_score) and out.timing_ms == result.timing_ms
+    assert same_bits(out.samples, result.samples) and out.samples.shape == result.samples.shape
     assert len(out.candidates) == len(result.candidates)
     for a, b in zip((out.best, *out.candidates), (result.best, *result.candidates), strict=True):
         assert same_bits(a.base_pose, b.base_pose) and same_bits(a.T_world_cam, b.T_world_cam)
@@ -220,3 +221,28 @@ def test_plan_reply_of_a_real_planner_result_round_trips() -> None:
     out = codecs.decode_plan_reply(codecs.encode_plan_reply(result))
     assert out.best_index == result.best_index and same_bits(out.best.T_world_cam, result.best.T_world_cam)
     assert all(same_score(a.score, b.score) for a, b in zip(out.candidates, result.candidates, strict=True))
+    assert result.samples.shape == (4, 3) and same_bits(out.samples, result.samples)
+
+
+def test_plan_reply_samples_are_optional_and_bounded() -> None:
+    import dataclasses
+    import json
+
+    from bridge.wire.plans import MAX_PLAN_SAMPLES
+    from planner import Candidate, PlanResult
+
+    best = Candidate((0.0, 0.0, 0.0), np.eye(4), True, 1.0)
+    bare = PlanResult(best, 0, 1.0, (best,), {}, False, "", "tracking", 0)
+    payload = codecs.encode_plan_reply(bare)
+    assert b'"samples"' not in payload  # a policy that draws none sends what it always sent
+    assert codecs.decode_plan_reply(payload).samples.shape == (0, 3)
+    many = dataclasses.replace(bare, samples=np.arange(3.0 * (MAX_PLAN_SAMPLES + 5)).reshape(-1, 3))
+    sent = codecs.decode_plan_reply(codecs.encode_plan_reply(many)).samples
+    np.testing.assert_array_equal(sent, many.samples[:MAX_PLAN_SAMPLES])  # the first ones, bounded
+    obj = json.loads(codecs.encode_plan_reply(many))
+    obj["samples"].append([0.0, 0.0, 0.0])
+    with pytest.raises(CodecError, match="more than"):
+        codecs.decode_plan_reply(json.dumps(obj).encode())
+    obj["samples"] = [[0.0, 0.0]]
+    with pytest.raises(CodecError):
+        codecs.decode_plan_reply(json.dumps(obj).encode())
