@@ -17,7 +17,7 @@ instead of drifting on noise.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -127,7 +127,22 @@ def align_planar(
             )
     # Final statistics at the final pose and the finest correspondence distance.
     max_d = max_correspondence_m[-1]
-    k = tukey_ratio * max_d
+    fit = _fit_at(source_world, target_map, target_normals, pose, tree, max_d, tukey_ratio * max_d, overlap_m)
+    return replace(fit, iterations=iterations, converged=converged)
+
+
+def _fit_at(
+    source_world: np.ndarray,
+    target_map: np.ndarray,
+    target_normals: np.ndarray,
+    pose: np.ndarray,
+    tree: cKDTree,
+    max_d: float,
+    k: float,
+    overlap_m: float,
+) -> PlanarFit:
+    """The fit's statistics at ``pose`` (3,) (its yaw wrapped in place) for correspondences within
+    ``max_d`` and Tukey's ``k``; no iterations, not converged (the caller's loop says)."""
     H, _, r, w = _normal_equations(source_world, target_map, target_normals, pose, tree, max_d, k)
     inl = w > 0.0
     n_in = int(np.count_nonzero(inl))
@@ -142,8 +157,8 @@ def align_planar(
         n_inliers=n_in,
         inlier_rmse_m=rmse,
         fitness=_overlap(source_world, pose, tree, overlap_m),
-        iterations=iterations,
-        converged=converged,
+        iterations=0,
+        converged=False,
         score=wsum / len(source_world) if len(source_world) else 0.0,
     )
 

@@ -184,26 +184,33 @@ def project_pairs(
             eyy = (fy * fy) * nyy * inv2
             u0 = fx * (px * pz - sxz) / m22 + cx
             v0 = fy * (py * pz - syz) / m22 + cy
-            hx = np.sqrt(max(exx, 0.0))
-            hy = np.sqrt(max(eyy, 0.0))
-            inside = u0 - hx >= box[0] and u0 + hx <= box[1] and v0 - hy >= box[2] and v0 + hy <= box[3]
-            meets = u0 + hx > box[0] and u0 - hx < box[1] and v0 + hy > box[2] and v0 - hy < box[3]
-            full = np.pi * np.sqrt(max(exx * eyy - exy * exy, 0.0))
-            if inside:
-                area[v, e] = full
-            elif meets:
-                clipped[v, e] = True
-                if not exact:
-                    area[v, e] = full
-                    continue
-                sx, sy = np.sqrt(exx), np.sqrt(eyy)
-                h0, h1 = (u0 - box[0]) / sx, (box[1] - u0) / sx
-                h2, h3 = (v0 - box[2]) / sy, (box[3] - v0) / sy
-                if (h0 < 1.0 or h1 < 1.0) and (h2 < 1.0 or h3 < 1.0):
-                    area[v, e] = disc_polygon(u0, v0, exx, exy, eyy, box)
-                else:
-                    root_det = np.sqrt(max(exx * eyy - exy * exy, 0.0))
-                    area[v, e] = root_det * (np.pi - (cap(h0) + cap(h1)) - (cap(h2) + cap(h3)))
+            area[v, e], clipped[v, e] = ellipse_area(u0, v0, exx, exy, eyy, box, exact)
+
+
+@njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def ellipse_area(
+    u0: float, v0: float, exx: float, exy: float, eyy: float, box: Any, exact: bool
+) -> tuple[float, bool]:  # fmt: skip
+    """Area (px^2) of the image ellipse (centre u0, v0; second moments exx, exy, eyy) inside ``box``
+    (u_min, u_max, v_min, v_max), and whether the box clips it (``exact`` False: the full area)."""
+    hx = np.sqrt(max(exx, 0.0))
+    hy = np.sqrt(max(eyy, 0.0))
+    inside = u0 - hx >= box[0] and u0 + hx <= box[1] and v0 - hy >= box[2] and v0 + hy <= box[3]
+    meets = u0 + hx > box[0] and u0 - hx < box[1] and v0 + hy > box[2] and v0 - hy < box[3]
+    full = np.pi * np.sqrt(max(exx * eyy - exy * exy, 0.0))
+    if inside:
+        return full, False
+    if not meets:
+        return 0.0, False
+    if not exact:
+        return full, True
+    sx, sy = np.sqrt(exx), np.sqrt(eyy)
+    h0, h1 = (u0 - box[0]) / sx, (box[1] - u0) / sx
+    h2, h3 = (v0 - box[2]) / sy, (box[3] - v0) / sy
+    if (h0 < 1.0 or h1 < 1.0) and (h2 < 1.0 or h3 < 1.0):
+        return disc_polygon(u0, v0, exx, exy, eyy, box), True
+    root_det = np.sqrt(max(exx * eyy - exy * exy, 0.0))
+    return root_det * (np.pi - (cap(h0) + cap(h1)) - (cap(h2) + cap(h3))), True
 
 
 @njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]

@@ -108,6 +108,18 @@ def _check_belief(belief: Any, name: str) -> Belief:
     return belief
 
 
+def _timing(proxy: ProxyResult | None, t0: float, t1: float, t2: float, t3: float) -> dict[str, float]:
+    """Milliseconds per stage from the stage boundaries (perf_counter seconds) and the proxy's own."""
+    fit_ms = proxy.clustering_ms + proxy.ellipsoids_ms if proxy is not None else 0.0
+    return {
+        "candidates": 1e3 * (t1 - t0),
+        "clustering": proxy.clustering_ms if proxy is not None else 0.0,
+        "ellipsoids": proxy.ellipsoids_ms if proxy is not None else 0.0,
+        "scoring": max(0.0, 1e3 * (t2 - t1) - fit_ms),
+        "total": 1e3 * (t3 - t0),
+    }
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     """A read-only float copy of ``a`` (a result's arrays are shared with its readers)."""
     out = np.array(a, dtype=float)
@@ -193,43 +205,17 @@ class Planner:
         dt_s: float,
         rng: np.random.Generator,
     ) -> PlanResult:
-        cfg = self.config
         t0 = time.perf_counter()
         # 1-2. candidates around the basis belief, and which of them the robot can reach
-        xy, yaw = candidate_poses(
-            basis.position,
-            basis.heading_rad,
-            basis.position_cov,
-            cfg.n_candidates,
-            cfg.r_off_m,
-            cfg.kappa,
-            cfg.candidate_shape,
-            max_radius_m=self._max_radius(sets),
-            limit="clip" if cfg.range_rule == RangeRule.CLIP else "cap",
-        )
-        T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
-        T_world_cam.setflags(write=False)
+        xy, yaw, T_world_cam = self._candidates(sets, basis)
         feasible = feasible_mask(xy, yaw, pose, *limits, dt_s)
         travel = travel_cost(xy, yaw, pose)
         # with nothing reachable every candidate is considered, to choose where to head (fallback)
         allowed = feasible if feasible.any() else np.ones_like(feasible)
         t1 = time.perf_counter()
-
         # 3. the map proxy and the expected score of every allowed candidate (scoring policies only)
-        scores = np.full(cfg.n_candidates, np.nan)
-        proxy: ProxyResult | None = None
-        samples = _Samples(np.zeros((0, 4, 4)), 0, np.zeros((0, 3)))
-        selectable = allowed
-        if spec.scores:
-            if cfg.visible_frontier_only:
-                sets = _visible_sets(sets, xy, basis.position, cfg.camera)
-            proxy = self._proxy.fit(sets)
-            samples = self._samples(basis, spec, rng)
-            scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
-            if cfg.min_overlap > 0.0:
-                selectable = self._overlapping(T_world_cam, allowed, samples, proxy)
+        scores, selectable, samples, proxy = self._score(sets, basis, spec, xy, T_world_cam, allowed, rng)
         t2 = time.perf_counter()
-
         # 4. selection, then the fallback move when nothing was reachable
         # registration-aware: a scored policy selects only among candidates with enough expected overlap
         index = spec.select(Selection(scores, selectable, travel, xy, basis.position, rng))
@@ -240,7 +226,7 @@ class Planner:
                 bool(feasible[i]),
                 float(scores[i]),
             )
-            for i in range(cfg.n_candidates)
+            for i in range(self.config.n_candidates)
         )
         best, degraded, reason = candidates[index], False, ""
         if not feasible.any():
@@ -256,15 +242,7 @@ class Planner:
                 True,
                 "map has no frontier or occupied voxels: every score is 0, chose the least travel",
             )
-        t3 = time.perf_counter()
-        fit_ms = proxy.clustering_ms + proxy.ellipsoids_ms if proxy is not None else 0.0
-        timing = {
-            "candidates": 1e3 * (t1 - t0),
-            "clustering": proxy.clustering_ms if proxy is not None else 0.0,
-            "ellipsoids": proxy.ellipsoids_ms if proxy is not None else 0.0,
-            "scoring": max(0.0, 1e3 * (t2 - t1) - fit_ms),
-            "total": 1e3 * (t3 - t0),
-        }
+        timing = _timing(proxy, t0, t1, t2, time.perf_counter())
         return PlanResult(
             best,
             index,
@@ -277,6 +255,50 @@ class Planner:
             samples.drawn,
             samples.poses,
         )
+
+    def _candidates(self, sets: VoxelSets, basis: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Candidate base positions (C, 2), yaws (C,) and read-only camera poses T_world_cam (C, 4, 4)."""
+        cfg = self.config
+        xy, yaw = candidate_poses(
+            basis.position,
+            basis.heading_rad,
+            basis.position_cov,
+            cfg.n_candidates,
+            cfg.r_off_m,
+            cfg.kappa,
+            cfg.candidate_shape,
+            max_radius_m=self._max_radius(sets),
+            limit="clip" if cfg.range_rule == RangeRule.CLIP else "cap",
+        )
+        T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
+        T_world_cam.setflags(write=False)
+        return xy, yaw, T_world_cam
+
+    def _score(
+        self,
+        sets: VoxelSets,
+        basis: Belief,
+        spec: PolicySpec,
+        xy: np.ndarray,
+        T_world_cam: np.ndarray,
+        allowed: np.ndarray,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray, _Samples, ProxyResult | None]:
+        """Expected scores (C,) (nan where not scored), the selectable mask (C,), the samples and the
+        proxy (None for a policy that does not score)."""
+        cfg = self.config
+        scores = np.full(cfg.n_candidates, np.nan)
+        if not spec.scores:
+            return scores, allowed, _Samples(np.zeros((0, 4, 4)), 0, np.zeros((0, 3))), None
+        if cfg.visible_frontier_only:
+            sets = _visible_sets(sets, xy, basis.position, cfg.camera)
+        proxy = self._proxy.fit(sets)
+        samples = self._samples(basis, spec, rng)
+        scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
+        selectable = allowed
+        if cfg.min_overlap > 0.0:
+            selectable = self._overlapping(T_world_cam, allowed, samples, proxy)
+        return scores, selectable, samples, proxy
 
     def _max_radius(self, sets: VoxelSets) -> float:
         """The candidates' largest distance from the centre (m): d_max for cap/clip, else unlimited."""

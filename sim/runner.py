@@ -11,9 +11,12 @@ import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sim.errors import SimConfigError
+
+if TYPE_CHECKING:
+    from sim.executors import ExecutorConfig
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +87,19 @@ def _check_tracks(configs: Sequence[Mapping[str, Any]]) -> None:
             load_track(key[0], t_range)
 
 
+def _executor(req: ExperimentRequest, run_on: dict[str, Any]) -> ExecutorConfig:
+    """The ``sim.executors.ExecutorConfig`` of the config's ``[executor]`` table (``run_on``: kind,
+    scheduler, workers) with the request's flags over it; a scheduler alone means Dask."""
+    from sim.executors import ExecutorConfig  # imported when used: it pulls in the executors
+
+    for key, flag in (("kind", req.executor), ("scheduler", req.scheduler), ("workers", req.workers)):
+        if flag is not None:
+            run_on[key] = flag
+    if run_on.get("scheduler") and "kind" not in run_on:
+        run_on["kind"] = "dask"
+    return ExecutorConfig(**run_on)
+
+
 def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = None) -> ExperimentOutcome:
     """Run every episode of the request and write its report folder (``sim.report.write_report``).
 
@@ -92,7 +108,7 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
     A bad preset, table, method or target is a one-line ``SimError``/``ConfigFileError`` before any
     worker starts; a run that fails while running is recorded in the outcome and the report.
     """
-    from sim.executors import ExecutorConfig, pop_executor_table
+    from sim.executors import pop_executor_table
     from sim.experiments import base_config, customize, plan_runs, run_experiment
     from sim.meshes import resolve_target
     from sim.presets import PRESETS
@@ -104,15 +120,9 @@ def run_preset(req: ExperimentRequest, announce: Callable[[str], None] | None = 
         raise SimConfigError(f"unknown preset {req.preset!r} (known: {', '.join(PRESETS)})")
     user = {k: v for k, v in req.tables.items()}
     grid = dict(user.pop("experiment", {}))
-    run_on = pop_executor_table(grid)  # executor, scheduler, workers; the request's flags override them
+    executor = _executor(req, pop_executor_table(grid))
     if grid:
         exp = customize(exp, grid)
-    for key, flag in (("kind", req.executor), ("scheduler", req.scheduler), ("workers", req.workers)):
-        if flag is not None:
-            run_on[key] = flag
-    if run_on.get("scheduler") and "kind" not in run_on:
-        run_on["kind"] = "dask"
-    executor = ExecutorConfig(**run_on)
     for table, values in _flag_tables(req).items():
         user[table] = {**user.get(table, {}), **values}
     base = base_config(exp, user)

@@ -81,6 +81,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="dask: address of an existing scheduler (tcp://HOST:8786); none: a LocalCluster here",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_power_arguments(p)
+
+
+def _add_power_arguments(p: argparse.ArgumentParser) -> None:
+    """The power analysis's flags (``--power``: seed counts from a pilot's results)."""
     g = p.add_argument_group("power (seed counts from a pilot; runs nothing)")
     g.add_argument(
         "--power",
