@@ -22,7 +22,7 @@ from estimator.belief import Belief
 from mapping.camera import Camera
 from mapping.geometry import planar_T_batch
 from mua_bench.planner import _Timings, _warm_up_kernels
-from mua_bench.scenes import bunny_scene, render_depth, view_on_circle
+from mua_bench.scenes import bunny_scene, perturbed_sets, render_depth, view_on_circle
 from planner.assignment import TeamValue, assign_brute_force, assign_greedy, assign_optimal, value_of
 from planner.candidates import camera_poses, candidate_poses
 from planner.config import PlannerConfig
@@ -191,15 +191,7 @@ def _bench_map(cfg: PlannerConfig) -> tuple[Any, list[VoxelSets]]:
         T = view_on_circle(az, cfg.r_off_m, cam)
         vmap.integrate(render_depth(scene, cam, T), cam.K, T)
     sets = VoxelSets.from_map(vmap)
-    rng = np.random.default_rng(0)
-    perturbed = [
-        VoxelSets(
-            sets.frontier[rng.random(sets.frontier.shape[0]) > 0.01],
-            sets.occupied[rng.random(sets.occupied.shape[0]) > 0.01],
-            sets.resolution_m,
-        )
-        for _ in range(40)
-    ]
+    perturbed = perturbed_sets(sets, 40)
     return vmap, perturbed
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from estimator.belief import Belief
 from mapping.camera import Camera
 from mapping.geometry import planar_T_batch
-from mua_bench.scenes import BUNNY_SIZE_M, bunny_scene, render_depth, view_on_circle
+from mua_bench.scenes import BUNNY_SIZE_M, bunny_scene, perturbed_sets, render_depth, view_on_circle
 from mua_config.extras import install_hint
 from planner import kernels
 from planner.clustering import select_gmm
@@ -182,15 +182,7 @@ def _run(quick: bool) -> dict[str, Any]:
     fitted = proxy.fit(sets)
     # warm re-fits on slightly changed maps (1% of each set dropped, a different 1% each time): an
     # unchanged map would only return the cached result
-    rng = np.random.default_rng(0)
-    perturbed = [
-        VoxelSets(
-            sets.frontier[rng.random(sets.frontier.shape[0]) > 0.01],
-            sets.occupied[rng.random(sets.occupied.shape[0]) > 0.01],
-            sets.resolution_m,
-        )
-        for _ in range(reps)
-    ]
+    perturbed = perturbed_sets(sets, reps)
     warm_clust, warm_fits = _Timings(), []
     for p in perturbed:
         warm_fits.append(warm_clust.call(lambda p=p: proxy.fit(p)))  # type: ignore[misc]

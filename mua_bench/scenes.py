@@ -15,6 +15,7 @@ import numpy as np
 
 from mapping.camera import Camera
 from mapping.geometry import invert_T, planar_T
+from planner.proxy import VoxelSets
 
 BUNNY_SIZE_M = 0.9
 
@@ -62,3 +63,17 @@ def render_depth(scene: Any, cam: Camera, T_world_cam: np.ndarray) -> np.ndarray
 def view_on_circle(azimuth_rad: float, radius_m: float, cam: Camera) -> np.ndarray:
     x, y = radius_m * np.cos(azimuth_rad), radius_m * np.sin(azimuth_rad)
     return planar_T(x, y, azimuth_rad + np.pi) @ cam.T_base_cam
+
+
+def perturbed_sets(sets: VoxelSets, n: int) -> list[VoxelSets]:
+    """``n`` copies of ``sets``, each with a different 1 % of its frontier and occupied voxels dropped
+    (seed 0): slightly changed maps, so a warm re-fit cannot just return its cached result."""
+    rng = np.random.default_rng(0)
+    return [
+        VoxelSets(
+            sets.frontier[rng.random(sets.frontier.shape[0]) > 0.01],
+            sets.occupied[rng.random(sets.occupied.shape[0]) > 0.01],
+            sets.resolution_m,
+        )
+        for _ in range(n)
+    ]

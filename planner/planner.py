@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -345,32 +346,30 @@ class Planner:
         if proxy.occupied.count == 0:
             return allowed
         overlap = np.zeros(len(allowed))
-        overlap[allowed] = expected_overlap(
-            T_world_cam[allowed],
-            samples.T_world_obj,
-            proxy.frontier,
-            proxy.occupied,
-            self.config.camera,
-            self.config.alpha,
-            exact_clipping=self.config.exact_clipping,
-            range_m=self._range_m,
-        )
+        overlap[allowed] = self._over_samples(expected_overlap, T_world_cam[allowed], samples, proxy)
         keep = allowed & (overlap >= self.config.min_overlap)
         return keep if keep.any() else allowed
 
     def _expected(self, T_world_cam: np.ndarray, samples: _Samples, proxy: ProxyResult) -> np.ndarray:
         """Monte Carlo expected score (C,) of cameras T_world_cam (C, 4, 4) over the samples."""
-        per_sample = expected_scores(
+        return self._over_samples(expected_scores, T_world_cam, samples, proxy).mean(axis=1)
+
+    def _over_samples(
+        self, fn: Callable[..., np.ndarray], T_world_cam: np.ndarray, samples: _Samples, proxy: ProxyResult
+    ) -> np.ndarray:
+        """``fn`` (``expected_scores`` or ``expected_overlap``) of cameras T_world_cam (C, 4, 4) against
+        every sample and the proxy's ellipsoids, with this planner's camera, alpha and clipping."""
+        cfg = self.config
+        return fn(
             T_world_cam,
             samples.T_world_obj,
             proxy.frontier,
             proxy.occupied,
-            self.config.camera,
-            self.config.alpha,
-            exact_clipping=self.config.exact_clipping,
+            cfg.camera,
+            cfg.alpha,
+            exact_clipping=cfg.exact_clipping,
             range_m=self._range_m,
         )
-        return per_sample.mean(axis=1)
 
     def _fallback(
         self,
