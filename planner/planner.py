@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -65,6 +66,10 @@ class PlanResult:
     degraded_reason: str
     policy: str
     n_samples: int
+    #: The object poses (S, 3) ``(x_m, y_m, yaw_rad)`` the expected scores averaged over (with pose
+    #: tracking: the map poses), S <= ``n_samples`` (one when every draw was the same pose); empty for
+    #: a policy that does not score. What a viewer draws as the Monte Carlo samples.
+    samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), compare=False)
 
 
 def object_pose(belief: Belief) -> np.ndarray:
@@ -104,6 +109,25 @@ def _check_belief(belief: Any, name: str) -> Belief:
     return belief
 
 
+def _timing(proxy: ProxyResult | None, t0: float, t1: float, t2: float, t3: float) -> dict[str, float]:
+    """Milliseconds per stage from the stage boundaries (perf_counter seconds) and the proxy's own."""
+    fit_ms = proxy.clustering_ms + proxy.ellipsoids_ms if proxy is not None else 0.0
+    return {
+        "candidates": 1e3 * (t1 - t0),
+        "clustering": proxy.clustering_ms if proxy is not None else 0.0,
+        "ellipsoids": proxy.ellipsoids_ms if proxy is not None else 0.0,
+        "scoring": max(0.0, 1e3 * (t2 - t1) - fit_ms),
+        "total": 1e3 * (t3 - t0),
+    }
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only float copy of ``a`` (a result's arrays are shared with its readers)."""
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
 def _check_seed(rng_seed: Any) -> None:
     if rng_seed is not None and (
         isinstance(rng_seed, bool) or not isinstance(rng_seed, int | np.integer) or rng_seed < 0
@@ -113,10 +137,12 @@ def _check_seed(rng_seed: Any) -> None:
 
 @dataclass(frozen=True, eq=False)
 class _Samples:
-    """Object-pose samples the candidates are scored against: T_world_obj (N, 4, 4); ``drawn`` = N asked."""
+    """Object-pose samples the candidates are scored against: ``poses`` (N, 3) (x_m, y_m, yaw_rad) and
+    the same as T_world_obj (N, 4, 4); ``drawn`` = N asked."""
 
     T_world_obj: np.ndarray
     drawn: int
+    poses: np.ndarray
 
 
 class Planner:
@@ -180,43 +206,17 @@ class Planner:
         dt_s: float,
         rng: np.random.Generator,
     ) -> PlanResult:
-        cfg = self.config
         t0 = time.perf_counter()
         # 1-2. candidates around the basis belief, and which of them the robot can reach
-        xy, yaw = candidate_poses(
-            basis.position,
-            basis.heading_rad,
-            basis.position_cov,
-            cfg.n_candidates,
-            cfg.r_off_m,
-            cfg.kappa,
-            cfg.candidate_shape,
-            max_radius_m=self._max_radius(sets),
-            limit="clip" if cfg.range_rule == RangeRule.CLIP else "cap",
-        )
-        T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
-        T_world_cam.setflags(write=False)
+        xy, yaw, T_world_cam = self._candidates(sets, basis)
         feasible = feasible_mask(xy, yaw, pose, *limits, dt_s)
         travel = travel_cost(xy, yaw, pose)
         # with nothing reachable every candidate is considered, to choose where to head (fallback)
         allowed = feasible if feasible.any() else np.ones_like(feasible)
         t1 = time.perf_counter()
-
         # 3. the map proxy and the expected score of every allowed candidate (scoring policies only)
-        scores = np.full(cfg.n_candidates, np.nan)
-        proxy: ProxyResult | None = None
-        samples = _Samples(np.zeros((0, 4, 4)), 0)
-        selectable = allowed
-        if spec.scores:
-            if cfg.visible_frontier_only:
-                sets = _visible_sets(sets, xy, basis.position, cfg.camera)
-            proxy = self._proxy.fit(sets)
-            samples = self._samples(basis, spec, rng)
-            scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
-            if cfg.min_overlap > 0.0:
-                selectable = self._overlapping(T_world_cam, allowed, samples, proxy)
+        scores, selectable, samples, proxy = self._score(sets, basis, spec, xy, T_world_cam, allowed, rng)
         t2 = time.perf_counter()
-
         # 4. selection, then the fallback move when nothing was reachable
         # registration-aware: a scored policy selects only among candidates with enough expected overlap
         index = spec.select(Selection(scores, selectable, travel, xy, basis.position, rng))
@@ -227,7 +227,7 @@ class Planner:
                 bool(feasible[i]),
                 float(scores[i]),
             )
-            for i in range(cfg.n_candidates)
+            for i in range(self.config.n_candidates)
         )
         best, degraded, reason = candidates[index], False, ""
         if not feasible.any():
@@ -243,18 +243,63 @@ class Planner:
                 True,
                 "map has no frontier or occupied voxels: every score is 0, chose the least travel",
             )
-        t3 = time.perf_counter()
-        fit_ms = proxy.clustering_ms + proxy.ellipsoids_ms if proxy is not None else 0.0
-        timing = {
-            "candidates": 1e3 * (t1 - t0),
-            "clustering": proxy.clustering_ms if proxy is not None else 0.0,
-            "ellipsoids": proxy.ellipsoids_ms if proxy is not None else 0.0,
-            "scoring": max(0.0, 1e3 * (t2 - t1) - fit_ms),
-            "total": 1e3 * (t3 - t0),
-        }
+        timing = _timing(proxy, t0, t1, t2, time.perf_counter())
         return PlanResult(
-            best, index, best.score, candidates, timing, degraded, reason, spec.name, samples.drawn
+            best,
+            index,
+            best.score,
+            candidates,
+            timing,
+            degraded,
+            reason,
+            spec.name,
+            samples.drawn,
+            samples.poses,
         )
+
+    def _candidates(self, sets: VoxelSets, basis: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Candidate base positions (C, 2), yaws (C,) and read-only camera poses T_world_cam (C, 4, 4)."""
+        cfg = self.config
+        xy, yaw = candidate_poses(
+            basis.position,
+            basis.heading_rad,
+            basis.position_cov,
+            cfg.n_candidates,
+            cfg.r_off_m,
+            cfg.kappa,
+            cfg.candidate_shape,
+            max_radius_m=self._max_radius(sets),
+            limit="clip" if cfg.range_rule == RangeRule.CLIP else "cap",
+        )
+        T_world_cam = camera_poses(xy, yaw, cfg.camera.T_base_cam)
+        T_world_cam.setflags(write=False)
+        return xy, yaw, T_world_cam
+
+    def _score(
+        self,
+        sets: VoxelSets,
+        basis: Belief,
+        spec: PolicySpec,
+        xy: np.ndarray,
+        T_world_cam: np.ndarray,
+        allowed: np.ndarray,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray, _Samples, ProxyResult | None]:
+        """Expected scores (C,) (nan where not scored), the selectable mask (C,), the samples and the
+        proxy (None for a policy that does not score)."""
+        cfg = self.config
+        scores = np.full(cfg.n_candidates, np.nan)
+        if not spec.scores:
+            return scores, allowed, _Samples(np.zeros((0, 4, 4)), 0, np.zeros((0, 3))), None
+        if cfg.visible_frontier_only:
+            sets = _visible_sets(sets, xy, basis.position, cfg.camera)
+        proxy = self._proxy.fit(sets)
+        samples = self._samples(basis, spec, rng)
+        scores[allowed] = self._expected(T_world_cam[allowed], samples, proxy)
+        selectable = allowed
+        if cfg.min_overlap > 0.0:
+            selectable = self._overlapping(T_world_cam, allowed, samples, proxy)
+        return scores, selectable, samples, proxy
 
     def _max_radius(self, sets: VoxelSets) -> float:
         """The candidates' largest distance from the centre (m): d_max for cap/clip, else unlimited."""
@@ -281,7 +326,7 @@ class Planner:
             n_drawn = poses.shape[0]
             if np.all(poses == poses[0]):
                 poses = poses[:1]
-            return _Samples(planar_T_batch(poses[:, :2], poses[:, 2]), n_drawn)
+            return _Samples(planar_T_batch(poses[:, :2], poses[:, 2]), n_drawn, _frozen(poses))
         if spec.poses == "mean":
             states = basis.mean[None, :]
         else:
@@ -289,7 +334,9 @@ class Planner:
         drawn = states.shape[0]
         if np.all(states == states[0]):  # zero covariance: every sample IS the mean; score it once, so
             states = states[:1]  # that mc equals mean exactly instead of up to rounding
-        return _Samples(planar_T_batch(states[:, :2], basis.sample_headings(states)), drawn)
+        headings = basis.sample_headings(states)
+        poses = _frozen(np.column_stack([states[:, :2], headings]))
+        return _Samples(planar_T_batch(states[:, :2], headings), drawn, poses)
 
     def _overlapping(
         self, T_world_cam: np.ndarray, allowed: np.ndarray, samples: _Samples, proxy: ProxyResult
@@ -299,32 +346,30 @@ class Planner:
         if proxy.occupied.count == 0:
             return allowed
         overlap = np.zeros(len(allowed))
-        overlap[allowed] = expected_overlap(
-            T_world_cam[allowed],
-            samples.T_world_obj,
-            proxy.frontier,
-            proxy.occupied,
-            self.config.camera,
-            self.config.alpha,
-            exact_clipping=self.config.exact_clipping,
-            range_m=self._range_m,
-        )
+        overlap[allowed] = self._over_samples(expected_overlap, T_world_cam[allowed], samples, proxy)
         keep = allowed & (overlap >= self.config.min_overlap)
         return keep if keep.any() else allowed
 
     def _expected(self, T_world_cam: np.ndarray, samples: _Samples, proxy: ProxyResult) -> np.ndarray:
         """Monte Carlo expected score (C,) of cameras T_world_cam (C, 4, 4) over the samples."""
-        per_sample = expected_scores(
+        return self._over_samples(expected_scores, T_world_cam, samples, proxy).mean(axis=1)
+
+    def _over_samples(
+        self, fn: Callable[..., np.ndarray], T_world_cam: np.ndarray, samples: _Samples, proxy: ProxyResult
+    ) -> np.ndarray:
+        """``fn`` (``expected_scores`` or ``expected_overlap``) of cameras T_world_cam (C, 4, 4) against
+        every sample and the proxy's ellipsoids, with this planner's camera, alpha and clipping."""
+        cfg = self.config
+        return fn(
             T_world_cam,
             samples.T_world_obj,
             proxy.frontier,
             proxy.occupied,
-            self.config.camera,
-            self.config.alpha,
-            exact_clipping=self.config.exact_clipping,
+            cfg.camera,
+            cfg.alpha,
+            exact_clipping=cfg.exact_clipping,
             range_m=self._range_m,
         )
-        return per_sample.mean(axis=1)
 
     def _fallback(
         self,

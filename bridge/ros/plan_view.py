@@ -5,8 +5,7 @@ that from what reaches it anyway, for the ``MarkerArray`` (``bridge.ros.markers`
 
 - the belief predicted to the execution time: asked from the estimator (``belief/at?t=``), the answer
   the planner itself gets;
-- the Monte Carlo samples: drawn from it with the plan's seed, as the planner draws them
-  (``mc_samples_xy``, the one place that reads them);
+- the Monte Carlo samples: the ones the plan carries (``PlanResult.samples``, read by ``mc_samples_xy``);
 - the ellipsoid proxy: fitted to the last map the planner published for the robot (its ``PointCloud2``,
   at most ``map_period_s`` old) with the ``[planner]`` settings of the node's ``--config``, and placed at
   the predicted object pose. With the same settings file as the planner's, it is the planner's proxy of
@@ -31,13 +30,11 @@ log = logging.getLogger(__name__)
 OCCUPIED_LABEL, FRONTIER_LABEL = 2, 3  # the map cloud's labels (bridge.nodes.plan_outputs)
 
 
-def mc_samples_xy(result: Any, predicted: Any, rng_seed: int) -> np.ndarray | None:
-    """The plan's Monte Carlo sample positions (N, 2) in world (m), None when it drew none.
-
-    Drawn again from the predicted belief with the plan's seed: the planner's own draw (its first use of
-    that seed). A result that carries its samples can be read here instead, in this one line."""
-    n = int(getattr(result, "n_samples", 0) or 0)
-    return None if n <= 0 else np.asarray(predicted.sample(np.random.default_rng(rng_seed), n))[:, :2]
+def mc_samples_xy(result: Any) -> np.ndarray | None:
+    """The plan's Monte Carlo sample positions (N, 2) in world (m), None when it scored none: the
+    samples the plan carries (``PlanResult.samples``; map poses when pose tracking is on)."""
+    samples = np.asarray(getattr(result, "samples", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+    return samples[:, :2] if len(samples) else None
 
 
 def voxel_sets_of_cloud(payload: bytes, resolution_m: float) -> Any:
@@ -116,7 +113,7 @@ class PlanView:
         predicted = None if target_id is None else self.predicted(session, keys, target_id, req.t_exec_s)
         if predicted is None:
             return []
-        samples = mc_samples_xy(result, predicted, int(req.rng_seed))
+        samples = mc_samples_xy(result)
         out = ros_markers.belief_markers(predicted, samples, req.t_exec_s)
         proxy = self.proxy_of(robot_id)
         if proxy is not None:

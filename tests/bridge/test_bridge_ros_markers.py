@@ -35,14 +35,15 @@ def _belief() -> Belief:
     return Belief(t=3.0, mean=np.array([1.0, -0.5, 0.4, 0.1]), cov=cov)
 
 
-def _result(n_samples: int) -> PlanResult:
+def _result(n_samples: int, samples: np.ndarray | None = None) -> PlanResult:
     cands = tuple(
         Candidate(
             (math.cos(a), math.sin(a), a + math.pi), planar_T(math.cos(a), math.sin(a), a), i % 2 == 0, 1.0
         )
         for i, a in enumerate(np.linspace(0, 2 * math.pi, 6, endpoint=False))
     )
-    return PlanResult(cands[2], 2, 1.0, cands, {}, False, "", "mc", n_samples)
+    drawn = np.zeros((0, 3)) if samples is None else samples
+    return PlanResult(cands[2], 2, 1.0, cands, {}, False, "", "mc", n_samples, drawn)
 
 
 def _box_sets() -> VoxelSets:
@@ -54,10 +55,11 @@ def _box_sets() -> VoxelSets:
 
 def test_the_belief_ellipse_is_the_2_sigma_position_ellipse_and_the_samples_the_plans_draw() -> None:
     b = _belief()
-    samples = plan_view.mc_samples_xy(_result(25), b, rng_seed=7)
+    drawn = b.sample(np.random.default_rng(7), 25)[:, [0, 1, 2]]  # (x, y, any third column): the plan's
+    samples = plan_view.mc_samples_xy(_result(25, drawn))
     assert samples is not None and samples.shape == (25, 2)
-    np.testing.assert_array_equal(samples, b.sample(np.random.default_rng(7), 25)[:, :2])
-    assert plan_view.mc_samples_xy(_result(0), b, rng_seed=7) is None
+    np.testing.assert_array_equal(samples, drawn[:, :2])
+    assert plan_view.mc_samples_xy(_result(0)) is None
     ellipse, points = markers.belief_markers(b, samples, 4.0)
     assert (ellipse.ns, ellipse.type, points.ns, points.type) == (
         "belief",
@@ -106,9 +108,9 @@ def test_the_proxy_is_fitted_to_the_map_cloud_the_planner_publishes() -> None:
 
 def test_the_plan_markers_are_a_marker_array_ros_reads_back() -> None:
     b = _belief()
-    result = _result(10)
+    result = _result(10, b.sample(np.random.default_rng(1), 10)[:, :3])
     proxy = EllipsoidProxy.from_config(PlannerConfig()).fit(_box_sets())
-    extra = markers.belief_markers(b, plan_view.mc_samples_xy(result, b, 1), 4.0)
+    extra = markers.belief_markers(b, plan_view.mc_samples_xy(result), 4.0)
     extra += markers.proxy_markers(proxy, planar_T(1.0, -0.5, 0.2), 4.0)
     K = np.array([[100.0, 0.0, 80.0], [0.0, 100.0, 60.0], [0.0, 0.0, 1.0]])
     arr = markers.plan_markers(result, 4.0, (K, (160, 120)), extra=extra)
