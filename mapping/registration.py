@@ -34,6 +34,7 @@ from mapping.errors import InvalidInputError
 from mapping.fusion import depth_to_points
 from mapping.geometry import wrap_angle
 from mapping.planar_icp import PlanarFit, align_planar, estimate_normals
+from mapping.registration_gate import derived_max_inlier_rmse_m
 from mapping.registration_types import (
     Refusal,
     RegistrationConfig,
@@ -201,9 +202,14 @@ def register_points(
         return _refused(Refusal.TOO_FEW_POINTS, t0, len(src), len(target), pred)
     if cfg.normals == "neighbours":
         normals = estimate_normals(target, cfg.normal_radius_m)
+    max_rmse = cfg.max_inlier_rmse_m
+    if cfg.depth_sigma_m is not None:
+        stage_m = cfg.max_correspondence_m[-1]
+        res_m = voxel_map.config.resolution
+        max_rmse = derived_max_inlier_rmse_m(float(cfg.depth_sigma_m), res_m, stage_m, cfg.tukey_ratio)
     first: RegistrationResult | None = None
     for start in _starts(src, target, normals, pred, pred_cov, cfg):
-        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0)
+        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0, max_rmse)
         if res.accepted:  # hypothesize and verify: the best-ranked start that passes every gate
             return res
         first = first or res
@@ -220,8 +226,10 @@ def _fit_and_gate(
     pred_cov: np.ndarray,
     cfg: RegistrationConfig,
     t0: float,
+    max_rmse_m: float,
 ) -> RegistrationResult:
-    """The full coarse-to-fine fit from ``start`` and the gate of the module docstring."""
+    """The full coarse-to-fine fit from ``start`` and the gate of the module docstring (``poor_fit``
+    above ``max_rmse_m``)."""
     fit = align_planar(
         src,
         target,
@@ -244,7 +252,7 @@ def _fit_and_gate(
         reason = Refusal.LOW_OVERLAP.value
     elif not fit.converged:
         reason = Refusal.NO_CONVERGENCE.value
-    elif not fit.inlier_rmse_m <= cfg.max_inlier_rmse_m:
+    elif not fit.inlier_rmse_m <= max_rmse_m:
         reason = Refusal.POOR_FIT.value
     elif (
         max(sig[0], sig[1]) > cfg.max_sigma_xy_m

@@ -58,6 +58,9 @@ class RegistrationConfig:
     #: correct alignment leaves the per-cell sensor noise (1.3-1.9 mm at 2 mm depth noise, 320x240,
     #: 1.7 m), a wrong one residuals spread over the Tukey window (3-5.5 mm). Raise it with the noise.
     max_inlier_rmse_m: float = 0.0025
+    #: The sensor's depth noise (1 sigma, m). When set, the ``poor_fit`` bound is derived from it and
+    #: the map's voxel size (``mapping.registration_gate``) and ``max_inlier_rmse_m`` is not used.
+    depth_sigma_m: float | None = None
     max_sigma_xy_m: float = 0.05
     max_sigma_yaw_rad: float = math.radians(5.0)
     #: 4, not 3: the fit-quality gate (``max_inlier_rmse_m``) already refuses wrong minima, and a 3-DoF
@@ -117,6 +120,11 @@ class RegistrationConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"registration.{name}: expected a finite number >= 0, got {v!r}")
+        d = self.depth_sigma_m
+        if d is not None and (
+            isinstance(d, bool) or not isinstance(d, int | float) or not (math.isfinite(d) and d >= 0)
+        ):
+            raise InvalidInputError(f"registration.depth_sigma_m: expected a finite number >= 0, got {d!r}")
         if self.mode not in ("off", "on"):
             raise InvalidInputError(f"registration.mode: expected off|on, got {self.mode!r}")
         if self.normals not in ("voxel", "neighbours"):
