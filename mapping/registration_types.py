@@ -92,6 +92,9 @@ class RegistrationConfig:
     #: (1 sigma); otherwise it is not fused, so a poor prediction cannot smear the map.
     fuse_refused_sigma_xy_m: float = 0.03
     fuse_refused_sigma_yaw_rad: float = math.radians(3.0)
+    #: How many refused, unfused frames (low overlap or a fit that did not verify) are kept and
+    #: registered again after each accepted registration has grown the map (0: none, as before).
+    retry_refused: int = 0
 
     def __post_init__(self) -> None:
         positive = (
@@ -141,6 +144,9 @@ class RegistrationConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidInputError(f"registration.{name}: expected an integer >= 1, got {v!r}")
+        r = self.retry_refused
+        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
+            raise InvalidInputError(f"registration.retry_refused: expected an integer >= 0, got {r!r}")
         if not (0.0 <= self.min_fitness <= 1.0):
             raise InvalidInputError(f"registration.min_fitness: expected 0..1, got {self.min_fitness!r}")
 

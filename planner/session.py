@@ -74,7 +74,8 @@ class PlanningSession:
         self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, belief: Belief
     ) -> FusionOutcome:
         """``integrate`` with the whole outcome: the pose the frame was fused at and, with registration
-        on, the registration (its accepted pose is a measurement for the estimator's ``update_pose``)."""
+        on, the registration (its accepted pose is a measurement for the estimator's ``update_pose``),
+        and any kept frame registered late (``FusionOutcome.late``, each at its own time)."""
         try:
             T_world_cam = check_rigid(T_world_cam, "T_world_cam")
             if self.tracker is None:
@@ -83,7 +84,13 @@ class PlanningSession:
                 return FusionOutcome(stats=stats, T_world_map=T_world_obj)
             b = self._with_threshold(belief)
             return self.tracker.fuse(
-                depth, K, T_world_cam, b.map_pose(), b.map_pose_cov(), anchor_prior=not b.pose_tracking
+                depth,
+                K,
+                T_world_cam,
+                b.map_pose(),
+                b.map_pose_cov(),
+                anchor_prior=not b.pose_tracking,
+                t_s=float(b.t),
             )
         except MappingError as exc:
             raise InvalidInputError(str(exc)) from None

@@ -127,14 +127,21 @@ class LocalPlanner:
     def integrate(self, frame: DepthFrame) -> FusionOutcome:
         out = self._active().fuse(frame.depth_m, frame.K, frame.T_world_cam, self._beliefs(frame.t_s))
         meas = out.pose_measurement
-        if meas is not None and self._pose_sink is not None:
-            try:
-                self._pose_sink(frame.t_s, *meas)
-            except EstimatorError as exc:
-                reason = str(getattr(exc, "reason", "") or type(exc).__name__)
-                self.pose_rejected[reason] = self.pose_rejected.get(reason, 0) + 1
-                log.info("registration at t=%.3f not fused by the estimator: %s", frame.t_s, exc)
+        if meas is not None:
+            self._send_pose(frame.t_s, *meas)
+        for late in out.late:  # kept frames registered now: inserted at their own time
+            self._send_pose(late.t_s, late.registration.pose.copy(), late.registration.cov.copy())
         return out
+
+    def _send_pose(self, t_s: float, pose: np.ndarray, cov: np.ndarray) -> None:
+        if self._pose_sink is None:
+            return
+        try:
+            self._pose_sink(t_s, pose, cov)
+        except EstimatorError as exc:
+            reason = str(getattr(exc, "reason", "") or type(exc).__name__)
+            self.pose_rejected[reason] = self.pose_rejected.get(reason, 0) + 1
+            log.info("registration at t=%.3f not fused by the estimator: %s", t_s, exc)
 
     def plan(self, request: PlanRequest) -> PlanResult:
         current = self._beliefs(request.t_s)

@@ -49,7 +49,8 @@ from sim.trajectories import TrajectoryConfig
 #:    (precision / recall / F per τ, accuracy, completion, Chamfer in the true, estimated and aligned
 #:    frames) and timing_ms.shape; runs gain shape_taus_m, fscore* curves, final / mean fscore*,
 #:    final_fscore_by_tau*, final_chamfer_m*; summary and paired rows gain the F-score columns.
-#: 7: registration depth_sigma_m (the poor_fit bound derived from the sensor's noise).
+#: 7: registration depth_sigma_m (the poor_fit bound derived from the sensor's noise), retry_refused
+#:    (refused frames kept and registered late; iterations may gain late_registrations).
 SCHEMA_VERSION = 7
 #: the first schema whose runs carry the shape metrics (readers name what older reports lack)
 SHAPE_SCHEMA_VERSION = 6
