@@ -29,6 +29,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from mapping.errors import InvalidInputError
 from mapping.fusion import depth_to_points
@@ -128,6 +129,7 @@ def _starts(
     pred: np.ndarray,
     pred_cov: np.ndarray,
     cfg: RegistrationConfig,
+    tree: cKDTree,
 ) -> list[np.ndarray]:
     """Start poses for the full fit, best first: the prediction alone, or (when the predicted yaw is
     uncertain) the yaw offsets within 3 sigma of it ranked by the mean Tukey weight of a coarse fit
@@ -149,6 +151,7 @@ def _starts(
             max_correspondence_m=stages,
             tukey_ratio=cfg.tukey_ratio,
             max_iterations=4,
+            tree=tree,
         )
         ranked.append((fit.score, -abs(o), start))
     ranked.sort(key=lambda r: (r[0], r[1]), reverse=True)
@@ -207,9 +210,10 @@ def register_points(
         stage_m = cfg.max_correspondence_m[-1]
         res_m = voxel_map.config.resolution
         max_rmse = derived_max_inlier_rmse_m(float(cfg.depth_sigma_m), res_m, stage_m, cfg.tukey_ratio)
+    tree = cKDTree(target)  # one tree for every start's fit
     first: RegistrationResult | None = None
-    for start in _starts(src, target, normals, pred, pred_cov, cfg):
-        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0, max_rmse)
+    for start in _starts(src, target, normals, pred, pred_cov, cfg, tree):
+        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0, max_rmse, tree)
         if res.accepted:  # hypothesize and verify: the best-ranked start that passes every gate
             return res
         first = first or res
@@ -227,6 +231,7 @@ def _fit_and_gate(
     cfg: RegistrationConfig,
     t0: float,
     max_rmse_m: float,
+    tree: cKDTree,
 ) -> RegistrationResult:
     """The full coarse-to-fine fit from ``start`` and the gate of the module docstring (``poor_fit``
     above ``max_rmse_m``)."""
@@ -238,6 +243,7 @@ def _fit_and_gate(
         max_correspondence_m=cfg.max_correspondence_m,
         tukey_ratio=cfg.tukey_ratio,
         max_iterations=cfg.max_iterations,
+        tree=tree,
     )
     cov = _fit_cov(fit, cfg)
     delta = fit.pose - pred
