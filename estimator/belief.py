@@ -69,6 +69,8 @@ class Belief:
     q_anchor_yaw: float = 0.0
     #: The anchor's translation turns with the mean yaw rate over a prediction (``anchor_turns``).
     anchor_turns: bool = False
+    #: The estimator's consistency monitor (``estimator.consistency``): "" when off, else its status.
+    consistency: str = ""
 
     def __post_init__(self) -> None:
         mean = np.array(self.mean, dtype=float).reshape(-1)
@@ -104,6 +106,8 @@ class Belief:
             object.__setattr__(self, name, value)
         if not isinstance(self.anchor_turns, bool):
             raise ConfigError(f"belief anchor_turns must be true or false, got {self.anchor_turns!r}")
+        if self.consistency not in ("", "warming", "consistent", "high", "low"):
+            raise ConfigError(f"belief consistency: expected a monitor status, got {self.consistency!r}")
 
     @property
     def pose_tracking(self) -> bool:
@@ -146,6 +150,7 @@ class Belief:
                 prev_heading_rad=self.heading_rad,
                 min_speed_mps=self.min_speed_mps,
                 backend=self.backend,
+                consistency=self.consistency,
             )
         # The smoother's own transition: the anchor turns by the mean yaw rate, as between states.
         omega0 = float(self.full_mean[5]) if self.anchor_turns else None
@@ -249,6 +254,8 @@ class Belief:
                 full_mean=self.full_mean.tolist(), full_cov=self.full_cov.tolist(), q_yaw=self.q_yaw,
                 q_anchor=self.q_anchor, q_anchor_yaw=self.q_anchor_yaw, anchor_turns=self.anchor_turns,
             )
+        if self.consistency:  # optional: older readers never see it unless the monitor is on
+            out["consistency"] = self.consistency
         return out
 
     @classmethod
@@ -257,7 +264,7 @@ class Belief:
         required = {"t", "mean", "cov"}
         optional = {
             "q_c", "prev_heading_rad", "min_speed_mps", "backend", "full_mean", "full_cov", "q_yaw",
-            "q_anchor", "q_anchor_yaw", "anchor_turns",
+            "q_anchor", "q_anchor_yaw", "anchor_turns", "consistency",
         }
         unknown = set(data) - required - optional
         if unknown or not required <= set(data):

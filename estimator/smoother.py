@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike
 
 from estimator.batch import BatchCore
 from estimator.belief import DEFAULT_MIN_SPEED_MPS, Belief
+from estimator.consistency import ConsistencyConfig, ConsistencyMonitor, fix_nis, pose_nis
 from estimator.errors import ConfigError, NotInitializedError, TimeOrderError, TooOldError
 from estimator.isam2 import Isam2Core
 from estimator.kalman import KalmanCore
@@ -143,6 +144,11 @@ class SmootherConfig:
     min_pose_sigma_rad: float = 1e-4
     lateral_sigma_mps: float | None = PoseParams.lateral_sigma_mps
     anchor_turns: bool = PoseParams.anchor_turns
+    #: Consistency monitor (``estimator.consistency``): NIS of the in-order fixes and poses over this
+    #: many measurements against the two-sided ``consistency_alpha`` chi-square band; 0: off (the
+    #: belief's ``consistency`` stays "").
+    consistency_window: int = 0
+    consistency_alpha: float = 0.01
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -172,6 +178,12 @@ class SmootherConfig:
             _check_number("lateral_sigma_mps", self.lateral_sigma_mps, allow_zero=True)
         if not isinstance(self.anchor_turns, bool):
             raise ConfigError(f"smoother.anchor_turns: must be true or false, got {self.anchor_turns!r}")
+        w = self.consistency_window
+        if isinstance(w, bool) or not isinstance(w, int) or w < 0:
+            raise ConfigError(f"smoother.consistency_window: must be an integer >= 0, got {w!r}")
+        a = self.consistency_alpha
+        if isinstance(a, bool) or not isinstance(a, int | float) or not 0.0 < a < 1.0:
+            raise ConfigError(f"smoother.consistency_alpha: must be a number in (0, 1), got {a!r}")
 
     @property
     def pose_params(self) -> PoseParams:
@@ -200,6 +212,10 @@ class Smoother:
         self._log: list[Entry] = []
         self._latest: Belief | None = None
         self._n_updates = 0
+        w = config.consistency_window
+        self._monitor = (
+            ConsistencyMonitor(ConsistencyConfig(w, float(config.consistency_alpha))) if w > 0 else None
+        )
 
     def _new_core(self) -> SmootherCore:
         cfg = self._config
@@ -259,7 +275,10 @@ class Smoother:
         t, z, s = validate_fix(t_s, xy, sigma)
         R = None if cov is None else validate_cov(cov)
         sigma_m = float(self._config.meas_sigma) if s is None else s
-        return self._accept(t, Fix(xy=z, sigma_m=sigma_m, cov=R))
+        nis = None
+        if self._in_order(t):
+            nis = (fix_nis(self.predict(t), z, sigma_m**2 * np.eye(2) if R is None else R), 2)
+        return self._accept(t, Fix(xy=z, sigma_m=sigma_m, cov=R), nis)
 
     def update_pose(self, t_s: float, pose_xyyaw: ArrayLike, cov3: ArrayLike) -> Belief:
         """Apply a measurement of the map frame's world pose ``(x m, y m, yaw rad)`` at ``t_s`` with
@@ -275,9 +294,15 @@ class Smoother:
         t, z, c = validate_pose(t_s, pose_xyyaw, cov3, *floors)
         if self._latest is None:
             raise NotInitializedError("a pose measurement needs a position fix first")
-        return self._accept(t, RawPose(z=z, cov=c))
+        nis = (pose_nis(self.predict(t), z, c), 3) if self.pose_tracking and self._in_order(t) else None
+        return self._accept(t, RawPose(z=z, cov=c), nis)
 
-    def _accept(self, t: float, meas: Fix | RawPose) -> Belief:
+    def _in_order(self, t: float) -> bool:
+        """The monitor scores measurements at or after the latest time (a late one's prediction is
+        not the one the model made before it)."""
+        return self._monitor is not None and self._latest is not None and t >= self._latest.t
+
+    def _accept(self, t: float, meas: Fix | RawPose, nis: tuple[float, int] | None = None) -> Belief:
         latest = self._latest
         start = self.window_start
         if start is not None and t < start:
@@ -289,6 +314,8 @@ class Smoother:
             self._log = trim([*self._log, entry], self._config.window)
         else:
             self._core, self._log = self._reapply(Entry(t, meas))
+        if nis is not None and self._monitor is not None:
+            self._monitor.add(*nis)
         mean, P = self._core.estimate()
         self._latest = self._belief(self._log[-1], mean, P)
         self._n_updates += 1
@@ -322,6 +349,7 @@ class Smoother:
         common = dict(
             t=last.t, q_c=float(cfg.q_c), prev_heading_rad=last.heading_before,
             min_speed_mps=float(cfg.min_speed_mps), backend=self.backend,
+            consistency="" if self._monitor is None else self._monitor.status,
         )
         P = 0.5 * (P + P.T)
         if mean.shape[0] == 4:

@@ -82,8 +82,13 @@ class PlannerConfig:
     #: Registration-aware selection: keep only candidates whose expected overlap with the known surface
     #: (weighted occupied / total projected area) is at least this; 0 = the plain PB-NBV choice.
     min_overlap: float = 0.0
+    #: What the planner does while the belief's consistency monitor reports "high" (the motion model no
+    #: longer explains the data): "none" (plan as usual) or "tracking" (follow the predicted position).
+    on_inconsistent: str = "none"
 
     def __post_init__(self) -> None:
+        if self.on_inconsistent not in ("none", "tracking"):
+            raise ConfigError(f"on_inconsistent: expected none|tracking, got {self.on_inconsistent!r}")
         try:
             object.__setattr__(self, "policy", Policy.parse(self.policy))
         except ConfigError as exc:

@@ -158,6 +158,8 @@ class Planner:
         _check_belief(current, "current")
         _check_belief(predicted, "predicted")
         _check_seed(rng_seed)
+        if cfg.on_inconsistent == "tracking" and current.consistency == "high":
+            pol = Policy.TRACKING  # the model's prediction is not to be trusted: keep the object in view
         spec = policy_spec(pol)
         basis = self._with_threshold(current if spec.basis == "current" else predicted)
         rng = np.random.default_rng(cfg.seed if rng_seed is None else int(rng_seed))

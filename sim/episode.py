@@ -368,6 +368,7 @@ def _run(
                 "measurement": None if m is None else [m.t_s, float(m.xy[0]), float(m.xy[1])],
                 "belief_mean": [float(v) for v in belief.mean],
                 "belief_cov": [[float(v) for v in row] for row in belief.cov],
+                **({"consistency": belief.consistency} if belief.consistency else {}),
                 "estimated_object_pose": est_pose,
                 "pose_error": {
                     "position_m": math.hypot(est_pose[0] - x, est_pose[1] - y),

@@ -50,7 +50,8 @@ from sim.trajectories import TrajectoryConfig
 #:    frames) and timing_ms.shape; runs gain shape_taus_m, fscore* curves, final / mean fscore*,
 #:    final_fscore_by_tau*, final_chamfer_m*; summary and paired rows gain the F-score columns.
 #: 7: registration depth_sigma_m (the poor_fit bound derived from the sensor's noise), retry_refused
-#:    (refused frames kept and registered late; iterations may gain late_registrations).
+#:    (refused frames kept and registered late; iterations may gain late_registrations); estimator
+#:    consistency_window, consistency_alpha, planner on_inconsistent (iterations may gain consistency).
 SCHEMA_VERSION = 7
 #: the first schema whose runs carry the shape metrics (readers name what older reports lack)
 SHAPE_SCHEMA_VERSION = 6

@@ -120,6 +120,10 @@ class PoseStage:
         """Publish the pose of a fused frame, if any, and its outcome once final."""
         from bridge.wire.fusion import fusion_msg
 
+        for late in outcome.late:  # kept frames registered now, each at its own time, before this one's
+            reg = late.registration
+            self.publish_pose(target_id, robot, late.t_s, (reg.pose.copy(), reg.cov.copy()))
+            self.counters.incr("pose.late")
         pose_seq = robot.pose_seq  # the seq publish_pose gives this frame's pose
 
         def release(status: PoseStatus) -> None:

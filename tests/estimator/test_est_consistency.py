@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from estimator.belief import Belief
 from estimator.consistency import ConsistencyConfig, ConsistencyMonitor, fix_nis, pose_nis
 from estimator.errors import ConfigError, InvalidMeasurementError
 from estimator.smoother import Smoother, SmootherConfig
@@ -121,3 +122,28 @@ def test_bad_measurements_are_one_line_errors() -> None:
         fix_nis(b, np.zeros(3), np.eye(2))
     with pytest.raises(InvalidMeasurementError, match="pose_nis"):
         pose_nis(b, np.array([0.0, 0.0, math.nan]), np.eye(3))
+
+
+def test_smoother_switch_puts_the_status_on_the_belief_and_off_changes_nothing() -> None:
+    rng = np.random.default_rng(5)
+    track = _wnoa_track(rng, 25)
+    on = Smoother(SmootherConfig(q_c=Q_C, consistency_window=5))
+    off = Smoother(SmootherConfig(q_c=Q_C))
+    statuses = []
+    for k, p in enumerate(track):
+        z = p + rng.normal(0.0, SIGMA_M, 2)
+        b_on, b_off = on.update(float(k), z), off.update(float(k), z)
+        np.testing.assert_array_equal(b_on.mean, b_off.mean)
+        assert b_off.consistency == "" and "consistency" not in b_off.to_dict()
+        statuses.append(b_on.consistency)
+    assert statuses[:4] == ["warming"] * 4 and statuses[-1] == "consistent"
+    b = on.update(25.0, track[-1] + np.array([5.0, 5.0]))  # a 7 m jump: far outside the model
+    assert b.consistency == "high"
+    assert Belief.from_dict(b.to_dict()).consistency == "high"
+    assert on.predict(26.0).consistency == "high"
+
+
+@pytest.mark.parametrize("kw", [{"consistency_window": -1}, {"consistency_alpha": 0.0}])
+def test_bad_smoother_switch_is_a_one_line_error(kw: dict) -> None:
+    with pytest.raises(ConfigError, match="consistency"):
+        SmootherConfig(**kw)
