@@ -244,8 +244,6 @@ PRESETS: dict[str, ExperimentConfig] = {
                 _BASE,
                 {
                     "sim": {"depth_noise_sigma_m": 0.002},
-                    # The registration's fit gate derived from the sensor's noise (same 2 mm).
-                    "registration": {"depth_sigma_m": 0.002},
                     # The heading of these paths jitters by ~10 deg/s: q_yaw 0.05 extrapolated the yaw
                     # rate 15-35 deg past the truth and the gate then refused correct registrations.
                     "estimator": {"q_yaw": 0.5},
