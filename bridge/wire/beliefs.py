@@ -68,7 +68,7 @@ def _belief_from_obj(obj: Any, what: str) -> Belief:
     check_keys(
         obj,
         _BELIEF_FIELDS | (_POSE_TRACKING_FIELDS if tracked else set()),
-        {"anchor_turns"} if tracked else set(),
+        ({"anchor_turns"} if tracked else set()) | {"consistency"},
         what,
     )
     t = as_float(obj["t"], f"{what}.t", MAX_ABS_TIME_S)
@@ -82,6 +82,8 @@ def _belief_from_obj(obj: Any, what: str) -> Belief:
     prev = as_float(obj["prev_heading_rad"], f"{what}.prev_heading_rad", 1e6)
     backend = as_str(obj["backend"], f"{what}.backend", 64)
     extra: dict[str, Any] = {}
+    if "consistency" in obj:  # optional: only sent while the estimator's consistency monitor is on
+        extra["consistency"] = as_str(obj["consistency"], f"{what}.consistency", 16)
     if tracked:
         full_mean = as_float_array(obj["full_mean"], (9,), f"{what}.full_mean", MAX_ABS_COORD_M)
         full_cov = as_float_array(obj["full_cov"], (9, 9), f"{what}.full_cov")
