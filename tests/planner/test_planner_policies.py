@@ -262,3 +262,21 @@ def test_replanning_on_an_unchanged_map_reuses_the_ellipsoids_exactly() -> None:
     planner.reset()
     after_reset = planner.plan_sets(SETS, current, predicted, ROBOT, LIMITS, 1.0, rng_seed=3)
     np.testing.assert_array_equal(_scores(first), _scores(after_reset))  # reset == a fresh planner
+
+
+@pytest.mark.parametrize(("reaction", "expected"), [("tracking", "tracking"), ("none", "mc")])
+def test_an_inconsistent_belief_switches_to_tracking_only_when_asked(reaction: str, expected: str) -> None:
+    current = Belief(
+        0.0, np.array([0.0, 0.0, 0.5, 0.0]), np.diag([0.2, 0.01, 0.1, 0.001]), q_c=0.01, consistency="high"
+    )
+    predicted = current.predict(1.0)
+    result = _plan("mc", current, predicted, on_inconsistent=reaction, n_samples=5)
+    assert str(getattr(result.policy, "value", result.policy)) == expected
+    calm = dataclasses.replace(current, consistency="consistent")
+    quiet = _plan("mc", calm, calm.predict(1.0), on_inconsistent=reaction, n_samples=5)
+    assert str(getattr(quiet.policy, "value", quiet.policy)) == "mc"
+
+
+def test_bad_reaction_is_a_one_line_error() -> None:
+    with pytest.raises(ConfigError, match="on_inconsistent"):
+        PlannerConfig(on_inconsistent="panic")
