@@ -233,8 +233,7 @@ def _fit_and_gate(
     max_rmse_m: float,
     tree: cKDTree,
 ) -> RegistrationResult:
-    """The full coarse-to-fine fit from ``start`` and the gate of the module docstring (``poor_fit``
-    above ``max_rmse_m``)."""
+    """The full coarse-to-fine fit from ``start`` and the gate (``poor_fit`` above ``max_rmse_m``)."""
     fit = align_planar(
         src,
         target,
@@ -252,8 +251,7 @@ def _fit_and_gate(
         d2 = float(delta @ np.linalg.solve(pred_cov + cov, delta))
     except np.linalg.LinAlgError:
         d2 = math.inf
-    sig = np.sqrt(np.diag(cov))
-    cond = conditioning(fit.hessian, src, fit.pose)
+    sig, cond = np.sqrt(np.diag(cov)), conditioning(fit.hessian, src, fit.pose)
     if fit.fitness < cfg.min_fitness or fit.n_inliers < cfg.min_source_points // 2:
         reason = Refusal.LOW_OVERLAP.value
     elif not fit.converged:
