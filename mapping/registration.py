@@ -29,11 +29,13 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from mapping.errors import InvalidInputError
 from mapping.fusion import depth_to_points
 from mapping.geometry import wrap_angle
 from mapping.planar_icp import PlanarFit, align_planar, estimate_normals
+from mapping.registration_gate import derived_max_inlier_rmse_m
 from mapping.registration_types import (
     Refusal,
     RegistrationConfig,
@@ -129,6 +131,7 @@ def _starts(
     pred: np.ndarray,
     pred_cov: np.ndarray,
     cfg: RegistrationConfig,
+    tree: cKDTree,
 ) -> list[np.ndarray]:
     """Start poses for the full fit, best first: the prediction alone, or (when the predicted yaw is
     uncertain) the yaw offsets within 3 sigma of it ranked by the mean Tukey weight of a coarse fit
@@ -150,6 +153,7 @@ def _starts(
             max_correspondence_m=stages,
             tukey_ratio=cfg.tukey_ratio,
             max_iterations=4,
+            tree=tree,
         )
         ranked.append((fit.score, -abs(o), start))
     ranked.sort(key=lambda r: (r[0], r[1]), reverse=True)
@@ -203,9 +207,15 @@ def register_points(
         return _refused(Refusal.TOO_FEW_POINTS, t0, len(src), len(target), pred)
     if cfg.normals == "neighbours":
         normals = estimate_normals(target, cfg.normal_radius_m)
+    max_rmse = cfg.max_inlier_rmse_m
+    if cfg.depth_sigma_m is not None:
+        stage_m = cfg.max_correspondence_m[-1]
+        res_m = voxel_map.config.resolution
+        max_rmse = derived_max_inlier_rmse_m(float(cfg.depth_sigma_m), res_m, stage_m, cfg.tukey_ratio)
+    tree = cKDTree(target)  # one tree for every start's fit
     first: RegistrationResult | None = None
-    for start in _starts(src, target, normals, pred, pred_cov, cfg):
-        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0)
+    for start in _starts(src, target, normals, pred, pred_cov, cfg, tree):
+        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0, max_rmse, tree)
         if res.accepted:  # hypothesize and verify: the best-ranked start that passes every gate
             return res
         first = first or res
@@ -222,8 +232,10 @@ def _fit_and_gate(
     pred_cov: np.ndarray,
     cfg: RegistrationConfig,
     t0: float,
+    max_rmse_m: float,
+    tree: cKDTree,
 ) -> RegistrationResult:
-    """The full coarse-to-fine fit from ``start`` and the gate of the module docstring."""
+    """The full coarse-to-fine fit from ``start`` and the gate (``poor_fit`` above ``max_rmse_m``)."""
     fit = align_planar(
         src,
         target,
@@ -232,6 +244,7 @@ def _fit_and_gate(
         max_correspondence_m=cfg.max_correspondence_m,
         tukey_ratio=cfg.tukey_ratio,
         max_iterations=cfg.max_iterations,
+        tree=tree,
     )
     cov = _fit_cov(fit, cfg)
     delta = fit.pose - pred
@@ -240,13 +253,12 @@ def _fit_and_gate(
         d2 = float(delta @ np.linalg.solve(pred_cov + cov, delta))
     except np.linalg.LinAlgError:
         d2 = math.inf
-    sig = np.sqrt(np.diag(cov))
-    cond = conditioning(fit.hessian, src, fit.pose)
+    sig, cond = np.sqrt(np.diag(cov)), conditioning(fit.hessian, src, fit.pose)
     if fit.fitness < cfg.min_fitness or fit.n_inliers < cfg.min_source_points // 2:
         reason = Refusal.LOW_OVERLAP.value
     elif not fit.converged:
         reason = Refusal.NO_CONVERGENCE.value
-    elif not fit.inlier_rmse_m <= cfg.max_inlier_rmse_m:
+    elif not fit.inlier_rmse_m <= max_rmse_m:
         reason = Refusal.POOR_FIT.value
     elif (
         max(sig[0], sig[1]) > cfg.max_sigma_xy_m

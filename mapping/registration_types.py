@@ -70,6 +70,9 @@ class RegistrationConfig:
     #: correct alignment leaves the per-cell sensor noise (1.3-1.9 mm at 2 mm depth noise, 320x240,
     #: 1.7 m), a wrong one residuals spread over the Tukey window (3-5.5 mm). Raise it with the noise.
     max_inlier_rmse_m: float = 0.0025
+    #: The sensor's depth noise (1 sigma, m). When set, the ``poor_fit`` bound is derived from it and
+    #: the map's voxel size (``mapping.registration_gate``) and ``max_inlier_rmse_m`` is not used.
+    depth_sigma_m: float | None = None
     max_sigma_xy_m: float = 0.05
     max_sigma_yaw_rad: float = math.radians(5.0)
     #: 4, not 3: the fit-quality gate (``max_inlier_rmse_m``) already refuses wrong minima, and a 3-DoF
@@ -101,6 +104,9 @@ class RegistrationConfig:
     #: (1 sigma); otherwise it is not fused, so a poor prediction cannot smear the map.
     fuse_refused_sigma_xy_m: float = 0.03
     fuse_refused_sigma_yaw_rad: float = math.radians(3.0)
+    #: How many refused, unfused frames (low overlap or a fit that did not verify) are kept and
+    #: registered again after each accepted registration has grown the map (0: none, as before).
+    retry_refused: int = 0
 
     def __post_init__(self) -> None:
         positive = (
@@ -129,6 +135,11 @@ class RegistrationConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"registration.{name}: expected a finite number >= 0, got {v!r}")
+        d = self.depth_sigma_m
+        if d is not None and (
+            isinstance(d, bool) or not isinstance(d, int | float) or not (math.isfinite(d) and d >= 0)
+        ):
+            raise InvalidInputError(f"registration.depth_sigma_m: expected a finite number >= 0, got {d!r}")
         try:
             object.__setattr__(self, "mode", RegistrationMode(self.mode))
         except ValueError:
@@ -147,6 +158,9 @@ class RegistrationConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidInputError(f"registration.{name}: expected an integer >= 1, got {v!r}")
+        r = self.retry_refused
+        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
+            raise InvalidInputError(f"registration.retry_refused: expected an integer >= 0, got {r!r}")
         if not (0.0 <= self.min_fitness <= 1.0):
             raise InvalidInputError(f"registration.min_fitness: expected 0..1, got {self.min_fitness!r}")
 
