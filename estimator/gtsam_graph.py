@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import importlib
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -213,6 +214,35 @@ class FixedLagCore:
             graph.add(pose_factor(g, x_key, t_key, b_key, m.z, m.cov))
         self._records[-1].local.extend(_factors(graph)[n_motion:])
         self._run(graph, values, stamps, k, t_s)
+
+    def apply_fixes(self, fixes: Sequence[tuple[float, Fix]]) -> None:
+        """Apply in-order position fixes ``(t_s, fix)`` (times non-decreasing, the first at or after the
+        latest; at most ``window - 1`` new times) in one smoother update: a state per new time linked by
+        the motion factor, a factor per fix. The same graph as one ``apply`` per fix, solved at once."""
+        if self._k < 0 or self._aug_from is not None:
+            raise ConfigError("apply_fixes needs a started core without pose tracking")
+        g = self._gtsam
+        graph, values, stamps = g.NonlinearFactorGraph(), g.Values(), {}
+        k, t, mean = self._k, self._t, self._mean.copy()
+        for t_s, m in fixes:
+            if t_s > t:
+                if len(self._records) == self._window:
+                    self._drop_oldest()  # this update marginalizes the oldest state
+                (x_prev, v_prev), (x_new, v_new) = self._keys(k), self._keys(k + 1)
+                link = g.WnoaMotionFactorPoint2(
+                    g.StateData(x_prev, v_prev, t), g.StateData(x_new, v_new, t_s), self._q_psd
+                )
+                graph.add(link)
+                mean[:2] += (t_s - t) * mean[2:4]  # linearized at the prediction, as in apply
+                values.insert(x_new, mean[:2].copy())
+                values.insert(v_new, mean[2:4].copy())
+                stamps.update({x_new: float(k + 1), v_new: float(k + 1)})
+                k, t = k + 1, t_s
+                self._records.append(_StateRecord(k, t_s, False, [link], []))
+            factor = self._measurement_factor(self._keys(k)[0], m.xy, m.sigma_m, m.cov)
+            graph.add(factor)
+            self._records[-1].local.append(factor)
+        self._run(graph, values, stamps, k, t)
 
     def _initialize(self, t_s: float, m: Fix) -> None:
         """State 0: priors on X(0) and V(0), then the first measurement."""

@@ -25,7 +25,9 @@ a planner process.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol, overload
 
@@ -35,6 +37,7 @@ from numpy.typing import ArrayLike
 from estimator.batch import BatchCore
 from estimator.belief import DEFAULT_MIN_SPEED_MPS, Belief
 from estimator.errors import ConfigError, NotInitializedError, TimeOrderError, TooOldError
+from estimator.gate import heading_chain, new_time_chunks
 from estimator.isam2 import Isam2Core
 from estimator.kalman import KalmanCore
 from estimator.measurements import Fix, Measurement, validate_cov, validate_fix, validate_pose
@@ -276,6 +279,33 @@ class Smoother:
         if self._latest is None:
             raise NotInitializedError("a pose measurement needs a position fix first")
         return self._accept(t, RawPose(z=z, cov=c))
+
+    def update_many(self, fixes: Sequence[tuple[float, Fix]]) -> Belief:
+        """Apply validated position fixes ``(t_s, Fix)`` in order; return the belief after the last.
+
+        In-order fixes (times non-decreasing, at or after the latest) of a started 4-state track without
+        a robust loss go in one core update per ``window - 1`` new times (``estimator.gate``: the same
+        graph, the same heading chain; equal to one ``update`` per fix to rounding); anything else, and a
+        single fix, goes one ``update`` at a time, bit for bit as ``update``."""
+        latest, apply_fixes = self._latest, getattr(self._core, "apply_fixes", None)
+        times = [t for t, _ in fixes]
+        if (
+            len(fixes) < 2 or latest is None or apply_fixes is None or self.pose_tracking
+            or self._config.robust is not None or times[0] < latest.t
+            or any(b < a for a, b in itertools.pairwise(times))
+        ):
+            for t, fix in fixes:
+                belief = self._accept(t, fix)
+            return belief
+        headings = heading_chain(latest, list(fixes))
+        entries = [Entry(t, f, h) for (t, f), h in zip(fixes, headings, strict=True)]
+        for chunk in new_time_chunks(entries, latest.t, self._config.window - 1):
+            apply_fixes([(e.t, e.meas) for e in chunk])
+            self._log = trim([*self._log, *chunk], self._config.window)
+        mean, P = self._core.estimate()
+        self._latest = self._belief(self._log[-1], mean, P)
+        self._n_updates += len(fixes)
+        return self._latest
 
     def _accept(self, t: float, meas: Fix | RawPose) -> Belief:
         latest = self._latest

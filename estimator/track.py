@@ -37,6 +37,7 @@ import numpy as np
 
 from estimator.belief import Belief
 from estimator.errors import ConfigError, EstimatorError
+from estimator.gate import carried
 from estimator.measurements import Fix, validate_cov, validate_fix
 from estimator.motion import propagate, propagate_either_way
 from estimator.sequence import SeqTracker, SeqVerdict
@@ -222,6 +223,8 @@ class Track:
     def __post_init__(self) -> None:
         self.recent = deque(maxlen=self.policy.recent)
         self._threshold = self.policy.threshold
+        self._held: list[Stamped] = []  # accepted, not yet in the smoother (``defer``)
+        self._carried: Belief | None = None  # the belief after the held fixes (``estimator.gate``)
 
     def stamped(self, t_s: object, xy: object, sigma_m: object = None, cov: object = None) -> Stamped:
         """A validated fix as the smoother will take it (``sigma_m`` None: the configured ``meas_sigma``);
@@ -246,7 +249,7 @@ class Track:
         floor = floor_message(m.R, self.policy.min_sigma_m)
         if floor is not None:
             return Verdict(Action.REJECT, "sigma_floor", floor, seq=sv)
-        latest = None if self.smoother is None else self.smoother.latest
+        latest = self._carried if self._carried is not None else self.latest
         if latest is None:
             return Verdict(Action.ACCEPT, seq=sv)
         if abs(m.t_s - latest.t) > self.policy.max_time_jump_s:
@@ -305,9 +308,43 @@ class Track:
             raise ConfigError("a track starts from at least one fix")
         return smoother, current
 
+    @property
+    def latest(self) -> Belief | None:
+        """The smoother's latest belief (None before the first fix); held fixes are not in it."""
+        return None if self.smoother is None else self.smoother.latest
+
+    @property
+    def held(self) -> int:
+        """Number of fixes ``defer`` holds for the next ``flush``."""
+        return len(self._held)
+
+    def defer(self, m: Stamped) -> bool:
+        """Hold an accepted fix for ``flush`` (one smoother update for several fixes) and check the next
+        fix against the belief after it, carried by the Kalman step (``estimator.gate``): True. False
+        (nothing held) when that would not equal one update per fix: no track yet, pose tracking, a
+        robust loss, or a fix earlier than the track's latest; then ``flush`` and ``update`` it."""
+        base = self._carried if self._carried is not None else self.latest
+        if base is None or base.pose_tracking or self.config.robust is not None or m.t_s < base.t:
+            return False
+        self._carried = carried(base, m.t_s, m.fix)
+        self._held.append(m)
+        return True
+
+    def flush(self) -> Belief | None:
+        """Apply the held fixes in one ``Smoother.update_many``; the belief after them (None: none held).
+        Nothing stays held, whatever the update raises."""
+        held, self._held, self._carried = self._held, [], None
+        if not held:
+            return None
+        assert self.smoother is not None  # defer holds fixes only on a started track
+        return self.smoother.update_many([(m.t_s, m.fix) for m in held])
+
     def update(self, m: Stamped) -> Belief:
         """Apply an accepted ``m`` (the first one starts the smoother); ``EstimatorError`` (``too_old``,
-        ...) leaves the track unchanged. Call ``commit(m)`` once the result is used."""
+        ...) leaves the track unchanged. Call ``commit(m)`` once the result is used (and ``flush`` first
+        when fixes are held)."""
+        if self._held:
+            raise ConfigError("fixes are held: flush them before an update")
         if self.smoother is None:
             smoother, current = self.fresh([m])
             self.smoother = smoother
@@ -320,12 +357,14 @@ class Track:
 
     def restart(self, smoother: Smoother, fixes: Sequence[Stamped]) -> None:
         """Swap in ``smoother`` (from ``fresh(fixes)``), started from ``fixes``."""
+        self._held, self._carried = [], None
         self.smoother = smoother
         self.recent.clear()
         self.recent.extend(fixes)
 
     def rebuild(self) -> None:
         """Start the smoother again from the last accepted fixes (after a commit failed half-way)."""
+        self._held, self._carried = [], None
         self.smoother, _ = self.fresh(self.recent)
 
     def offer(

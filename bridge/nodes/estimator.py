@@ -133,7 +133,9 @@ class EstimatorNode:
             self._rlog,
             declare_publisher,
         )
-        fixes = FixStage(self.smoother_config, self.policy, self.admission, outputs, self.refusals)
+        fixes = FixStage(
+            self.smoother_config, self.policy, self.admission, outputs, self.refusals, cfg.batch_max
+        )
         return fixes, PoseStage(self.admission, outputs, self.refusals), outputs
 
     # ------------------------------------------------------------------ the loop we own

@@ -45,6 +45,16 @@ class _Pending:
     ref: Ref
 
 
+@dataclass(frozen=True)
+class _Held:
+    """An accepted fix of a batch held for the batch's smoother update (``Track.defer``)."""
+
+    key: str
+    target: Target
+    fix: Stamped
+    seq: int | None
+
+
 class FixStage:
     """Checks, update and commit of position fixes (used by the service's loop thread only)."""
 
@@ -55,7 +65,9 @@ class FixStage:
         admission: Admission,
         outputs: Outputs,
         refusals: Refusals,
+        batch_max: int = 1,
     ) -> None:
+        self.batch_max = batch_max  # accepted fixes of a batch fused per smoother update (1: one each)
         self.smoother_config = smoother_config
         self.policy = policy
         self.admission = admission
@@ -64,10 +76,12 @@ class FixStage:
         self.counters = refusals.counters
         self.tracks = admission.tracks
         self._pending: _Pending | None = None
+        self._held: list[_Held] = []
 
     def handle_batch(self, items: Sequence[Position]) -> None:
         """Fixes of one target in arrival order; the belief of the last accepted one is published."""
         self._pending = None
+        self._held = []
         last = len(items) - 1
         for i, item in enumerate(items):
             try:
@@ -122,6 +136,12 @@ class FixStage:
 
     # ------------------------------------------------------------------ commits
     def _update(self, key: str, target: Target, fix: Stamped, seq: int | None, final: bool) -> None:
+        if self.batch_max > 1 and target.track.defer(fix):  # fused with the batch's next fixes
+            self._held.append(_Held(key, target, fix, seq))
+            if final or len(self._held) >= self.batch_max:
+                self._settle(publish=final)
+            return
+        self._flush()  # the held fixes go first
         try:
             current = target.track.update(fix)
         except EstimatorError as exc:  # refused by the smoother, which is unchanged
@@ -136,15 +156,51 @@ class FixStage:
         if final:
             self._settle(publish=True)
 
-    def _settle(self, publish: bool) -> None:
-        """Commit the pending fix: quietly (a later fix supersedes it), or with its belief published (its
-        outputs are encoded first; a failure rebuilds the track without it, as for a lone fix)."""
-        p, self._pending = self._pending, None
-        if p is None:
+    def _flush(self) -> None:
+        """Fuse the held fixes in one smoother update: the last becomes the pending fix, the others are
+        committed quietly (a failure commits them too and rebuilds the track from them, without the last,
+        as a lone fix's failure would)."""
+        held, self._held = self._held, []
+        if not held:
             return
-        if not publish:
+        target, last = held[0].target, held[-1]
+        try:
+            current = target.track.flush()
+        except EstimatorError as exc:  # refused by the smoother, which is unchanged
+            for h in held:
+                self.refusals.reject(h.key, target.target_id, reason_of(exc), str(exc))
+            return
+        except Exception as exc:
+            self._quiet()
+            self._commit_quietly(held[:-1])
+            self.outputs.failed(target, last.fix.t_s, exc)
+            return
+        assert current is not None
+        self._quiet()  # a fix updated before these: superseded
+        self._commit_quietly(held[:-1])
+        self._pending = _Pending(target, current, last.fix, ("position", last.fix.t_s, last.seq))
+
+    def _commit_quietly(self, held: Sequence[_Held]) -> None:
+        for h in held:
+            h.target.track.commit(h.fix)
+            self.outputs.count_accepted(h.target)
+
+    def _quiet(self) -> None:
+        p, self._pending = self._pending, None
+        if p is not None:
             p.target.track.commit(p.fix)
             self.outputs.count_accepted(p.target)
+
+    def _settle(self, publish: bool) -> None:
+        """Fuse the held fixes, then commit the pending fix: quietly (a later fix supersedes it), or with
+        its belief published (its outputs are encoded first; a failure rebuilds the track without it, as
+        for a lone fix)."""
+        self._flush()
+        if not publish:
+            self._quiet()
+            return
+        p, self._pending = self._pending, None
+        if p is None:
             return
         t = p.target
         try:

@@ -69,6 +69,13 @@ class EstimatorNodeConfig:
         "--coalesce",
         "N",
     )
+    batch_max: int = _opt(
+        64,
+        "fuse up to N accepted fixes of a coalesced backlog in one smoother update, each checked against "
+        "the belief carried past the ones before it (1: one update per fix, bit for bit)",
+        "--batch",
+        "N",
+    )
     max_targets: int = _opt(256, "tracked targets", "--max-targets", "N")
     track_timeout_s: float = _opt(
         30.0,
@@ -119,6 +126,7 @@ class EstimatorNodeConfig:
             "max_targets",
             "queue_size",
             "coalesce_max",
+            "batch_max",
             "max_queued_queries",
             "restart_after",
             "log_burst",

@@ -1,8 +1,9 @@
 """A coalesced backlog (``coalesce_max`` > 1) against one belief per fix, over real Zenoh sessions and real
 GTSAM: the same fixes queued while the loop is held give the same counters and the same final belief
-(bit for bit, and equal to a direct smoother to 1e-9), fewer beliefs, none older than one published, the
-last naming the last accepted fix; an output failure at the end of a batch publishes nothing for that
-fix and rebuilds the track without it."""
+(bit for bit with one smoother update per fix, ``batch_max = 1``; to 1e-9 with the batch's fixes fused
+in one update each ``batch_max``, the default; both equal to a direct smoother to 1e-9), fewer beliefs,
+none older than one published, the last naming the last accepted fix; an output failure at the end of a
+batch publishes nothing for that fix and rebuilds the track without it."""
 
 from __future__ import annotations
 
@@ -116,32 +117,41 @@ def _held_run(endpoint: str, streams: dict[str, list[PositionMsg]], **kw: Any) -
         running.stop()
 
 
-@pytest.fixture
-def second_endpoint() -> Iterator[str]:
+def _endpoints(n: int) -> Iterator[list[str]]:
     with tempfile.TemporaryDirectory(prefix="muaz") as d:
-        yield f"unixsock-stream/{d}/zenoh.sock"
+        yield [f"unixsock-stream/{d}/zenoh{i}.sock" for i in range(n)]
 
 
-def test_a_coalesced_backlog_equals_one_belief_per_fix(endpoint: str, second_endpoint: str) -> None:
+@pytest.fixture
+def more_endpoints() -> Iterator[list[str]]:
+    yield from _endpoints(2)
+
+
+def test_a_coalesced_backlog_equals_one_belief_per_fix(endpoint: str, more_endpoints: list[str]) -> None:
     streams = {"a": _stream(150, 1, 0.0), "b": _stream(150, 2, 3.0)}
     one = _held_run(endpoint, streams, coalesce_max=1)
-    many = _held_run(second_endpoint, streams, coalesce_max=64)
-    c1, c64 = one["counters"], many["counters"]
-    assert c64.pop("coalesced") > 200 and "coalesced" not in c1
+    many = _held_run(more_endpoints[0], streams, coalesce_max=64, batch_max=1)
+    fused = _held_run(more_endpoints[1], streams, coalesce_max=64)  # one update per batch of fixes
+    c1, c64, cb = one["counters"], many["counters"], fused["counters"]
+    assert c64.pop("coalesced") > 200 and cb.pop("coalesced") > 200 and "coalesced" not in c1
     # the cache-recovery counters count how samples arrived (live or fetched), which timing decides
-    c1, c64 = ({k: v for k, v in c.items() if not k.startswith("cache_")} for c in (c1, c64))
-    assert c1 == c64  # received, accepted, every rejection reason, late_filled, missed: the same
+    c1, c64, cb = ({k: v for k, v in c.items() if not k.startswith("cache_")} for c in (c1, c64, cb))
+    assert c1 == c64 == cb  # received, accepted, every rejection reason, late_filled, missed: the same
     assert c1["rejected.outlier"] == 2 and c1["rejected.duplicate"] == 2 and c1["rejected.sigma_floor"] == 2
     for tid, msgs in streams.items():
-        b1, b64 = one["beliefs"][tid], many["beliefs"][tid]
-        assert len(b1) == one["per_target"].get(tid)["accepted"] == 150 and len(b64) < 10
-        for got in (b1, b64):
+        b1, b64, bb = one["beliefs"][tid], many["beliefs"][tid], fused["beliefs"][tid]
+        assert len(b1) == one["per_target"].get(tid)["accepted"] == 150 and len(b64) < 10 and len(bb) < 10
+        for got in (b1, b64, bb):
             assert all(x.current.t <= y.current.t for x, y in itertools.pairwise(got))
-        last1, last64 = b1[-1], b64[-1]
-        assert last64.seq == last1.seq == 150 and last64.measurement == last1.measurement
+        last1, last64, lastb = b1[-1], b64[-1], bb[-1]
+        assert last64.seq == last1.seq == lastb.seq == 150
+        assert last64.measurement == last1.measurement == lastb.measurement
         for field in ("t", "mean", "cov"):
             assert same_bits(getattr(last1.current, field), getattr(last64.current, field))
             assert same_bits(getattr(last1.predicted, field), getattr(last64.predicted, field))
+            for part in ("current", "predicted"):
+                want = np.asarray(getattr(getattr(last1, part), field))
+                assert np.allclose(getattr(getattr(lastb, part), field), want, rtol=0, atol=1e-9)
         direct = make_smoother(SmootherConfig())  # the fixes the service accepted, in arrival order
         seen: set[int | None] = {None}  # the outlier and the sigma-floor fix carry no seq
         for m in msgs:
