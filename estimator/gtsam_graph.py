@@ -224,10 +224,11 @@ class FixedLagCore:
         g = self._gtsam
         graph, values, stamps = g.NonlinearFactorGraph(), g.Values(), {}
         k, t, mean = self._k, self._t, self._mean.copy()
+        est = self._smoother.calculateEstimate()  # once: the dropped states' estimates (linearization)
         for t_s, m in fixes:
             if t_s > t:
                 if len(self._records) == self._window:
-                    self._drop_oldest()  # this update marginalizes the oldest state
+                    self._drop_oldest(est)  # this update marginalizes the oldest state
                 (x_prev, v_prev), (x_new, v_new) = self._keys(k), self._keys(k + 1)
                 link = g.WnoaMotionFactorPoint2(
                     g.StateData(x_prev, v_prev, t), g.StateData(x_new, v_new, t_s), self._q_psd
@@ -325,13 +326,19 @@ class FixedLagCore:
     def _has_pose_keys(self, k: int) -> bool:
         return self._aug_from is not None and self._aug_from <= k
 
-    def _drop_oldest(self) -> None:
+    def _drop_oldest(self, est: Any = None) -> None:
         """The oldest state leaves the window in this update: keep its factors and its estimate (the
-        linearization point; only a robust loss cares) until the checkpoint is next needed."""
+        linearization point; only a robust loss cares; ``est``: the smoother's ``Values``, when read
+        already) until the checkpoint is next needed."""
         old = self._records.popleft()
         values = self._gtsam.Values()
-        for key in self._state_keys(old.k, self._has_pose_keys(old.k)):
-            values.insert(key, self._estimate_of(key, old.k))
+        keys = self._state_keys(old.k, self._has_pose_keys(old.k))
+        if est is not None and len(keys) == 2:
+            values.insert(keys[0], np.asarray(est.atPoint2(keys[0]), dtype=float))
+            values.insert(keys[1], np.asarray(est.atVector(keys[1]), dtype=float))
+        else:
+            for key in keys:
+                values.insert(key, self._estimate_of(key, old.k))
         self._dropped.append((old, values))
         if len(self._dropped) >= self._window:  # bounded memory; amortized over `window` updates
             self._fold()

@@ -280,8 +280,12 @@ class Smoother:
             raise NotInitializedError("a pose measurement needs a position fix first")
         return self._accept(t, RawPose(z=z, cov=c))
 
-    def update_many(self, fixes: Sequence[tuple[float, Fix]]) -> Belief:
+    def update_many(
+        self, fixes: Sequence[tuple[float, Fix]], headings: Sequence[float] | None = None
+    ) -> Belief:
         """Apply validated position fixes ``(t_s, Fix)`` in order; return the belief after the last.
+        ``headings``: the nominal heading before each fix when the caller carried it already
+        (``estimator.gate.carried``; by default ``heading_chain`` computes it).
 
         In-order fixes (times non-decreasing, at or after the latest) of a started 4-state track without
         a robust loss go in one core update per ``window - 1`` new times (``estimator.gate``: the same
@@ -297,7 +301,8 @@ class Smoother:
             for t, fix in fixes:
                 belief = self._accept(t, fix)
             return belief
-        headings = heading_chain(latest, list(fixes))
+        if headings is None:
+            headings = heading_chain(latest, list(fixes))
         entries = [Entry(t, f, h) for (t, f), h in zip(fixes, headings, strict=True)]
         for chunk in new_time_chunks(entries, latest.t, self._config.window - 1):
             apply_fixes([(e.t, e.meas) for e in chunk])

@@ -223,7 +223,7 @@ class Track:
     def __post_init__(self) -> None:
         self.recent = deque(maxlen=self.policy.recent)
         self._threshold = self.policy.threshold
-        self._held: list[Stamped] = []  # accepted, not yet in the smoother (``defer``)
+        self._held: list[tuple[Stamped, float]] = []  # accepted, not in the smoother yet, heading before
         self._carried: Belief | None = None  # the belief after the held fixes (``estimator.gate``)
 
     def stamped(self, t_s: object, xy: object, sigma_m: object = None, cov: object = None) -> Stamped:
@@ -327,7 +327,7 @@ class Track:
         if base is None or base.pose_tracking or self.config.robust is not None or m.t_s < base.t:
             return False
         self._carried = carried(base, m.t_s, m.fix)
-        self._held.append(m)
+        self._held.append((m, self._carried.prev_heading_rad))
         return True
 
     def flush(self) -> Belief | None:
@@ -337,7 +337,7 @@ class Track:
         if not held:
             return None
         assert self.smoother is not None  # defer holds fixes only on a started track
-        return self.smoother.update_many([(m.t_s, m.fix) for m in held])
+        return self.smoother.update_many([(m.t_s, m.fix) for m, _ in held], [h for _, h in held])
 
     def update(self, m: Stamped) -> Belief:
         """Apply an accepted ``m`` (the first one starts the smoother); ``EstimatorError`` (``too_old``,

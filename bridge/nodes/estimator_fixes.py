@@ -136,7 +136,8 @@ class FixStage:
 
     # ------------------------------------------------------------------ commits
     def _update(self, key: str, target: Target, fix: Stamped, seq: int | None, final: bool) -> None:
-        if self.batch_max > 1 and target.track.defer(fix):  # fused with the batch's next fixes
+        alone = final and not self._held  # nothing to fuse it with: the gate need not carry past it
+        if self.batch_max > 1 and not alone and target.track.defer(fix):  # fused with the next fixes
             self._held.append(_Held(key, target, fix, seq))
             if final or len(self._held) >= self.batch_max:
                 self._settle(publish=final)
