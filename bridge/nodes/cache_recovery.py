@@ -21,7 +21,8 @@ estimator's inbox, and does not depend on when or in which order sources are fou
 This layer knows only zenoh's sn. What it hands over still goes through the estimator's own checks of
 the payload's ``seq`` (duplicate, late fill), which decide what is fused. Counters:
 ``cache_queries``, ``cache_query_failed``, ``cache_recovered`` (samples only the query supplied),
-``cache_duplicate``.
+``cache_duplicate``, ``cache_replays`` (sources asked again for their whole cache by ``replay``: a
+target another estimator of a share group handed over, ``estimator_share``).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class _Source:
     above: set[int] = field(default_factory=set)
     recovering: bool = False
     held: dict[int, Any] = field(default_factory=dict)
+    cache_key: str = ""  # where its cache answers
 
     def seen(self, sn: int) -> bool:
         return sn <= self.floor or sn in self.above
@@ -165,6 +167,7 @@ class CacheRecovery:
             if src is None:
                 src = self._add(sid)
                 self._begin(src, sid, cache_key, None)
+            src.cache_key = src.cache_key or cache_key
             if src.recovering and len(src.held) < self._max_held:
                 src.held[sn] = sample
                 return
@@ -192,8 +195,24 @@ class CacheRecovery:
     def _learn(self, sid: str, cache_key: str, upto: int | None) -> None:
         with self._lock:
             src = self._sources.get(sid) or self._add(sid)
+            src.cache_key = src.cache_key or cache_key
             if not src.recovering:
                 self._begin(src, sid, cache_key, upto)
+
+    def replay(self, key: str) -> int:
+        """Hand over again everything the caches of the sources publishing on ``key`` still hold, in sn
+        order, live samples held meanwhile (a target this subscriber's consumer takes over, whose
+        samples it dropped until now). Returns the number of sources asked."""
+        n = 0
+        with self._lock:
+            for sid, src in self._sources.items():
+                if src.cache_key.startswith(f"{key}{ADV_PUB}"):
+                    src.floor, src.highest, src.above = -1, -1, set()
+                    src.recovering = True
+                    self._jobs.put((sid, src.cache_key, 0, None, True))
+                    n += 1
+        self._counters.incr("cache_replays", n)
+        return n
 
     # ------------------------------------------------------------------ the worker
     def _work(self) -> None:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +50,7 @@ from bridge.nodes.estimator_outputs import Outputs
 from bridge.nodes.estimator_poses import PoseStage
 from bridge.nodes.estimator_queries import QueryStage
 from bridge.nodes.estimator_settings import EstimatorNodeConfig
+from bridge.nodes.estimator_share import Shares
 from bridge.nodes.estimator_tracks import TargetCounters, TrackBook
 from bridge.nodes.log_limit import RateLimitedLog
 from bridge.wire import codecs
@@ -86,6 +88,7 @@ class _Declared:
     inflow: list[Any]  # miss listeners, subscribers, the queryable, the token
     status_pub: Any
     caches: list[CacheRecovery]  # closed once the subscribers are gone: held samples go to the inbox
+    share: list[Any]  # the share group's watch and token (undeclared last)
 
 
 class EstimatorNode:
@@ -120,6 +123,9 @@ class EstimatorNode:
         self.admission = Admission(self.keys, cfg.frame, self._tracks, self.refusals)
         self.queries = QueryStage(self.keys, self._tracks, self.counters, self._rlog, cfg.max_predict_s)
         self.ingest = Ingest(self._inbox, self.counters, self._rlog, self.queries)
+        group = cfg.share_group
+        self.shares = None if group is None else Shares(self.keys, group, node_id, self.counters)
+        self._caches: list[CacheRecovery] = []
 
     def _stages(self, declare_publisher: Any) -> tuple[FixStage, PoseStage, Outputs]:
         cfg = self.config
@@ -148,6 +154,7 @@ class EstimatorNode:
             make_smoother(self.smoother_config)
             wait_for_peers(session, self.config.peer_wait_s, stop_event)
             declared = self._declare(session)
+            self._caches = declared.caches
             fixes, poses, outputs = self._stages(session.declare_publisher)
             # restored before the loop handles the first input (inputs wait in the inbox meanwhile)
             cfg = self.config
@@ -177,13 +184,17 @@ class EstimatorNode:
         if self.config.history:  # max_samples: without it a history query gives each source's last only
             history = zext.HistoryConfig(detect_late_publishers=True, max_samples=MAX_CACHE_SAMPLES)
             recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True)
+        share = [] if self.shares is None else self.shares.declare(session)  # members known first
         subs, listeners, caches = [], [], []
         # position fixes, and map poses (the planner's registrations) through the same kind of subscriber;
         # with history, through cache recovery: each source's cache asked by sequence number once found
-        for key, callback in (
+        inputs: tuple[tuple[str, Callable[[Any], None]], ...] = (
             (self.keys.position("*"), self.ingest.on_position),
             (self.keys.pose("*"), self.ingest.on_pose),
-        ):
+        )
+        for key, callback in inputs:
+            if self.shares is not None:  # only the samples of this member's targets go on
+                callback = self.shares.gate(callback)
             if self.config.history:
                 cache = CacheRecovery(session, key, callback, self.counters, has_room=self._inbox_has_room)
                 caches.append(cache)
@@ -195,10 +206,13 @@ class EstimatorNode:
             listeners.append(sub.sample_miss_listener(self.ingest.on_miss))
         for cache in caches:  # watch the sources' liveliness tokens
             cache.start()
-        qbl = session.declare_queryable(self.keys.belief_at("*"), self.ingest.on_query)
+        on_query: Callable[[Any], None] = self.ingest.on_query
+        if self.shares is not None:  # a query on a target owned elsewhere is that member's to answer
+            on_query = self.shares.gate_query(on_query)
+        qbl = session.declare_queryable(self.keys.belief_at("*"), on_query)
         token = session.liveliness().declare_token(self.keys.alive(NODE, self.node_id))
         status_pub = session.declare_publisher(self.keys.status(NODE, self.node_id))
-        return _Declared([*listeners, *subs, qbl, token], status_pub, caches)
+        return _Declared([*listeners, *subs, qbl, token], status_pub, caches, share)
 
     def _inbox_has_room(self) -> bool:  # cache recovery waits for room instead of displacing fixes
         return len(self._inbox) < self.config.queue_size
@@ -216,6 +230,8 @@ class EstimatorNode:
         self._checkpoints.maybe_save(fixes, force=True)  # the last state
         outputs.close()
         declared.status_pub.undeclare()
+        for handle in declared.share:
+            handle.undeclare()
         self._rlog.flush()
         log.info(
             "estimator %s stopped (%d queued fixes left): %s", self.node_id, n_fixes, self.counters.as_dict()
@@ -223,7 +239,11 @@ class EstimatorNode:
 
     def _loop(self, stop_event: threading.Event, fixes: FixStage, poses: PoseStage, status_pub: Any) -> None:
         next_status = time.monotonic()
+        shares_seen = -1  # the first pass drops restored tracks owned elsewhere
         while not stop_event.is_set():
+            if self.shares is not None and self.shares.version != shares_seen:
+                shares_seen = self.shares.version
+                self._rebalance(fixes.outputs)
             now = time.monotonic()
             if now >= next_status:
                 self._publish_status(status_pub)
@@ -244,6 +264,28 @@ class EstimatorNode:
                     self.queries.handle(item)
             except Exception as exc:
                 self.refusals.internal(exc, kind)
+
+    def _rebalance(self, outputs: Outputs) -> None:
+        """The share group changed: forget the targets owned elsewhere now, replay the sources' caches
+        of the targets this member took over (their fixes so far went to another member)."""
+        assert self.shares is not None
+        for target_id in sorted(self._tracks.ids):
+            if not self.shares.owns(target_id):
+                outputs.drop(target_id)
+                self.counters.incr("targets_handed_off")
+                log.info("estimator %s: target %s handed to another member", self.node_id, target_id)
+        for target_id in self.shares.gained():
+            if target_id in self._tracks.ids:
+                continue
+            keys = (self.keys.position(target_id), self.keys.pose(target_id))
+            asked = sum(cache.replay(key) for cache, key in zip(self._caches, keys, strict=False))
+            self.counters.incr("targets_taken_over")
+            log.info(
+                "estimator %s: took over target %s (%d source caches replayed)",
+                self.node_id,
+                target_id,
+                asked,
+            )
 
     def _batch(self, first: Position) -> list[Position]:
         """``first`` and the fixes of its target still queued (at most ``coalesce_max`` in all)."""
@@ -271,4 +313,5 @@ class EstimatorNode:
             per_target=self.per_target.snapshot(),
             queued=len(self._inbox),
             listen=listening(session) if session is not None else [],
+            share=None if (sh := self.shares) is None else {"group": sh.group, "members": sorted(sh.members)},
         )

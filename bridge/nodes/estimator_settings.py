@@ -76,6 +76,13 @@ class EstimatorNodeConfig:
         "--batch",
         "N",
     )
+    share_group: str | None = _opt(
+        None,
+        "split the targets with the other estimators of share group G by a hash rule (docs/scale-out.md); "
+        "off: this estimator takes every target",
+        "--share",
+        "G",
+    )
     max_targets: int = _opt(256, "tracked targets", "--max-targets", "N")
     track_timeout_s: float = _opt(
         30.0,
