@@ -19,6 +19,7 @@ machine (2 cores here) with the service, so its own load is part of every number
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -40,7 +41,7 @@ RAMP_HZ = (20.0, 40.0, 60.0, 80.0, 100.0, 150.0, 200.0, 300.0)  # per target, 10
 def gen_main(argv: list[str]) -> int:
     """The load generator: publish, collect beliefs, print one JSON line of results."""
     p = argparse.ArgumentParser(prog="bench_estimator gen")
-    p.add_argument("--connect", required=True)
+    p.add_argument("--connect", required=True, action="append", help="an endpoint (repeatable)")
     p.add_argument("--prefix", required=True)
     p.add_argument("--targets", type=int, default=10)
     p.add_argument("--rate", type=float, default=100.0)
@@ -52,7 +53,7 @@ def gen_main(argv: list[str]) -> int:
     from bridge.net.session import ZenohSettings, open_session
     from bridge.wire import codecs
 
-    settings = ZenohSettings(connect=(args.connect,), prefix=args.prefix)
+    settings = ZenohSettings(connect=tuple(args.connect), prefix=args.prefix)
     keys = settings.keys
     sent: dict[str, list[tuple[float, float]]] = {}
     got: dict[str, list[tuple[float, float]]] = {}
@@ -100,11 +101,10 @@ def gen_main(argv: list[str]) -> int:
     lat = [ms for ms in cover_latencies(sent, got) if ms is not None]
     n_sent = sum(len(v) for v in sent.values())
     n_beliefs = sum(len(v) for v in got.values())
-    print(
-        json.dumps(
-            {"sent": n_sent, "covered": len(lat), "beliefs": n_beliefs, "wall_s": wall, "latency_ms": lat}
-        )
-    )
+    # the longest silence of a target's belief stream while it was fed (a handover shows here)
+    gaps = [b[1] - a[1] for v in got.values() for a, b in itertools.pairwise(v)]
+    doc = {"sent": n_sent, "covered": len(lat), "beliefs": n_beliefs, "wall_s": wall, "latency_ms": lat}
+    print(json.dumps({**doc, "max_belief_gap_s": max(gaps, default=0.0)}))
     return 0
 
 
@@ -147,12 +147,12 @@ def _proc_stats(pid: int) -> tuple[float, float, float]:
     return cpu, kb.get("VmRSS", 0.0) / 1024.0, kb.get("VmHWM", 0.0) / 1024.0
 
 
-def _status(endpoint: str, prefix: str) -> dict[str, Any]:
+def _status(endpoint: str, prefix: str, node_id: str = "bench") -> dict[str, Any]:
     from bridge.net.session import ZenohSettings, open_session
 
     settings = ZenohSettings(connect=(endpoint,), prefix=prefix)
     with open_session(settings) as session:
-        sub = session.declare_subscriber(settings.keys.status("estimator", "bench"), lambda s: box.append(s))
+        sub = session.declare_subscriber(settings.keys.status("estimator", node_id), lambda s: box.append(s))
         box: list[Any] = []
         deadline = time.monotonic() + 5.0
         while not box and time.monotonic() < deadline:

@@ -33,6 +33,7 @@ TARGETS: dict[str, str] = {
     "bridge-system": "mua_bench.bridge_system",
     "planner-ingest": "mua_bench.ingest",
     "estimator-load": "mua_bench.estimator_load",
+    "estimator-share": "mua_bench.estimator_share",
     "experiment": "mua_bench.experiment",
     "soak": "mua_bench.soak",
     "ros": "mua_bench.ros",
