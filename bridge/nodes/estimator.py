@@ -37,6 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from bridge.errors import CodecError
 from bridge.net.history import MAX_CACHE_SAMPLES
 from bridge.net.session import ZenohSettings, listening, open_session
 from bridge.nodes.cache_recovery import CacheRecovery
@@ -253,6 +254,8 @@ class EstimatorNode:
             if got is None:
                 continue
             kind, item = got
+            if kind == "fix" and not self._still_owned(item):
+                continue
             try:  # broad: whatever one input does, the service keeps serving the others
                 if kind == "fix" and item.kind == "pose":
                     poses.handle(item)
@@ -264,6 +267,19 @@ class EstimatorNode:
                     self.queries.handle(item)
             except Exception as exc:
                 self.refusals.internal(exc, kind)
+
+    def _still_owned(self, item: Position) -> bool:
+        """False for a fix queued before its target went to another member (counted ``not_owned``)."""
+        if self.shares is None:
+            return True
+        try:
+            target_id = self.keys.parse_target(item.key)
+        except CodecError:
+            return True  # refused by admission, which counts it
+        if self.shares.owns(target_id):
+            return True
+        self.counters.incr("not_owned")
+        return False
 
     def _rebalance(self, outputs: Outputs) -> None:
         """The share group changed: forget the targets owned elsewhere now, replay the sources' caches
