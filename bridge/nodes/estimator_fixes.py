@@ -15,6 +15,11 @@ A backlog (``handle_batch``: fixes of one target the loop took together) goes th
 fix by fix, so each is checked, gated against the belief of the fixes before it, fused and counted
 exactly as alone; only the belief of the last accepted one is encoded and published (it names that
 fix). A fix superseded inside the batch is committed without outputs: none of its would be published.
+With ``batch_max`` > 1 the accepted fixes of a batch are held (``Track.defer``: the next fix is gated
+against the belief a Kalman step carries past them, ``estimator.gate``) and fused in one smoother
+update (``Track.flush``) at the end of the batch, every ``batch_max`` fixes, or before a fix that
+cannot be held (a late fix, a restart); the result equals one update per fix to rounding. A fix alone
+in its batch takes the one-update path, bit for bit as before.
 """
 
 from __future__ import annotations
