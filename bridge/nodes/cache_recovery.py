@@ -221,36 +221,58 @@ class CacheRecovery:
             if job is None or self._stop.is_set():
                 self._release_all()
                 return
-            sid, cache_key, first, last, full = job
-            try:
-                fetched = self._fetch(cache_key, first, last)
-            except Exception as exc:  # a failed query must not stop recovery of the other sources
-                self._counters.incr("cache_query_failed")
-                log.warning(
-                    "cache recovery: query of %s failed: %s", cache_key, " ".join(str(exc).split())[:200]
-                )
-                fetched = {}
-            self._hand_over(sid, fetched, full)
+            jobs = [job]
+            while len(jobs) < 64:  # the jobs queued meanwhile (a takeover asks many sources at once)
+                try:
+                    more = self._jobs.get_nowait()
+                except queue.Empty:
+                    break
+                if more is None:
+                    self._jobs.put(None)  # the stop marker, for the next round
+                    break
+                jobs.append(more)
+            # every query in flight at once, then each source handed over in turn: n sources cost about
+            # one round trip, not n
+            asked = [(j, self._ask(j[1], j[2], j[3])) for j in jobs]
+            for (sid, cache_key, _, _, full), replies in asked:
+                self._hand_over(sid, self._collect(cache_key, replies), full)
 
-    def _fetch(self, cache_key: str, first: int, last: int | None) -> dict[int, Any]:
+    def _ask(self, cache_key: str, first: int, last: int | None) -> Any:
+        """The query's reply handler (None: it could not be sent)."""
         import zenoh
 
         self._counters.incr("cache_queries")
         selector = f"{cache_key}?_sn={first}..{'' if last is None else last}"
+        try:
+            return self._session.get(
+                selector,
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                accept_replies=zenoh.ReplyKeyExpr.ANY,
+                timeout=self.query_timeout_s,
+            )
+        except Exception as exc:  # a failed query must not stop recovery of the other sources
+            self._query_failed(cache_key, exc)
+            return None
+
+    def _collect(self, cache_key: str, replies: Any) -> dict[int, Any]:
         out: dict[int, Any] = {}
-        replies = self._session.get(
-            selector,
-            target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE,
-            accept_replies=zenoh.ReplyKeyExpr.ANY,
-            timeout=self.query_timeout_s,
-        )
-        for reply in replies:
-            sample = reply.ok
-            got = None if sample is None else source_of(sample)
-            if got is not None:
-                out[got[1]] = sample
+        if replies is None:
+            return out
+        try:
+            for reply in replies:
+                sample = reply.ok
+                got = None if sample is None else source_of(sample)
+                if got is not None:
+                    out[got[1]] = sample
+        except Exception as exc:
+            self._query_failed(cache_key, exc)
+            return {}
         return out
+
+    def _query_failed(self, cache_key: str, exc: Exception) -> None:
+        self._counters.incr("cache_query_failed")
+        log.warning("cache recovery: query of %s failed: %s", cache_key, " ".join(str(exc).split())[:200])
 
     def _hand_over(self, sid: str, fetched: dict[int, Any], full: bool) -> None:
         """Hand over fetched (plus, for a ``full`` recovery, held) samples in sn order; a source under
