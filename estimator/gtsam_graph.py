@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import importlib
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -214,6 +215,36 @@ class FixedLagCore:
         self._records[-1].local.extend(_factors(graph)[n_motion:])
         self._run(graph, values, stamps, k, t_s)
 
+    def apply_fixes(self, fixes: Sequence[tuple[float, Fix]]) -> None:
+        """Apply in-order position fixes ``(t_s, fix)`` (times non-decreasing, the first at or after the
+        latest; at most ``window - 1`` new times) in one smoother update: a state per new time linked by
+        the motion factor, a factor per fix. The same graph as one ``apply`` per fix, solved at once."""
+        if self._k < 0 or self._aug_from is not None:
+            raise ConfigError("apply_fixes needs a started core without pose tracking")
+        g = self._gtsam
+        graph, values, stamps = g.NonlinearFactorGraph(), g.Values(), {}
+        k, t, mean = self._k, self._t, self._mean.copy()
+        est = self._smoother.calculateEstimate()  # once: the dropped states' estimates (linearization)
+        for t_s, m in fixes:
+            if t_s > t:
+                if len(self._records) == self._window:
+                    self._drop_oldest(est)  # this update marginalizes the oldest state
+                (x_prev, v_prev), (x_new, v_new) = self._keys(k), self._keys(k + 1)
+                link = g.WnoaMotionFactorPoint2(
+                    g.StateData(x_prev, v_prev, t), g.StateData(x_new, v_new, t_s), self._q_psd
+                )
+                graph.add(link)
+                mean[:2] += (t_s - t) * mean[2:4]  # linearized at the prediction, as in apply
+                values.insert(x_new, mean[:2].copy())
+                values.insert(v_new, mean[2:4].copy())
+                stamps.update({x_new: float(k + 1), v_new: float(k + 1)})
+                k, t = k + 1, t_s
+                self._records.append(_StateRecord(k, t_s, False, [link], []))
+            factor = self._measurement_factor(self._keys(k)[0], m.xy, m.sigma_m, m.cov)
+            graph.add(factor)
+            self._records[-1].local.append(factor)
+        self._run(graph, values, stamps, k, t)
+
     def _initialize(self, t_s: float, m: Fix) -> None:
         """State 0: priors on X(0) and V(0), then the first measurement."""
         g = self._gtsam
@@ -295,13 +326,19 @@ class FixedLagCore:
     def _has_pose_keys(self, k: int) -> bool:
         return self._aug_from is not None and self._aug_from <= k
 
-    def _drop_oldest(self) -> None:
+    def _drop_oldest(self, est: Any = None) -> None:
         """The oldest state leaves the window in this update: keep its factors and its estimate (the
-        linearization point; only a robust loss cares) until the checkpoint is next needed."""
+        linearization point; only a robust loss cares; ``est``: the smoother's ``Values``, when read
+        already) until the checkpoint is next needed."""
         old = self._records.popleft()
         values = self._gtsam.Values()
-        for key in self._state_keys(old.k, self._has_pose_keys(old.k)):
-            values.insert(key, self._estimate_of(key, old.k))
+        keys = self._state_keys(old.k, self._has_pose_keys(old.k))
+        if est is not None and len(keys) == 2:
+            values.insert(keys[0], np.asarray(est.atPoint2(keys[0]), dtype=float))
+            values.insert(keys[1], np.asarray(est.atVector(keys[1]), dtype=float))
+        else:
+            for key in keys:
+                values.insert(key, self._estimate_of(key, old.k))
         self._dropped.append((old, values))
         if len(self._dropped) >= self._window:  # bounded memory; amortized over `window` updates
             self._fold()

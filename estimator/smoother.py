@@ -25,7 +25,9 @@ a planner process.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol, overload
 
@@ -36,6 +38,7 @@ from estimator.batch import BatchCore
 from estimator.belief import DEFAULT_MIN_SPEED_MPS, Belief
 from estimator.consistency import ConsistencyConfig, ConsistencyMonitor, fix_nis, pose_nis
 from estimator.errors import ConfigError, NotInitializedError, TimeOrderError, TooOldError
+from estimator.gate import heading_chain, new_time_chunks
 from estimator.isam2 import Isam2Core
 from estimator.kalman import KalmanCore
 from estimator.measurements import Fix, Measurement, validate_cov, validate_fix, validate_pose
@@ -275,10 +278,8 @@ class Smoother:
         t, z, s = validate_fix(t_s, xy, sigma)
         R = None if cov is None else validate_cov(cov)
         sigma_m = float(self._config.meas_sigma) if s is None else s
-        nis = None
-        if self._in_order(t):
-            nis = (fix_nis(self.predict(t), z, sigma_m**2 * np.eye(2) if R is None else R), 2)
-        return self._accept(t, Fix(xy=z, sigma_m=sigma_m, cov=R), nis)
+        fix = Fix(xy=z, sigma_m=sigma_m, cov=R)
+        return self._accept(t, fix, self._fix_nis(t, fix))
 
     def update_pose(self, t_s: float, pose_xyyaw: ArrayLike, cov3: ArrayLike) -> Belief:
         """Apply a measurement of the map frame's world pose ``(x m, y m, yaw rad)`` at ``t_s`` with
@@ -296,6 +297,46 @@ class Smoother:
             raise NotInitializedError("a pose measurement needs a position fix first")
         nis = (pose_nis(self.predict(t), z, c), 3) if self.pose_tracking and self._in_order(t) else None
         return self._accept(t, RawPose(z=z, cov=c), nis)
+
+    def update_many(
+        self, fixes: Sequence[tuple[float, Fix]], headings: Sequence[float] | None = None
+    ) -> Belief:
+        """Apply validated position fixes ``(t_s, Fix)`` in order; return the belief after the last.
+        ``headings``: the nominal heading before each fix when the caller carried it already
+        (``estimator.gate.carried``; by default ``heading_chain`` computes it).
+
+        In-order fixes (times non-decreasing, at or after the latest) of a started 4-state track without
+        a robust loss go in one core update per ``window - 1`` new times (``estimator.gate``: the same
+        graph, the same heading chain; equal to one ``update`` per fix to rounding); anything else, and a
+        single fix (and every fix while the consistency monitor is on, which scores each), goes one
+        ``update`` at a time, bit for bit as ``update``."""
+        latest, apply_fixes = self._latest, getattr(self._core, "apply_fixes", None)
+        times = [t for t, _ in fixes]
+        if (
+            self._monitor is not None or len(fixes) < 2 or latest is None or apply_fixes is None
+            or self.pose_tracking or self._config.robust is not None or times[0] < latest.t
+            or any(b < a for a, b in itertools.pairwise(times))
+        ):
+            for t, fix in fixes:
+                belief = self._accept(t, fix, self._fix_nis(t, fix))
+            return belief
+        if headings is None:
+            headings = heading_chain(latest, list(fixes))
+        entries = [Entry(t, f, h) for (t, f), h in zip(fixes, headings, strict=True)]
+        for chunk in new_time_chunks(entries, latest.t, self._config.window - 1):
+            apply_fixes([(e.t, e.meas) for e in chunk])
+            self._log = trim([*self._log, *chunk], self._config.window)
+        mean, P = self._core.estimate()
+        self._latest = self._belief(self._log[-1], mean, P)
+        self._n_updates += len(fixes)
+        return self._latest
+
+    def _fix_nis(self, t: float, fix: Fix) -> tuple[float, int] | None:
+        """The monitor's (NIS, dof) of an in-order fix against the prediction; None when not scored."""
+        if not self._in_order(t):
+            return None
+        R = fix.sigma_m**2 * np.eye(2) if fix.cov is None else fix.cov
+        return fix_nis(self.predict(t), fix.xy, R), 2
 
     def _in_order(self, t: float) -> bool:
         """The monitor scores measurements at or after the latest time (a late one's prediction is

@@ -113,7 +113,10 @@ def test_sigstop_3s_during_a_100hz_replay_loses_nothing(
     assert totals.get("rejected", 0) == 0 and totals.get("dropped_oldest", 0) == 0, totals
     assert f"published {N_ROWS} of {N_ROWS}" in out and f"accepted {N_ROWS}, rejected 0" in out, out
     got, expect = _latest_belief(probe), _direct_belief(csv)
-    assert got.t == expect.t and np.array_equal(got.mean, expect.mean) and np.array_equal(got.cov, expect.cov)
+    # the backlog is fused in batches (one smoother update each): equal to the per-fix smoother to rounding
+    assert got.t == expect.t
+    np.testing.assert_allclose(got.mean, expect.mean, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.cov, expect.cov, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("discovered", ["before", "after"])
