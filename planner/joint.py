@@ -255,7 +255,9 @@ class JointPlanner:
             else step.plain
         )
         allowed = _allowed(feasible, step)
-        selectable = allowed & clear
+        # only a reachable candidate is a choice: with none reachable ``allowed`` is every candidate
+        # (where to head), and the robot gets the fallback below, as the single planner does
+        selectable = allowed & clear & feasible
         travel = travel_cost(step.xy, step.yaw, robot.pose)
         shown = np.where(allowed, scores, np.nan)
         candidates = tuple(

@@ -162,6 +162,22 @@ def test_a_blocked_robot_gets_the_fallback_with_a_reason() -> None:
     assert out.degraded and "\n" not in out.degraded_reason
 
 
+def test_a_robot_with_nothing_reachable_falls_back_even_with_clear_candidates() -> None:
+    # no separation, so every candidate is clear: the unreachable robot must still not be given one
+    sets, (cur, pred) = shell_sets(), moving_beliefs()
+    robots = [
+        RobotState("a", (2.0, 0.4, math.pi), (1.5, math.pi)),
+        RobotState("b", (-3.0, 0.0, 0.0), (0.01, 0.01)),
+    ]
+    out = JointPlanner(Planner(CFG), JointConfig(separation_m=0.0)).plan(
+        sets, cur, pred, robots, 1.0, rng_seed=3
+    )
+    stuck = out.by_id("b").plan
+    assert stuck.degraded and "no candidate reachable" in stuck.degraded_reason
+    assert math.hypot(stuck.best.base_pose[0] + 3.0, stuck.best.base_pose[1]) <= 0.01 + 1e-9
+    assert not any(c.feasible for c in stuck.candidates) and not out.by_id("a").plan.degraded
+
+
 def test_the_same_samples_serve_every_robot() -> None:
     sets, (cur, pred) = shell_sets(), moving_beliefs()
     robots = [
