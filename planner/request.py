@@ -13,6 +13,11 @@ class PlanRequest:
     pose (x_m, y_m, yaw_rad), ``limits`` (v_max_mps, omega_max_radps). ``rng_seed`` seeds every random
     choice of this plan (Monte Carlo samples, the random policy) so a plan is reproducible wherever it
     is computed. ``policy`` overrides the planner's configured policy when not None.
+
+    ``team`` names the robots of a joint plan (this one included, planning order decided by the
+    planner): the planner answers each of their requests for one step from one joint plan
+    (``planner.joint``); ``()`` is a single-robot plan. ``target_id`` names the target planned for
+    (None: the planner's rule, the robot's own target).
     """
 
     t_s: float
@@ -22,6 +27,8 @@ class PlanRequest:
     rng_seed: int
     iteration: int = 0
     policy: str | None = None
+    team: tuple[str, ...] = ()
+    target_id: str | None = None
 
     @property
     def t_exec_s(self) -> float:

@@ -7,6 +7,10 @@ latest time) are fused, older ones are dropped by the planner (counted), so a re
 starts again from the most recent frame. The plan query's attachment ``frames=<n>`` (frames sent this
 episode) lets the planner fuse all of them before it plans.
 
+With ``target_id`` every frame names the target it observes (attachment ``target=<id>``), so a planner
+keeping one map per target (``maps = "target"``) fuses every robot's frames of it into one map. A
+request naming a ``team`` is answered from a joint plan; its joint part is ``last_joint``.
+
 ``integrate`` waits (bounded, ``outcome_timeout_s``) for the planner's fusion outcome of the frame it
 sent (``robot/{id}/fusion``, matched on the robot id, seq and time) and returns it as the in-process
 ``FusionOutcome``; a timeout, a dropped frame or a lost planner is a one-line warning, counted in
@@ -32,6 +36,7 @@ from bridge.wire.keys import Keys
 if TYPE_CHECKING:
     import zenoh
 
+    from bridge.wire.plans import JointInfo
     from mapping import DepthFrame
     from planner import PlanRequest, PlanResult
     from planner.map_frame import FusionOutcome
@@ -68,6 +73,7 @@ class ZenohPlannerPort:
         match_timeout_s: float = 10.0,
         planner_node_id: str | None = None,
         outcome_timeout_s: float = 5.0,
+        target_id: str | None = None,
     ) -> None:
         if retries < 0 or timeout_s <= 0 or not outcome_timeout_s >= 0:
             raise BridgeError(
@@ -93,6 +99,8 @@ class ZenohPlannerPort:
         self.fusion = {"received": 0, "timeout": 0, "dropped": 0, "malformed": 0, "overflow": 0}
         self._frames: list[bytes] = []
         self._generation = 0
+        self._attachment = None if target_id is None else f"target={target_id}".encode()
+        self.last_joint: JointInfo | None = None  # the joint part of the last reply (None: single)
         self.start_episode(robot_id)
 
     def start_episode(self, episode_id: str) -> None:
@@ -131,7 +139,7 @@ class ZenohPlannerPort:
                 frame.t_s,
             )
             return None
-        self._publisher.put(payload)
+        self._publisher.put(payload, attachment=self._attachment)
         return self._await_outcome(frame)
 
     def _on_outcome(self, sample: Any) -> None:  # zenoh thread: hand over only
@@ -181,7 +189,8 @@ class ZenohPlannerPort:
         return None
 
     def plan(self, request: PlanRequest) -> PlanResult:
-        from bridge.wire.codecs import decode_error, decode_plan_reply, encode_plan_request
+        from bridge.wire.codecs import decode_error, encode_plan_request
+        from bridge.wire.plans import decode_plan_reply_joint
 
         payload = encode_plan_request(request, self.robot_id)
         t0 = time.monotonic()
@@ -189,13 +198,14 @@ class ZenohPlannerPort:
         for attempt in range(1, self.retries + 2):
             result_payload, err_payload = self._query(payload)
             if result_payload is not None:
-                result = decode_plan_reply(result_payload)
+                result, joint = decode_plan_reply_joint(result_payload)
                 why = out_of_reach(result, request)
                 if why is not None:
                     self.refused["out_of_reach"] += 1
                     reason = f"reply refused: {why} and not flagged degraded"
                     result_payload = None
             if result_payload is not None:
+                self.last_joint = joint
                 self.log.append(
                     PlanAttempt(
                         request.iteration,
@@ -309,7 +319,7 @@ class ZenohPlannerPort:
                 "planner (re)appeared: sending the %d frames of %s again", len(self._frames), self.robot_id
             )
         for p in self._frames:
-            self._publisher.put(p)
+            self._publisher.put(p, attachment=self._attachment)
         return True
 
 

@@ -332,6 +332,7 @@ class PlannerNode:
         """Plans first (every one that is due), then at most one fusion, robots taken in turn."""
         for robot_id in self.inbox.pop_evicted():
             self.robots.pop(robot_id, None)
+            self.frames.forget_unused_maps()
         for robot_id, robot in self.robots.items():
             robot.frames_handled += self.inbox.pop_dropped(robot_id)
             if robot.pending:

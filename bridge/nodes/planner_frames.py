@@ -1,6 +1,11 @@
 """The depth side of the planner service (a stage of ``PlannerNode``): frames out of the bounded
 per-robot inbox (``bridge.nodes.planner_inbox``), decoded one at a time, fused one per pass of the loop
-with robots taken in turn; the robots' maps.
+with robots taken in turn; the maps.
+
+A frame observes the target its ``target=<id>`` attachment names (else ``planner_node.target_id``, else
+its robot id). With ``maps = "robot"`` each robot id has its own map; with ``maps = "target"`` every
+frame is fused into the one map of its target, whichever robot sent it (robots keep their own inboxes,
+sequence numbers and frame order; fusion stays one frame at a time, each one transaction of the map).
 
 Everything here runs in the node's loop thread.
 """
@@ -54,9 +59,28 @@ class FrameStage:
         self.map_config, self.planner_config, self.registration = configs
         self.fused_last_pass = False
         self._turn = 0  # round-robin position over robots with frames
+        self.shared_maps: dict[str, Any] = {}  # maps = "target": target id -> its PlanningSession
 
     def target_of(self, robot_id: str) -> str:
         return self.cfg.target_id or robot_id
+
+    def map_for(self, own: Any, target_id: str) -> Any:
+        """The session a frame on ``target_id`` is fused into: its robot's own (``own``) or, with
+        ``maps = "target"``, the target's shared one (created on first use)."""
+        if self.cfg.maps != "target":
+            return own
+        session = self.shared_maps.get(target_id)
+        if session is None:
+            session = self.shared_maps[target_id] = self.planning_session()
+            self.counters.incr("maps_created")
+            log.info("planner: new shared map of target %s", target_id)
+        return session
+
+    def forget_unused_maps(self) -> None:
+        """Shared maps no known robot fuses into are dropped (robots are bounded, so maps are too)."""
+        used = {id(r.session) for r in self.robots.values()}
+        for target_id in [t for t, s in self.shared_maps.items() if id(s) not in used]:
+            del self.shared_maps[target_id]
 
     def _take_frame(self, robot_id: str, robot: RobotState) -> bool:
         """Decode the oldest waiting frame of ``robot_id`` into ``robot.pending``; False when none waits."""
@@ -81,7 +105,9 @@ class FrameStage:
                 level = logging.INFO if self.counters["depth.seq_restarted"] <= 5 else logging.DEBUG
                 log.log(level, "planner: robot %s numbers its frames again from seq %d", robot_id, frame.seq)
             self.counters.incr("depth.received")  # a valid frame (as the other inputs count them)
-            robot.pending.append(PendingFrame(frame=frame, t_rx=qf.t_rx, index=qf.index))
+            robot.pending.append(
+                PendingFrame(frame=frame, t_rx=qf.t_rx, index=qf.index, target_id=qf.target_id)
+            )
             return True
         return False
 
@@ -110,9 +136,9 @@ class FrameStage:
         """Fuse the robot's next frame (True when one was fused); a frame whose belief is not available
         yet blocks later ones (``_belief_for``). With no belief at all the frame waits, asking again
         every ``belief_retry_s``, and is dropped after ``frame_wait_s``."""
-        target_id = self.target_of(robot_id)
         while robot.pending or self._take_frame(robot_id, robot):
             pf = robot.pending[0]
+            target_id = pf.target_id or self.target_of(robot_id)
             found = self._belief_for(pf, target_id, now)
             if found is None:
                 return False  # waiting (an answer on its way, or a pose to be confirmed)
@@ -183,8 +209,13 @@ class FrameStage:
         belief: Belief,
         predicted: bool,
     ) -> None:
-        """Fuse one frame into the robot's map (a frame the map rejects is counted, not fused)."""
+        """Fuse one frame into its map (a frame the map rejects is counted, not fused)."""
         f = pf.frame
+        session = self.map_for(robot.session, target_id)
+        if session is not robot.session:  # the robot observes another target now
+            robot.session = session
+            self.forget_unused_maps()
+        robot.target_id = target_id
         try:
             outcome = robot.session.fuse(f.depth_m, f.K, f.T_world_cam, belief)
         except Exception as exc:  # a frame the map rejects must not stop the service
@@ -199,16 +230,23 @@ class FrameStage:
 
     def new_robot(self, robot_id: str) -> RobotState:
         """A fresh map for a robot whose first frame the inbox admitted (the inbox bounds their number)."""
-        robot = RobotState(session=self.planning_session())
+        if self.cfg.maps == "target":  # its frames name their target; until one is fused, the default's
+            robot = RobotState(session=self.map_for(None, self.target_of(robot_id)))
+        else:
+            robot = RobotState(session=self.planning_session())
         self.robots[robot_id] = robot
         self.counters.incr("robots_created")
         log.info("planner: new robot %s (fresh map)", robot_id)
         self.checkpoints.restore(robot_id, robot)  # durable maps: its checkpoint, if any
         return robot
 
-    def scratch_robot(self, robot_id: str) -> RobotState:
-        """An empty map, not kept: a plan for a robot that sent no frame is planned on it."""
+    def scratch_robot(self, robot_id: str, target_id: str) -> RobotState:
+        """For a plan of a robot that sent no frame: its target's shared map (``maps = "target"``)
+        when there is one, else an empty map, not kept."""
         self.counters.incr("plan.unknown_robot")
+        shared = self.shared_maps.get(target_id) if self.cfg.maps == "target" else None
+        if shared is not None:
+            return RobotState(session=shared, target_id=target_id)
         log.debug("planner: plan for robot %s, which sent no frame: planned on an empty map", robot_id)
         return RobotState(session=self.planning_session())
 

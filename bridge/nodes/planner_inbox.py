@@ -63,6 +63,7 @@ class QueuedFrame:
     payload: Any
     nbytes: int
     t_rx: float = field(default_factory=time.monotonic)
+    target_id: str | None = None  # the target the frame names (its attachment), if any
 
 
 @dataclass
@@ -105,7 +106,7 @@ class FrameInbox:
         self._drops_logged = 0
 
     # -- zenoh threads --------------------------------------------------------------------------------
-    def offer(self, robot_id: str, payload: Any) -> bool:
+    def offer(self, robot_id: str, payload: Any, target_id: str | None = None) -> bool:
         """Queue one frame's payload for ``robot_id``; False when refused (counted, one log line).
 
         ``len(payload)`` is read before anything is copied: a zenoh ``ZBytes`` knows its length."""
@@ -127,7 +128,7 @@ class FrameInbox:
                 box = self._robots[robot_id] = _RobotInbox()
             box.last_active = time.monotonic()
             box.received += 1
-            box.frames.append(QueuedFrame(box.received, payload, nbytes))
+            box.frames.append(QueuedFrame(box.received, payload, nbytes, target_id=target_id))
             box.nbytes += nbytes
             self._nbytes += nbytes
             while len(box.frames) > self.per_robot or (

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from bridge.errors import CodecError
 from bridge.nodes.planner_plans import reply_error
-from bridge.nodes.planner_state import reject
+from bridge.nodes.planner_state import parse_target_attachment, reject
 
 if TYPE_CHECKING:
     from bridge.nodes.belief_queries import Replies
@@ -52,10 +52,11 @@ class Ingest:
     def on_depth_sample(self, sample: Any) -> None:
         try:
             robot_id = self.keys.parse_robot(str(sample.key_expr))
+            target_id = parse_target_attachment(sample.attachment)  # the target the frame observes
         except CodecError as exc:
             reject(self.counters, "depth", exc)
             return
-        if self.inbox.offer(robot_id, sample.payload):
+        if self.inbox.offer(robot_id, sample.payload, target_id):
             self._wake()
 
     def _wake(self) -> None:

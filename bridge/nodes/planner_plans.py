@@ -63,7 +63,7 @@ class PlanStage:
         counters: Counters,
         shared: tuple[Link, OrderedDict[str, RobotState], FrameInbox, BeliefCache],
         estimator: tuple[EstimatorWatch, BeliefQueries, PoseStage],
-        scratch: Callable[[str], RobotState],
+        scratch: Callable[[str, str], RobotState],
         outputs: Any = None,
     ) -> None:
         self.keys = keys
@@ -74,9 +74,15 @@ class PlanStage:
         self.scratch = scratch
         self.outputs = _NoOutputs() if outputs is None else outputs
         self.pending: list[PendingPlan] = []
+        from bridge.nodes.planner_joint import JointPlans
 
-    def target_of(self, robot_id: str) -> str:
-        return self.cfg.target_id or robot_id
+        self.joint = JointPlans(self, cfg, counters)
+
+    def target_of(self, p: PendingPlan) -> str:
+        """The request's target, else the robot's (of its last fused frame), else the node's rule."""
+        robot = self.robots.get(p.robot_id)
+        known = robot.target_id if robot is not None else None
+        return p.request.target_id or known or self.cfg.target_id or p.robot_id
 
     def answer_near(self, now: float) -> bool:
         """A plan only waits for belief/at answers asked less than ``PLAN_HOLD_S`` ago."""
@@ -103,10 +109,22 @@ class PlanStage:
                 waiting.add(p.robot_id)
                 still.append(p)
                 continue
-            if robot is None:
-                robot = self.scratch(p.robot_id)
+            robot = self._map_of(p, robot)
+            if p.request.team:  # answered with its teammates (``planner_joint``)
+                p.ready = (robot, beliefs)
+                waiting.add(p.robot_id)
+                still.append(p)
+                continue
             self._answer_plan(p, robot, *beliefs)
-        self.pending = still
+        self.pending = self.joint.answer_groups(still, now)
+
+    def _map_of(self, p: PendingPlan, robot: RobotState | None) -> RobotState:
+        """The robot (its map) a plan is planned on: with ``maps = "target"`` the map of the target the
+        request names, when that is not the robot's own."""
+        target_id = self.target_of(p)
+        if robot is not None and (self.cfg.maps != "target" or robot.target_id in (None, target_id)):
+            return robot
+        return self.scratch(p.robot_id, target_id)
 
     def close(self) -> None:
         """Finish every waiting plan with an error, so no client waits for its timeout."""
@@ -126,6 +144,9 @@ class PlanStage:
                 raise CodecError("empty", "plan query without a payload")
             request, episode_id = decode_plan_request(payload.to_bytes())
             frames_expected = parse_frames_attachment(query.attachment)
+            if request.team and robot_id not in request.team:
+                why = f"team {list(request.team)} does not name the requesting robot {robot_id!r}"
+                raise CodecError("bad_value", why)
         except CodecError as exc:
             reject(self.counters, "plan", exc)
             self.reply_error(query, f"bad plan request: {exc}")
@@ -175,7 +196,7 @@ class PlanStage:
         if not p.queries:
             session = self.link.session
             assert session is not None
-            target_id = self.target_of(p.robot_id)
+            target_id = self.target_of(p)
             if self.poses.pending(target_id, time.monotonic()):
                 return None  # the belief must have the last published registration in it
             p.queries = (
@@ -207,16 +228,10 @@ class PlanStage:
         from bridge.wire.codecs import encode_plan_reply
 
         req = p.request
-        target_id = self.target_of(p.robot_id)
-        if current is None or predicted is None:
-            current = self.beliefs.predicted_to(target_id, req.t_s)
-            predicted = self.beliefs.predicted_to(target_id, req.t_exec_s)
-            if current is None or predicted is None:
-                self.counters.incr("plan.no_belief")
-                self.reply_error(
-                    p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})"
-                )
-                return
+        resolved = self.resolve_beliefs(p, current, predicted, reason)
+        if resolved is None:
+            return
+        current, predicted = resolved
         try:
             result = robot.session.plan(req, current, predicted)
         except Exception as exc:  # a request the planner rejects gets an error reply
@@ -231,6 +246,24 @@ class PlanStage:
         with p.query as q:
             q.reply(q.key_expr, encode_plan_reply(result))
         self.outputs.on_plan(self.link.session, p, robot, current, predicted, result)
+
+    def resolve_beliefs(
+        self, p: PendingPlan, current: Belief | None, predicted: Belief | None, reason: str
+    ) -> tuple[Belief, Belief] | None:
+        """The estimator's beliefs, else the last known ones propagated (degraded); None when there are
+        none (the plan is then answered with an error)."""
+        if current is not None and predicted is not None:
+            return current, predicted
+        target_id, req = self.target_of(p), p.request
+        current = self.beliefs.predicted_to(target_id, req.t_s)
+        predicted = self.beliefs.predicted_to(target_id, req.t_exec_s)
+        if current is None or predicted is None:
+            self.counters.incr("plan.no_belief")
+            self.reply_error(
+                p.query, f"no belief of target {target_id!r} at or before t={req.t_s!r} ({reason})"
+            )
+            return None
+        return current, predicted
 
     def reply_error(self, query: zenoh.Query, reason: str) -> None:
         reply_error(self.counters, query, reason)

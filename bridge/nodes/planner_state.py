@@ -80,6 +80,7 @@ class PendingFrame:
     frame: DepthFrame
     t_rx: float
     index: int = 0  # the frame's number for its robot (1, 2, ... in arrival order)
+    target_id: str | None = None  # the target the frame names (its ``target=`` attachment), if any
     next_query: float = 0.0
     query: int | None = None  # the belief/at query in flight for this frame
 
@@ -94,6 +95,7 @@ class PendingPlan:
     t_rx: float
     queries: tuple[int, ...] = ()  # belief/at at t_s and at t_exec_s, once asked
     answers: list[Any] = field(default_factory=lambda: [None, None])  # their answers as they arrive
+    ready: Any = None  # a joint plan's member: (robot, beliefs) once it may go ahead (``planner_joint``)
 
 
 @dataclass
@@ -103,6 +105,7 @@ class RobotState:
     frames_handled: int = 0  # fused, or dropped with a counted reason
     frames_fused: int = 0
     pose_seq: int = 0  # seq of this robot's next published registration
+    target_id: str | None = None  # the target of its last fused frame (None: none fused yet)
 
 
 def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:
@@ -114,6 +117,22 @@ def parse_frames_attachment(attachment: zenoh.ZBytes | None) -> int | None:
     if key != "frames" or not sep or not value.isdigit() or len(value) > 9:
         raise CodecError("bad_attachment", f"plan attachment must be frames=<n>, got {text[:40]!r}")
     return int(value)
+
+
+def parse_target_attachment(attachment: zenoh.ZBytes | None) -> str | None:
+    """``target=<id>`` from a depth sample's attachment (None when absent); ``CodecError`` when malformed."""
+    from bridge.wire.keys import check_id
+
+    if attachment is None:
+        return None
+    text = attachment.to_bytes().decode("ascii", "replace")
+    key, sep, value = text.partition("=")
+    if key != "target" or not sep or len(value) > 128:
+        raise CodecError("bad_attachment", f"depth attachment must be target=<id>, got {text[:40]!r}")
+    try:
+        return check_id(value, "target", allow_wildcard=False)
+    except CodecError as exc:  # one reason for the counter
+        raise CodecError("bad_attachment", f"depth attachment: {exc}") from None
 
 
 def mark_degraded(result: PlanResult, reason: str) -> PlanResult:
@@ -130,6 +149,10 @@ class PlannerNodeConfig:
     """Service behaviour (middleware timing), apart from the map and planner algorithm parameters."""
 
     target_id: str | None = None  # None: the target id equals the robot id (the episode id)
+    #: "robot": one map per robot id; "target": one map per target, fused from every robot's frames
+    maps: str = "robot"
+    joint_wait_s: float = 0.5  # a joint plan waits this long for its teammates' requests
+    joint_separation_m: float = 1.0  # least distance between teammates' chosen poses and paths (m)
     belief_query_timeout_s: float = 1.0
     belief_retry_s: float = 0.5  # a frame with no belief at all asks again this often ...
     frame_wait_s: float = 5.0  # ... and is dropped after this long
@@ -155,6 +178,14 @@ class PlannerNodeConfig:
 
         if self.target_id is not None:
             check_id(self.target_id, "planner_node.target_id", allow_wildcard=False)
+        if self.maps not in ("robot", "target"):
+            raise SettingsError(f"maps: expected 'robot' or 'target', got {self.maps!r}")
+        if self.maps == "target" and self.state_dir is not None:
+            # a checkpoint is one robot's map; a shared map would be restored over by every robot's
+            raise SettingsError("maps = 'target' does not support state_dir (durable maps are per robot)")
+        sep = self.joint_separation_m
+        if isinstance(sep, bool) or not isinstance(sep, int | float) or not (math.isfinite(sep) and sep >= 0):
+            raise SettingsError(f"joint_separation_m: expected a finite number >= 0, got {sep!r}")
         for name in (
             "belief_query_timeout_s",
             "belief_retry_s",
@@ -166,6 +197,7 @@ class PlannerNodeConfig:
             "robot_idle_s",
             "pose_wait_s",
             "checkpoint_s",
+            "joint_wait_s",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 
 MAX_PLAN_REPLY_BYTES = 4 * 1024 * 1024
 MAX_CANDIDATES = 4096
+MAX_TEAM = 16  # robots of one joint plan (the planner keeps at most max_robots maps anyway)
 
 
 # ---------------------------------------------------------------------------------------------- request
@@ -49,20 +50,36 @@ def encode_plan_request(req: PlanRequest, episode_id: str) -> bytes:
     check_id(episode_id, "episode_id", allow_wildcard=False)
     policy: Any = req.policy
     policy = getattr(policy, "value", policy)  # a planner.Policy enum or its string
-    return dump_json(
-        {
-            "v": WIRE_VERSION,
-            "kind": "plan_request",
-            "episode_id": episode_id,
-            "t_s": float(req.t_s),
-            "dt_s": float(req.dt_s),
-            "robot_pose": [float(v) for v in req.robot_pose],
-            "limits": [float(v) for v in req.limits],
-            "rng_seed": int(req.rng_seed),
-            "iteration": int(req.iteration),
-            "policy": policy,
-        }
+    obj: dict[str, Any] = {
+        "v": WIRE_VERSION,
+        "kind": "plan_request",
+        "episode_id": episode_id,
+        "t_s": float(req.t_s),
+        "dt_s": float(req.dt_s),
+        "robot_pose": [float(v) for v in req.robot_pose],
+        "limits": [float(v) for v in req.limits],
+        "rng_seed": int(req.rng_seed),
+        "iteration": int(req.iteration),
+        "policy": policy,
+    }
+    # Optional fields only when set: a single-robot request keeps the bytes it always had.
+    if req.team:
+        obj["team"] = [check_id(r, "team robot id", allow_wildcard=False) for r in req.team]
+    if req.target_id is not None:
+        obj["target_id"] = check_id(req.target_id, "target_id", allow_wildcard=False)
+    return dump_json(obj)
+
+
+def _team(obj: Any) -> tuple[str, ...]:
+    """A joint plan's robot ids: 2..MAX_TEAM distinct key chunks."""
+    if not isinstance(obj, list) or not 2 <= len(obj) <= MAX_TEAM:
+        raise CodecError("bad_value", f"team must be a list of 2..{MAX_TEAM} robot ids")
+    team = tuple(
+        check_id(as_str(r, "team robot id", 128), "team robot id", allow_wildcard=False) for r in obj
     )
+    if len(set(team)) != len(team):
+        raise CodecError("bad_value", f"team names a robot twice: {list(team)}")
+    return team
 
 
 def decode_plan_request(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> tuple[PlanRequest, str]:
@@ -75,7 +92,7 @@ def decode_plan_request(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> tup
     check_keys(
         obj,
         {"v", "kind", "episode_id", "t_s", "dt_s", "robot_pose", "limits", "rng_seed", "iteration", "policy"},
-        set(),
+        {"team", "target_id"},
         "plan request",
     )
     episode_id = check_id(as_str(obj["episode_id"], "episode_id", 128), "episode_id", allow_wildcard=False)
@@ -100,6 +117,12 @@ def decode_plan_request(payload: Any, *, max_bytes: int = MAX_JSON_BYTES) -> tup
         rng_seed=as_int(obj["rng_seed"], "rng_seed", 0, 2**64 - 1),
         iteration=as_int(obj["iteration"], "iteration"),
         policy=policy,
+        team=_team(obj["team"]) if "team" in obj else (),
+        target_id=(
+            check_id(as_str(obj["target_id"], "target_id", 128), "target_id", allow_wildcard=False)
+            if "target_id" in obj
+            else None
+        ),
     )
     return req, episode_id
 
@@ -130,28 +153,84 @@ def _candidate_from_obj(obj: Any, what: str) -> Candidate:
     )
 
 
-def encode_plan_reply(result: PlanResult) -> bytes:
-    """JSON of a ``planner.PlanResult`` (every field; floats exact)."""
-    policy = result.policy.value if hasattr(result.policy, "value") else str(result.policy)
-    return dump_json(
-        {
-            "v": WIRE_VERSION,
-            "kind": "plan_reply",
-            "best": _candidate_to_obj(result.best),
-            "best_index": int(result.best_index),
-            "expected_score": float_or_special(result.expected_score),
-            "candidates": [_candidate_to_obj(c) for c in result.candidates],
-            "timing_ms": {str(k): float(v) for k, v in result.timing_ms.items()},
-            "degraded": bool(result.degraded),
-            "degraded_reason": str(result.degraded_reason),
-            "policy": policy,
-            "n_samples": int(result.n_samples),
-        }
+@dataclass(frozen=True)
+class JointInfo:
+    """A joint plan's part of a reply: the ``team`` that was planned (robots whose requests came),
+    the planning ``order`` (robot ids), this robot's ``rank`` in it, the ``joint_score`` (sum of the
+    marginal scores; nan unscored), this robot's ``single_score`` alone, and the teammates ``missing``
+    (named in the request, no request within the planner's wait)."""
+
+    team: tuple[str, ...]
+    order: tuple[str, ...]
+    rank: int
+    joint_score: float
+    single_score: float
+    missing: tuple[str, ...] = ()
+
+
+def _joint_to_obj(j: JointInfo) -> dict[str, Any]:
+    return {
+        "team": list(j.team),
+        "order": list(j.order),
+        "rank": int(j.rank),
+        "joint_score": float_or_special(j.joint_score),
+        "single_score": float_or_special(j.single_score),
+        "missing": list(j.missing),
+    }
+
+
+def _ids(obj: Any, what: str) -> tuple[str, ...]:
+    if not isinstance(obj, list) or len(obj) > MAX_TEAM:
+        raise CodecError("bad_type", f"{what} must be a list of at most {MAX_TEAM} robot ids")
+    return tuple(check_id(as_str(r, what, 128), what, allow_wildcard=False) for r in obj)
+
+
+def _joint_from_obj(obj: Any) -> JointInfo:
+    if not isinstance(obj, dict):
+        raise CodecError("bad_type", "joint must be an object")
+    keys = {"team", "order", "rank", "joint_score", "single_score", "missing"}
+    check_keys(obj, keys, set(), "joint")
+    return JointInfo(
+        team=_ids(obj["team"], "joint.team"),
+        order=_ids(obj["order"], "joint.order"),
+        rank=as_int(obj["rank"], "joint.rank", 0, MAX_TEAM - 1),
+        joint_score=parse_float_or_special(obj["joint_score"], "joint.joint_score"),
+        single_score=parse_float_or_special(obj["single_score"], "joint.single_score"),
+        missing=_ids(obj["missing"], "joint.missing"),
     )
+
+
+def encode_plan_reply(result: PlanResult, joint: JointInfo | None = None) -> bytes:
+    """JSON of a ``planner.PlanResult`` (every field; floats exact), with ``joint`` for a robot of a
+    joint plan (absent for a single-robot plan: its bytes are the ones it always had)."""
+    policy = result.policy.value if hasattr(result.policy, "value") else str(result.policy)
+    obj: dict[str, Any] = {
+        "v": WIRE_VERSION,
+        "kind": "plan_reply",
+        "best": _candidate_to_obj(result.best),
+        "best_index": int(result.best_index),
+        "expected_score": float_or_special(result.expected_score),
+        "candidates": [_candidate_to_obj(c) for c in result.candidates],
+        "timing_ms": {str(k): float(v) for k, v in result.timing_ms.items()},
+        "degraded": bool(result.degraded),
+        "degraded_reason": str(result.degraded_reason),
+        "policy": policy,
+        "n_samples": int(result.n_samples),
+    }
+    if joint is not None:
+        obj["joint"] = _joint_to_obj(joint)
+    return dump_json(obj)
 
 
 def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) -> PlanResult:
     """A ``planner.PlanResult``; an error payload raises ``PlanRemoteError`` with the planner's reason."""
+    return decode_plan_reply_joint(payload, max_bytes=max_bytes)[0]
+
+
+def decode_plan_reply_joint(
+    payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES
+) -> tuple[PlanResult, JointInfo | None]:
+    """``decode_plan_reply`` and the reply's joint part (None: a single-robot reply)."""
     from planner import PlanResult
 
     obj = load_json_object(payload, max_bytes)
@@ -174,9 +253,10 @@ def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) ->
             "policy",
             "n_samples",
         },
-        set(),
+        {"joint"},
         "plan reply",
     )
+    joint = _joint_from_obj(obj["joint"]) if "joint" in obj else None  # malformed: the reply is refused
     cands = obj["candidates"]
     if not isinstance(cands, list):
         raise CodecError("bad_type", "candidates must be a list")
@@ -188,7 +268,7 @@ def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) ->
     if not isinstance(timing, dict) or len(timing) > 64:
         raise CodecError("bad_type", "timing_ms must be an object of at most 64 stages")
     timing_ms = {as_str(k, "timing stage", 64): as_float(v, f"timing_ms.{k}") for k, v in timing.items()}
-    return PlanResult(
+    result = PlanResult(
         best=_candidate_from_obj(obj["best"], "best"),
         best_index=best_index,
         expected_score=parse_float_or_special(obj["expected_score"], "expected_score"),
@@ -199,6 +279,7 @@ def decode_plan_reply(payload: Any, *, max_bytes: int = MAX_PLAN_REPLY_BYTES) ->
         policy=as_str(obj["policy"], "policy", 32),
         n_samples=as_int(obj["n_samples"], "n_samples"),
     )
+    return result, joint
 
 
 # ---------------------------------------------------------------------------------------------- errors
