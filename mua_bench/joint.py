@@ -29,7 +29,7 @@ from planner.config import PlannerConfig
 from planner.ellipsoids import Ellipsoids
 from planner.joint import JointPlanner
 from planner.joint_score import JointProblem, ViewTerms, view_terms
-from planner.joint_search import BLOCKED, brute_force, greedy, improve
+from planner.joint_search import BLOCKED, brute_force, greedy, improve, refine
 from planner.joint_types import JointConfig, RobotState
 from planner.planner import Planner
 from planner.policies import select_best
@@ -84,6 +84,7 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
     """Greedy / brute-force joint score over seeded instances (those where both find a tuple and the
     optimum is positive; the rest are counted)."""
     ratios, gaps, rel, norm, ascent, blocked, nonpositive, interacting = [], [], [], [], [], 0, 0, 0
+    restarted: list[float] = []
     for i in range(n_instances):
         problem = random_problem(seed0 + i, n_robots, n_candidates)
         order, choice, score = greedy(problem)
@@ -99,6 +100,7 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         gaps.append(top - score)
         rel.append((top - score) / max(abs(top), 1e-9))
         ascent.append((top - improve(problem, order, choice)[1]) / max(abs(top), 1e-9))
+        restarted.append((top - refine(problem, order, choice, 3, 3)[1]) / max(abs(top), 1e-9))
         if top <= 0:
             nonpositive += 1
             continue
@@ -119,9 +121,16 @@ def greedy_vs_brute(n_robots: int, n_instances: int, n_candidates: int, seed0: i
         "within_5pct_fraction": float(np.mean(np.asarray(rel) <= 0.05)) if rel else float("nan"),
         "rel_gap_median": float(np.median(rel)) if rel else float("nan"),
         "regret_mean": float(np.mean(norm)) if norm else float("nan"),
-        # greedy followed by coordinate ascent (``joint_search.improve``; not used by the planner yet)
+        # greedy followed by coordinate ascent alone (``joint_search.improve``)
         "ascent_exact_fraction": float(np.mean(np.asarray(ascent) <= 1e-9)) if ascent else float("nan"),
         "ascent_within_5pct_fraction": float(np.mean(np.asarray(ascent) <= 0.05)) if ascent else float("nan"),
+        # the planner's default: ascent (3 passes) from the greedy and from 3 restarts (``refine``)
+        "restarts_exact_fraction": float(np.mean(np.asarray(restarted) <= 1e-9))
+        if restarted
+        else float("nan"),
+        "restarts_within_5pct_fraction": (
+            float(np.mean(np.asarray(restarted) <= 0.05)) if restarted else float("nan")
+        ),
         "regret_p95": float(np.percentile(norm, 95)) if norm else float("nan"),
         "rel_gap_p95": float(np.percentile(rel, 95)) if rel else float("nan"),
         "interacting": interacting,
@@ -219,14 +228,20 @@ def _timing_rows(quick: bool) -> list[dict[str, Any]]:
     s50 = float(np.percentile(single.wall, 50))
     s50_cpu = float(np.percentile(single.cpu, 50))
     rows = [single.row("single_warm")]
-    for R, passes in ((1, 0), (2, 0), (3, 0), (4, 0), (2, 3), (3, 3), (4, 3)):
-        jp, t = JointPlanner(Planner(cfg), JointConfig(refine_passes=passes)), _Timings()
+    configs = [(R, 0, 0) for R in (1, 2, 3, 4)] + [(R, 3, k) for k in (0, 3) for R in (2, 3, 4)]
+    for R, passes, restarts in configs:
+        joint = JointConfig(refine_passes=passes, restarts=restarts)
+        jp, t = JointPlanner(Planner(cfg), joint), _Timings()
         jp.plan(perturbed[0], current, predicted, robots[:R], 1.0)  # warm start, as for the single plans
         for i in range(reps):
             t.call(partial(jp.plan, perturbed[i + 1], current, predicted, robots[:R], 1.0, rng_seed=i))
         p50, cpu50 = float(np.percentile(t.wall, 50)), float(np.percentile(t.cpu, 50))
         extra = {"over_R_single": p50 / (R * s50), "cpu_over_R_single": cpu50 / (R * s50_cpu)}
-        name = f"joint_R{R}" + (f"_refine{passes}" if passes else "")
+        name = (
+            f"joint_R{R}"
+            + (f"_refine{passes}" if passes else "")
+            + (f"_restarts{restarts}" if restarts else "")
+        )
         rows.append(t.row(name, robots=R, **extra))
     return rows
 

@@ -28,7 +28,7 @@ from planner.candidates import camera_poses, candidate_poses
 from planner.config import Policy
 from planner.ellipsoids import Ellipsoids
 from planner.joint_score import JointProblem, Teammates, ViewTerms, clear_mask, view_terms
-from planner.joint_search import improve
+from planner.joint_search import refine
 from planner.joint_types import JointConfig, JointPlan, RobotPlan, RobotState, check_robots
 from planner.planner import Candidate, Planner, PlanResult, _check_belief, _check_seed
 from planner.policies import PolicySpec, Selection, policy_spec
@@ -184,7 +184,7 @@ class JointPlanner:
                 np.stack([travel_cost(step.xy, step.yaw, r.pose) for r in team]),
             )  # fmt: skip
             greedy_choice = tuple(plans[r].best_index for r in order)
-            better, _ = improve(problem, order, greedy_choice, self.joint.refine_passes)
+            better, _ = refine(problem, order, greedy_choice, self.joint.refine_passes, self.joint.restarts)
             if better != greedy_choice:
                 plans = self._sequence(step, team, feasible, order, spec, basis.position, dt_s, rng, better)
         t2 = time.perf_counter()

@@ -156,3 +156,42 @@ def improve(
         if not changed:
             break
     return tuple(best), top
+
+
+def _greedy_from(problem: JointProblem, order: Sequence[int], first: int) -> tuple[int, ...] | None:
+    """The sequential greedy with the first robot's candidate fixed to ``first`` (None when a later
+    robot is left with nothing selectable)."""
+    choice = [first]
+    for r in order[1:]:
+        mask = problem.selectable(order, choice)
+        if not mask.any():
+            return None
+        marginal = problem.terms.marginal_scores(problem.observed(choice))
+        choice.append(select_best(marginal, mask, problem.travel[r]))
+    return tuple(choice)
+
+
+def refine(
+    problem: JointProblem, order: Sequence[int], choice: Sequence[int], passes: int, restarts: int = 0
+) -> tuple[tuple[int, ...], float]:
+    """Coordinate ascent (``improve``, ``passes``) from the greedy's ``choice`` and, with ``restarts``,
+    also from the greedy run again with the first robot's candidate fixed to each of its
+    ``restarts`` best single-score candidates other than the greedy's: the best tuple found. The
+    greedy's first robot taking its own best is what most often keeps the greedy from the optimum
+    (``docs/multi-robot.md``); restarting from its runners-up removes most of that gap. Never worse
+    than ``improve`` alone; ties keep the earlier tuple (the greedy's first)."""
+    best, top = improve(problem, order, choice, passes)
+    if restarts <= 0 or len(order) < 2:
+        return best, top
+    mask = problem.selectable(order, [])
+    plain = problem.terms.plain_scores()
+    idx = np.flatnonzero(mask)
+    ranked = idx[np.argsort(-plain[idx], kind="stable")]
+    for first in [int(c) for c in ranked if int(c) != choice[0]][:restarts]:
+        start = _greedy_from(problem, order, first)
+        if start is None:
+            continue
+        cand, score = improve(problem, order, start, passes)
+        if score > top + 1e-12 * max(1.0, abs(top)):
+            best, top = cand, score
+    return best, top

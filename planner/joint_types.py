@@ -18,18 +18,23 @@ class JointConfig:
     straight path this step; a frontier ellipsoid counts as seen by a view when its projected area
     exceeds ``seen_min_area_px`` (pixels) and its depth-rank weight is at least ``seen_min_weight``
     (alpha^(rank-1); 0.25 = the three nearest ellipsoids at alpha = 0.5; 0 = anywhere in the image);
-    ``refine_passes``: passes of coordinate ascent on the joint score after the greedy (0: none)."""
+    ``refine_passes``: passes of coordinate ascent on the joint score after the greedy (0: none);
+    ``restarts``: with ``refine_passes`` > 0, the search also starts again from the first robot's
+    ``restarts`` runner-up candidates (``joint_search.refine``; 0: from the greedy only)."""
 
     separation_m: float = 1.0
     seen_min_area_px: float = 0.0
     seen_min_weight: float = 0.25
     #: coordinate-ascent passes after the greedy (``joint_search.improve``); 0 = the plain greedy
-    refine_passes: int = 0
+    refine_passes: int = 3
+    #: greedy restarts from the first robot's runner-ups, each refined (``joint_search.refine``)
+    restarts: int = 3
 
     def __post_init__(self) -> None:
-        n = self.refine_passes
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise ConfigError(f"refine_passes: expected an integer >= 0, got {n!r}")
+        for name in ("refine_passes", "restarts"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise ConfigError(f"{name}: expected an integer >= 0, got {n!r}")
         for name in ("separation_m", "seen_min_area_px", "seen_min_weight"):
             value = getattr(self, name)
             if (
@@ -96,3 +101,9 @@ def check_robots(robots: Any, dt: float) -> tuple[RobotState, ...]:
         pose, v_max, w_max, _ = _check_step(robot.pose, robot.limits, dt)
         out.append(RobotState(robot.robot_id, pose, (v_max, w_max)))
     return tuple(out)
+
+
+def missing_teammates_reason(missing: Sequence[str], wait_s: float) -> str:
+    """The degraded reason of a joint plan made without ``missing`` teammates (one line; the planner
+    service and the in-process team give the same words)."""
+    return f"teammate(s) {', '.join(missing)} sent no plan request within {wait_s:g} s: planned without them"

@@ -18,6 +18,7 @@ import logging
 from typing import TYPE_CHECKING, Any
 
 from bridge.nodes.planner_state import mark_degraded
+from planner.joint_types import missing_teammates_reason
 
 if TYPE_CHECKING:
     from bridge.nodes.counters import Counters
@@ -68,10 +69,7 @@ class JointPlans:
         notes = []
         if missing:
             self.counters.incr("plan.joint_missing")
-            notes.append(
-                f"teammate(s) {', '.join(missing)} sent no plan request within {self.cfg.joint_wait_s:g} s:"
-                " planned without them"
-            )
+            notes.append(missing_teammates_reason(missing, self.cfg.joint_wait_s))
         if self.cfg.maps != "target":
             for q in team:  # no common map: each alone, on its own
                 robot, (current, predicted, reason) = q.ready

@@ -234,8 +234,8 @@ def test_object_pose_samples_match_the_single_planner() -> None:
 
 @pytest.mark.parametrize("seed", range(3))
 def test_the_planner_runs_the_measured_greedy(seed: int) -> None:
-    # JointPlanner's choices are joint_search.greedy's on the same step, so the brute-force comparison
-    # measures the planner itself
+    # with the search after the greedy off, JointPlanner's choices are joint_search.greedy's on the same
+    # step, so the brute-force comparison measures the planner itself
     from planner.joint import _allowed
     from planner.joint_score import JointProblem
     from planner.joint_search import greedy
@@ -247,7 +247,7 @@ def test_the_planner_runs_the_measured_greedy(seed: int) -> None:
         RobotState(f"r{i}", (2.2 * math.cos(a), 2.2 * math.sin(a), a + math.pi), (2.0, math.pi))
         for i, a in enumerate(rng.uniform(-math.pi, math.pi, 3))
     ]
-    jp = JointPlanner(Planner(CFG))
+    jp = JointPlanner(Planner(CFG), JointConfig(refine_passes=0))
     out = jp.plan(sets, cur, pred, robots, 1.0, rng_seed=seed)
     step, _ = jp._shared(sets, pred.with_min_speed(None), _spec("mc"), np.random.default_rng(seed))
     assert step.terms is not None
@@ -275,20 +275,48 @@ def test_refining_never_lowers_the_joint_score() -> None:
             RobotState(f"r{i}", (2.2 * math.cos(a), 2.2 * math.sin(a), a + math.pi), (2.0, math.pi))
             for i, a in enumerate(rng.uniform(-math.pi, math.pi, 3))
         ]
-        plain = JointPlanner(Planner(CFG)).plan(sets, cur, pred, robots, 1.0, rng_seed=seed)
-        refined = JointPlanner(Planner(CFG), JointConfig(refine_passes=3)).plan(
+        plain = JointPlanner(Planner(CFG), JointConfig(refine_passes=0)).plan(
             sets, cur, pred, robots, 1.0, rng_seed=seed
         )
-        assert plain.order == refined.order
-        assert refined.joint_score >= plain.joint_score - 1e-9 * abs(plain.joint_score)
-        raised += refined.joint_score > plain.joint_score + 1e-9 * abs(plain.joint_score)
-    assert raised >= 1  # on this scene the ascent finds something the greedy missed
+        ascent = JointPlanner(Planner(CFG), JointConfig(refine_passes=3, restarts=0)).plan(
+            sets, cur, pred, robots, 1.0, rng_seed=seed
+        )
+        refined = JointPlanner(Planner(CFG)).plan(sets, cur, pred, robots, 1.0, rng_seed=seed)  # the default
+        assert plain.order == refined.order == ascent.order
+        tol = 1e-9 * abs(plain.joint_score)
+        assert (
+            refined.joint_score >= ascent.joint_score - tol and ascent.joint_score >= plain.joint_score - tol
+        )
+        raised += refined.joint_score > plain.joint_score + tol
+    assert raised >= 1  # on this scene the search finds something the greedy missed
+
+
+def test_restarts_close_the_gap_to_brute_force_on_small_instances() -> None:
+    from mua_bench.joint import random_problem
+    from planner.joint_search import BLOCKED, brute_force, greedy, improve, refine
+
+    exact = {"ascent": 0, "restarts": 0}
+    compared = 0
+    for seed in range(40):
+        problem = random_problem(seed, 2, 12)
+        order, choice, _ = greedy(problem)
+        best, top = brute_force(problem, order)
+        if best is None or BLOCKED in choice:
+            continue
+        compared += 1
+        ascent = improve(problem, order, choice, 3)[1]
+        restarted = refine(problem, order, choice, 3, 3)[1]
+        assert ascent - 1e-9 <= restarted <= top + 1e-9  # never below the ascent, never above the optimum
+        exact["ascent"] += ascent >= top - 1e-9
+        exact["restarts"] += restarted >= top - 1e-9
+    assert compared >= 30 and exact["restarts"] > exact["ascent"]
 
 
 def test_bad_refine_passes_is_a_config_error() -> None:
     for bad in (-1, 1.5, True):
-        with pytest.raises(PlannerError, match="refine_passes"):
-            JointConfig(refine_passes=bad)  # type: ignore[arg-type]
+        for name in ("refine_passes", "restarts"):
+            with pytest.raises(PlannerError, match=name):
+                JointConfig(**{name: bad})  # type: ignore[arg-type]
 
 
 def test_every_robot_sees_the_single_planners_candidates_and_reach() -> None:
