@@ -99,7 +99,7 @@ class ZenohPlannerPort:
         self.fusion = {"received": 0, "timeout": 0, "dropped": 0, "malformed": 0, "overflow": 0}
         self._frames: list[bytes] = []
         self._generation = 0
-        self._attachment = None if target_id is None else f"target={target_id}".encode()
+        self.target_id = target_id
         self.last_joint: JointInfo | None = None  # the joint part of the last reply (None: single)
         self.start_episode(robot_id)
 
@@ -124,6 +124,10 @@ class ZenohPlannerPort:
         )
         self._frames = []
         self._generation = self.presence.generation
+
+    @property
+    def _attachment(self) -> bytes | None:
+        return None if self.target_id is None else f"target={self.target_id}".encode()
 
     def integrate(self, frame: DepthFrame) -> FusionOutcome | None:
         from bridge.wire.codecs import encode_depth
