@@ -184,10 +184,21 @@ def plan_runs(
     for setting in exp.settings:
         for method in chosen:
             data = _merge(_merge(base_data, setting.overrides), {"planner": method_overrides(method)})
+            team = _team_table(data.pop("team", None), setting.label)  # a team of robots: not a system table
             system_config_from_mapping(data)  # fail before any process is started
             for seed in range(n_seeds):
-                runs.append(RunSpec(len(runs), setting.label, method, seed, data))
+                runs.append(RunSpec(len(runs), setting.label, method, seed, data, team))
     return runs
+
+
+def _team_table(table: Any, label: str) -> dict[str, Any] | None:
+    """A setting's ``team`` table (``sim.team_episode.TeamConfig`` fields), checked; None: one robot."""
+    if table is None:
+        return None
+    from sim.team_episode import team_from_table
+
+    team_from_table(dict(table) if isinstance(table, Mapping) else table, f"setting {label!r}: team")
+    return dict(table)
 
 
 def prepare_ground_truth(runs: Sequence[RunSpec]) -> None:

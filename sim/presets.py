@@ -258,6 +258,27 @@ PRESETS: dict[str, ExperimentConfig] = {
         ),
         *(_motion_preset(*m) for m in _MOTIONS),
         ExperimentConfig(
+            "multi-robot",
+            "Several robots, one moving object: 1, 2 and 3 robots, coordinated (joint plans) or independent",
+            _THREE,
+            (
+                Setting("R1", {"team": {"robots": 1}}),
+                Setting("R2-coordinated", {"team": {"robots": 2}}),
+                Setting("R2-independent", {"team": {"robots": 2, "coordinated": False}}),
+                Setting("R3-coordinated", {"team": {"robots": 3}}),
+                Setting("R3-independent", {"team": {"robots": 3, "coordinated": False}}),
+            ),
+            30,
+            _BASE,
+            notes=(
+                _RANGE_NOTE,
+                "Robots start evenly spread around the object (the first at the random start azimuth) and "
+                "share one map; coordinated robots plan jointly (planner.joint: separation 1 m, marginal "
+                "scores under the same samples), independent robots each plan alone on the shared map. "
+                "Completeness and F-score measure the union of every robot's returns (sim.team_episode).",
+            ),
+        ),
+        ExperimentConfig(
             "smoke",
             "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
             ("mc10", "tracking"),

@@ -27,6 +27,8 @@ class RunSpec:
     method: str
     seed: int
     config: dict[str, Any]
+    #: a team of robots (``sim.team_episode.TeamConfig`` fields; a setting's ``team`` table); None: one robot
+    team: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,8 @@ def run_one(spec: RunSpec) -> Any:
     from sim.local import local_ports
 
     cfg = system_config_from_mapping(spec.config)
+    if spec.team is not None:
+        return _run_team(spec, cfg)
     estimator, planner = local_ports(cfg.estimator, cfg.map, cfg.planner, cfg.registration)
     scene = make_scene(cfg)
     try:
@@ -60,6 +64,28 @@ def run_one(spec: RunSpec) -> Any:
     finally:
         scene.close()
     result.labels = {"run": spec.index, "setting": spec.setting, "method": spec.method, "config": spec.config}
+    return result
+
+
+def _run_team(spec: RunSpec, cfg: Any) -> Any:
+    """A team run (``sim.team_episode``) in process."""
+    from sim.episode import make_scene
+    from sim.local import LocalEstimator
+    from sim.team_episode import run_team_episode, team_from_table
+    from sim.team_local import LocalTeam
+
+    team_cfg = team_from_table(spec.team)
+    estimator = LocalEstimator(cfg.estimator)
+    team = LocalTeam(cfg.map, cfg.planner, estimator.belief_at)
+    scene = make_scene(cfg)
+    try:
+        result = run_team_episode(
+            cfg, team_cfg, estimator, team, seed=spec.seed, episode_id=f"run-{spec.index}", scene=scene
+        )
+    finally:
+        scene.close()
+    labels = {"run": spec.index, "setting": spec.setting, "method": spec.method, "config": spec.config}
+    result.labels = {**labels, "team": spec.team}
     return result
 
 

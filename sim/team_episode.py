@@ -73,6 +73,23 @@ class TeamConfig:
                 )
 
 
+def team_from_table(table: Any, where: str = "team") -> TeamConfig:
+    """A ``TeamConfig`` from a config table (``leave`` as a list of pairs); an unknown key is a one-line
+    error naming it."""
+    if not isinstance(table, dict):
+        raise SimConfigError(f"{where}: expected a table, got {table!r}")
+    known = ("robots", "coordinated", "leave")
+    for key in table:
+        if key not in known:
+            raise SimConfigError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
+    leave = tuple(tuple(int(v) for v in pair) for pair in table.get("leave", ()))
+    return TeamConfig(
+        robots=table.get("robots", 2),
+        coordinated=bool(table.get("coordinated", True)),
+        leave=tuple((p[0], p[1]) if len(p) == 2 else (-1, 0) for p in leave),
+    )
+
+
 class TeamPort(Protocol):
     """The planner side of a team: one map for the target, a plan per robot per step."""
 
