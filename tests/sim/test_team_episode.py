@@ -4,6 +4,7 @@ degraded with the reason."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -81,3 +82,26 @@ def test_a_robot_that_leaves_leaves_its_teammate_planning_degraded(scene: Any) -
         assert stay["present"] and not gone["present"] and "chosen_pose" not in gone
         assert stay["degraded"] and "ep-4-r1" in stay["degraded_reason"]
         assert "no plan request" in stay["degraded_reason"]
+
+
+def test_the_multi_robot_preset_plans_team_runs_and_refuses_a_bad_team_table() -> None:
+    from mua_config import ConfigFileError
+    from sim.errors import SimConfigError
+    from sim.experiments import Setting, base_config, plan_runs
+    from sim.presets import PRESETS
+
+    exp = PRESETS["multi-robot"]
+    runs = plan_runs(exp, base_config(exp), seeds=2)
+    assert len(runs) == 5 * 3 * 2
+    assert {(r.setting, r.team["robots"], r.team.get("coordinated", True)) for r in runs if r.team} == {
+        ("R1", 1, True), ("R2-coordinated", 2, True), ("R2-independent", 2, False),
+        ("R3-coordinated", 3, True), ("R3-independent", 3, False),
+    }  # fmt: skip
+    assert all("team" not in r.config for r in runs)  # not a system table: the config stays valid
+    bad = dataclasses.replace(exp, settings=(Setting("x", {"team": {"robots": 2, "nope": 1}}),))
+    with pytest.raises((SimConfigError, ConfigFileError), match=r"team\.nope"):
+        plan_runs(bad, base_config(bad), seeds=1)
+    with pytest.raises(SimConfigError, match="robots"):
+        plan_runs(
+            dataclasses.replace(exp, settings=(Setting("x", {"team": {"robots": 0}}),)), base_config(exp)
+        )
