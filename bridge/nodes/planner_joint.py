@@ -22,7 +22,6 @@ from planner.joint_types import missing_teammates_reason
 
 if TYPE_CHECKING:
     from bridge.nodes.counters import Counters
-    from bridge.nodes.planner_plans import PlanStage
     from bridge.nodes.planner_state import PendingPlan, PlannerNodeConfig
     from planner import PlanResult
 
@@ -32,7 +31,9 @@ log = logging.getLogger("bridge.nodes.planner")
 class JointPlans:
     """Groups the waiting team requests by step and answers a group when it is due."""
 
-    def __init__(self, stage: PlanStage, cfg: PlannerNodeConfig, counters: Counters) -> None:
+    def __init__(self, stage: Any, cfg: PlannerNodeConfig, counters: Counters) -> None:
+        # ``stage``: the ``PlanStage`` that owns this (its replies, beliefs and outputs; not imported:
+        # the plan stage imports this module)
         self.stage = stage
         self.cfg = cfg
         self.counters = counters
