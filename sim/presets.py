@@ -32,7 +32,7 @@ _TRIAL = {
 #: candidate ellipse within the depth camera's usable stand-off; "paper" is the published rule.
 _RANGE_RULE = "cap"
 _RANGE_NOTE = (
-    f'Range rule "{_RANGE_RULE}": the candidate ellipse\'s semi-axes are capped at the depth camera\'s '
+    f"Range rule \"{_RANGE_RULE}\": the candidate ellipse's semi-axes are capped at the depth camera's "
     "usable stand-off (max_depth less the mapped object's extent and one voxel); set planner.range_rule "
     '= "paper" for the published rule (docs/sensor-range.md).'
 )
@@ -267,6 +267,13 @@ PRESETS: dict[str, ExperimentConfig] = {
                 Setting("R2-independent", {"team": {"robots": 2, "coordinated": False}}),
                 Setting("R3-coordinated", {"team": {"robots": 3}}),
                 Setting("R3-independent", {"team": {"robots": 3, "coordinated": False}}),
+                # two robots starting side by side (30 deg apart on the start circle): where independent
+                # robots would want the same views
+                Setting("R2-close-coordinated", {"team": {"robots": 2, "start_spread_deg": 30.0}}),
+                Setting(
+                    "R2-close-independent",
+                    {"team": {"robots": 2, "coordinated": False, "start_spread_deg": 30.0}},
+                ),
             ),
             30,
             _BASE,

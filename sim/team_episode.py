@@ -2,7 +2,7 @@
 
 The time line, the random streams and the metrics are ``sim.episode``'s (its helpers, not a copy):
 one trajectory, one measurement stream and one estimator for the target, and R robots that start
-spread evenly around it (robot i at the start azimuth + i * 360 / R degrees). At each step every
+spread evenly around it (robot i at the start azimuth + i * 360 / R degrees, or ``start_spread_deg`` apart). At each step every
 robot still there plans (``TeamPort.plan``: coordinated requests name the whole team, so the planner
 answers them from one joint plan; independent robots plan alone on the shared map), moves to its
 chosen view, and its depth frame (rendered in robot order) is fused into the target's one map. The
@@ -57,11 +57,13 @@ from sim.trajectories import episode_time_range, make_trajectory
 @dataclass(frozen=True)
 class TeamConfig:
     """``robots`` on the target; ``coordinated``: joint plans (else each robot plans alone on the
-    shared map); ``leave``: ``(robot index, iteration)`` pairs, the robot gone from that iteration on."""
+    shared map); ``leave``: ``(robot index, iteration)`` pairs, the robot gone from that iteration on;
+    ``start_spread_deg``: azimuth between neighbouring robots at the start (None: 360 / robots)."""
 
     robots: int = 2
     coordinated: bool = True
     leave: tuple[tuple[int, int], ...] = ()
+    start_spread_deg: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.robots, bool) or not isinstance(self.robots, int) or not 1 <= self.robots <= 16:
@@ -78,7 +80,7 @@ def team_from_table(table: Any, where: str = "team") -> TeamConfig:
     error naming it."""
     if not isinstance(table, dict):
         raise SimConfigError(f"{where}: expected a table, got {table!r}")
-    known = ("robots", "coordinated", "leave")
+    known = ("robots", "coordinated", "leave", "start_spread_deg")
     for key in table:
         if key not in known:
             raise SimConfigError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
@@ -87,6 +89,7 @@ def team_from_table(table: Any, where: str = "team") -> TeamConfig:
         robots=table.get("robots", 2),
         coordinated=bool(table.get("coordinated", True)),
         leave=tuple((p[0], p[1]) if len(p) == 2 else (-1, 0) for p in leave),
+        start_spread_deg=None if table.get("start_spread_deg") is None else float(table["start_spread_deg"]),
     )
 
 
@@ -204,10 +207,11 @@ class _TeamRun:
         a0 = yaw0 + math.radians(
             ep.start_azimuth_deg + ep.start_azimuth_jitter_deg * (2.0 * self.azimuth_u - 1.0)
         )
-        d, n = self.cfg.start_distance_m, len(self.ids)
+        d, n, spread = self.cfg.start_distance_m, len(self.ids), self.team_cfg.start_spread_deg
+        step = 2.0 * math.pi / n if spread is None else math.radians(spread)
         poses = {}
         for i, r in enumerate(self.ids):
-            a = a0 + 2.0 * math.pi * i / n
+            a = a0 + step * i
             poses[r] = (x0 + d * math.cos(a), y0 + d * math.sin(a), float(wrap_angle(a + math.pi)))
         return poses
 

@@ -92,10 +92,11 @@ def test_the_multi_robot_preset_plans_team_runs_and_refuses_a_bad_team_table() -
 
     exp = PRESETS["multi-robot"]
     runs = plan_runs(exp, base_config(exp), seeds=2)
-    assert len(runs) == 5 * 3 * 2
+    assert len(runs) == 7 * 3 * 2
     assert {(r.setting, r.team["robots"], r.team.get("coordinated", True)) for r in runs if r.team} == {
         ("R1", 1, True), ("R2-coordinated", 2, True), ("R2-independent", 2, False),
         ("R3-coordinated", 3, True), ("R3-independent", 3, False),
+        ("R2-close-coordinated", 2, True), ("R2-close-independent", 2, False),
     }  # fmt: skip
     assert all("team" not in r.config for r in runs)  # not a system table: the config stays valid
     bad = dataclasses.replace(exp, settings=(Setting("x", {"team": {"robots": 2, "nope": 1}}),))
