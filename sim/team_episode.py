@@ -3,11 +3,12 @@
 The time line, the random streams and the metrics are ``sim.episode``'s (its helpers, not a copy):
 one trajectory, one measurement stream and one estimator for the target, and R robots that start
 spread evenly around it (robot i at the start azimuth + i * 360 / R degrees, or
-``TeamConfig.start_spread_deg`` apart). At each step every robot still there plans (``TeamPort.plan``: coordinated requests name the whole team, so the planner
-answers them from one joint plan; independent robots plan alone on the shared map), moves to its
-chosen view, and its depth frame (rendered in robot order) is fused into the target's one map. The
-completeness and shape curves measure the union of every robot's returns. With one robot the episode
-is ``sim.episode.run_episode``'s, bit for bit (tested).
+``TeamConfig.start_spread_deg`` apart). At each step every robot still there plans
+(``TeamPort.plan``: coordinated requests name the whole team, so the planner answers them from one
+joint plan; independent robots plan alone on the shared map), moves to its chosen view, and its depth
+frame (rendered in robot order) is fused into the target's one map. The completeness and shape curves
+measure the union of every robot's returns. With one robot the episode is
+``sim.episode.run_episode``'s, bit for bit (tested).
 
 ``TeamConfig.leave`` makes robots disappear: robot i is gone from iteration k on (no plan, no frame);
 its teammates still name it, so their joint plans are degraded with the reason.
