@@ -1,7 +1,10 @@
 """Plan request / reply / error codecs (JSON, versioned, strict); re-exported by ``bridge.wire.codecs``.
 
 A reply carries the chosen pose, the expected score, every candidate (base pose, 4x4 camera pose,
-feasibility, score), timing per stage and the degraded flag. Scores may be NaN ("not scored") or
+feasibility, score), timing per stage, the degraded flag and (optional, when the policy scored) the
+Monte Carlo ``samples`` the scores averaged over, as ``[x_m, y_m, yaw_rad]`` rows, at most
+``MAX_PLAN_SAMPLES`` of them (a larger set sends its first ones: the draws are i.i.d.). A reply
+without ``samples`` decodes to an empty set. Scores may be NaN ("not scored") or
 infinite; JSON has no such numbers, so those travel as the strings ``"nan"``, ``"inf"``, ``"-inf"``.
 The plan log (``plan/log``) is what was asked and what was chosen.
 """
@@ -42,6 +45,8 @@ if TYPE_CHECKING:
 MAX_PLAN_REPLY_BYTES = 4 * 1024 * 1024
 MAX_CANDIDATES = 4096
 MAX_TEAM = 16  # robots of one joint plan (the planner keeps at most max_robots maps anyway)
+#: Monte Carlo samples a plan reply carries at most (about 60 bytes each; the paper's method draws 40).
+MAX_PLAN_SAMPLES = 1024
 
 
 # ---------------------------------------------------------------------------------------------- request
@@ -204,6 +209,7 @@ def encode_plan_reply(result: PlanResult, joint: JointInfo | None = None) -> byt
     """JSON of a ``planner.PlanResult`` (every field; floats exact), with ``joint`` for a robot of a
     joint plan (absent for a single-robot plan: its bytes are the ones it always had)."""
     policy = result.policy.value if hasattr(result.policy, "value") else str(result.policy)
+    samples = np.asarray(result.samples, dtype=float).reshape(-1, 3)[:MAX_PLAN_SAMPLES]
     obj: dict[str, Any] = {
         "v": WIRE_VERSION,
         "kind": "plan_reply",
@@ -217,6 +223,8 @@ def encode_plan_reply(result: PlanResult, joint: JointInfo | None = None) -> byt
         "policy": policy,
         "n_samples": int(result.n_samples),
     }
+    if len(samples):
+        obj["samples"] = samples.tolist()
     if joint is not None:
         obj["joint"] = _joint_to_obj(joint)
     return dump_json(obj)
@@ -253,7 +261,7 @@ def decode_plan_reply_joint(
             "policy",
             "n_samples",
         },
-        {"joint"},
+        {"joint", "samples"},
         "plan reply",
     )
     joint = _joint_from_obj(obj["joint"]) if "joint" in obj else None  # malformed: the reply is refused
@@ -278,8 +286,20 @@ def decode_plan_reply_joint(
         degraded_reason=as_str(obj["degraded_reason"], "degraded_reason", 1024),
         policy=as_str(obj["policy"], "policy", 32),
         n_samples=as_int(obj["n_samples"], "n_samples"),
+        samples=_samples_from_obj(obj.get("samples", [])),
     )
     return result, joint
+
+
+def _samples_from_obj(rows: Any) -> np.ndarray:
+    """The reply's ``samples`` (S, 3), S <= ``MAX_PLAN_SAMPLES``, read-only."""
+    if not isinstance(rows, list):
+        raise CodecError("bad_type", "samples must be a list of [x_m, y_m, yaw_rad]")
+    if len(rows) > MAX_PLAN_SAMPLES:
+        raise CodecError("too_large", f"more than {MAX_PLAN_SAMPLES} samples")
+    out = as_float_array(rows, (len(rows), 3), "samples", MAX_ABS_COORD_M) if rows else np.zeros((0, 3))
+    out.setflags(write=False)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- errors
