@@ -32,7 +32,7 @@ _TRIAL = {
 #: candidate ellipse within the depth camera's usable stand-off; "paper" is the published rule.
 _RANGE_RULE = "cap"
 _RANGE_NOTE = (
-    f'Range rule "{_RANGE_RULE}": the candidate ellipse\'s semi-axes are capped at the depth camera\'s '
+    f"Range rule \"{_RANGE_RULE}\": the candidate ellipse's semi-axes are capped at the depth camera's "
     "usable stand-off (max_depth less the mapped object's extent and one voxel); set planner.range_rule "
     '= "paper" for the published rule (docs/sensor-range.md).'
 )
@@ -257,6 +257,34 @@ PRESETS: dict[str, ExperimentConfig] = {
             ),
         ),
         *(_motion_preset(*m) for m in _MOTIONS),
+        ExperimentConfig(
+            "multi-robot",
+            "Several robots, one moving object: 1, 2 and 3 robots, coordinated (joint plans) or independent",
+            _THREE,
+            (
+                Setting("R1", {"team": {"robots": 1}}),
+                Setting("R2-coordinated", {"team": {"robots": 2}}),
+                Setting("R2-independent", {"team": {"robots": 2, "coordinated": False}}),
+                Setting("R3-coordinated", {"team": {"robots": 3}}),
+                Setting("R3-independent", {"team": {"robots": 3, "coordinated": False}}),
+                # two robots starting side by side (30 deg apart on the start circle): where independent
+                # robots would want the same views
+                Setting("R2-close-coordinated", {"team": {"robots": 2, "start_spread_deg": 30.0}}),
+                Setting(
+                    "R2-close-independent",
+                    {"team": {"robots": 2, "coordinated": False, "start_spread_deg": 30.0}},
+                ),
+            ),
+            30,
+            _BASE,
+            notes=(
+                _RANGE_NOTE,
+                "Robots start evenly spread around the object (the first at the random start azimuth) and "
+                "share one map; coordinated robots plan jointly (planner.joint: separation 1 m, marginal "
+                "scores under the same samples), independent robots each plan alone on the shared map. "
+                "Completeness and F-score measure the union of every robot's returns (sim.team_episode).",
+            ),
+        ),
         ExperimentConfig(
             "smoke",
             "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
