@@ -40,6 +40,7 @@ import numpy as np
 from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle, yaw_of
 from planner.planner import PlanResult, object_pose
 from planner.reachability import within_reach
+from planner.request import plan_seed
 from sim.episode_result import EpisodeResult
 from sim.episode_run import (
     _STREAM_TRAJECTORY,
@@ -48,7 +49,6 @@ from sim.episode_run import (
     Pose2,
     _rng,
     finite_or_none,
-    plan_seed,
     timed,
 )
 from sim.errors import SimConfigError

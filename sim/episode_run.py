@@ -17,7 +17,6 @@ import numpy as np
 
 from estimator.belief import Belief
 from mapping.registration_types import RegistrationMode
-from planner.request import plan_seed
 from sim.alignment import GroundTruthAligner
 from sim.estimated_frame import EstimatedReconstruction
 from sim.measurements import Measurement, MeasurementSource
