@@ -286,6 +286,25 @@ PRESETS: dict[str, ExperimentConfig] = {
             ),
         ),
         ExperimentConfig(
+            "multi-target",
+            "Two robots, two moving objects: robots assigned to targets by expected gain, or a fixed pairing",
+            ("mc40", "nonpredictive"),
+            (
+                Setting("K2-assignment", {"team": {"robots": 2, "targets": 2}}),
+                Setting("K2-fixed", {"team": {"robots": 2, "targets": 2, "assignment": "fixed"}}),
+            ),
+            30,
+            _BASE,
+            notes=(
+                _RANGE_NOTE,
+                "Two targets, each its own path, estimator and map, starting 6 m apart; each robot starts "
+                "beside a target drawn from the seed. Assignment: the Hungarian method on every robot's "
+                "expected gain per target (planner.assignment, kept until a target's map completes or its "
+                "belief degrades); fixed: robot i serves target i. Completeness and F-score: the mean over "
+                "the two targets (sim.team_targets).",
+            ),
+        ),
+        ExperimentConfig(
             "smoke",
             "Tiny end-to-end check: 2 methods, 1 setting, 3 iterations",
             ("mc10", "tracking"),

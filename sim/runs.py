@@ -86,9 +86,14 @@ def _run_team(spec: RunSpec, cfg: Any) -> Any:
     team = LocalTeam(cfg.map, cfg.planner, estimator.belief_at)
     scene = make_scene(cfg)
     try:
-        result = run_team_episode(
-            cfg, team_cfg, estimator, team, seed=spec.seed, episode_id=f"run-{spec.index}", scene=scene
-        )
+        if team_cfg.targets > 1:  # a port per target, built there
+            from sim.team_targets import run_targets
+
+            result = run_targets(cfg, team_cfg, scene, spec.seed, f"run-{spec.index}")
+        else:
+            result = run_team_episode(
+                cfg, team_cfg, estimator, team, seed=spec.seed, episode_id=f"run-{spec.index}", scene=scene
+            )
     finally:
         scene.close()
     labels = {"run": spec.index, "setting": spec.setting, "method": spec.method, "config": spec.config}

@@ -27,6 +27,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
+from planner.assignment import ReassignConfig
+from planner.errors import ConfigError
 from sim.episode import Episode, EpisodeResult, EpisodeRun, Observation, Scene, make_scene
 from sim.episode_run import timed
 from sim.errors import SimConfigError
@@ -34,17 +36,31 @@ from sim.ground_truth import backproject_depth
 from sim.ports import DepthFrame, EstimatorPort, PlanRequest
 from sim.settings import SystemConfig
 
+#: How robots are paired with targets (``TeamConfig.assignment``).
+ASSIGNMENTS = ("hungarian", "fixed")
+_TARGET_KEYS = ("targets", "assignment", "target_spacing_m", "complete_frontier_voxels", "lost_cov_trace_m2")
+
 
 @dataclass(frozen=True)
 class TeamConfig:
     """``robots`` on the target; ``coordinated``: joint plans (else each robot plans alone on the
     shared map); ``leave``: ``(robot index, iteration)`` pairs, the robot gone from that iteration on;
-    ``start_spread_deg``: azimuth between neighbouring robots at the start (None: 360 / robots)."""
+    ``start_spread_deg``: azimuth between neighbouring robots at the start (None: 360 / robots).
+    Several targets (``sim.team_targets``): ``targets`` moving objects ``target_spacing_m`` apart at
+    the start; ``assignment`` "hungarian" (robots to targets by expected gain, re-assigned when a
+    target's map completes -- at most ``complete_frontier_voxels`` frontier voxels -- or its belief
+    degrades -- position covariance trace above ``lost_cov_trace_m2``) or "fixed" (robot i serves
+    target i mod targets)."""
 
     robots: int = 2
     coordinated: bool = True
     leave: tuple[tuple[int, int], ...] = ()
     start_spread_deg: float | None = None
+    targets: int = 1
+    assignment: str = "hungarian"
+    target_spacing_m: float = 6.0
+    complete_frontier_voxels: int = 0
+    lost_cov_trace_m2: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.robots, bool) or not isinstance(self.robots, int) or not 1 <= self.robots <= 16:
@@ -54,6 +70,24 @@ class TeamConfig:
                 raise SimConfigError(
                     f"team.leave: expected (robot 0..{self.robots - 1}, iteration >= 1), got {pair}"
                 )
+        if isinstance(self.targets, bool) or not isinstance(self.targets, int) or not 1 <= self.targets <= 8:
+            raise SimConfigError(f"team.targets: expected an integer in 1..8, got {self.targets!r}")
+        if self.targets > self.robots:
+            raise SimConfigError(f"team.targets: at most team.robots ({self.robots}), got {self.targets}")
+        if self.assignment not in ASSIGNMENTS:
+            raise SimConfigError(
+                f"team.assignment: expected one of {', '.join(ASSIGNMENTS)}, got {self.assignment!r}"
+            )
+        if not (math.isfinite(self.target_spacing_m) and self.target_spacing_m > 0):
+            raise SimConfigError(
+                f"team.target_spacing_m: expected a number > 0, got {self.target_spacing_m!r}"
+            )
+        if self.targets > 1 and self.leave:
+            raise SimConfigError("team.leave: not supported with several targets")
+        try:
+            ReassignConfig(self.complete_frontier_voxels, self.lost_cov_trace_m2)
+        except ConfigError as exc:
+            raise SimConfigError(f"team.{exc}") from None
 
 
 def team_from_table(table: Any, where: str = "team") -> TeamConfig:
@@ -61,7 +95,7 @@ def team_from_table(table: Any, where: str = "team") -> TeamConfig:
     error naming it."""
     if not isinstance(table, dict):
         raise SimConfigError(f"{where}: expected a table, got {table!r}")
-    known = ("robots", "coordinated", "leave", "start_spread_deg")
+    known = ("robots", "coordinated", "leave", "start_spread_deg", *_TARGET_KEYS)
     for key in table:
         if key not in known:
             raise SimConfigError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
@@ -71,7 +105,18 @@ def team_from_table(table: Any, where: str = "team") -> TeamConfig:
         coordinated=bool(table.get("coordinated", True)),
         leave=tuple((p[0], p[1]) if len(p) == 2 else (-1, 0) for p in leave),
         start_spread_deg=None if table.get("start_spread_deg") is None else float(table["start_spread_deg"]),
+        **{key: _number(table[key], f"{where}.{key}") for key in _TARGET_KEYS if key in table},
     )
+
+
+def _number(value: Any, where: str) -> Any:
+    """A target table value as given (strings for ``assignment``); a bool or a non-number elsewhere is a
+    one-line error."""
+    if where.endswith(".assignment"):
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SimConfigError(f"{where}: expected a number, got {value!r}")
+    return float(value) if where.endswith("_m") or where.endswith("_m2") else value
 
 
 class TeamPort(Protocol):
@@ -101,6 +146,8 @@ def run_team_episode(
     ``run_episode``."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SimConfigError(f"seed must be an integer >= 0, got {seed!r}")
+    if team_cfg.targets > 1:
+        raise SimConfigError("several targets need a port per target: sim.team_targets.run_targets")
     own = scene is None
     sc = make_scene(cfg) if scene is None else scene
     try:
@@ -140,14 +187,21 @@ class _TeamRun:
         self.gone = {self.ids[i]: k for i, k in team_cfg.leave}
         self.poses: dict[str, tuple[float, float, float]] = {}
         self.plans: dict[str, dict[str, Any]] = {}
+        #: the robots that plan together on this target (None: all of ``ids``); set per step by a
+        #: several-target run (``sim.team_targets``)
+        self.team_names: tuple[str, ...] | None = None
 
-    def run(self) -> EpisodeResult:
+    def start(self) -> None:
+        """Fresh estimator and map, the bootstrap fixes."""
         if self.cfg.registration.mode == "on":
             raise SimConfigError("a team episode fuses at the belief's pose: registration must be off")
-        run = self.state
-        self.estimator.start_episode(run.episode_id)
-        self.team.start_episode(run.episode_id, self.ids)
+        self.estimator.start_episode(self.state.episode_id)
+        self.team.start_episode(self.state.episode_id, self.ids)
         self.steps.bootstrap()
+
+    def run(self) -> EpisodeResult:
+        run = self.state
+        self.start()
         self.poses = self._start_poses()
         for k in range(self.cfg.episode.iterations + 1):
             run.records.append(self.iteration(k))
@@ -161,34 +215,41 @@ class _TeamRun:
             shape_taus_m=tuple(self.cfg.sim.shape_taus_m),
         )
 
-    def _start_poses(self) -> dict[str, tuple[float, float, float]]:
-        """Robot 0 at ``Episode.start_pose``; robot i turned by i x the spread about the object at t_0."""
+    def _start_poses(self, ids: tuple[str, ...] | None = None) -> dict[str, tuple[float, float, float]]:
+        """The first of ``ids`` (default: every robot) at ``Episode.start_pose``; the i-th turned by
+        i x the spread about the object at t_0."""
+        ids = self.ids if ids is None else ids
         x0, y0 = (float(v) for v in self.state.trajectory.state(0.0)[:2])
         bx, by, byaw = self.steps.start_pose()
         spread = self.team_cfg.start_spread_deg
-        step = 2.0 * math.pi / len(self.ids) if spread is None else math.radians(spread)
-        poses = {self.ids[0]: (bx, by, byaw)}
-        for i, r in enumerate(self.ids[1:], start=1):
+        step = 2.0 * math.pi / len(ids) if spread is None else math.radians(spread)
+        poses = {ids[0]: (bx, by, byaw)}
+        for i, r in enumerate(ids[1:], start=1):
             c, s_ = math.cos(step * i), math.sin(step * i)
             dx, dy = bx - x0, by - y0
             poses[r] = (x0 + c * dx - s_ * dy, y0 + s_ * dx + c * dy, float(wrap_angle(byaw + step * i)))
         return poses
 
-    def _requests(self, k: int, here: list[str]) -> dict[str, PlanRequest]:
-        """Step k's requests: ``Episode.plan_request`` per robot, naming the team when coordinated."""
+    def _requests(self, k: int, here: list[str], alone: bool = False) -> dict[str, PlanRequest]:
+        """Step k's requests: ``Episode.plan_request`` per robot, naming the team when coordinated
+        (``alone``: never)."""
+        names = self.ids if self.team_names is None else self.team_names
         several = len(self.ids) > 1
-        team = self.ids if self.team_cfg.coordinated and several else ()
+        joint = self.team_cfg.coordinated and len(names) > 1 and not alone
         out = {}
         for r in here:
             self.state.robot = self.poses[r]
             req = self.steps.plan_request(k)
-            out[r] = dataclasses.replace(req, team=team, target_id=self.state.episode_id if several else None)
+            target_id = self.state.episode_id if several else None
+            out[r] = dataclasses.replace(req, team=names if joint else (), target_id=target_id)
         return out
 
-    def iteration(self, k: int) -> dict[str, Any]:
-        """``Episode.iteration`` for the team: every present robot plans, moves and is fused."""
+    def iteration(self, k: int, here: list[str] | None = None) -> dict[str, Any]:
+        """``Episode.iteration`` for the team: every present robot (``here``, default: those not gone)
+        plans, moves and is fused."""
         run, t_k = self.state, k * self.cfg.episode.dt_s
-        here = [r for r in self.ids if self.gone.get(r, k + 1) > k]
+        if here is None:
+            here = [r for r in self.ids if self.gone.get(r, k + 1) > k]
         timing: dict[str, float] = {}
         if k > 0:
             with timed(timing, "plan"):

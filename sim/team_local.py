@@ -60,6 +60,10 @@ class LocalTeam:
     def integrate(self, robot_id: str, frame: DepthFrame) -> FusionOutcome:
         return self._active().fuse(frame.depth_m, frame.K, frame.T_world_cam, self._beliefs(frame.t_s))
 
+    def frontier_voxels(self) -> int:
+        """The number of frontier voxels of the map (a map with none is complete)."""
+        return int(self._active().voxel_map.frontier_mask().sum())
+
     def plan(self, requests: dict[str, PlanRequest]) -> dict[str, PlanResult]:
         """Every robot's plan of one step (``requests`` by robot id, in the robots' order)."""
         session = self._active()
