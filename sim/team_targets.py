@@ -41,6 +41,19 @@ from sim.team_local import LocalTeam
 
 _STREAM_TEAM_START = 11  # which target each robot starts beside
 _STREAM_TARGET_SEED = 12  # the seeds of targets 1..K-1
+#: ``Episode.execute``'s record fields: an idle target's record has none of them
+_PLAN_KEYS = (
+    "chosen_pose",
+    "chosen_index",
+    "expected_score",
+    "degraded",
+    "degraded_reason",
+    "policy",
+    "n_samples",
+    "n_feasible",
+    "reachable",
+    "planner_timing_ms",
+)
 
 
 def target_seed(seed: int, j: int) -> int:
@@ -196,8 +209,9 @@ class _TargetsRun:
         m = t.steps.measure(t_k)
         belief = t.estimator.belief_at(t_k)
         prev = t.state.records[-1] if t.state.records else {}
-        rec = copy.deepcopy(prev)
+        rec = copy.deepcopy({key: v for key, v in prev.items() if key not in _PLAN_KEYS})  # no plan this step
         rec.update(
+            timing_ms={},
             iteration=k,
             t_s=t_k,
             object_state=list(state),

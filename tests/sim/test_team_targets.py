@@ -86,7 +86,9 @@ def test_a_target_whose_map_is_complete_releases_its_robot(scene: Any) -> None:
     assert step1["target_of"] == base.iterations[1]["assignment"]["target_of"]
     assert step2["states"][j] == "complete" and step2["states"][other] == "active"
     assert step2["target_of"] == [other, other] and f"target {j} complete" in step2["reason"]
-    assert out.iterations[2]["targets"][j]["n_depth_points"] == 0  # nobody looks at it any more
+    idle = out.iterations[2]["targets"][j]
+    assert idle["n_depth_points"] == 0 and "chosen_pose" not in idle  # nobody looks at it any more
+    assert idle["completeness"] == out.iterations[1]["targets"][j]["completeness"]
 
 
 @pytest.mark.parametrize(
