@@ -23,7 +23,8 @@ reconstruction (its record repeats the previous scores).
 Records: per iteration the mean over the targets of the completeness curves and of the shape scores
 (so ``mean_completeness`` and ``mean_fscore`` of the run are the mean of the targets' areas under
 their curves), ``targets`` (each target's own record) and ``assignment`` (robot -> target, the gain
-matrix when one was computed, the states and the reason). In process only.
+matrix when one was computed, the states and the reason). The result's revealed voxels (the PLY
+reconstruction of a report) are target 0's. In process only.
 """
 
 from __future__ import annotations
