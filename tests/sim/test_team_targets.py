@@ -126,3 +126,16 @@ def test_fixed_pairing_never_moves(scene: Any) -> None:
         cfg, dataclasses.replace(TeamConfig(robots=2, targets=2), assignment="fixed"), sc, 1, "e"
     )
     assert all(it["assignment"]["target_of"] == [0, 1] for it in out.iterations[1:])
+
+
+def test_the_multi_target_preset_pairs_assignment_with_fixed_pairing() -> None:
+    from sim.experiments import base_config, plan_runs
+    from sim.presets import PRESETS
+
+    exp = PRESETS["multi-target"]
+    runs = plan_runs(exp, base_config(exp), seeds=2)
+    teams = {(r.setting, r.method): team_from_table(r.team) for r in runs}
+    assert set(teams) == {(s, m) for s in ("K2-assignment", "K2-fixed") for m in ("mc40", "nonpredictive")}
+    assert all(t.robots == 2 and t.targets == 2 for t in teams.values())
+    assert {t.assignment for (s, _), t in teams.items() if s == "K2-fixed"} == {"fixed"}
+    assert {t.assignment for (s, _), t in teams.items() if s == "K2-assignment"} == {"hungarian"}
