@@ -163,6 +163,25 @@ def _fit_at(
     )
 
 
+def robust_cost(
+    source_world: np.ndarray,
+    target_map: np.ndarray,
+    target_normals: np.ndarray,
+    pose: np.ndarray,
+    tree: cKDTree,
+    max_d: float,
+    k: float,
+) -> float:
+    """Twice the Tukey loss summed over every source point (N, 3) at ``pose`` (3,), in m^2.
+
+    Near a residual of 0 a point costs r^2 (so a cost difference over sigma^2 is a likelihood-ratio
+    statistic); a point without a correspondence within ``max_d`` or beyond ``k`` costs the cap k^2/3,
+    so two poses are compared over the same points whatever their overlap."""
+    _, _, _, w = _normal_equations(source_world, target_map, target_normals, pose, tree, max_d, k)
+    # 2 rho(r) = k^2/3 (1 - (1 - (r/k)^2)^3) and the Tukey weight is (1 - (r/k)^2)^2.
+    return float(k * k / 3.0 * np.sum(1.0 - w**1.5))
+
+
 def _overlap(src: np.ndarray, pose: np.ndarray, tree: cKDTree, radius_m: float) -> float:
     if len(src) == 0:
         return 0.0

@@ -35,7 +35,7 @@ from mapping.errors import InvalidInputError
 from mapping.fusion import depth_to_points
 from mapping.geometry import wrap_angle
 from mapping.planar_icp import PlanarFit, align_planar, estimate_normals
-from mapping.registration_gate import derived_max_inlier_rmse_m
+from mapping.registration_gate import derived_max_inlier_rmse_m, find_competitor
 from mapping.registration_types import (
     Refusal,
     RegistrationConfig,
@@ -215,7 +215,9 @@ def register_points(
     tree = cKDTree(target)  # one tree for every start's fit
     first: RegistrationResult | None = None
     for start in _starts(src, target, normals, pred, pred_cov, cfg, tree):
-        res = _fit_and_gate(src, target, normals, start, pred, pred_cov, cfg, t0, max_rmse, tree)
+        res = _fit_and_gate(
+            src, target, normals, start, pred, pred_cov, cfg, t0, max_rmse, tree, voxel_map.config.resolution
+        )
         if res.accepted:  # hypothesize and verify: the best-ranked start that passes every gate
             return res
         first = first or res
@@ -234,8 +236,10 @@ def _fit_and_gate(
     t0: float,
     max_rmse_m: float,
     tree: cKDTree,
+    voxel_m: float,
 ) -> RegistrationResult:
-    """The full coarse-to-fine fit from ``start`` and the gate (``poor_fit`` above ``max_rmse_m``)."""
+    """The full coarse-to-fine fit from ``start`` and the gate (``poor_fit`` above ``max_rmse_m``,
+    ``ambiguous`` last: its probes cost several fits)."""
     fit = align_planar(
         src,
         target,
@@ -269,7 +273,7 @@ def _fit_and_gate(
     elif not d2 <= cfg.gate_sigma**2:
         reason = Refusal.JUMP.value
     else:
-        reason = ""
+        reason = _ambiguity(src, target, normals, fit, cfg, tree, voxel_m)
     return RegistrationResult(
         pose=fit.pose,
         cov=cov,
@@ -283,6 +287,34 @@ def _fit_and_gate(
         mahalanobis=math.sqrt(d2) if math.isfinite(d2) else math.inf,
         conditioning=cond,
     )
+
+
+def _ambiguity(
+    src: np.ndarray,
+    target: np.ndarray,
+    normals: np.ndarray,
+    fit: PlanarFit,
+    cfg: RegistrationConfig,
+    tree: cKDTree,
+    voxel_m: float,
+) -> str:
+    """``ambiguous`` when ``cfg.ambiguity_test`` is on and a second minimum explains the frame as well."""
+    if not cfg.ambiguity_test:
+        return ""
+    rival = find_competitor(
+        src,
+        target,
+        normals,
+        fit,
+        stages_m=cfg.max_correspondence_m,
+        tukey_ratio=cfg.tukey_ratio,
+        max_iterations=cfg.max_iterations,
+        voxel_m=voxel_m,
+        source_voxel_m=cfg.source_voxel_m,
+        sigma_floor_m=cfg.residual_sigma_floor_m,
+        tree=tree,
+    )
+    return "" if rival is None else Refusal.AMBIGUOUS.value
 
 
 def register_frame(

@@ -16,9 +16,14 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+from scipy.spatial import cKDTree
+
 from mapping.errors import InvalidInputError
+from mapping.planar_icp import PlanarFit, align_planar, robust_cost
 
 log = logging.getLogger(__name__)
 
@@ -54,3 +59,95 @@ def derived_max_inlier_rmse_m(
             1e3 * wrong,
         )
     return bound
+
+
+#: Level of the likelihood-ratio test that tells a competitor from the best fit: the jump gate's 0.999.
+AMBIGUITY_P = 0.999
+#: chi^2 quantile of one degree of freedom (a competitor is one more hypothesis) at ``AMBIGUITY_P``.
+AMBIGUITY_CHI2 = 10.827566170662733
+
+
+@dataclass(frozen=True)
+class Competitor:
+    """A second minimum: its pose (3,), its separation from the best fit (m, yaw as arc length at the
+    frame's RMS radius) and its cost minus the best fit's (m^2, ``robust_cost``)."""
+
+    pose: np.ndarray
+    separation_m: float
+    cost_gap_m2: float
+
+
+def ambiguity_margin_m2(sigma2_m2: float, voxel_m: float, source_voxel_m: float) -> float:
+    """Cost difference (m^2) below which two fits explain a frame equally well: ``AMBIGUITY_CHI2``
+    times the residual variance, inflated by the source points per map voxel face ``(v / s)^2`` (they
+    share that voxel's plane-model error, so they are not independent samples)."""
+    share = max(1.0, (voxel_m / source_voxel_m) ** 2)
+    return AMBIGUITY_CHI2 * sigma2_m2 * share
+
+
+def probe_starts(
+    pose: np.ndarray, hessian: np.ndarray, rho_m: float, centre_xy: np.ndarray, distances_m: tuple[float, ...]
+) -> list[np.ndarray]:
+    """Start poses (3,) for the second-minimum search: ``pose`` moved by +-d (m, yaw as arc length at
+    ``rho_m``) along the weakest eigen-direction of ``hessian`` (3, 3) for each d, then the 180 deg
+    flip of the map about the frame's centre ``centre_xy`` (2,) (the view stays where it is)."""
+    S = np.diag([1.0, 1.0, 1.0 / max(rho_m, 1e-6)])
+    _, vecs = np.linalg.eigh(S @ hessian @ S)
+    step = S @ vecs[:, 0]  # unit length in the scaled metric
+    starts = [pose + sign * d * step for d in distances_m for sign in (1.0, -1.0)]
+    flip = np.array([2.0 * centre_xy[0] - pose[0], 2.0 * centre_xy[1] - pose[1], pose[2] + math.pi])
+    return [*starts, flip]
+
+
+def separation_m(a: np.ndarray, b: np.ndarray, rho_m: float) -> float:
+    """Distance (m) between planar poses a, b (3,), yaw as arc length at ``rho_m``."""
+    dyaw = math.remainder(float(a[2] - b[2]), 2.0 * math.pi)
+    return math.sqrt(float(a[0] - b[0]) ** 2 + float(a[1] - b[1]) ** 2 + (rho_m * dyaw) ** 2)
+
+
+def find_competitor(
+    src: np.ndarray,
+    target: np.ndarray,
+    normals: np.ndarray,
+    fit: PlanarFit,
+    *,
+    stages_m: tuple[float, ...],
+    tukey_ratio: float,
+    max_iterations: int,
+    voxel_m: float,
+    source_voxel_m: float,
+    sigma_floor_m: float,
+    tree: cKDTree,
+) -> Competitor | None:
+    """The first second minimum of the fit of ``src`` (N, 3) to the map (``target``, ``normals`` (M, 3))
+    that lies more than half a voxel from ``fit.pose`` with a cost within ``ambiguity_margin_m2``
+    of it, or None (the fit is unambiguous). Probes (``probe_starts``) at every coarser stage's
+    distance, each refined from that stage down; the flip over every stage."""
+    finest = stages_m[-1]
+    k = tukey_ratio * finest
+    pose = np.asarray(fit.pose, dtype=float)
+    best = robust_cost(src, target, normals, pose, tree, finest, k)
+    rho = float(np.sqrt(np.mean(np.sum((src[:, :2] - pose[:2]) ** 2, axis=1))))
+    sigma2 = max(fit.sigma2 if math.isfinite(fit.sigma2) else 0.0, sigma_floor_m**2)
+    margin = ambiguity_margin_m2(sigma2, voxel_m, source_voxel_m)
+    coarse = stages_m[:-1]
+    starts = probe_starts(pose, fit.hessian, rho, src[:, :2].mean(axis=0), coarse)
+    for i, start in enumerate(starts):
+        stages = stages_m if i == len(starts) - 1 else stages_m[i // 2 :]
+        probe = align_planar(
+            src,
+            target,
+            normals,
+            start,
+            max_correspondence_m=stages,
+            tukey_ratio=tukey_ratio,
+            max_iterations=max_iterations,
+            tree=tree,
+        )
+        sep = separation_m(probe.pose, pose, rho)
+        if sep <= 0.5 * voxel_m:
+            continue  # back in the best fit's basin
+        gap = robust_cost(src, target, normals, probe.pose, tree, finest, k) - best
+        if gap <= margin:
+            return Competitor(pose=probe.pose, separation_m=sep, cost_gap_m2=gap)
+    return None

@@ -22,6 +22,7 @@ class Refusal(StrEnum):
     NO_CONVERGENCE = "no_convergence"  # Gauss-Newton did not settle in the finest stage
     POOR_FIT = "poor_fit"  # the inliers' residuals are wider than a correct alignment leaves them
     DEGENERATE = "degenerate"  # a direction is unconstrained (a sphere's yaw, a plane's slide)
+    AMBIGUOUS = "ambiguous"  # another minimum explains the frame as well (a slide, a flip)
     JUMP = "jump"  # beyond the predicted 3 sigma (prediction + registration covariance)
 
 
@@ -107,6 +108,10 @@ class RegistrationConfig:
     #: How many refused, unfused frames (low overlap or a fit that did not verify) are kept and
     #: registered again after each accepted registration has grown the map (0: none, as before).
     retry_refused: int = 0
+    #: Refuse a fit as ``ambiguous`` when a second minimum explains the frame within the noise: fits
+    #: started along the Hessian's weakest direction and from the 180 deg flip about the frame's centre
+    #: (``mapping.registration_gate.find_competitor``). Off: the gate as before.
+    ambiguity_test: bool = False
 
     def __post_init__(self) -> None:
         positive = (
@@ -158,6 +163,10 @@ class RegistrationConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidInputError(f"registration.{name}: expected an integer >= 1, got {v!r}")
+        if not isinstance(self.ambiguity_test, bool):
+            raise InvalidInputError(
+                f"registration.ambiguity_test: expected true|false, got {self.ambiguity_test!r}"
+            )
         r = self.retry_refused
         if isinstance(r, bool) or not isinstance(r, int) or r < 0:
             raise InvalidInputError(f"registration.retry_refused: expected an integer >= 0, got {r!r}")

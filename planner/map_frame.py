@@ -55,7 +55,7 @@ class _Kept:
 
 
 #: Refusals worth a second try once the map has more surface.
-_RETRIED = ("low_overlap", "poor_fit", "no_convergence", "jump")
+_RETRIED = ("low_overlap", "poor_fit", "no_convergence", "jump", "ambiguous")
 
 
 @dataclass(frozen=True)
