@@ -91,8 +91,15 @@ def probe_starts(
     """Start poses (3,) for the second-minimum search: ``pose`` moved by +-d (m, yaw as arc length at
     ``rho_m``) along the weakest eigen-direction of ``hessian`` (3, 3) for each d, then the 180 deg
     flip of the map about the frame's centre ``centre_xy`` (2,) (the view stays where it is)."""
-    S = np.diag([1.0, 1.0, 1.0 / max(rho_m, 1e-6)])
-    _, vecs = np.linalg.eigh(S @ hessian @ S)
+    h = np.asarray(hessian, dtype=float)
+    if h.shape != (3, 3) or not np.all(np.isfinite(h)):
+        raise InvalidInputError(f"hessian: expected a finite (3, 3) array, got shape {h.shape}")
+    if not (math.isfinite(rho_m) and rho_m > 0) or not all(math.isfinite(d) and d > 0 for d in distances_m):
+        raise InvalidInputError(
+            f"probe distances and radius must be finite and > 0, got {distances_m}, {rho_m}"
+        )
+    S = np.diag([1.0, 1.0, 1.0 / rho_m])
+    _, vecs = np.linalg.eigh(S @ h @ S)
     step = S @ vecs[:, 0]  # unit length in the scaled metric
     starts = [pose + sign * d * step for d in distances_m for sign in (1.0, -1.0)]
     flip = np.array([2.0 * centre_xy[0] - pose[0], 2.0 * centre_xy[1] - pose[1], pose[2] + math.pi])
@@ -123,11 +130,16 @@ def find_competitor(
     that lies more than half a voxel from ``fit.pose`` with a cost within ``ambiguity_margin_m2``
     of it, or None (the fit is unambiguous). Probes (``probe_starts``) at every coarser stage's
     distance, each refined from that stage down; the flip over every stage."""
+    src = np.asarray(src, dtype=float)
+    if src.ndim != 2 or src.shape[1] != 3 or len(src) == 0 or not np.all(np.isfinite(src)):
+        raise InvalidInputError(f"src: expected finite (N, 3) points with N >= 1, got shape {src.shape}")
+    if not stages_m or not all(math.isfinite(d) and d > 0 for d in stages_m):
+        raise InvalidInputError(f"stages_m: expected positive distances, got {stages_m!r}")
     finest = stages_m[-1]
     k = tukey_ratio * finest
     pose = np.asarray(fit.pose, dtype=float)
     best = robust_cost(src, target, normals, pose, tree, finest, k)
-    rho = float(np.sqrt(np.mean(np.sum((src[:, :2] - pose[:2]) ** 2, axis=1))))
+    rho = max(float(np.sqrt(np.mean(np.sum((src[:, :2] - pose[:2]) ** 2, axis=1)))), 1e-6)
     sigma2 = max(fit.sigma2 if math.isfinite(fit.sigma2) else 0.0, sigma_floor_m**2)
     margin = ambiguity_margin_m2(sigma2, voxel_m, source_voxel_m)
     coarse = stages_m[:-1]
