@@ -251,12 +251,7 @@ def _fit_and_gate(
         tree=tree,
     )
     cov = _fit_cov(fit, cfg)
-    delta = fit.pose - pred
-    delta[2] = float(wrap_angle(float(delta[2])))
-    try:
-        d2 = float(delta @ np.linalg.solve(pred_cov + cov, delta))
-    except np.linalg.LinAlgError:
-        d2 = math.inf
+    d2 = _mahalanobis2(fit.pose, pred, pred_cov + cov)
     sig, cond = np.sqrt(np.diag(cov)), conditioning(fit.hessian, src, fit.pose)
     if fit.fitness < cfg.min_fitness or fit.n_inliers < cfg.min_source_points // 2:
         reason = Refusal.LOW_OVERLAP.value
@@ -287,6 +282,16 @@ def _fit_and_gate(
         mahalanobis=math.sqrt(d2) if math.isfinite(d2) else math.inf,
         conditioning=cond,
     )
+
+
+def _mahalanobis2(pose: np.ndarray, pred: np.ndarray, cov: np.ndarray) -> float:
+    """Squared Mahalanobis distance of ``pose`` (3,) from ``pred`` (3,) under ``cov`` (3, 3), yaw wrapped."""
+    delta = pose - pred
+    delta[2] = float(wrap_angle(float(delta[2])))
+    try:
+        return float(delta @ np.linalg.solve(cov, delta))
+    except np.linalg.LinAlgError:
+        return math.inf
 
 
 def _ambiguity(
