@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 presets=(paper-process-noise paper-mc-ablation paper-candidate-geometry paper-speed paper-measurement-noise
   paper-measurement-noise-real aniso-candidate-geometry frontier-visibility sensitivity-reach sensitivity-offset
-  motion-bounce motion-stop-and-go motion-forward-backward motion-curved-bounce)
+  motion-bounce motion-stop-and-go motion-forward-backward motion-curved-bounce multi-robot multi-target)
 for p in "${presets[@]}"; do
   start=$(date +%s)
   .venv/bin/mua-nbv experiment --preset "$p" --out "results/$p" "$@"

@@ -78,7 +78,8 @@ class EstimatorNodeConfig:
     )
     share_group: str | None = _opt(
         None,
-        "split the targets with the other estimators of share group G by a hash rule (docs/scale-out.md); "
+        "EXPERIMENTAL: split the targets with the other estimators of share group G by a hash rule "
+        "(docs/scale-out.md; a takeover under load can lose or refuse fixes, see its Limits); "
         "off: this estimator takes every target",
         "--share",
         "G",
