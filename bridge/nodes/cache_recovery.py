@@ -199,12 +199,16 @@ class CacheRecovery:
             if not src.recovering:
                 self._begin(src, sid, cache_key, upto)
 
-    def replay(self, key: str) -> int:
+    def replay(self, key: str, first: Callable[[], None] | None = None) -> int:
         """Hand over again everything the caches of the sources publishing on ``key`` still hold, in sn
         order, live samples held meanwhile (a target this subscriber's consumer takes over, whose
-        samples it dropped until now). Returns the number of sources asked."""
+        samples it dropped until now). ``first`` runs under the lock before the reset: samples are
+        handed over under it too, so one live sample is either before both (and in the caches) or held
+        after both. Returns the number of sources asked."""
         n = 0
         with self._lock:
+            if first is not None:
+                first()
             for sid, src in self._sources.items():
                 if src.cache_key.startswith(f"{key}{ADV_PUB}"):
                     src.floor, src.highest, src.above = -1, -1, set()

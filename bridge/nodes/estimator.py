@@ -290,11 +290,20 @@ class EstimatorNode:
                 outputs.drop(target_id)
                 self.counters.incr("targets_handed_off")
                 log.info("estimator %s: target %s handed to another member", self.node_id, target_id)
-        for target_id in self.shares.gained():
+        shares = self.shares
+        for target_id in shares.gained():
             if target_id in self._tracks.ids:
+                shares.take(target_id)
                 continue
+            if not self._caches:  # no history: nothing to replay, the next live fix starts the track
+                shares.take(target_id)
             keys = (self.keys.position(target_id), self.keys.pose(target_id))
-            asked = sum(cache.replay(key) for cache, key in zip(self._caches, keys, strict=False))
+            # the gate opens inside the position cache's lock, with its replay: no live fix of the target
+            # reaches the track before the older fixes the replay hands over (poses follow in their turn)
+            asked = sum(
+                cache.replay(key, first=(lambda t=target_id: shares.take(t)) if i == 0 else None)
+                for i, (cache, key) in enumerate(zip(self._caches, keys, strict=False))
+            )
             self.counters.incr("targets_taken_over")
             log.info(
                 "estimator %s: took over target %s (%d source caches replayed)",

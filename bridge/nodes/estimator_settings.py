@@ -78,8 +78,7 @@ class EstimatorNodeConfig:
     )
     share_group: str | None = _opt(
         None,
-        "EXPERIMENTAL: split the targets with the other estimators of share group G by a hash rule "
-        "(docs/scale-out.md; a takeover under load can lose or refuse fixes, see its Limits); "
+        "split the targets with the other estimators of share group G by a hash rule (docs/scale-out.md); "
         "off: this estimator takes every target",
         "--share",
         "G",

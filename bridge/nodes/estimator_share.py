@@ -99,27 +99,34 @@ class Shares:
         log.info("estimator %s: share group %s is now %s", self.node_id, self.group, members)
 
     def owns(self, target_id: str) -> bool:
-        """True if this member owns ``target_id`` now; otherwise the id is remembered for a takeover."""
+        """True if this member owns ``target_id`` now; otherwise the id is remembered for a takeover.
+
+        A remembered target this member has won stays not owned until the loop takes it over
+        (``take``, with its caches' replay started): its live fixes must not start the track ahead of
+        the older fixes the replay brings."""
         with self._lock:
             mine = self._owned.get(target_id)
             if mine is None:
                 mine = self._owned[target_id] = owner(self._members, target_id) == self.node_id
                 if len(self._owned) > 4 * self._max_seen:
                     self._owned.clear()
-            if not mine:
-                self._seen[target_id] = None
-                self._seen.move_to_end(target_id)
-                if len(self._seen) > self._max_seen:
-                    self._seen.popitem(last=False)
-            return mine
+            if mine:
+                return target_id not in self._seen
+            self._seen[target_id] = None
+            self._seen.move_to_end(target_id)
+            if len(self._seen) > self._max_seen:
+                self._seen.popitem(last=False)
+            return False
 
     def gained(self) -> list[str]:
-        """The remembered targets this member owns now (forgotten as remembered: they are its own)."""
+        """The remembered targets this member owns now, still closed until ``take``."""
         with self._lock:
-            mine = [t for t in self._seen if owner(self._members, t) == self.node_id]
-            for t in mine:
-                del self._seen[t]
-            return mine
+            return [t for t in self._seen if owner(self._members, t) == self.node_id]
+
+    def take(self, target_id: str) -> None:
+        """Open ``target_id`` to this member's gate (forgotten as remembered: it is its own now)."""
+        with self._lock:
+            self._seen.pop(target_id, None)
 
     def gate(self, deliver: Callable[[Any], None]) -> Callable[[Any], None]:
         """``deliver`` for the samples of the targets this member owns; the others are counted."""

@@ -42,6 +42,16 @@ def test_the_gate_hands_over_owned_samples_and_remembers_the_rest_for_a_takeover
     assert counters.as_dict()["not_owned"] == len(IDS) - len(mine)
     assert shares.gained() == []  # nothing new while b is there
     shares._member(f"{KEYS.root}/share/estimator/g/b", present=False)  # b is gone
-    assert shares.version == 2 and set(shares.gained()) == set(IDS) - mine and shares.gained() == []
+    theirs = set(IDS) - mine
+    assert shares.version == 2 and set(shares.gained()) == theirs
+    # won but not yet taken over: still closed, so no live fix starts a track ahead of the cache replay
+    t = sorted(theirs)[0]
+    on_sample(SimpleNamespace(key_expr=KEYS.position(t)))
+    assert KEYS.position(t) != got[-1] and counters.as_dict()["not_owned"] == len(theirs) + 1
+    for t in theirs:
+        shares.take(t)
+    assert shares.gained() == [] and all(shares.owns(t) for t in theirs)
+    on_sample(SimpleNamespace(key_expr=KEYS.position(t)))
+    assert got[-1] == KEYS.position(t)
     on_sample(SimpleNamespace(key_expr="not/a/target/key"))  # passed on: admission refuses and counts it
     assert got[-1] == "not/a/target/key"

@@ -51,9 +51,6 @@ def _direct(j: int) -> Any:
 
 
 @pytest.mark.system
-@pytest.mark.skip(
-    reason="known defect: under load a takeover's live fixes overtake its cache replay (docs/scale-out.md)"
-)
 def test_two_estimators_share_the_targets_and_the_survivor_takes_over_a_killed_ones(
     services: Any, probe_factory: Any
 ) -> None:
