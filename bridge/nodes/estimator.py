@@ -30,6 +30,7 @@ overload), ``track_restart``, ``targets_evicted`` (the README lists every reason
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -300,10 +301,10 @@ class EstimatorNode:
             keys = (self.keys.position(target_id), self.keys.pose(target_id))
             # the gate opens inside the position cache's lock, with its replay: no live fix of the target
             # reaches the track before the older fixes the replay hands over (poses follow in their turn)
-            asked = sum(
-                cache.replay(key, first=(lambda t=target_id: shares.take(t)) if i == 0 else None)
-                for i, (cache, key) in enumerate(zip(self._caches, keys, strict=False))
-            )
+            asked = 0
+            for i, (cache, key) in enumerate(zip(self._caches, keys, strict=False)):
+                opened = functools.partial(shares.take, target_id) if i == 0 else None
+                asked += cache.replay(key, first=opened)
             self.counters.incr("targets_taken_over")
             log.info(
                 "estimator %s: took over target %s (%d source caches replayed)",
