@@ -149,13 +149,9 @@ class Episode:
         obs = Observation(k, t_k, state, m, belief, T_world_cam, depth, outcome, timing)
         with timed(timing, "metric"):
             points_cam = backproject_depth(depth, self.cfg.camera)
-            obs.n_depth_points = len(points_cam)
-            # 9. The registration scored against the true object pose (registration on).
-            T_world_obj_true = planar_T(state[0], state[1], state[4])
-            obs.registration_truth = run.map_truth.score(outcome, T_world_obj_true)
-            # 10. Completeness of the returns placed in the true object frame.
-            points_true = transform_points(invert_T(T_world_obj_true) @ T_world_cam, points_cam)
-            run.revealed.add(points_true, k)
+            # 9-10. The registration scored against the true object pose, the returns placed in the
+            # true object frame, and their completeness.
+            points_true = self.place_true(obs, points_cam)
             obs.completeness = run.revealed.completeness(run.gt_voxels)
             # 11. ... placed in the estimated object frame, and that reconstruction aligned.
             self.score_estimated(obs, points_cam)
@@ -165,6 +161,17 @@ class Episode:
             obs.shape = run.shape.score(run.estimated)
         # 13. The iteration's record.
         return self.record(obs)
+
+    def place_true(self, obs: Observation, points_cam: np.ndarray) -> np.ndarray:
+        """The frame's returns (N, 3) in the true object frame, added to the revealed voxels; the
+        registration (registration on) scored against the true object pose."""
+        run = self.state
+        obs.n_depth_points = len(points_cam)
+        T_world_obj_true = planar_T(obs.object_state[0], obs.object_state[1], obs.object_state[4])
+        obs.registration_truth = run.map_truth.score(obs.outcome, T_world_obj_true)
+        points_true = transform_points(invert_T(T_world_obj_true) @ obs.T_world_cam, points_cam)
+        run.revealed.add(points_true, obs.k)
+        return points_true
 
     def bootstrap(self) -> None:
         """Report the fixes at -B·Δt .. -Δt (B = ``episode.bootstrap_measurements``)."""

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from mapping.geometry import invert_T, planar_T, transform_points, wrap_angle
+from mapping.geometry import wrap_angle
 from planner.assignment import ReassignConfig
 from planner.errors import ConfigError
 from sim.episode import Episode, EpisodeResult, EpisodeRun, Observation, Scene, make_scene
@@ -301,11 +301,7 @@ class _TeamRun:
         obs = Observation(k, t_k, state, m, belief, T_world_cam, depth, outcome, timing)
         with timed(timing, "metric"):
             points_cam = backproject_depth(depth, self.cfg.camera)
-            obs.n_depth_points = len(points_cam)
-            T_world_obj_true = planar_T(state[0], state[1], state[4])
-            obs.registration_truth = run.map_truth.score(outcome, T_world_obj_true)
-            points_true = transform_points(invert_T(T_world_obj_true) @ T_world_cam, points_cam)
-            run.revealed.add(points_true, k)
+            points_true = self.steps.place_true(obs, points_cam)
             self.steps.score_estimated(obs, points_cam)
         run.shape.add_true(points_true)
         return obs
